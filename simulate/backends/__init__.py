@@ -1,0 +1,1 @@
+"""Integrators. A backend steps a formulation and hands the samples to a sink."""

@@ -1,0 +1,17 @@
+"""Constraint formulations: one module each, all against the model contract."""
+
+from simulate.errors import UsageError
+from simulate.formulations.acceleration import Acceleration
+from simulate.formulations.base import Formulation, Option
+
+FORMULATIONS: dict[str, type[Formulation]] = {cls.name: cls for cls in (Acceleration,)}
+
+
+def get_formulation(name: str) -> type[Formulation]:
+    try:
+        return FORMULATIONS[name]
+    except KeyError:
+        raise UsageError(f"unknown formulation {name!r} (known: {', '.join(FORMULATIONS)})") from None
+
+
+__all__ = ["FORMULATIONS", "Formulation", "Option", "get_formulation"]

@@ -1,0 +1,75 @@
+"""The formulation contract, in the spirit of scipy's ``OdeSolver``: one small base class,
+one module per formulation.
+
+A formulation turns a model (``simulate.models.base.Model``) into something an integrator
+can step. The explicit ones here give ``dy/dt = rhs(t, y)`` for the state ``y = [q, v]``;
+they use the model's functions only, so any model works with any formulation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import ClassVar
+
+import numpy as np
+from scipy.linalg.lapack import dgesv
+
+from simulate.errors import NumericalFailure
+from simulate.models.base import Model
+
+
+@dataclass(frozen=True)
+class Option:
+    name: str
+    default: float
+    help: str
+
+
+class Formulation:
+    name: ClassVar[str]
+    summary: ClassVar[str]
+    options: ClassVar[tuple[Option, ...]] = ()
+
+    def __init__(self, model: Model, p: np.ndarray, **options: float):
+        self.model = model
+        self.p = p
+        self.n = len(model.coordinates)
+        self.k = len(model.reactions)
+        self.settings = {opt.name: float(options.get(opt.name, opt.default)) for opt in self.options}
+        n, k = self.n, self.k
+        self._matrix = np.zeros((n + k, n + k))  # reused by every solve: no allocation per call
+        self._rhs = np.zeros(n + k)
+
+    def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
+        """dy/dt at (t, y)."""
+        raise NotImplementedError
+
+    def multipliers(self, t: float, y: np.ndarray) -> np.ndarray:
+        """The constraint multipliers ``lam`` at (t, y), for recording the reactions."""
+        raise NotImplementedError
+
+    def check_start(self, t: float, y: np.ndarray) -> None:
+        """Called once before integrating; raises ``NumericalFailure`` if the formulation
+        cannot work at all for this model."""
+
+    def project(self, t: float, y: np.ndarray) -> np.ndarray | None:
+        """Called after every accepted step: a corrected state, or None to keep ``y``."""
+        return None
+
+    def solve_augmented(self, t: float, y: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+        """Solve ``[M -G^T; G 0] [dv/dt; lam] = [f; gamma]`` (the source's linear system,
+        without its trivial rows ``dq/dt = v``) and return ``[dv/dt, lam]``."""
+        model, p, n = self.model, self.p, self.n
+        q, v = y[:n], y[n:]
+        G = model.constraint_matrix(t, q, p)
+        A, b = self._matrix, self._rhs
+        A[:n, :n] = model.mass_matrix(q, p)
+        A[:n, n:] = -G.T
+        A[n:, :n] = G
+        b[:n] = model.forces(t, q, v, p)
+        b[n:] = gamma
+        # LAPACK directly: np.linalg.solve costs five times more on systems this small
+        _, _, solution, info = dgesv(A, b)
+        if info != 0:
+            raise NumericalFailure(f"the augmented system [M -G^T; G 0] is singular at t={t!r}")
+        return solution

@@ -1,0 +1,113 @@
+"""The model contract: a constrained mechanical system as plain data and plain functions.
+
+Every model is written in the same form (see ``docs/models.md`` of the shared design):
+coordinates ``q``, velocities ``v = dq/dt``, constraint multipliers ``lam`` and
+
+    M(q) dv/dt = f(t, q, v) + G(t, q)^T lam        (Newton)
+    G(t, q) v = 0                                   (velocity constraint)
+    G(t, q) dv/dt = gamma(t, q, v)                  (its time derivative)
+    phi(q) = 0                                      (position constraint, if holonomic)
+
+with ``G = dphi/dq`` where ``phi`` exists. A model knows physics only: nothing of
+integrators, formulations or files. Its functions take floats and float arrays and the
+parameter vector ``p`` last (floats in the order of ``Model.parameters``), so that they
+can be compiled with numba unchanged: no Python objects in the hot path.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+
+import numpy as np
+
+from simulate.errors import UsageError
+
+
+@dataclass(frozen=True)
+class Parameter:
+    name: str
+    default: float
+    help: str
+    positive: bool = False  # must be > 0 (lengths, masses); otherwise any finite value
+
+
+@dataclass(frozen=True)
+class Model:
+    name: str
+    summary: str
+    parameters: tuple[Parameter, ...]
+    coordinates: tuple[str, ...]  # names of q
+    velocities: tuple[str, ...]  # names of v, same order
+    reactions: tuple[str, ...]  # names of the physical reaction forces, one per constraint
+    residuals: tuple[str, ...]  # names of the recorded constraint residuals
+    extras: tuple[str, ...]  # other recorded quantities (energy, speed, driver inputs)
+    default_rtol: float
+    default_atol: float
+    default_duration: float
+
+    initial_state: Callable  # (p) -> (q0, v0): the default initial state
+    mass_matrix: Callable  # (q, p) -> M, shape (n, n); may be singular (massless parts)
+    forces: Callable  # (t, q, v, p) -> f, shape (n,)
+    constraint_matrix: Callable  # (t, q, p) -> G, shape (k, n)
+    gamma: Callable  # (t, q, v, p) -> gamma, shape (k,)
+    physical_reactions: Callable  # (t, q, v, lam, p) -> reactions, shape (k,)
+    residual_values: Callable  # (t, q, v, p) -> residuals
+    residual_scales: Callable  # (q, v, p) -> the size a residual is measured against
+    extra_values: Callable  # (t, q, v, p) -> extras
+    phi: Callable | None = None  # (q, p) -> phi, shape (k,); None for non-holonomic models
+
+    @property
+    def state_names(self) -> tuple[str, ...]:
+        return self.coordinates + self.velocities
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The recorded columns of one sample, in order."""
+        return ("t",) + self.state_names + self.reactions + self.residuals + self.extras
+
+    def parameter_vector(self, values: Mapping[str, float]) -> np.ndarray:
+        """Validated parameters as the float vector the model functions take."""
+        known = {prm.name for prm in self.parameters}
+        for name in values:
+            if name not in known:
+                raise UsageError(f"unknown {self.name} parameter {name!r} (known: {', '.join(sorted(known))})")
+        vector = []
+        for prm in self.parameters:
+            value = _finite(prm.name, values.get(prm.name, prm.default))
+            if prm.positive and value <= 0:
+                raise UsageError(f"{prm.name} must be > 0, got {value!r}")
+            vector.append(value)
+        return np.array(vector, dtype=float)
+
+    def consistent_initial_state(self, p: np.ndarray, overrides: Mapping[str, float], t0: float = 0.0,
+                                 tolerance: float = 1e-9) -> np.ndarray:
+        """The initial state ``[q0, v0]``: the default with ``overrides`` applied, refused
+        unless it satisfies every constraint (a state off the constraint manifold is not a
+        state of this system)."""
+        q0, v0 = self.initial_state(p)
+        y0 = np.concatenate([q0, v0]).astype(float)
+        for name, value in overrides.items():
+            if name not in self.state_names:
+                raise UsageError(f"unknown {self.name} state {name!r} (known: {', '.join(self.state_names)})")
+            y0[self.state_names.index(name)] = _finite(f"{name}0", value)
+        n = len(self.coordinates)
+        q, v = y0[:n], y0[n:]
+        residuals = self.residual_values(t0, q, v, p)
+        scales = self.residual_scales(q, v, p)
+        for name, value, scale in zip(self.residuals, residuals, scales):
+            if abs(value) > tolerance * max(1.0, scale):
+                state = ", ".join(f"{s}0={y!r}" for s, y in zip(self.state_names, y0))
+                raise UsageError(f"inconsistent initial state ({state}): {name} = {value:.3g}, must be 0")
+        return y0
+
+
+def _finite(name: str, value) -> float:
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise UsageError(f"{name} must be finite, got {value!r}")
+    return value

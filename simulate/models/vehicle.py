@@ -1,0 +1,115 @@
+"""The source's vehicle: a particle on a massless two-wheeled chassis that may not skid.
+
+State ``q = (x, y, theta)``, ``v = (vx, vy, omega)``; chassis direction
+``(cos theta, -sin theta)`` (the source's sign convention), wheelbase ``L``. The two
+velocity constraints (each wheel moves perpendicular to its axle) are not integrable:
+there is no ``phi``. The multipliers are the lateral wheel reactions themselves,
+``lam = (R_R, R_F)``, and the third Newton row, with no inertia, is the chassis' moment
+balance ``(L/2)(R_F cos(alpha) - R_R) = 0``.
+
+The driver is part of the parameters: steering ``alpha(t) = a0 + a1 sin(w t)`` and a
+constant drive force ``P``; the defaults are the source's "drunk driver".
+"""
+
+import math
+
+import numpy as np
+
+from simulate.models.base import Model, Parameter
+
+WHEELBASE, MASS, DRAG, STEER_MEAN, STEER_AMPLITUDE, STEER_FREQUENCY, DRIVE_FORCE = range(7)
+
+
+def driver(t, p):
+    """Steering angle, its rate and the drive force at time t."""
+    w = p[STEER_FREQUENCY]
+    alpha = p[STEER_MEAN] + p[STEER_AMPLITUDE] * math.sin(w * t)
+    alpha_rate = p[STEER_AMPLITUDE] * w * math.cos(w * t)
+    return alpha, alpha_rate, p[DRIVE_FORCE]
+
+
+def initial_state(p):
+    return np.zeros(3), np.zeros(3)  # at rest at the origin, as the source starts
+
+
+def mass_matrix(q, p):
+    m = p[MASS]
+    return np.array([[m, 0.0, 0.0], [0.0, m, 0.0], [0.0, 0.0, 0.0]])  # massless chassis
+
+
+def forces(t, q, v, p):
+    _, _, drive = driver(t, p)
+    c_speed = p[DRAG] * math.sqrt(v[0] * v[0] + v[1] * v[1])
+    theta = q[2]
+    return np.array([drive * math.cos(theta) - c_speed * v[0], -drive * math.sin(theta) - c_speed * v[1], 0.0])
+
+
+def constraint_matrix(t, q, p):
+    alpha, _, _ = driver(t, p)
+    theta, half = q[2], 0.5 * p[WHEELBASE]
+    return np.array([
+        [math.sin(theta), math.cos(theta), half],  # rear wheel
+        [math.sin(theta + alpha), math.cos(theta + alpha), -half * math.cos(alpha)],  # front wheel
+    ])
+
+
+def gamma(t, q, v, p):
+    alpha, alpha_rate, _ = driver(t, p)
+    theta, half = q[2], 0.5 * p[WHEELBASE]
+    vx, vy, omega = v[0], v[1], v[2]
+    front = theta + alpha
+    return np.array([
+        (-math.cos(theta) * vx + math.sin(theta) * vy) * omega,
+        # the source's printed text lost the minus before the last term (models.md)
+        (-math.cos(front) * vx + math.sin(front) * vy) * (omega + alpha_rate) - half * math.sin(alpha) * omega * alpha_rate,
+    ])
+
+
+def physical_reactions(t, q, v, lam, p):
+    return np.array([lam[0], lam[1]])
+
+
+def residual_values(t, q, v, p):
+    return constraint_matrix(t, q, p) @ v
+
+
+def residual_scales(q, v, p):
+    size = math.hypot(v[0], v[1]) + p[WHEELBASE] * abs(v[2])
+    return np.array([size, size])
+
+
+def extra_values(t, q, v, p):
+    alpha, alpha_rate, drive = driver(t, p)
+    return np.array([math.sqrt(v[0] * v[0] + v[1] * v[1]), alpha, alpha_rate, drive])
+
+
+VEHICLE = Model(
+    name="vehicle",
+    summary="particle on a massless chassis with two wheels that may not slip sideways (non-holonomic)",
+    parameters=(
+        Parameter("wheelbase", 1.0, "wheelbase L [m]", positive=True),
+        Parameter("mass", 1.0, "mass m [kg]", positive=True),
+        Parameter("drag", 0.1, "drag coefficient c: drag force -c |v| v [kg/m]"),
+        Parameter("steer_mean", 0.1, "steering alpha(t) = steer_mean + steer_amplitude sin(steer_frequency t) [rad]"),
+        Parameter("steer_amplitude", 0.2, "amplitude of the steering oscillation [rad]"),
+        Parameter("steer_frequency", 1.0, "angular frequency of the steering oscillation [rad/s]"),
+        Parameter("drive_force", 0.2, "constant drive force P on the rear wheel [N]"),
+    ),
+    coordinates=("x", "y", "theta"),
+    velocities=("vx", "vy", "omega"),
+    reactions=("R_R", "R_F"),
+    residuals=("rear_axle_residual", "front_axle_residual"),
+    extras=("speed", "alpha", "alpha_rate", "P"),
+    default_rtol=1e-5,  # the source's RelTol
+    default_atol=1e-8,  # the source's AbsTol, heading corrected from the printed 10^(8)
+    default_duration=120.0,
+    initial_state=initial_state,
+    mass_matrix=mass_matrix,
+    forces=forces,
+    constraint_matrix=constraint_matrix,
+    gamma=gamma,
+    physical_reactions=physical_reactions,
+    residual_values=residual_values,
+    residual_scales=residual_scales,
+    extra_values=extra_values,
+)

@@ -1,0 +1,198 @@
+"""A run is plain data: model + parameters + formulation + solver settings.
+
+``simulate(run)`` computes it in memory; ``record(run, path)`` streams it to an MCAP file.
+Both go through ``execute``, which validates everything before any work is done.
+"""
+
+from __future__ import annotations
+
+import importlib.metadata
+import math
+import platform
+import time
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from simulate.backends import scipy_ivp
+from simulate.errors import UsageError
+from simulate.formulations import get_formulation
+from simulate.models import Model, get_model
+from simulate.recording import McapRecorder, check_writable
+
+BACKENDS = ("scipy",)
+FLUSH_ROWS = 4096  # samples buffered before a block is handed on
+
+
+@dataclass(frozen=True)
+class Run:
+    model: str = "pendulum"
+    parameters: Mapping[str, float] = field(default_factory=dict)
+    initial_state: Mapping[str, float] = field(default_factory=dict)  # e.g. {"vx": 2.0}
+    formulation: str = "acceleration"
+    formulation_options: Mapping[str, float] = field(default_factory=dict)
+    method: str = "RK45"
+    rtol: float | None = None  # None: the model's default (the source's)
+    atol: float | None = None
+    duration: float | None = None
+    sample_dt: float | None = None  # None: record every accepted step
+    backend: str = "scipy"
+
+    def default_filename(self) -> str:
+        rtol = self.rtol if self.rtol is not None else get_model(self.model).default_rtol
+        return f"{self.model}_{self.formulation}_{self.method}_rtol{rtol:.0e}.mcap"
+
+
+@dataclass
+class Trajectory:
+    """A computed run: one row per sample, columns ``model.fields``."""
+
+    run: Run
+    fields: tuple[str, ...]
+    rows: np.ndarray
+    status: str
+    reason: str
+    stats: dict[str, float]
+
+    def column(self, name: str) -> np.ndarray:
+        return self.rows[:, self.fields.index(name)]
+
+
+class _Prepared:
+    """A validated run, ready to integrate."""
+
+    def __init__(self, run: Run):
+        self.run = run
+        self.model: Model = get_model(run.model)
+        formulation_class = get_formulation(run.formulation)
+        if run.method not in scipy_ivp.METHODS:
+            raise UsageError(f"unknown method {run.method!r} (known: {', '.join(scipy_ivp.METHODS)})")
+        if run.backend not in BACKENDS:
+            raise UsageError(f"unknown backend {run.backend!r} (known: {', '.join(BACKENDS)})")
+        self.rtol = _positive("rtol", run.rtol, self.model.default_rtol)
+        self.atol = _positive("atol", run.atol, self.model.default_atol)
+        self.duration = _positive("duration", run.duration, self.model.default_duration)
+        self.sample_dt = None if run.sample_dt is None else _positive("sample_dt", run.sample_dt, None)
+        self.p = self.model.parameter_vector(run.parameters)
+        self.y0 = self.model.consistent_initial_state(self.p, run.initial_state)
+        known = {opt.name for opt in formulation_class.options}
+        for name, value in run.formulation_options.items():
+            if name not in known:
+                raise UsageError(f"formulation {run.formulation!r} has no option {name!r}")
+            _positive(name, value, None)
+        self.formulation = formulation_class(self.model, self.p, **run.formulation_options)
+
+    def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+        """The recorded columns for states ``y`` at times ``t``."""
+        model, p, n = self.model, self.p, len(self.model.coordinates)
+        rows = np.empty((len(t), len(model.fields)))
+        for i, (ti, yi) in enumerate(zip(t, y)):
+            q, v = yi[:n], yi[n:]
+            lam = self.formulation.multipliers(ti, yi)
+            rows[i] = np.concatenate(([ti], yi, model.physical_reactions(ti, q, v, lam, p),
+                                      model.residual_values(ti, q, v, p), model.extra_values(ti, q, v, p)))
+        return rows
+
+    def description(self, status: str, reason: str, stats: Mapping[str, float]) -> dict[str, str]:
+        """The MCAP ``run`` metadata record: every string a reader needs to redo the run."""
+        meta = {
+            "schema": "driftlab.run/1",
+            "model": self.model.name,
+            "formulation": self.run.formulation,
+            "backend": self.run.backend,
+            "method": self.run.method,
+            "rtol": repr(self.rtol),
+            "atol": repr(self.atol),
+            "duration": repr(self.duration),
+            "sample_dt": "" if self.sample_dt is None else repr(self.sample_dt),
+            "status": status,
+            "reason": reason,
+        }
+        meta |= {f"parameter.{prm.name}": repr(float(value)) for prm, value in zip(self.model.parameters, self.p)}
+        meta |= {f"initial.{name}": repr(float(value)) for name, value in zip(self.model.state_names, self.y0)}
+        meta |= {f"option.{name}": repr(value) for name, value in self.formulation.settings.items()}
+        meta |= {f"stats.{name}": repr(value) for name, value in stats.items()}
+        meta |= {f"version.{name}": version for name, version in package_versions().items()}
+        return meta
+
+
+def package_versions() -> dict[str, str]:
+    versions = {"python": platform.python_version()}
+    for package in ("driftlab", "numpy", "scipy", "mcap", "mcap-protobuf-support", "protobuf"):
+        try:
+            versions[package] = importlib.metadata.version(package)
+        except importlib.metadata.PackageNotFoundError:
+            versions[package] = "unknown"
+    return versions
+
+
+def _positive(name: str, value, default):
+    if value is None:
+        return default
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise UsageError(f"{name} must be a number, got {value!r}") from None
+    if not math.isfinite(value) or value <= 0:
+        raise UsageError(f"{name} must be a finite number > 0, got {value!r}")
+    return value
+
+
+def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timing: bool = False,
+            on_progress: Callable[[float], None] | None = None) -> scipy_ivp.Outcome:
+    """Integrate a validated run, handing its recorded rows to ``on_rows`` in blocks."""
+    run = prepared.run
+    buffer_t, buffer_y, buffered = [], [], 0
+
+    def flush():
+        nonlocal buffered
+        if buffered:
+            on_rows(prepared.sample_rows(np.concatenate(buffer_t), np.concatenate(buffer_y)))
+            buffer_t.clear(), buffer_y.clear()
+            buffered = 0
+
+    def on_samples(t, y):
+        nonlocal buffered
+        buffer_t.append(t), buffer_y.append(y)
+        buffered += len(t)
+        if buffered >= FLUSH_ROWS:
+            flush()
+
+    started = time.perf_counter()
+    outcome = scipy_ivp.integrate(prepared.formulation, prepared.y0, prepared.duration, method=run.method,
+                                  rtol=prepared.rtol, atol=prepared.atol, sample_dt=prepared.sample_dt,
+                                  on_samples=on_samples, on_progress=on_progress)
+    flush()
+    if timing:
+        outcome.stats["wall_time_s"] = time.perf_counter() - started
+    return outcome
+
+
+def simulate(run: Run, *, timing: bool = False) -> Trajectory:
+    """Compute a run in memory."""
+    blocks = []
+    prepared = _Prepared(run)
+    outcome = execute(prepared, blocks.append, timing=timing)
+    rows = np.concatenate(blocks) if blocks else np.empty((0, len(prepared.model.fields)))
+    return Trajectory(run, prepared.model.fields, rows, outcome.status, outcome.reason, outcome.stats)
+
+
+def record(run: Run, path: str | Path, *, timing: bool = False,
+           on_progress: Callable[[float], None] | None = None) -> scipy_ivp.Outcome:
+    """Compute a run and write it to ``path`` (an MCAP file), failed runs included."""
+    path = Path(path)
+    prepared = _Prepared(run)  # everything is validated before the file system is touched
+    check_writable(path)
+    recorder = McapRecorder(path, prepared.model.name, prepared.model.fields)
+    try:
+        outcome = execute(prepared, recorder.write, timing=timing, on_progress=on_progress)
+        recorder.finish(prepared.description(outcome.status, outcome.reason, outcome.stats))
+    except BaseException:
+        recorder.abort()
+        raise
+    return outcome
+
+
+__all__ = ["Run", "Trajectory", "simulate", "record"]
