@@ -91,6 +91,9 @@ def check_writable(path: Path) -> None:
         raise UsageError(f"output path {str(path)!r} is a directory")
     if path.suffix != ".mcap":
         raise UsageError(f"output path {str(path)!r} must end in .mcap")
+    for folder in (path.parent, *path.parent.parents):
+        if folder.exists() and not folder.is_dir():
+            raise UsageError(f"cannot write {str(path)!r}: {str(folder)!r} is not a folder")
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
     except OSError as error:

@@ -86,10 +86,10 @@ class _Prepared:
 
     def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The recorded columns for states ``y`` at times ``t``."""
-        model, p, n = self.model, self.p, len(self.model.coordinates)
+        model, p = self.model, self.p
         rows = np.empty((len(t), len(model.fields)))
-        for i, (ti, yi) in enumerate(zip(t, y)):
-            q, v = yi[:n], yi[n:]
+        for i, (ti, yi) in enumerate(zip(t.tolist(), y)):
+            q, v = self.formulation.split(yi)
             lam = self.formulation.multipliers(ti, yi)
             rows[i] = np.concatenate(([ti], yi, model.physical_reactions(ti, q, v, lam, p),
                                       model.residual_values(ti, q, v, p), model.extra_values(ti, q, v, p)))

@@ -16,8 +16,8 @@ class Acceleration(Formulation):
     summary = "index 1: Newton + the differentiated constraint G dv/dt = gamma (the source's); drifts"
 
     def _solution(self, t, y):
-        q, v = y[: self.n], y[self.n:]
-        return self.solve_augmented(t, y, self.model.gamma(t, q, v, self.p))
+        q, v = self.split(y)
+        return self.solve_augmented(t, q, v, self.model.gamma(t, q, v, self.p))
 
     def rhs(self, t, y):
         return np.concatenate((y[self.n:], self._solution(t, y)[: self.n]))

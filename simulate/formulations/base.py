@@ -30,7 +30,7 @@ class Formulation:
     summary: ClassVar[str]
     options: ClassVar[tuple[Option, ...]] = ()
 
-    def __init__(self, model: Model, p: np.ndarray, **options: float):
+    def __init__(self, model: Model, p: tuple[float, ...], **options: float):
         self.model = model
         self.p = p
         self.n = len(model.coordinates)
@@ -56,11 +56,15 @@ class Formulation:
         """Called after every accepted step: a corrected state, or None to keep ``y``."""
         return None
 
-    def solve_augmented(self, t: float, y: np.ndarray, gamma: np.ndarray) -> np.ndarray:
+    def split(self, y: np.ndarray) -> tuple[list[float], list[float]]:
+        """``q`` and ``v`` of a state, as the plain floats model functions are cheapest on."""
+        state = y.tolist()
+        return state[:self.n], state[self.n:]
+
+    def solve_augmented(self, t: float, q, v, gamma) -> np.ndarray:
         """Solve ``[M -G^T; G 0] [dv/dt; lam] = [f; gamma]`` (the source's linear system,
         without its trivial rows ``dq/dt = v``) and return ``[dv/dt, lam]``."""
         model, p, n = self.model, self.p, self.n
-        q, v = y[:n], y[n:]
         G = model.constraint_matrix(t, q, p)
         A, b = self._matrix, self._rhs
         A[:n, :n] = model.mass_matrix(q, p)

@@ -11,7 +11,10 @@ coordinates ``q``, velocities ``v = dq/dt``, constraint multipliers ``lam`` and
 with ``G = dphi/dq`` where ``phi`` exists. A model knows physics only: nothing of
 integrators, formulations or files. Its functions take floats and float arrays and the
 parameter vector ``p`` last (floats in the order of ``Model.parameters``), so that they
-can be compiled with numba unchanged: no Python objects in the hot path.
+can be compiled with numba unchanged: no Python objects in the hot path. In Python they
+receive tuples and lists of floats (indexing those is several times cheaper than
+indexing numpy arrays, which matters at a few microseconds per evaluation); compiled,
+they receive float arrays.
 """
 
 from __future__ import annotations
@@ -67,8 +70,8 @@ class Model:
         """The recorded columns of one sample, in order."""
         return ("t",) + self.state_names + self.reactions + self.residuals + self.extras
 
-    def parameter_vector(self, values: Mapping[str, float]) -> np.ndarray:
-        """Validated parameters as the float vector the model functions take."""
+    def parameter_vector(self, values: Mapping[str, float]) -> tuple[float, ...]:
+        """Validated parameters as the float vector ``p`` the model functions take."""
         known = {prm.name for prm in self.parameters}
         for name in values:
             if name not in known:
@@ -79,9 +82,9 @@ class Model:
             if prm.positive and value <= 0:
                 raise UsageError(f"{prm.name} must be > 0, got {value!r}")
             vector.append(value)
-        return np.array(vector, dtype=float)
+        return tuple(vector)
 
-    def consistent_initial_state(self, p: np.ndarray, overrides: Mapping[str, float], t0: float = 0.0,
+    def consistent_initial_state(self, p: tuple[float, ...], overrides: Mapping[str, float], t0: float = 0.0,
                                  tolerance: float = 1e-9) -> np.ndarray:
         """The initial state ``[q0, v0]``: the default with ``overrides`` applied, refused
         unless it satisfies every constraint (a state off the constraint manifold is not a
@@ -98,7 +101,7 @@ class Model:
         scales = self.residual_scales(q, v, p)
         for name, value, scale in zip(self.residuals, residuals, scales):
             if abs(value) > tolerance * max(1.0, scale):
-                state = ", ".join(f"{s}0={y!r}" for s, y in zip(self.state_names, y0))
+                state = ", ".join(f"{s}0={float(y):g}" for s, y in zip(self.state_names, y0))
                 raise UsageError(f"inconsistent initial state ({state}): {name} = {value:.3g}, must be 0")
         return y0
 

@@ -70,7 +70,7 @@ def physical_reactions(t, q, v, lam, p):
 
 
 def residual_values(t, q, v, p):
-    return constraint_matrix(t, q, p) @ v
+    return constraint_matrix(t, q, p) @ np.asarray(v)
 
 
 def residual_scales(q, v, p):

@@ -1,0 +1,15 @@
+"""driftlab's analysis side: reads MCAP recordings (from any tool that writes driftlab's
+topics) and measures how well each run kept its constraints.
+
+    >>> import analyze
+    >>> run = analyze.load("recordings/pendulum_acceleration_RK45_rtol1e-03.mcap")
+    >>> run.data[["t", "x", "y", "R"]]
+    >>> analyze.recomputed_residuals(run)["position_residual"].abs().max()
+"""
+
+from analyze.recordings import Recording, RecordingError, load, load_all
+from analyze.residuals import pendulum_residuals, recomputed_residuals, wheel_axle_residuals
+from analyze.summary import summarize
+
+__all__ = ["Recording", "RecordingError", "load", "load_all", "recomputed_residuals", "pendulum_residuals",
+           "wheel_axle_residuals", "summarize"]

@@ -1,0 +1,143 @@
+"""``simulate``: run a model under a formulation and record it to MCAP.
+
+    simulate pendulum --v0 2 --rtol 1e-8 --out recordings/swing.mcap
+    simulate vehicle --formulation acceleration
+    simulate study
+
+Exit codes: 0 done, 2 bad input (nothing written), 3 the numerics failed (the recording
+is written, with status ``failed`` and the reason).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from tqdm import tqdm
+
+from simulate.backends.scipy_ivp import METHODS
+from simulate.errors import UsageError
+from simulate.formulations import FORMULATIONS
+from simulate.models import MODELS
+from simulate.run import Run, record
+from simulate.study import STUDY_DIR, study_runs
+
+EXIT_USAGE, EXIT_FAILED = 2, 3
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line and without the usage block."""
+
+    def error(self, message):
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="simulate", description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for model in MODELS.values():
+        sub = commands.add_parser(model.name, help=model.summary, description=_model_description(model),
+                                  formatter_class=argparse.RawDescriptionHelpFormatter)
+        physics = sub.add_argument_group("model parameters")
+        for prm in model.parameters:
+            physics.add_argument(f"--{prm.name.replace('_', '-')}", dest=f"parameter.{prm.name}", type=float, metavar="VALUE",
+                                 help=f"{prm.help} (default {prm.default:g})")
+        initial = sub.add_argument_group("initial state (default: the source's; must satisfy the constraints)")
+        for name in model.state_names:
+            initial.add_argument(f"--{name}0", dest=f"initial.{name}", type=float, metavar="VALUE")
+        _add_run_options(sub, model)
+    study = commands.add_parser("study", help="every model x formulation x a tolerance ladder, into recordings/")
+    study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR})")
+    return parser
+
+
+def _model_description(model) -> str:
+    return (f"{model.summary}.\n\nDefaults reproduce the source's run: rtol {model.default_rtol:g}, "
+            f"atol {model.default_atol:g}, {model.default_duration:g} s." +
+            ("\nThe vehicle's atol is the source's with its misprinted heading tolerance 10^(8) "
+             "corrected to 1e-8." if model.name == "vehicle" else ""))
+
+
+def _add_run_options(sub, model) -> None:
+    run = sub.add_argument_group("formulation and solver")
+    run.add_argument("--formulation", default="acceleration", metavar="NAME",
+                     help="; ".join(f"{name}: {cls.summary}" for name, cls in FORMULATIONS.items()))
+    options = {opt.name: opt for cls in FORMULATIONS.values() for opt in cls.options}
+    for opt in options.values():
+        run.add_argument(f"--{opt.name.replace('_', '-')}", dest=f"option.{opt.name}", type=float, metavar="VALUE",
+                         help=f"{opt.help} (default {opt.default:g})")
+    run.add_argument("--method", default="RK45", metavar="NAME", help=f"integrator: {', '.join(METHODS)} (default RK45, like ode45)")
+    run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")
+    run.add_argument("--atol", type=float, metavar="VALUE", help=f"absolute tolerance (default {model.default_atol:g})")
+    run.add_argument("--duration", type=float, metavar="VALUE", help=f"simulated time [s] (default {model.default_duration:g})")
+    run.add_argument("--sample-dt", type=float, metavar="VALUE", help="record on a uniform grid of this step (from dense output) "
+                                                      "instead of at every accepted step")
+    out = sub.add_argument_group("output")
+    out.add_argument("--out", type=Path, metavar="PATH", help="the MCAP file to write (default recordings/<run>.mcap)")
+    out.add_argument("--timing", action="store_true",
+                     help="record the wall time too (the file then differs between identical runs)")
+
+
+def _run_from_args(args) -> Run:
+    given = {key: value for key, value in vars(args).items() if value is not None}
+
+    def group(prefix):
+        return {key.split(".", 1)[1]: value for key, value in given.items() if key.startswith(prefix + ".")}
+
+    return Run(model=args.command, parameters=group("parameter"), initial_state=group("initial"),
+               formulation=args.formulation, formulation_options=group("option"), method=args.method,
+               rtol=args.rtol, atol=args.atol, duration=args.duration, sample_dt=args.sample_dt)
+
+
+def _record_with_progress(run: Run, path: Path, timing: bool = False):
+    duration = run.duration or MODELS[run.model].default_duration
+    with tqdm(total=duration, unit="s", desc=path.name, leave=False, disable=None,
+              bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.3g}/{total:g} s [{elapsed}]") as bar:
+        def on_progress(t):
+            bar.update(t - bar.n)
+        return record(run, path, timing=timing, on_progress=on_progress)
+
+
+def _run_one(args) -> int:
+    run = _run_from_args(args)
+    path = args.out or Path(STUDY_DIR) / run.default_filename()
+    outcome = _record_with_progress(run, path, timing=args.timing)
+    if outcome.status != "ok":
+        print(f"simulate: the run failed: {outcome.reason} (recorded in {path}, status 'failed')", file=sys.stderr)
+        return EXIT_FAILED
+    print(f"recorded {path}: {outcome.stats['steps']} steps, {outcome.stats['nfev']} evaluations")
+    return 0
+
+
+def _run_study(args) -> int:
+    runs = study_runs()
+    failed = 0
+    for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
+        try:
+            outcome = record(run, args.out / filename)
+        except UsageError as error:  # an impossible combination: say so and go on
+            tqdm.write(f"skipped {filename}: {error}", file=sys.stderr)
+            failed += 1
+            continue
+        if outcome.status != "ok":
+            tqdm.write(f"{filename}: {outcome.status}: {outcome.reason}", file=sys.stderr)
+            failed += 1
+    print(f"study: {len(runs)} runs recorded in {args.out}/ ({failed} failed, recorded as such)")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        return _run_study(args) if args.command == "study" else _run_one(args)
+    except UsageError as error:
+        print(f"simulate: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        print("simulate: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,23 @@
+"""The default study: every model under every formulation over a tolerance ladder, on long
+horizons, so that drift has time to show."""
+
+from __future__ import annotations
+
+from simulate.formulations import FORMULATIONS
+from simulate.run import Run
+
+STUDY_DIR = "recordings"
+RTOL_LADDER = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
+ATOL_PER_RTOL = 1e-3  # the source's own ratio (ode45 defaults 1e-3/1e-6; the vehicle 1e-5/1e-8)
+HORIZONS = {"pendulum": 100.0, "vehicle": 120.0}  # about 50 pendulum periods; the source's drive
+
+
+def study_runs() -> list[tuple[Run, str]]:
+    runs = []
+    for model, duration in HORIZONS.items():
+        for formulation in FORMULATIONS:
+            for rtol in RTOL_LADDER:
+                run = Run(model=model, formulation=formulation, rtol=rtol, atol=rtol * ATOL_PER_RTOL,
+                          duration=duration)
+                runs.append((run, run.default_filename()))
+    return runs

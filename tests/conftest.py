@@ -1,0 +1,30 @@
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+# the rerun CLI asks about telemetry on its first run; tests never phone home
+os.environ.setdefault("RERUN_TELEMETRY_ENABLED", "false")
+
+
+def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
+    """Run a console script (``simulate`` / ``analyze``) as a user would, in a fresh process."""
+    program, *rest = args
+    return subprocess.run([sys.executable, "-m", f"{program}.cli", *rest], capture_output=True, text=True,
+                          cwd=cwd, timeout=300)
+
+
+@pytest.fixture
+def cli():
+    return run_cli
+
+
+@pytest.fixture(scope="session")
+def rerun_cli() -> str:
+    """The ``rerun`` executable that rerun-sdk installed beside this interpreter."""
+    found = shutil.which("rerun", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
+    assert found, "the rerun CLI (from rerun-sdk) is not installed"
+    return found

@@ -1,0 +1,128 @@
+"""Recordings read back by third-party readers (the plain ``mcap`` library with protobuf
+decoding, and ``rerun mcap check``), bit-exact and deterministic."""
+
+import subprocess
+
+import numpy as np
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+
+import analyze
+from simulate import Run, record, simulate
+
+RUNS = {
+    "pendulum": Run(model="pendulum", parameters={"v0": 2.0}, duration=3.0),
+    "vehicle": Run(model="vehicle", duration=20.0),
+}
+
+
+def read_with_plain_mcap(path):
+    """Decode every message with protobuf from the file's own FileDescriptorSet."""
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        (schema,) = summary.schemas.values()
+        descriptors = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
+        pool = descriptor_pool.DescriptorPool()
+        for file in descriptors.file:
+            pool.Add(file)
+        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+        names = [f.name for f in cls.DESCRIPTOR.fields]
+        rows, log_times = [], []
+        for _, channel, message in reader.iter_messages():
+            decoded = cls.FromString(message.data)
+            rows.append([getattr(decoded, n) for n in names])
+            log_times.append(message.log_time)
+        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
+        return summary, channel, names, np.array(rows), np.array(log_times), metadata
+
+
+@pytest.mark.parametrize("model", RUNS)
+def test_plain_mcap_reader_gets_every_value_bit_exact(model, tmp_path):
+    run = RUNS[model]
+    path = tmp_path / "run.mcap"
+    assert record(run, path).status == "ok"
+    expected = simulate(run)
+    summary, channel, names, rows, log_times, metadata = read_with_plain_mcap(path)
+    assert channel.topic == f"/{model}/state" and channel.message_encoding == "protobuf"
+    assert tuple(names) == expected.fields
+    assert rows.tobytes() == expected.rows.tobytes()  # bit-exact, every field of every sample
+    np.testing.assert_array_equal(log_times, np.rint(expected.column("t") * 1e9).astype(np.int64))
+    required = {"pendulum": {"t", "x", "y", "vx", "vy", "R"},
+                "vehicle": {"t", "x", "y", "theta", "vx", "vy", "omega", "R_F", "R_R"}}[model]
+    assert required <= set(names)
+    meta = metadata["run"]
+    assert meta["model"] == model and meta["formulation"] == "acceleration" and meta["method"] == "RK45"
+    assert meta["status"] == "ok" and float(meta["duration"]) == run.duration
+    assert float(meta["stats.steps"]) == len(rows) - 1 and float(meta["stats.nfev"]) > 0
+    assert meta["version.numpy"] == np.__version__
+    assert "stats.wall_time_s" not in meta
+
+
+def test_file_layout_is_indexed_zstd_with_summary(tmp_path):
+    path = tmp_path / "run.mcap"
+    record(Run(model="pendulum", duration=60.0, rtol=1e-8, atol=1e-10), path)
+    summary, *_ = read_with_plain_mcap(path)
+    assert summary.statistics.message_count > 1000
+    assert summary.chunk_indexes and all(c.compression == "zstd" for c in summary.chunk_indexes)
+    assert all(c.message_index_offsets for c in summary.chunk_indexes)
+    assert summary.metadata_indexes and summary.metadata_indexes[0].name == "run"
+
+
+def test_same_run_twice_gives_identical_bytes(tmp_path):
+    first, second = tmp_path / "a.mcap", tmp_path / "b.mcap"
+    for path in (first, second):
+        record(RUNS["vehicle"], path)
+    assert first.read_bytes() == second.read_bytes()
+
+
+def test_every_parameter_and_the_initial_state_are_recorded(tmp_path):
+    path = tmp_path / "run.mcap"
+    record(Run(model="vehicle", parameters={"drag": 0.3}, duration=1.0, rtol=1e-6), path)
+    meta = analyze.load(path).metadata
+    assert meta["parameter.drag"] == "0.3" and meta["parameter.wheelbase"] == "1.0"
+    assert {f"parameter.{p}" for p in ("mass", "steer_mean", "steer_amplitude", "steer_frequency",
+                                       "drive_force")} <= set(meta)
+    assert meta["rtol"] == "1e-06" and meta["atol"] == "1e-08"
+    assert {f"initial.{s}" for s in ("x", "y", "theta", "vx", "vy", "omega")} <= set(meta)
+
+
+def test_timing_is_recorded_only_on_request(tmp_path):
+    path = tmp_path / "run.mcap"
+    record(RUNS["pendulum"], path, timing=True)
+    assert float(analyze.load(path).metadata["stats.wall_time_s"]) > 0
+
+
+@pytest.mark.parametrize("model", RUNS)
+def test_recorded_residuals_agree_with_residuals_recomputed_from_states(model, tmp_path):
+    path = tmp_path / "run.mcap"
+    record(RUNS[model], path)
+    recording = analyze.load(path)
+    recomputed = analyze.recomputed_residuals(recording)
+    for name in recomputed:
+        recorded = recording.data[name].to_numpy()
+        scale = max(1.0, np.max(np.abs(recorded)))
+        np.testing.assert_allclose(recomputed[name].to_numpy(), recorded, rtol=0, atol=1e-13 * scale)
+    assert np.max(np.abs(recomputed.iloc[:, 0])) > 1e-9  # there is drift to compare
+
+
+def test_uniform_sampling_from_dense_output(tmp_path):
+    path = tmp_path / "grid.mcap"
+    record(Run(model="pendulum", duration=2.0, sample_dt=0.01, rtol=1e-9, atol=1e-12), path)
+    data = analyze.load(path).data
+    np.testing.assert_allclose(data["t"], np.arange(201) * 0.01, rtol=0, atol=1e-12)
+    every_step = simulate(Run(model="pendulum", duration=2.0, rtol=1e-9, atol=1e-12))
+    x_at_grid = np.interp(data["t"], every_step.column("t"), every_step.column("x"))
+    assert np.max(np.abs(data["x"] - x_at_grid)) < 1e-3  # same trajectory, coarse interpolation check
+
+
+@pytest.mark.parametrize("model", RUNS)
+def test_rerun_mcap_check_reports_no_issue(model, tmp_path, rerun_cli):
+    path = tmp_path / "run.mcap"
+    record(RUNS[model], path)
+    result = subprocess.run([rerun_cli, "mcap", "check", "--full", str(path)], capture_output=True, text=True,
+                            timeout=120)
+    assert result.returncode == 0, result.stderr
+    lines = [line for line in result.stdout.splitlines() if f"/{model}/state" in line]
+    assert len(lines) == 1 and lines[0].split()[0] == "ok" and lines[0].split()[-1] == "—", result.stdout
