@@ -36,8 +36,9 @@ def _summary(args) -> int:
     if args.json:
         print(table.to_json(orient="records", indent=2))
     else:
-        with_residuals = table.drop(columns=["file"])
-        print(with_residuals.to_string(index=False, float_format=lambda v: f"{v:.3g}"))
+        for model, rows in table.groupby("model", sort=False):
+            rows = rows.drop(columns=["file", "model"]).dropna(axis="columns", how="all")
+            print(f"{model}:\n{rows.to_string(index=False, float_format=lambda v: f'{v:.3g}')}\n")
     return 0
 
 
@@ -48,6 +49,9 @@ def main(argv: list[str] | None = None) -> int:
     except RecordingError as error:
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough
+        sys.stdout = None
+        return 0
 
 
 if __name__ == "__main__":
