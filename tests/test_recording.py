@@ -2,6 +2,7 @@
 decoding, and ``rerun mcap check``), bit-exact and deterministic."""
 
 import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -126,3 +127,31 @@ def test_rerun_mcap_check_reports_no_issue(model, tmp_path, rerun_cli):
     assert result.returncode == 0, result.stderr
     lines = [line for line in result.stdout.splitlines() if f"/{model}/state" in line]
     assert len(lines) == 1 and lines[0].split()[0] == "ok" and lines[0].split()[-1] == "—", result.stdout
+
+
+def test_analyze_reads_recordings_without_the_simulator(tmp_path):
+    """``analyze`` depends on the MCAP file only: it works with ``simulate`` unimportable."""
+    path = tmp_path / "run.mcap"
+    record(RUNS["vehicle"], path)
+    script = ("import sys; sys.modules['simulate'] = None\n"
+              "import analyze\n"
+              f"run = analyze.load({str(path)!r})\n"
+              "print(run.model, len(run.data), analyze.summarize([run]).loc[0, 'status'])\n")
+    result = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    assert result.stdout.split() == ["vehicle", str(len(simulate(RUNS["vehicle"]).rows)), "ok"]
+
+
+def test_an_interrupted_run_leaves_no_file_and_keeps_the_old_one(tmp_path, monkeypatch):
+    path = tmp_path / "run.mcap"
+    record(RUNS["pendulum"], path)
+    before = path.read_bytes()
+
+    def interrupt(t):
+        if t > 1.0:
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        record(RUNS["pendulum"], path, on_progress=interrupt)
+    assert path.read_bytes() == before
+    assert [p.name for p in tmp_path.iterdir()] == ["run.mcap"]  # the temporary file is gone
