@@ -10,6 +10,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import pandas as pd
+from google.protobuf import descriptor_pb2, descriptor_pool
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
@@ -58,19 +59,19 @@ def load(path: str | Path) -> Recording:
         with open(path, "rb") as stream:
             reader = make_reader(stream, decoder_factories=[DecoderFactory()])
             summary = reader.get_summary()
-            topics = [ch.topic for ch in (summary.channels.values() if summary else [])
-                      if ch.topic.endswith(STATE_TOPIC_SUFFIX) and ch.message_encoding == "protobuf"]
-            if len(topics) != 1:
-                raise RecordingError(f"{path}: no single '/<model>/state' protobuf topic (found {topics or 'none'})")
+            channels = [ch for ch in (summary.channels.values() if summary else [])
+                        if ch.topic.endswith(STATE_TOPIC_SUFFIX) and ch.message_encoding == "protobuf"]
+            if len(channels) != 1:
+                found = [ch.topic for ch in channels] or "none"
+                raise RecordingError(f"{path}: no single '/<model>/state' protobuf topic (found {found})")
+            topics = [channels[0].topic]
+            columns = _field_names(summary.schemas[channels[0].schema_id])
             metadata = {}
             for record in reader.iter_metadata():
                 if record.name == RUN_METADATA:
                     metadata = dict(record.metadata)
-            rows, columns = [], None
-            for _, _, _, message in reader.iter_decoded_messages(topics=topics, log_time_order=False):
-                if columns is None:
-                    columns = [f.name for f in message.DESCRIPTOR.fields]
-                rows.append([getattr(message, name) for name in columns])
+            rows = [[getattr(message, name) for name in columns]
+                    for _, _, _, message in reader.iter_decoded_messages(topics=topics, log_time_order=False)]
     except RecordingError:
         raise
     except OSError as error:
@@ -98,6 +99,15 @@ def recording_paths(paths) -> list[Path]:
         else:
             raise RecordingError(f"{path}: no such file or folder")
     return found
+
+
+def _field_names(schema) -> list[str]:
+    """The message's field names, from the schema's FileDescriptorSet (so that a recording
+    with no samples, a run that failed at once, still has its columns)."""
+    pool = descriptor_pool.DescriptorPool()
+    for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+        pool.Add(file)
+    return [f.name for f in pool.FindMessageTypeByName(schema.name).fields]
 
 
 def _numbers(metadata: dict[str, str], prefix: str) -> dict[str, float]:

@@ -12,7 +12,9 @@ from analyze.residuals import recomputed_residuals
 def summarize(recordings: list[Recording]) -> pd.DataFrame:
     rows = []
     for rec in recordings:
-        row = {"file": rec.path.name, "model": rec.model, "formulation": rec.formulation,
+        options = " ".join(f"{key[len('option.'):]}={value}" for key, value in sorted(rec.metadata.items())
+                           if key.startswith("option."))
+        row = {"file": rec.path.name, "model": rec.model, "formulation": rec.formulation, "options": options,
                "method": rec.metadata.get("method", ""), "rtol": float(rec.metadata.get("rtol", "nan")),
                "status": rec.status, "samples": len(rec.data),
                "steps": rec.stats.get("steps", np.nan), "nfev": rec.stats.get("nfev", np.nan)}

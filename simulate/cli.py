@@ -65,8 +65,9 @@ def _add_run_options(sub, model) -> None:
                      help="; ".join(f"{name}: {cls.summary}" for name, cls in FORMULATIONS.items()))
     options = {opt.name: opt for cls in FORMULATIONS.values() for opt in cls.options}
     for opt in options.values():
-        run.add_argument(f"--{opt.name.replace('_', '-')}", dest=f"option.{opt.name}", type=float, metavar="VALUE",
-                         help=f"{opt.help} (default {opt.default:g})")
+        run.add_argument(f"--{opt.name.replace('_', '-')}", dest=f"option.{opt.name}",
+                         type=str if opt.choices else float, choices=opt.choices or None,
+                         metavar="|".join(opt.choices) or "VALUE", help=f"{opt.help} (default {opt.default})")
     run.add_argument("--method", default="RK45", metavar="NAME", help=f"integrator: {', '.join(METHODS)} (default RK45, like ode45)")
     run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")
     run.add_argument("--atol", type=float, metavar="VALUE", help=f"absolute tolerance (default {model.default_atol:g})")
@@ -103,6 +104,8 @@ def _run_one(args) -> int:
     run = _run_from_args(args)
     path = args.out or Path(STUDY_DIR) / run.default_filename()
     outcome = _record_with_progress(run, path, timing=args.timing)
+    if outcome.diagnosis and outcome.status == "ok":
+        print(f"simulate: warning: {run.formulation}: {outcome.diagnosis}", file=sys.stderr)
     if outcome.status != "ok":
         print(f"simulate: the run failed: {outcome.reason} (recorded in {path}, status 'failed')", file=sys.stderr)
         return EXIT_FAILED
@@ -121,7 +124,7 @@ def _run_study(args) -> int:
             failed += 1
             continue
         if outcome.status != "ok":
-            tqdm.write(f"{filename}: {outcome.status}: {outcome.reason}", file=sys.stderr)
+            tqdm.write(f"{filename}: {outcome.status}: {outcome.reason[:100]}...", file=sys.stderr)
             failed += 1
     print(f"study: {len(runs)} runs recorded in {args.out}/ ({failed} failed, recorded as such)")
     return 0

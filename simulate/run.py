@@ -42,7 +42,9 @@ class Run:
 
     def default_filename(self) -> str:
         rtol = self.rtol if self.rtol is not None else get_model(self.model).default_rtol
-        return f"{self.model}_{self.formulation}_{self.method}_rtol{rtol:.0e}.mcap"
+        options = "".join(f"-{name}{value:g}" if isinstance(value, float) else f"-{value}"
+                          for name, value in sorted(self.formulation_options.items()))
+        return f"{self.model}_{self.formulation}{options}_{self.method}_rtol{rtol:.0e}.mcap"
 
 
 @dataclass
@@ -77,11 +79,6 @@ class _Prepared:
         self.sample_dt = None if run.sample_dt is None else _positive("sample_dt", run.sample_dt, None)
         self.p = self.model.parameter_vector(run.parameters)
         self.y0 = self.model.consistent_initial_state(self.p, run.initial_state)
-        known = {opt.name for opt in formulation_class.options}
-        for name, value in run.formulation_options.items():
-            if name not in known:
-                raise UsageError(f"formulation {run.formulation!r} has no option {name!r}")
-            _positive(name, value, None)
         self.formulation = formulation_class(self.model, self.p, **run.formulation_options)
 
     def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -109,10 +106,12 @@ class _Prepared:
             "sample_dt": "" if self.sample_dt is None else repr(self.sample_dt),
             "status": status,
             "reason": reason,
+            "diagnosis": self.formulation.diagnosis,
         }
         meta |= {f"parameter.{prm.name}": repr(float(value)) for prm, value in zip(self.model.parameters, self.p)}
         meta |= {f"initial.{name}": repr(float(value)) for name, value in zip(self.model.state_names, self.y0)}
-        meta |= {f"option.{name}": repr(value) for name, value in self.formulation.settings.items()}
+        meta |= {f"option.{name}": value if isinstance(value, str) else repr(value)
+                 for name, value in self.formulation.settings.items()}
         meta |= {f"stats.{name}": repr(value) for name, value in stats.items()}
         meta |= {f"version.{name}": version for name, version in package_versions().items()}
         return meta
@@ -167,6 +166,7 @@ def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timin
     flush()
     if timing:
         outcome.stats["wall_time_s"] = time.perf_counter() - started
+    outcome.diagnosis = prepared.formulation.diagnosis
     return outcome
 
 

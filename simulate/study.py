@@ -4,6 +4,7 @@ horizons, so that drift has time to show."""
 from __future__ import annotations
 
 from simulate.formulations import FORMULATIONS
+from simulate.models import get_model
 from simulate.run import Run
 
 STUDY_DIR = "recordings"
@@ -12,12 +13,19 @@ ATOL_PER_RTOL = 1e-3  # the source's own ratio (ode45 defaults 1e-3/1e-6; the ve
 HORIZONS = {"pendulum": 100.0, "vehicle": 120.0}  # about 50 pendulum periods; the source's drive
 
 
+# every formulation with its defaults, and the source's failed attempt carried on as MATLAB does
+VARIANTS = [(name, {}) for name in FORMULATIONS] + [("velocity-naive", {"on_singular": "lstsq"})]
+
+
 def study_runs() -> list[tuple[Run, str]]:
     runs = []
-    for model, duration in HORIZONS.items():
-        for formulation in FORMULATIONS:
+    for model_name, duration in HORIZONS.items():
+        model = get_model(model_name)
+        for formulation, options in VARIANTS:
+            if FORMULATIONS[formulation].needs_position_constraint and model.phi is None:
+                continue
             for rtol in RTOL_LADDER:
-                run = Run(model=model, formulation=formulation, rtol=rtol, atol=rtol * ATOL_PER_RTOL,
-                          duration=duration)
+                run = Run(model=model_name, formulation=formulation, formulation_options=options, rtol=rtol,
+                          atol=rtol * ATOL_PER_RTOL, duration=duration)
                 runs.append((run, run.default_filename()))
     return runs

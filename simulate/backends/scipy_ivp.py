@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
+from scipy.integrate._ivp.rk import RungeKutta
 
 from simulate.errors import NumericalFailure
 from simulate.formulations.base import Formulation
@@ -25,6 +26,7 @@ class Outcome:
     status: str  # "ok" or "failed"
     reason: str = ""
     stats: dict[str, int] = field(default_factory=dict)
+    diagnosis: str = ""  # what the formulation found (e.g. a singular system it carried on with)
 
 
 def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
@@ -46,6 +48,7 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     solver = None
     try:
         formulation.check_start(0.0, y0)
+        y0 = _on_manifold(formulation, np.array([0.0]), y0[None, :])[0]
         solver = start(0.0, y0)
         on_samples(np.array([0.0]), y0[None, :])
         grid_index = 1  # the next grid point t = grid_index * sample_dt still to emit
@@ -57,18 +60,19 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
             t, y = solver.t, solver.y
             if not np.all(np.isfinite(y)):
                 raise NumericalFailure(f"the state is not finite at t={t!r}: {y.tolist()}")
-            if sample_dt is None:
-                on_samples(np.array([t]), y[None, :])
-            else:
+            if sample_dt is not None:
                 grid = _grid_points(grid_index, sample_dt, t, finished=solver.status == "finished")
                 if grid.size:
-                    on_samples(grid, solver.dense_output()(grid).T)
+                    on_samples(grid, _on_manifold(formulation, grid, solver.dense_output()(grid).T))
                     grid_index += grid.size
             corrected = formulation.project(t, y)
-            if corrected is not None and solver.status == "running":
-                add_solver_counts(solver)
-                stats["restarts"] += 1
-                solver = start(t, corrected)
+            if corrected is not None:
+                y = corrected
+                if solver.status == "running":
+                    stats["restarts"] += 1
+                    solver = _restart(solver, start, t, y, add_solver_counts)
+            if sample_dt is None:
+                on_samples(np.array([t]), y[None, :])
             if on_progress is not None:
                 on_progress(t)
         add_solver_counts(solver)
@@ -77,6 +81,25 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         if solver is not None:
             add_solver_counts(solver)
         return Outcome("failed", str(failure), stats)
+
+
+def _on_manifold(formulation: Formulation, t: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """Samples as the formulation corrects them (projection), otherwise as they are."""
+    corrected = [formulation.project(ti, yi) for ti, yi in zip(t, y)]
+    return np.array([yi if ci is None else ci for yi, ci in zip(y, corrected)])
+
+
+def _restart(solver, start, t, y, add_solver_counts):
+    """Go on from a corrected state. A Runge-Kutta solver keeps its step size: only its
+    state and the derivative it reuses at the start of the next step (FSAL) change.
+    Multistep and implicit solvers carry a history of the old trajectory, so they start
+    afresh."""
+    if isinstance(solver, RungeKutta):
+        solver.y = y
+        solver.f = solver.fun(t, y)
+        return solver
+    add_solver_counts(solver)
+    return start(t, y)
 
 
 def _grid_points(first_index: int, dt: float, t_new: float, finished: bool) -> np.ndarray:

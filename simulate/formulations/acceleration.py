@@ -6,21 +6,9 @@ itself is then only implied: the integrator's errors in ``q`` and ``v`` are neve
 back, so ``phi`` and ``G v`` drift.
 """
 
-import numpy as np
-
-from simulate.formulations.base import Formulation
+from simulate.formulations.base import AugmentedFormulation
 
 
-class Acceleration(Formulation):
+class Acceleration(AugmentedFormulation):
     name = "acceleration"
     summary = "index 1: Newton + the differentiated constraint G dv/dt = gamma (the source's); drifts"
-
-    def _solution(self, t, y):
-        q, v = self.split(y)
-        return self.solve_augmented(t, q, v, self.model.gamma(t, q, v, self.p))
-
-    def rhs(self, t, y):
-        return np.concatenate((y[self.n:], self._solution(t, y)[: self.n]))
-
-    def multipliers(self, t, y):
-        return self._solution(t, y)[self.n:]

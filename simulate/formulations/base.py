@@ -8,34 +8,61 @@ they use the model's functions only, so any model works with any formulation.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
-from simulate.errors import NumericalFailure
+from simulate.errors import NumericalFailure, UsageError
 from simulate.models.base import Model
 
 
 @dataclass(frozen=True)
 class Option:
+    """A formulation's setting: a finite number > 0, or one of ``choices``."""
+
     name: str
-    default: float
+    default: float | str
     help: str
+    choices: tuple[str, ...] = ()
+
+    def parse(self, value) -> float | str:
+        if self.choices:
+            if value not in self.choices:
+                raise UsageError(f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}")
+            return value
+        try:
+            number = float(value)
+        except (TypeError, ValueError):
+            raise UsageError(f"{self.name} must be a number, got {value!r}") from None
+        if not math.isfinite(number) or number <= 0:
+            raise UsageError(f"{self.name} must be a finite number > 0, got {value!r}")
+        return number
 
 
 class Formulation:
     name: ClassVar[str]
     summary: ClassVar[str]
     options: ClassVar[tuple[Option, ...]] = ()
+    needs_position_constraint: ClassVar[bool] = False
 
-    def __init__(self, model: Model, p: tuple[float, ...], **options: float):
+    def __init__(self, model: Model, p: tuple[float, ...], **options):
+        if self.needs_position_constraint and model.phi is None:
+            raise UsageError(f"formulation {self.name!r} needs a position constraint phi(q) = 0, "
+                             f"which the {model.name} (non-holonomic) does not have")
+        known = {opt.name: opt for opt in self.options}
+        for name in options:
+            if name not in known:
+                raise UsageError(f"formulation {self.name!r} has no option {name!r}"
+                                 f" (it has: {', '.join(known) or 'none'})")
         self.model = model
         self.p = p
+        self.diagnosis = ""  # what the formulation found out about the model, recorded with the run
         self.n = len(model.coordinates)
         self.k = len(model.reactions)
-        self.settings = {opt.name: float(options.get(opt.name, opt.default)) for opt in self.options}
+        self.settings = {opt.name: opt.parse(options.get(opt.name, opt.default)) for opt in self.options}
         n, k = self.n, self.k
         self._matrix = np.zeros((n + k, n + k))  # reused by every solve: no allocation per call
         self._rhs = np.zeros(n + k)
@@ -77,3 +104,22 @@ class Formulation:
         if info != 0:
             raise NumericalFailure(f"the augmented system [M -G^T; G 0] is singular at t={t!r}")
         return solution
+
+
+class AugmentedFormulation(Formulation):
+    """Explicit formulations that solve the augmented system at every evaluation; they
+    differ only in the right-hand side of its constraint rows."""
+
+    def constraint_rhs(self, t, q, v) -> np.ndarray:
+        """The right-hand side of ``G dv/dt = ...``."""
+        return self.model.gamma(t, q, v, self.p)
+
+    def _solution(self, t, y):
+        q, v = self.split(y)
+        return self.solve_augmented(t, q, v, self.constraint_rhs(t, q, v))
+
+    def rhs(self, t, y):
+        return np.concatenate((y[self.n:], self._solution(t, y)[: self.n]))
+
+    def multipliers(self, t, y):
+        return self._solution(t, y)[self.n:]

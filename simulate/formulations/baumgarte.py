@@ -1,0 +1,38 @@
+"""``baumgarte``: the acceleration level with feedback on the constraint errors.
+
+Instead of ``G dv/dt = gamma`` the constraint rows read
+
+    G dv/dt = gamma - 2 zeta omega (G v) - omega^2 phi(q)
+
+so that the errors obey ``e'' + 2 zeta omega e' + omega^2 e = 0`` (``e = phi``) and decay
+instead of accumulating; without a position constraint (the vehicle) only the velocity
+term is there, and ``G v`` decays as ``exp(-2 zeta omega t)``.
+
+Defaults: ``zeta = 1`` is critical damping (the fastest decay without overshoot);
+``omega = 2 /s`` is of the order of the systems' own frequencies (the pendulum's
+``sqrt(g/l) = 3.1 /s``, the steering's 1 /s). Measured on both models at rtol 1e-3 to
+1e-9 over 100 s, residuals are no smaller with omega = 10 or 100 than with 1 to 3, while
+the number of steps grows about linearly with omega beyond the system's frequencies: the
+feedback adds modes decaying at ``-omega`` that the error control must then resolve.
+"""
+
+import numpy as np
+
+from simulate.formulations.base import AugmentedFormulation, Option
+
+
+class Baumgarte(AugmentedFormulation):
+    name = "baumgarte"
+    summary = "acceleration level with feedback -2 zeta omega (G v) - omega^2 phi; errors decay"
+    options = (
+        Option("omega", 2.0, "Baumgarte's natural frequency omega [1/s]"),
+        Option("zeta", 1.0, "Baumgarte's damping ratio zeta (1: critical damping)"),
+    )
+
+    def constraint_rhs(self, t, q, v):
+        model, p = self.model, self.p
+        omega, zeta = self.settings["omega"], self.settings["zeta"]
+        feedback = 2.0 * zeta * omega * (model.constraint_matrix(t, q, p) @ np.asarray(v))
+        if model.phi is not None:
+            feedback += omega * omega * model.phi(q, p)
+        return model.gamma(t, q, v, p) - feedback

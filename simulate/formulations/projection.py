@@ -1,0 +1,51 @@
+"""``projection``: the acceleration level, with the state put back on the constraint
+manifold after every accepted step.
+
+Positions first: Gauss-Newton on ``phi(q) = 0`` (where the model has a position
+constraint), each step the smallest correction in the mass-weighted norm,
+
+    [ M  G^T ] [ dq ]   [  0   ]
+    [ G   0  ] [ mu ] = [ -phi ]
+
+then velocities onto ``G v = 0`` the same way. Weighting by ``M`` makes the correction the
+one of least kinetic energy, independent of units; it needs no inverse of ``M``, only the
+augmented matrix the dynamics already requires, so it works for the vehicle's massless
+chassis too (there the heading rate is fixed by the constraints alone). The integrator
+then goes on from the corrected state (see ``backends.scipy_ivp``).
+"""
+
+import numpy as np
+
+from simulate.errors import NumericalFailure
+from simulate.formulations.acceleration import Acceleration
+
+MAX_ITERATIONS = 10
+
+
+class Projection(Acceleration):
+    name = "projection"
+    summary = "acceleration level + projection onto phi = 0 and G v = 0 after every step; no drift"
+
+    def _least_change(self, t, q, rhs):
+        """The correction ``d`` of least ``d^T M d`` with ``G d = rhs``."""
+        model, p, n = self.model, self.p, self.n
+        G = model.constraint_matrix(t, q, p)
+        A = np.zeros((n + self.k, n + self.k))
+        A[:n, :n] = model.mass_matrix(q, p)
+        A[:n, n:] = G.T
+        A[n:, :n] = G
+        return np.linalg.solve(A, np.concatenate((np.zeros(n), rhs)))[:n]
+
+    def project(self, t, y):
+        model, p, n = self.model, self.p, self.n
+        q, v = y[:n].copy(), y[n:].copy()
+        if model.phi is not None:
+            for _ in range(MAX_ITERATIONS):
+                step = self._least_change(t, q, -model.phi(q, p))
+                q += step
+                if np.max(np.abs(step)) <= 4 * np.finfo(float).eps * max(1.0, np.max(np.abs(q))):
+                    break
+            else:
+                raise NumericalFailure(f"projection onto phi = 0 did not converge at t={t!r}")
+        step = self._least_change(t, q, -(model.constraint_matrix(t, q, p) @ v))
+        return np.concatenate((q, v + step))
