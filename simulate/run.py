@@ -71,6 +71,9 @@ class _Prepared:
         formulation_class = get_formulation(run.formulation)
         if run.method not in scipy_ivp.METHODS:
             raise UsageError(f"unknown method {run.method!r} (known: {', '.join(scipy_ivp.METHODS)})")
+        if formulation_class.corrects_state and run.method not in scipy_ivp.CORRECTABLE:
+            raise UsageError(f"method {run.method!r} cannot continue from the states formulation "
+                             f"{run.formulation!r} corrects (use one of {', '.join(scipy_ivp.CORRECTABLE)})")
         if run.backend not in BACKENDS:
             raise UsageError(f"unknown backend {run.backend!r} (known: {', '.join(BACKENDS)})")
         self.rtol = _positive("rtol", run.rtol, self.model.default_rtol)

@@ -19,6 +19,10 @@ from simulate.errors import NumericalFailure
 from simulate.formulations.base import Formulation
 
 METHODS = {cls.__name__: cls for cls in (RK45, RK23, DOP853, Radau, BDF, LSODA)}
+# methods that can go on from a state a formulation corrected (projection): LSODA keeps its
+# history in Fortran, and a restart from scratch after every step would creep along at
+# first order with tiny steps
+CORRECTABLE = ("RK45", "RK23", "DOP853", "Radau", "BDF")
 
 
 @dataclass
@@ -35,21 +39,12 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     """Integrate from t = 0 to ``duration``. ``on_samples(t, y)`` receives the initial
     state, then every accepted step (or, with ``sample_dt``, the uniform grid points the
     step covered, from the solver's dense output)."""
-    stats = {"steps": 0, "nfev": 0, "njev": 0, "nlu": 0, "restarts": 0}
-    solver_class = METHODS[method]
-
-    def start(t, y):
-        return solver_class(formulation.rhs, t, y, duration, rtol=rtol, atol=atol)
-
-    def add_solver_counts(solver):
-        for key in ("nfev", "njev", "nlu"):
-            stats[key] += getattr(solver, key)
-
+    stats = {"steps": 0, "corrections": 0}
     solver = None
     try:
         formulation.check_start(0.0, y0)
         y0 = _on_manifold(formulation, np.array([0.0]), y0[None, :])[0]
-        solver = start(0.0, y0)
+        solver = METHODS[method](formulation.rhs, 0.0, y0, duration, rtol=rtol, atol=atol)
         on_samples(np.array([0.0]), y0[None, :])
         grid_index = 1  # the next grid point t = grid_index * sample_dt still to emit
         while solver.status == "running":
@@ -68,19 +63,22 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
             corrected = formulation.project(t, y)
             if corrected is not None:
                 y = corrected
-                if solver.status == "running":
-                    stats["restarts"] += 1
-                    solver = _restart(solver, start, t, y, add_solver_counts)
+                stats["corrections"] += 1
+                _continue_from(solver, t, y)
             if sample_dt is None:
                 on_samples(np.array([t]), y[None, :])
             if on_progress is not None:
                 on_progress(t)
-        add_solver_counts(solver)
-        return Outcome("ok", stats=stats)
+        return Outcome("ok", stats=_with_counts(stats, solver))
     except NumericalFailure as failure:
-        if solver is not None:
-            add_solver_counts(solver)
-        return Outcome("failed", str(failure), stats)
+        return Outcome("failed", str(failure), _with_counts(stats, solver))
+
+
+def _with_counts(stats: dict, solver) -> dict:
+    """The step statistics with the solver's evaluation counts."""
+    if solver is None:
+        return stats | {"nfev": 0, "njev": 0, "nlu": 0}
+    return stats | {key: int(getattr(solver, key)) for key in ("nfev", "njev", "nlu")}
 
 
 def _on_manifold(formulation: Formulation, t: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -89,17 +87,20 @@ def _on_manifold(formulation: Formulation, t: np.ndarray, y: np.ndarray) -> np.n
     return np.array([yi if ci is None else ci for yi, ci in zip(y, corrected)])
 
 
-def _restart(solver, start, t, y, add_solver_counts):
-    """Go on from a corrected state. A Runge-Kutta solver keeps its step size: only its
-    state and the derivative it reuses at the start of the next step (FSAL) change.
-    Multistep and implicit solvers carry a history of the old trajectory, so they start
-    afresh."""
-    if isinstance(solver, RungeKutta):
+def _continue_from(solver, t, y) -> None:
+    """Make the solver go on from a corrected state, keeping what it learnt about step
+    size and order. One-step solvers (Runge-Kutta, Radau) only need their state and the derivative
+    they reuse at the next step replaced. BDF's history is a difference table whose first
+    row is the current state: replacing that row shifts its interpolating polynomial by
+    the correction. LSODA's state lives in Fortran (see ``CORRECTABLE``)."""
+    if isinstance(solver, (RungeKutta, Radau)):
         solver.y = y
         solver.f = solver.fun(t, y)
-        return solver
-    add_solver_counts(solver)
-    return start(t, y)
+    elif isinstance(solver, BDF):
+        solver.y = y
+        solver.D[0] = y
+    else:
+        raise NumericalFailure(f"{type(solver).__name__} cannot continue from a corrected state")
 
 
 def _grid_points(first_index: int, dt: float, t_new: float, finished: bool) -> np.ndarray:

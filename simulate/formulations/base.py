@@ -47,6 +47,7 @@ class Formulation:
     summary: ClassVar[str]
     options: ClassVar[tuple[Option, ...]] = ()
     needs_position_constraint: ClassVar[bool] = False
+    corrects_state: ClassVar[bool] = False  # True where ``project`` changes the state
 
     def __init__(self, model: Model, p: tuple[float, ...], **options):
         if self.needs_position_constraint and model.phi is None:

@@ -25,6 +25,7 @@ MAX_ITERATIONS = 10
 class Projection(Acceleration):
     name = "projection"
     summary = "acceleration level + projection onto phi = 0 and G v = 0 after every step; no drift"
+    corrects_state = True
 
     def _least_change(self, t, q, rhs):
         """The correction ``d`` of least ``d^T M d`` with ``G d = rhs``."""
