@@ -68,7 +68,8 @@ def _add_run_options(sub, model) -> None:
         run.add_argument(f"--{opt.name.replace('_', '-')}", dest=f"option.{opt.name}",
                          type=str if opt.choices else float, choices=opt.choices or None,
                          metavar="|".join(opt.choices) or "VALUE", help=f"{opt.help} (default {opt.default})")
-    run.add_argument("--method", default="RK45", metavar="NAME", help=f"integrator: {', '.join(METHODS)} (default RK45, like ode45)")
+    run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "
+                     "formulations (default RK45, like ode45); IDA for the DAEs (velocity, ggl)")
     run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")
     run.add_argument("--atol", type=float, metavar="VALUE", help=f"absolute tolerance (default {model.default_atol:g})")
     run.add_argument("--duration", type=float, metavar="VALUE", help=f"simulated time [s] (default {model.default_duration:g})")

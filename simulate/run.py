@@ -16,13 +16,14 @@ from pathlib import Path
 
 import numpy as np
 
-from simulate.backends import scipy_ivp
+from simulate.backends import ida, scipy_ivp
 from simulate.errors import UsageError
 from simulate.formulations import get_formulation
 from simulate.models import Model, get_model
 from simulate.recording import McapRecorder, check_writable
 
-BACKENDS = ("scipy",)
+BACKENDS = {"scipy": scipy_ivp, "ida": ida}
+DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida"}  # by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
 
 
@@ -33,18 +34,20 @@ class Run:
     initial_state: Mapping[str, float] = field(default_factory=dict)  # e.g. {"vx": 2.0}
     formulation: str = "acceleration"
     formulation_options: Mapping[str, float] = field(default_factory=dict)
-    method: str = "RK45"
+    method: str | None = None  # None: RK45 (like ode45) for explicit formulations, IDA for DAEs
     rtol: float | None = None  # None: the model's default (the source's)
     atol: float | None = None
     duration: float | None = None
     sample_dt: float | None = None  # None: record every accepted step
-    backend: str = "scipy"
+    backend: str | None = None  # None: the one for the formulation's kind (scipy or ida)
 
     def default_filename(self) -> str:
         rtol = self.rtol if self.rtol is not None else get_model(self.model).default_rtol
         options = "".join(f"-{name}{value:g}" if isinstance(value, float) else f"-{value}"
                           for name, value in sorted(self.formulation_options.items()))
-        return f"{self.model}_{self.formulation}{options}_{self.method}_rtol{rtol:.0e}.mcap"
+        kind = get_formulation(self.formulation).kind
+        method = self.method or BACKENDS[self.backend or DEFAULT_BACKEND[kind]].DEFAULT_METHOD
+        return f"{self.model}_{self.formulation}{options}_{method}_rtol{rtol:.0e}.mcap"
 
 
 @dataclass
@@ -69,13 +72,22 @@ class _Prepared:
         self.run = run
         self.model: Model = get_model(run.model)
         formulation_class = get_formulation(run.formulation)
-        if run.method not in scipy_ivp.METHODS:
-            raise UsageError(f"unknown method {run.method!r} (known: {', '.join(scipy_ivp.METHODS)})")
-        if formulation_class.corrects_state and run.method not in scipy_ivp.CORRECTABLE:
-            raise UsageError(f"method {run.method!r} cannot continue from the states formulation "
+        kind = formulation_class.kind
+        self.backend_name = run.backend or DEFAULT_BACKEND[kind]
+        if self.backend_name not in BACKENDS:
+            raise UsageError(f"unknown backend {self.backend_name!r} (known: {', '.join(BACKENDS)})")
+        self.backend = BACKENDS[self.backend_name]
+        if self.backend.KIND != kind:
+            raise UsageError(f"formulation {run.formulation!r} is {'a DAE' if kind == 'dae' else 'an explicit ODE'}, "
+                             f"which backend {self.backend_name!r} does not integrate "
+                             f"(use {DEFAULT_BACKEND[kind]!r})")
+        self.method = run.method or self.backend.DEFAULT_METHOD
+        if self.method not in self.backend.METHODS:
+            raise UsageError(f"unknown method {self.method!r} for formulation {run.formulation!r} "
+                             f"(known: {', '.join(self.backend.METHODS)})")
+        if formulation_class.corrects_state and self.method not in scipy_ivp.CORRECTABLE:
+            raise UsageError(f"method {self.method!r} cannot continue from the states formulation "
                              f"{run.formulation!r} corrects (use one of {', '.join(scipy_ivp.CORRECTABLE)})")
-        if run.backend not in BACKENDS:
-            raise UsageError(f"unknown backend {run.backend!r} (known: {', '.join(BACKENDS)})")
         self.rtol = _positive("rtol", run.rtol, self.model.default_rtol)
         self.atol = _positive("atol", run.atol, self.model.default_atol)
         self.duration = _positive("duration", run.duration, self.model.default_duration)
@@ -101,8 +113,8 @@ class _Prepared:
             "schema": "driftlab.run/1",
             "model": self.model.name,
             "formulation": self.run.formulation,
-            "backend": self.run.backend,
-            "method": self.run.method,
+            "backend": self.backend_name,
+            "method": self.method,
             "rtol": repr(self.rtol),
             "atol": repr(self.atol),
             "duration": repr(self.duration),
@@ -145,7 +157,6 @@ def _positive(name: str, value, default):
 def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timing: bool = False,
             on_progress: Callable[[float], None] | None = None) -> scipy_ivp.Outcome:
     """Integrate a validated run, handing its recorded rows to ``on_rows`` in blocks."""
-    run = prepared.run
     buffer_t, buffer_y, buffered = [], [], 0
 
     def flush():
@@ -163,7 +174,7 @@ def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timin
             flush()
 
     started = time.perf_counter()
-    outcome = scipy_ivp.integrate(prepared.formulation, prepared.y0, prepared.duration, method=run.method,
+    outcome = prepared.backend.integrate(prepared.formulation, prepared.y0, prepared.duration, method=prepared.method,
                                   rtol=prepared.rtol, atol=prepared.atol, sample_dt=prepared.sample_dt,
                                   on_samples=on_samples, on_progress=on_progress)
     flush()

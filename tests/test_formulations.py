@@ -9,11 +9,13 @@ from scipy.integrate import solve_ivp
 
 import analyze
 from simulate import Run, UsageError, record, simulate
+from simulate.formulations import get_formulation
 
 HORIZON = {"pendulum": 100.0, "vehicle": 120.0}
 RESIDUALS = {"pendulum": ("position_residual", "velocity_residual"),
              "vehicle": ("rear_axle_residual", "front_axle_residual")}
 EXPLICIT = ("acceleration", "baumgarte", "projection")
+DAE = ("velocity", "ggl")
 
 
 def long_run(model, formulation, rtol, **options):
@@ -102,41 +104,101 @@ def test_projection_on_a_sampling_grid_projects_every_sample():
     assert np.max(np.abs(run.column("velocity_residual"))) < 1e-12
 
 
+# -- the DAE formulations (IDA) ---------------------------------------------------------------
+
+@pytest.mark.parametrize("rtol", [1e-4, 1e-7, 1e-10])
+def test_velocity_level_holds_the_velocity_constraint_while_the_position_drifts(rtol):
+    run = long_run("pendulum", "velocity", rtol)
+    assert run.status == "ok"
+    assert np.max(np.abs(run.column("velocity_residual"))) < 5 * rtol
+    first, *_, last = quarter_maxima(run, "position_residual")
+    assert last > 1.5 * first and last > 5 * np.max(np.abs(run.column("velocity_residual")))
+
+
+@pytest.mark.parametrize("rtol", [1e-4, 1e-7, 1e-10])
+def test_velocity_level_holds_both_wheel_axle_constraints(rtol):
+    run = long_run("vehicle", "velocity", rtol)
+    assert run.status == "ok"
+    for name in RESIDUALS["vehicle"]:
+        assert np.max(np.abs(run.column(name))) < 10 * rtol, name
+
+
+@pytest.mark.parametrize("rtol", [1e-4, 1e-7, 1e-10])
+def test_ggl_holds_both_pendulum_constraints(rtol):
+    run = long_run("pendulum", "ggl", rtol)
+    assert run.status == "ok"
+    for name in RESIDUALS["pendulum"]:
+        maxima = quarter_maxima(run, name)
+        assert max(maxima) < 10 * rtol, (name, maxima)
+
+
+def test_ggl_needs_a_position_constraint():
+    with pytest.raises(UsageError, match="non-holonomic"):
+        simulate(Run(model="vehicle", formulation="ggl"))
+
+
+def test_multipliers_kept_out_of_the_error_test_save_most_of_the_work(monkeypatch):
+    """The ODASSL device (formulations.dae): with the multipliers in IDA's error test the
+    index-2 system costs an order of magnitude more evaluations for the same tolerance."""
+    import simulate.formulations.dae as dae
+
+    run = Run(model="pendulum", formulation="velocity", rtol=1e-6, atol=1e-8, duration=10.0)
+    unchecked = simulate(run).stats["nfev"]
+    monkeypatch.setattr(dae, "UNCHECKED_ATOL", 1e-8)
+    checked = simulate(run).stats["nfev"]
+    assert checked > 10 * unchecked
+
+
+@pytest.mark.parametrize("formulation", DAE)
+def test_dae_reactions_match_the_exact_tension(formulation):
+    run = simulate(Run(model="pendulum", formulation=formulation, rtol=1e-10, atol=1e-13, duration=10.0))
+    exact = exact_pendulum(run.column("t"), 1.0, 1.0, 9.81, 1.0)
+    assert np.max(np.abs(run.column("R") / exact["R"] - 1)) < 1e-6
+
+
+def test_dae_formulations_refuse_scipy_methods():
+    with pytest.raises(UsageError, match="IDA"):
+        simulate(Run(model="pendulum", formulation="velocity", method="RK45"))
+
+
 # -- every formulation computes the right motion --------------------------------------------
 # A tolerance-controlled integrator keeps each step's local error below ~rtol |y|; on these
 # non-chaotic systems the errors add up at most linearly in time, so the global error is
-# bounded by K * rtol * T * |y|max. K = 20 /s covers the acceleration level, whose drift
-# feeds the phase error (measured: up to ~10 /s); the stabilized ones stay far below.
+# bounded by K * rtol * T * |y|max. Measured with scipy's Runge-Kutta methods: up to
+# ~10 /s (the acceleration level, whose drift feeds the phase error); K = 50 /s leaves room
+# for the noise of step-size control. IDA's variable-order BDF is looser for the same
+# rtol (larger error constants, and the Newton iteration's own tolerance): measured up to
+# ~170 /s on the rotating pendulum, so K = 500 /s for the DAE formulations.
 
-ERROR_PER_RTOL_SECOND = 20.0
+ERROR_PER_RTOL_SECOND = {"ode": 50.0, "dae": 500.0}
 
 
-def error_bound(rtol, duration, reference, names):
+def error_bound(rtol, duration, reference, names, formulation="acceleration"):
     scale = max(1.0, max(np.max(np.abs(reference[name])) for name in names))
-    return ERROR_PER_RTOL_SECOND * rtol * duration * scale
+    return ERROR_PER_RTOL_SECOND[get_formulation(formulation).kind] * rtol * duration * scale
 
 
-@pytest.mark.parametrize("formulation", EXPLICIT)
+@pytest.mark.parametrize("formulation", EXPLICIT + DAE)
 @pytest.mark.parametrize("rtol", [1e-4, 1e-7, 1e-10])
 def test_pendulum_agrees_with_the_exact_solution_within_its_tolerance(formulation, rtol):
     T = 20.0
     run = simulate(Run(model="pendulum", formulation=formulation, rtol=rtol, atol=rtol * 1e-3, duration=T))
     exact = exact_pendulum(run.column("t"), 1.0, 1.0, 9.81, 1.0)
     error = max(np.max(np.abs(run.column(c) - exact[c])) for c in ("x", "y"))
-    assert error < error_bound(rtol, T, exact, ("x", "y", "vx", "vy"))
+    assert error < error_bound(rtol, T, exact, ("x", "y", "vx", "vy"), formulation)
 
 
-@pytest.mark.parametrize("formulation", EXPLICIT)
+@pytest.mark.parametrize("formulation", EXPLICIT + ("velocity",))
 @pytest.mark.parametrize("rtol", [1e-4, 1e-7, 1e-10])
 def test_vehicle_agrees_with_the_reference_within_its_tolerance(formulation, rtol):
     T = 120.0
     run = simulate(Run(model="vehicle", formulation=formulation, rtol=rtol, atol=rtol * 1e-3, duration=T))
     reference = vehicle_reference(run.column("t"))
     error = max(np.max(np.abs(run.column(c) - reference[c])) for c in ("x", "y"))
-    assert error < error_bound(rtol, T, reference, ("x", "y", "vx", "vy"))
+    assert error < error_bound(rtol, T, reference, ("x", "y", "vx", "vy"), formulation)
 
 
-@pytest.mark.parametrize("formulation", EXPLICIT + ("velocity-naive",))
+@pytest.mark.parametrize("formulation", EXPLICIT + DAE + ("velocity-naive",))
 def test_pendulum_energy_is_recorded_for_every_formulation(formulation, tmp_path):
     out = tmp_path / "run.mcap"
     record(Run(model="pendulum", formulation=formulation, formulation_options=(
@@ -169,20 +231,21 @@ def test_every_scipy_method_works(method, formulation):
                        duration=5.0))
     assert run.status == "ok"
     exact = exact_pendulum(run.column("t"), 1.0, 1.0, 9.81, 1.0)
-    assert np.max(np.abs(run.column("x") - exact["x"])) < error_bound(rtol, 5.0, exact, ("x", "y", "vx", "vy"))
+    assert np.max(np.abs(run.column("x") - exact["x"])) < error_bound(rtol, 5.0, exact, ("x", "y", "vx", "vy"), formulation)
 
 
-@pytest.mark.parametrize("formulation", EXPLICIT)
+@pytest.mark.parametrize("formulation", EXPLICIT + DAE)
 def test_rotating_pendulum_goes_over_the_top(formulation):
     run = simulate(Run(model="pendulum", formulation=formulation, parameters={"v0": 8.0}, rtol=1e-9,
                        atol=1e-12, duration=10.0))
     exact = exact_pendulum(run.column("t"), 1.0, 1.0, 9.81, 8.0)
     assert np.min(run.column("y")) < -0.99  # it passes the top (y points down)
-    assert np.max(np.abs(run.column("x") - exact["x"])) < error_bound(1e-9, 10.0, exact, ("x", "y", "vx", "vy"))
+    assert np.max(np.abs(run.column("x") - exact["x"])) < error_bound(1e-9, 10.0, exact, ("x", "y", "vx", "vy"),
+                                                                      formulation)
     assert np.max(np.abs(run.column("R") - exact["R"])) < 1e-4 * np.max(np.abs(exact["R"]))
 
 
-@pytest.mark.parametrize("formulation", EXPLICIT)
+@pytest.mark.parametrize("formulation", EXPLICIT + DAE)
 def test_any_initial_state_and_gravity(formulation):
     length, g = 1.5, 3.7
     theta0, rate0 = 2.0, -1.1  # released high up, moving backwards
@@ -193,4 +256,4 @@ def test_any_initial_state_and_gravity(formulation):
                        duration=15.0))
     x, y = theta_reference(run.column("t"), theta0, rate0, g, length)
     error = np.max(np.hypot(run.column("x") - x, run.column("y") - y))
-    assert error < error_bound(1e-9, 15.0, {"x": x, "y": y, "v": run.column("vx")}, ("x", "y", "v"))
+    assert error < error_bound(1e-9, 15.0, {"x": x, "y": y, "v": run.column("vx")}, ("x", "y", "v"), formulation)

@@ -18,7 +18,9 @@ from scipy.integrate._ivp.rk import RungeKutta
 from simulate.errors import NumericalFailure
 from simulate.formulations.base import Formulation
 
+KIND = "ode"
 METHODS = {cls.__name__: cls for cls in (RK45, RK23, DOP853, Radau, BDF, LSODA)}
+DEFAULT_METHOD = "RK45"  # Dormand-Prince, as MATLAB's ode45
 # methods that can go on from a state a formulation corrected (projection): LSODA keeps its
 # history in Fortran, and a restart from scratch after every step would creep along at
 # first order with tiny steps

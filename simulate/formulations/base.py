@@ -46,6 +46,7 @@ class Formulation:
     name: ClassVar[str]
     summary: ClassVar[str]
     options: ClassVar[tuple[Option, ...]] = ()
+    kind: ClassVar[str] = "ode"  # "ode": rhs(t, y) for scipy's solvers; "dae": see formulations.dae
     needs_position_constraint: ClassVar[bool] = False
     corrects_state: ClassVar[bool] = False  # True where ``project`` changes the state
 
