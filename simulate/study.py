@@ -15,6 +15,7 @@ HORIZONS = {"pendulum": 100.0, "vehicle": 120.0}  # about 50 pendulum periods; t
 
 # every formulation with its defaults, and the source's failed attempt carried on as MATLAB does
 VARIANTS = [(name, {}) for name in FORMULATIONS] + [("velocity-naive", {"on_singular": "lstsq"})]
+DIAGNOSED_ONLY = ("velocity-naive", {})  # stops at its first evaluation: one run shows the diagnosis
 
 
 def study_runs() -> list[tuple[Run, str]]:
@@ -24,7 +25,7 @@ def study_runs() -> list[tuple[Run, str]]:
         for formulation, options in VARIANTS:
             if FORMULATIONS[formulation].needs_position_constraint and model.phi is None:
                 continue
-            for rtol in RTOL_LADDER:
+            for rtol in RTOL_LADDER[:1] if (formulation, options) == DIAGNOSED_ONLY else RTOL_LADDER:
                 run = Run(model=model_name, formulation=formulation, formulation_options=options, rtol=rtol,
                           atol=rtol * ATOL_PER_RTOL, duration=duration)
                 runs.append((run, run.default_filename()))

@@ -99,3 +99,22 @@ def test_analyze_refuses_what_is_not_a_recording(cli, tmp_path):
     for path in (junk, tmp_path / "missing.mcap"):
         result = cli("analyze", "summary", str(path))
         assert result.returncode == 2 and str(path) in result.stderr and "Traceback" not in result.stderr
+
+
+def test_study_records_every_formulation_and_goes_on_after_failures(cli, tmp_path, monkeypatch):
+    from simulate import cli as simulate_cli
+    from simulate import study
+
+    monkeypatch.setattr(study, "RTOL_LADDER", (1e-4, 1e-6))
+    monkeypatch.setattr(study, "HORIZONS", {"pendulum": 5.0, "vehicle": 5.0})
+    assert simulate_cli.main(["study", "--out", str(tmp_path)]) == 0
+    table = analyze.summarize(analyze.load_all([tmp_path]))
+    pendulum = table[table.model == "pendulum"]
+    assert set(pendulum.formulation) == {"acceleration", "velocity-naive", "velocity", "baumgarte", "projection",
+                                         "ggl"}
+    assert set(table[table.model == "vehicle"].formulation) == {"acceleration", "velocity-naive", "velocity",
+                                                                "baumgarte", "projection"}
+    failed = table[table.status == "failed"]
+    assert set(failed.formulation) == {"velocity-naive"} and len(failed) == 2  # one diagnosis per model
+    # per model: each formulation and the lstsq variant at both tolerances, the diagnosis once
+    assert len(pendulum) == 6 * 2 + 1 and len(table) - len(pendulum) == 5 * 2 + 1
