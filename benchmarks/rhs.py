@@ -21,7 +21,8 @@ def _per_call(fn, t, y, number: int, repeat: int) -> float:
     return min(timeit.repeat(lambda: fn(t, y), number=number, repeat=repeat)) / number
 
 
-def run(number: int = 20_000, repeat: int = 7) -> list[dict]:
+def run(quick: bool = False) -> list[dict]:
+    number, repeat = (2_000, 3) if quick else (20_000, 7)
     results = []
     for name, (t, y, source) in STATES.items():
         model = MODELS[name]
@@ -29,6 +30,7 @@ def run(number: int = 20_000, repeat: int = 7) -> list[dict]:
         np.testing.assert_allclose(formulation.rhs(t, y), source(t, y), rtol=1e-12, atol=1e-12)
         ours = _per_call(formulation.rhs, t, y, number, repeat)
         baseline = _per_call(source, t, y, number, repeat)
-        results.append({"benchmark": f"rhs {name}", "driftlab_us": ours * 1e6, "baseline_us": baseline * 1e6,
-                        "baseline": "source's matrix code, np.linalg.solve", "speedup": baseline / ours})
+        results.append({"benchmark": f"rhs evaluation, {name}", "driftlab": ours * 1e6, "baseline": baseline * 1e6,
+                        "unit": "us", "ratio": baseline / ours,
+                        "against": "the source's eom translated line by line (np.linalg.solve)"})
     return results

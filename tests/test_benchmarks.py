@@ -5,6 +5,6 @@ from benchmarks import rhs
 
 
 def test_rhs_benchmark_runs_and_compares_the_same_numbers():
-    results = rhs.run(number=20, repeat=1)  # rhs.run checks both sides agree to 1e-12 first
-    assert [r["benchmark"] for r in results] == ["rhs pendulum", "rhs vehicle"]
-    assert all(r["driftlab_us"] > 0 and r["baseline_us"] > 0 for r in results)
+    results = rhs.run(quick=True)  # rhs.run checks both sides agree to 1e-12 first
+    assert [r["benchmark"] for r in results] == ["rhs evaluation, pendulum", "rhs evaluation, vehicle"]
+    assert all(r["driftlab"] > 0 and r["baseline"] > 0 and r["ratio"] > 0 for r in results)
