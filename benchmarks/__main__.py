@@ -21,9 +21,11 @@ RESULTS = Path(__file__).with_name("results.json")
 def main() -> None:
     parser = argparse.ArgumentParser(prog="python -m benchmarks", description=__doc__.split("\n\n")[0])
     parser.add_argument("--quick", action="store_true", help="fewer repetitions (a smoke run)")
-    parser.add_argument("names", nargs="*", choices=[[]] + MODULES, metavar="NAME",
-                        help=f"only these benchmarks (of: {', '.join(MODULES)})")
+    parser.add_argument("names", nargs="*", metavar="NAME", help=f"only these benchmarks (of: {', '.join(MODULES)})")
     args = parser.parse_args()
+    unknown = set(args.names) - set(MODULES)
+    if unknown:
+        parser.error(f"unknown benchmark {sorted(unknown)[0]!r} (known: {', '.join(MODULES)})")
     rows = []
     print(f"{'benchmark':<34}{'driftlab':>14}{'baseline':>14}  {'ratio':>7}  against")
     for name in args.names or MODULES:
