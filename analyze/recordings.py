@@ -6,16 +6,26 @@ metadata record ``run``, whichever tool wrote it: ``analyze`` never imports ``si
 
 from __future__ import annotations
 
+import os
+import struct
+import zlib
 from dataclasses import dataclass, field
+from io import BytesIO
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
-from google.protobuf import descriptor_pb2, descriptor_pool
-from mcap.reader import make_reader
-from mcap_protobuf.decoder import DecoderFactory
+import zstandard
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from google.protobuf.descriptor import FieldDescriptor
+from mcap.data_stream import ReadDataStream
+from mcap.opcode import Opcode
+from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema, Statistics
 
 STATE_TOPIC_SUFFIX = "/state"
 RUN_METADATA = "run"
+MAGIC = b"\x89MCAP0\r\n"
+MAX_CHUNK = 2**31  # bytes, uncompressed: a larger size in a chunk record is a corrupted one
 
 
 class RecordingError(ValueError):
@@ -30,6 +40,7 @@ class Recording:
     metadata: dict[str, str]  # the ``run`` record, as written
     parameters: dict[str, float] = field(default_factory=dict)
     stats: dict[str, float] = field(default_factory=dict)
+    truncated: bool = False  # the file was cut short: ``data`` holds the samples it still had
 
     @property
     def formulation(self) -> str:
@@ -53,35 +64,258 @@ class Recording:
 
 
 def load(path: str | Path) -> Recording:
-    """Read one recording."""
+    """Read one recording, chunk by chunk; a file cut short gives what it holds, marked truncated."""
     path = Path(path)
     try:
         with open(path, "rb") as stream:
-            reader = make_reader(stream, decoder_factories=[DecoderFactory()])
-            summary = reader.get_summary()
-            channels = [ch for ch in (summary.channels.values() if summary else [])
-                        if ch.topic.endswith(STATE_TOPIC_SUFFIX) and ch.message_encoding == "protobuf"]
-            if len(channels) != 1:
-                found = [ch.topic for ch in channels] or "none"
-                raise RecordingError(f"{path}: no single '/<model>/state' protobuf topic (found {found})")
-            topics = [channels[0].topic]
-            columns = _field_names(summary.schemas[channels[0].schema_id])
-            metadata = {}
-            for record in reader.iter_metadata():
-                if record.name == RUN_METADATA:
-                    metadata = dict(record.metadata)
-            rows = [[getattr(message, name) for name in columns]
-                    for _, _, _, message in reader.iter_decoded_messages(topics=topics, log_time_order=False)]
+            scan = _Scan(stream, path)
     except RecordingError:
         raise
     except OSError as error:
         raise RecordingError(f"{path}: cannot read: {error.strerror}") from None
     except Exception as error:  # the file's bytes are not ours to trust: whatever they do, say which file
-        raise RecordingError(f"{path}: not a readable MCAP recording ({type(error).__name__}: {error})") from None
-    data = pd.DataFrame(rows, columns=columns, dtype=float)
-    model = topics[0][1:-len(STATE_TOPIC_SUFFIX)]
-    return Recording(path=path, model=model, data=data, metadata=metadata,
-                     parameters=_numbers(metadata, "parameter."), stats=_numbers(metadata, "stats."))
+        raise RecordingError(f"{path}: corrupted MCAP file ({type(error).__name__}: {error})") from None
+    return scan.recording()
+
+
+class _Scan:
+    """One pass over an MCAP file's records: schemas, channels, the ``run`` metadata, and the
+    state channel's messages as blocks of columns. Chunks are checked against their CRC; the
+    data section against the data end's CRC; the message count against the summary's."""
+
+    def __init__(self, stream, path: Path):
+        self.path = path
+        self.size = os.fstat(stream.fileno()).st_size
+        self.schemas: dict[int, Schema] = {}
+        self.channels: dict[int, Channel] = {}
+        self.decoders: dict[int, _Decoder] = {}  # per state channel
+        self.blocks: dict[int, list[np.ndarray]] = {}  # per state channel: (fields, samples) arrays
+        self.run: dict[str, str] | None = None
+        self.truncated = ""  # where the file ends early, if it does
+        if self.size == 0:
+            self.fail("empty file")
+        head = stream.read(len(MAGIC))
+        if head != MAGIC:
+            self.fail("cut inside its first bytes" if MAGIC.startswith(head)
+                      else "not an MCAP file (it does not start with the MCAP magic bytes)")
+        self._read(stream)
+        if not self.truncated:
+            self._check_statistics()
+
+    def fail(self, what: str):
+        raise RecordingError(f"{self.path}: {what}")
+
+    def _read(self, stream) -> None:
+        crc, in_data, summary, statistics, first = zlib.crc32(MAGIC), True, [], None, True
+        while True:
+            position = stream.tell()
+            head = stream.read(9)
+            if len(head) < 9:
+                self.truncated = f"cut at byte {self.size}, {'inside the data' if in_data else 'in the summary'}"
+                return
+            opcode, length = struct.unpack("<BQ", head)
+            if first and opcode != Opcode.HEADER:
+                self.fail("not an MCAP file (no header record after the magic bytes)")
+            first = False
+            if length > self.size - position - 9:
+                if opcode == Opcode.CHUNK:
+                    self._chunk(stream.read(), partial=True)
+                self.truncated = f"cut at byte {self.size}, inside a {_name(opcode)} record starting at byte {position}"
+                return
+            content = stream.read(length)
+            if in_data and opcode != Opcode.DATA_END:
+                crc = zlib.crc32(content, zlib.crc32(head, crc))
+            elif not in_data and opcode != Opcode.FOOTER:
+                summary += (head, content)
+            if opcode == Opcode.CHUNK and in_data:
+                self._chunk(content)
+            elif opcode == Opcode.MESSAGE and in_data:
+                self._message(Message.read(_data(content), length))
+            elif opcode == Opcode.SCHEMA:
+                self._schema(Schema.read(_data(content)))
+            elif opcode == Opcode.CHANNEL:
+                self._channel(Channel.read(_data(content)))
+            elif opcode == Opcode.METADATA and in_data:
+                record = Metadata.read(_data(content))
+                if record.name == RUN_METADATA:
+                    self.run = dict(record.metadata)
+            elif opcode == Opcode.STATISTICS and not in_data:
+                statistics = Statistics.read(_data(content))
+            elif opcode == Opcode.DATA_END and in_data:
+                expected = DataEnd.read(_data(content)).data_section_crc
+                if expected and expected != crc:
+                    self.fail("corrupted: the data section does not match its CRC")
+                in_data = False
+            elif opcode == Opcode.FOOTER:
+                footer = Footer.read(_data(content))
+                if footer.summary_crc and footer.summary_crc != zlib.crc32(content[:16], zlib.crc32(b"".join(summary)
+                                                                                                     + head)):
+                    self.fail("corrupted: the summary does not match its CRC")
+                if stream.read(len(MAGIC) + 1) != MAGIC:
+                    self.truncated = f"the file does not end with the MCAP magic bytes after its footer"
+                self.statistics = statistics
+                return
+
+    def _schema(self, schema: Schema) -> None:
+        self.schemas.setdefault(schema.id, schema)
+
+    def _channel(self, channel: Channel) -> None:
+        if channel.id in self.channels:
+            return
+        self.channels[channel.id] = channel
+        if channel.topic.endswith(STATE_TOPIC_SUFFIX) and channel.message_encoding == "protobuf":
+            if channel.schema_id not in self.schemas:
+                self.fail(f"channel {channel.topic!r} refers to schema {channel.schema_id}, which the file lacks")
+            self.decoders[channel.id] = _Decoder(self.schemas[channel.schema_id], channel.id)
+            self.blocks[channel.id] = []
+
+    def _message(self, message: Message) -> None:
+        if message.channel_id in self.decoders:
+            self.blocks[message.channel_id].append(self.decoders[message.channel_id].decode([message.data]))
+
+    def _chunk(self, content: bytes, partial: bool = False) -> None:
+        """A chunk's messages; ``partial``: the chunk is cut short, recover what decompresses."""
+        stream = _data(content)
+        stream.read8(), stream.read8()  # message start and end times
+        size, crc = stream.read8(), stream.read4()
+        compression = stream.read_prefixed_string()
+        data = content[stream.count + 8:]
+        if not partial:
+            records = _decompress(compression, data, size)
+            if len(records) != size or (crc and zlib.crc32(records) != crc):
+                self.fail("corrupted: a chunk does not match its size or CRC")
+        else:
+            try:
+                records = _decompress_partial(compression, data)
+            except Exception:  # garbled as well as cut: nothing to recover from it
+                return
+        for channel_id, decoder in self.decoders.items():
+            block = decoder.fast(records, partial)
+            if block is not None:
+                self.blocks[channel_id].append(block)
+                return
+        self._records(records, partial)
+
+    def _records(self, records: bytes, partial: bool) -> None:
+        """Any mix of schema, channel and message records (inside a chunk), the generic way."""
+        messages: dict[int, list[bytes]] = {}
+        position = 0
+        while position < len(records):
+            if len(records) - position < 9:
+                break
+            opcode, length = struct.unpack_from("<BQ", records, position)
+            content = records[position + 9:position + 9 + length]
+            if len(content) < length:
+                if partial:
+                    break
+                self.fail("corrupted: a record inside a chunk overruns it")
+            position += 9 + length
+            if opcode == Opcode.SCHEMA:
+                self._schema(Schema.read(_data(content)))
+            elif opcode == Opcode.CHANNEL:
+                self._channel(Channel.read(_data(content)))
+            elif opcode == Opcode.MESSAGE:
+                channel_id = struct.unpack_from("<H", content)[0]
+                if channel_id in self.decoders:
+                    messages.setdefault(channel_id, []).append(content[22:])
+        for channel_id, payloads in messages.items():
+            self.blocks[channel_id].append(self.decoders[channel_id].decode(payloads))
+
+    def _check_statistics(self) -> None:
+        counts = getattr(self.statistics, "channel_message_counts", None) if hasattr(self, "statistics") else None
+        for channel_id, blocks in self.blocks.items():
+            found = sum(block.shape[1] for block in blocks)
+            if counts is not None and counts.get(channel_id, 0) != found:
+                self.fail(f"corrupted: {found} messages on {self.channels[channel_id].topic!r}, "
+                          f"the summary says {counts.get(channel_id, 0)}")
+
+    def recording(self) -> Recording:
+        if len(self.decoders) != 1:
+            found = ", ".join(sorted(ch.topic for ch in self.channels.values())) or "no channels"
+            where = f" ({self.truncated})" if self.truncated else ""
+            self.fail(f"not a driftlab recording: no single '/<model>/state' protobuf topic "
+                      f"(found: {found}){where}")
+        ((channel_id, decoder),) = self.decoders.items()
+        blocks = self.blocks[channel_id]
+        values = np.concatenate(blocks, axis=1) if blocks else np.empty((len(decoder.columns), 0))
+        del blocks[:]  # the blocks' memory goes before the DataFrame is built
+        # (fields, samples) -> each column contiguous; no copy
+        data = pd.DataFrame(values.T, columns=decoder.columns, copy=False)
+        metadata = self.run
+        if metadata is None:
+            metadata = {"status": "truncated" if self.truncated else "unknown",
+                        "reason": f"no '{RUN_METADATA}' record: {self.truncated or 'the file has none'}; "
+                                  f"{len(data)} samples recovered"}
+        model = self.channels[channel_id].topic[1:-len(STATE_TOPIC_SUFFIX)]
+        return Recording(path=self.path, model=model, data=data, metadata=metadata,
+                         parameters=_numbers(metadata, "parameter."), stats=_numbers(metadata, "stats."),
+                         truncated=bool(self.truncated))
+
+
+class _Decoder:
+    """A state channel's payloads -> (fields, samples) arrays of doubles.
+
+    ``fast`` handles the fixed layout driftlab writes, with numpy, when the schema allows it:
+    every field a double, numbered 1..N in order. Then a chunk made only of this channel's
+    message records, each of one size with the N tags in order (every field present), is a
+    numpy structured array; ``fast`` checks every constant byte (opcode, length, channel,
+    tags) of every record before it trusts that. Anything else (another writer's layout,
+    omitted zero fields, other channels in the chunk) goes through protobuf, in ``decode``.
+    """
+
+    def __init__(self, schema: Schema, channel_id: int):
+        if schema.encoding != "protobuf":
+            raise RecordingError(f"schema {schema.name!r} is {schema.encoding!r}, not protobuf")
+        pool = descriptor_pool.DescriptorPool()
+        for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+            pool.Add(file)
+        descriptor = pool.FindMessageTypeByName(schema.name)
+        self.message_class = message_factory.GetMessageClass(descriptor)
+        self.columns = [f.name for f in descriptor.fields]  # so that a run with no samples has its columns
+        self.dtype = None
+        fixed = all(f.type == FieldDescriptor.TYPE_DOUBLE and not f.is_repeated and f.containing_oneof is None
+                    and f.number == i
+                    for i, f in enumerate(descriptor.fields, start=1))
+        if fixed and descriptor.fields:
+            self._fixed_layout([_varint((n << 3) | 1) for n in range(1, len(descriptor.fields) + 1)], channel_id)
+
+    def _fixed_layout(self, tags: list[bytes], channel_id: int) -> None:
+        offsets, position = [], 31  # the message record's header: opcode, length, channel, sequence, two times
+        for tag in tags:
+            offsets.append(position + len(tag))
+            position += len(tag) + 8
+        template = bytearray(position)
+        template[:11] = struct.pack("<BQH", Opcode.MESSAGE, position - 9, channel_id)
+        mask = np.zeros(position, dtype=bool)
+        mask[:11] = True
+        for tag, offset in zip(tags, offsets):
+            template[offset - len(tag):offset] = tag
+            mask[offset - len(tag):offset] = True
+        self.record_size = position
+        self.mask = mask
+        self.constant = np.frombuffer(bytes(template), dtype=np.uint8)[mask]
+        self.dtype = np.dtype({"names": self.columns, "formats": ["<f8"] * len(tags), "offsets": offsets,
+                               "itemsize": position})
+
+    def fast(self, records: bytes, partial: bool) -> np.ndarray | None:
+        if self.dtype is None:
+            return None
+        count = len(records) // self.record_size
+        if count == 0 or (len(records) % self.record_size and not partial):
+            return None
+        raw = np.frombuffer(records, dtype=np.uint8, count=count * self.record_size).reshape(count, -1)
+        if not np.array_equal(raw[:, self.mask], np.broadcast_to(self.constant, (count, len(self.constant)))):
+            return None
+        packed = raw.view(self.dtype)[:, 0]
+        block = np.empty((len(self.columns), count))
+        for i, name in enumerate(self.columns):
+            block[i] = packed[name]
+        return block
+
+    def decode(self, payloads: list[bytes]) -> np.ndarray:
+        parse, columns = self.message_class.FromString, self.columns
+        rows = [[getattr(message, name) for name in columns] for message in map(parse, payloads)]
+        return np.array(rows, dtype=float).reshape(len(payloads), len(columns)).T
 
 
 def load_all(paths) -> list[Recording]:
@@ -101,13 +335,48 @@ def recording_paths(paths) -> list[Path]:
     return found
 
 
-def _field_names(schema) -> list[str]:
-    """The message's field names, from the schema's FileDescriptorSet (so that a recording
-    with no samples, a run that failed at once, still has its columns)."""
-    pool = descriptor_pool.DescriptorPool()
-    for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
-        pool.Add(file)
-    return [f.name for f in pool.FindMessageTypeByName(schema.name).fields]
+def _data(content: bytes) -> ReadDataStream:
+    return ReadDataStream(BytesIO(content))
+
+
+def _varint(value: int) -> bytes:
+    out = bytearray()
+    while True:
+        byte, value = value & 0x7F, value >> 7
+        out.append(byte | (0x80 if value else 0))
+        if not value:
+            return bytes(out)
+
+
+def _name(opcode: int) -> str:
+    try:
+        return Opcode(opcode).name.lower().replace("_", " ")
+    except ValueError:
+        return f"unknown (opcode {opcode:#x})"
+
+
+def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    if size > MAX_CHUNK:
+        raise RecordingError(f"a chunk claims {size} bytes")
+    if compression == "":
+        return data
+    if compression == "zstd":
+        if zstandard.frame_content_size(data) not in (size, -1):
+            raise RecordingError("corrupted: a chunk's zstd frame does not match its size")
+        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+    if compression == "lz4":
+        import lz4.frame  # optional, as for the mcap package: only files written with lz4 need it
+        return lz4.frame.decompress(data)
+    raise RecordingError(f"unsupported chunk compression {compression!r}")
+
+
+def _decompress_partial(compression: str, data: bytes) -> bytes:
+    """What the first bytes of a compressed chunk decompress to."""
+    if compression == "":
+        return data
+    if compression == "zstd":
+        return zstandard.ZstdDecompressor().decompressobj().decompress(data)
+    return b""
 
 
 def _numbers(metadata: dict[str, str], prefix: str) -> dict[str, float]:

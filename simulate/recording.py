@@ -15,17 +15,26 @@ the output path holds either the previous file or a finished recording, never a 
 from __future__ import annotations
 
 import os
+import struct
+import zlib
 from pathlib import Path
 
 import numpy as np
+import zstandard
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from mcap.writer import CompressionType, Writer
+from mcap.data_stream import RecordBuilder
+from mcap.opcode import Opcode
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Metadata, MetadataIndex, Schema, Statistics,
+                          SummaryOffset)
+from mcap.writer import MCAP0_MAGIC as MCAP_MAGIC
 from mcap_protobuf.schema import register_schema
 
 from simulate.errors import UsageError
 
 SCHEMA_PACKAGE = "driftlab"
 RUN_METADATA = "run"
+OPCODE_MESSAGE = 0x05
+MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel id, sequence, log time, publish time
 
 
 def topic(model_name: str) -> str:
@@ -46,30 +55,51 @@ def message_class(model_name: str, fields: tuple[str, ...]):
 
 
 class PayloadEncoder:
-    """Encodes rows of doubles as protobuf messages with every field present."""
+    """Encodes rows of doubles as MCAP message records, protobuf payloads with every field present.
 
-    def __init__(self, field_count: int):
+    A message record (opcode, length, channel, sequence, log_time, publish_time, payload) of
+    such a payload has a fixed size, so a block of them is one numpy structured array: the
+    constant bytes (opcode, length, channel id, field tags) come from a template row, and
+    only the times, sequence numbers and doubles are written per block.
+    """
+
+    def __init__(self, field_count: int, channel_id: int = 1):
         tags = [_varint((number << 3) | 1) for number in range(1, field_count + 1)]  # wire type 1: 64-bit
-        offsets, position = [], 0
+        offsets, position = [], MESSAGE_HEADER
         for tag in tags:
             offsets.append(position + len(tag))
             position += len(tag) + 8
-        self.size = position
-        self.dtype = np.dtype({"names": [f"f{i}" for i in range(field_count)], "formats": ["<f8"] * field_count,
-                               "offsets": offsets, "itemsize": position})
-        self._template = np.zeros(position, dtype=np.uint8)
+        self.size = position - MESSAGE_HEADER  # of one payload
+        self.record_size = position
+        self.dtype = np.dtype({"names": ["sequence", "log_time", "publish_time", *(f"f{i}" for i in range(field_count))],
+                               "formats": ["<u4", "<u8", "<u8", *["<f8"] * field_count],
+                               "offsets": [11, 15, 23, *offsets], "itemsize": position})
+        self.template = np.zeros(position, dtype=np.uint8)
+        self.template[:11] = np.frombuffer(struct.pack("<BQH", OPCODE_MESSAGE, position - 9, channel_id), np.uint8)
         for tag, offset in zip(tags, offsets):
-            self._template[offset - len(tag):offset] = np.frombuffer(tag, dtype=np.uint8)
-        self._tag_bytes = self._template != 0
+            self.template[offset - len(tag):offset] = np.frombuffer(tag, dtype=np.uint8)
+
+    def empty(self, count: int) -> np.ndarray:
+        """``count`` records with their constant bytes set: only ``fill`` is left to do."""
+        records = np.empty(count, dtype=self.dtype)
+        records.view(np.uint8).reshape(count, self.record_size)[:] = self.template
+        return records
+
+    def fill(self, records: np.ndarray, rows: np.ndarray, first_sequence: int) -> np.ndarray:
+        """Writes ``rows`` (column 0 is t in s) into ``records``; returns their log times."""
+        log_times = np.rint(rows[:, 0] * 1e9).astype(np.uint64)
+        records["log_time"] = log_times
+        records["publish_time"] = log_times
+        records["sequence"] = (first_sequence + np.arange(len(rows), dtype=np.uint64)) & 0xFFFFFFFF
+        for i, name in enumerate(self.dtype.names[3:]):
+            records[name] = rows[:, i]
+        return log_times
 
     def encode(self, rows: np.ndarray) -> bytes:
-        """All rows' payloads, concatenated: message i is ``[i * size, (i + 1) * size)``."""
-        packed = np.zeros(len(rows), dtype=self.dtype)
-        raw = packed.view(np.uint8).reshape(len(rows), self.size)
-        raw[:, self._tag_bytes] = self._template[self._tag_bytes]
-        for i, name in enumerate(self.dtype.names):
-            packed[name] = rows[:, i]
-        return packed.tobytes()
+        """All rows' payloads alone, concatenated: message i is ``[i * size, (i + 1) * size)``."""
+        records = self.empty(len(rows))
+        self.fill(records, rows, 0)
+        return records.view(np.uint8).reshape(len(rows), self.record_size)[:, MESSAGE_HEADER:].tobytes()
 
 
 def _varint(value: int) -> bytes:
@@ -102,6 +132,152 @@ def check_writable(path: Path) -> None:
         raise UsageError(f"output folder {str(path.parent)!r} is not writable")
 
 
+class ChunkWriter:
+    """A small MCAP writer for one channel of rows of doubles, a chunk at a time with numpy.
+
+    The ``mcap`` package's Writer builds every message record in Python (~200,000 per
+    second); here a chunk's message records are one numpy array (``PayloadEncoder``) and its
+    message index another, so the cost per sample is a few array copies and zstd. Every
+    other record (header, schema, channel, metadata, chunk and summary records) is
+    serialized by ``mcap.records``, so the layout is the spec's: schema and channel first,
+    zstd chunks each followed by its message index, then the metadata, the data end (with
+    the data section's CRC) and a summary with statistics, chunk and metadata indexes and
+    summary offsets. The method names are the ``mcap`` Writer's, so that
+    ``mcap_protobuf.schema.register_schema`` and ``McapRecorder`` use either.
+    """
+
+    def __init__(self, stream, field_count: int, chunk_size: int = 1024 * 1024):
+        self._stream = stream
+        self._field_count = field_count
+        self._chunk_size = chunk_size
+        # level 1: doubles compress about as well as at the default level 3 (measured: 75% vs
+        # 75% of the size on random values), in half the time, and zstd is most of a chunk's cost
+        self._compressor = zstandard.ZstdCompressor(level=1)
+        self._offset = 0
+        self._crc = 0  # of the data section, for the DataEnd record
+        self._schemas: list[Schema] = []
+        self._channel: Channel | None = None
+        self._chunk_indexes: list[ChunkIndex] = []
+        self._metadata_indexes: list[MetadataIndex] = []
+        self._statistics = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
+                                      metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
+                                      channel_message_counts={})
+        self._buffer = self._log_times = None  # the chunk being filled, allocated once the channel is known
+        self._filled = 0
+
+    def start(self, profile: str = "", library: str = "driftlab") -> None:
+        self._emit(MCAP_MAGIC)
+        self._emit_record(Header(profile=profile, library=library))
+
+    def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
+        self._schemas.append(schema)
+        self._statistics.schema_count += 1
+        self._emit_record(schema)
+        return schema.id
+
+    def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata=None) -> int:
+        if self._channel is not None:
+            raise ValueError("ChunkWriter writes a single channel")
+        self._channel = Channel(id=1, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
+                                metadata=dict(metadata or {}))
+        self._statistics.channel_count = 1
+        self._emit_record(self._channel)
+        self._encoder = PayloadEncoder(self._field_count, self._channel.id)
+        self._chunk_rows = max(1, self._chunk_size // self._encoder.record_size)
+        self._buffer = self._encoder.empty(self._chunk_rows)
+        self._log_times = np.empty(self._chunk_rows, dtype=np.uint64)
+        return self._channel.id
+
+    def add_rows(self, rows: np.ndarray) -> None:
+        """One message per row (column 0 is t in s, the log and publish time)."""
+        done = 0
+        while done < len(rows):
+            take = min(len(rows) - done, self._chunk_rows - self._filled)
+            part = slice(self._filled, self._filled + take)
+            self._log_times[part] = self._encoder.fill(self._buffer[part], rows[done:done + take],
+                                                       self._statistics.message_count)
+            self._filled += take
+            self._statistics.message_count += take
+            done += take
+            if self._filled == self._chunk_rows:
+                self._finish_chunk()
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        self._finish_chunk()
+        offset = self._offset
+        length = self._emit_record(Metadata(name=name, metadata=dict(data)))
+        self._metadata_indexes.append(MetadataIndex(offset=offset, length=length, name=name))
+        self._statistics.metadata_count += 1
+
+    def finish(self) -> None:
+        self._finish_chunk()
+        self._emit_record(DataEnd(data_section_crc=self._crc))
+        summary_start = self._offset
+        builder, offsets = RecordBuilder(), []
+        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, [self._channel] if self._channel else []),
+                  (Opcode.STATISTICS, [self._statistics]), (Opcode.CHUNK_INDEX, self._chunk_indexes),
+                  (Opcode.METADATA_INDEX, self._metadata_indexes)]
+        for opcode, records in groups:
+            if records:
+                group_start = builder.count
+                for record in records:
+                    record.write(builder)
+                offsets.append(SummaryOffset(group_opcode=opcode, group_start=summary_start + group_start,
+                                             group_length=builder.count - group_start))
+        summary_offset_start = summary_start + builder.count
+        for offset in offsets:
+            offset.write(builder)
+        summary = builder.end()
+        # the footer's CRC covers the summary and the footer up to the CRC itself
+        footer_start = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
+        crc = zlib.crc32(footer_start, zlib.crc32(summary))
+        self._stream.write(summary + footer_start + struct.pack("<I", crc) + MCAP_MAGIC)
+
+    def _finish_chunk(self) -> None:
+        count, self._filled = self._filled, 0
+        if not count:
+            return
+        records = self._buffer[:count].tobytes()
+        log_times = self._log_times[:count]
+        start, end = int(log_times.min()), int(log_times.max())
+        compressed = self._compressor.compress(records)
+        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
+                      uncompressed_crc=zlib.crc32(records), uncompressed_size=len(records))
+        chunk_offset = self._offset
+        chunk_length = self._emit_record(chunk)
+        # the message index: (log_time, offset of the record in the uncompressed chunk) per message
+        entries = np.empty((count, 2), dtype="<u8")
+        entries[:, 0] = log_times
+        entries[:, 1] = np.arange(count, dtype=np.uint64) * self._encoder.record_size
+        index = (struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + entries.nbytes, self._channel.id, entries.nbytes)
+                 + entries.tobytes())
+        index_offset = self._offset
+        self._emit(index)
+        self._chunk_indexes.append(ChunkIndex(
+            message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
+            chunk_length=chunk_length, message_index_offsets={self._channel.id: index_offset},
+            message_index_length=len(index), compression="zstd", compressed_size=len(compressed),
+            uncompressed_size=len(records)))
+        stats = self._statistics
+        stats.message_start_time = start if stats.chunk_count == 0 else min(start, stats.message_start_time)
+        stats.message_end_time = max(end, stats.message_end_time)
+        stats.channel_message_counts[self._channel.id] = stats.channel_message_counts.get(self._channel.id, 0) + count
+        stats.chunk_count += 1
+
+    def _emit_record(self, record) -> int:
+        builder = RecordBuilder()
+        record.write(builder)
+        data = builder.end()
+        self._emit(data)
+        return len(data)
+
+    def _emit(self, data: bytes) -> None:
+        self._stream.write(data)
+        self._crc = zlib.crc32(data, self._crc)
+        self._offset += len(data)
+
+
 class McapRecorder:
     """Streams sample blocks into a temporary MCAP file; ``finish`` completes and renames it."""
 
@@ -112,21 +288,13 @@ class McapRecorder:
             self._stream = open(self._temporary, "wb")
         except OSError as error:
             raise UsageError(f"cannot write {str(self.path)!r}: {error.strerror}") from None
-        self._writer = Writer(self._stream, compression=CompressionType.ZSTD)
+        self._writer = ChunkWriter(self._stream, len(fields))
         self._writer.start(profile="", library="driftlab")
         schema_id = register_schema(self._writer, message_class(model_name, fields))
-        self._channel = self._writer.register_channel(topic(model_name), "protobuf", schema_id)
-        self._encoder = PayloadEncoder(len(fields))
-        self._sequence = 0
+        self._writer.register_channel(topic(model_name), "protobuf", schema_id)
 
     def write(self, rows: np.ndarray) -> None:
-        size = self._encoder.size
-        payloads = self._encoder.encode(rows)
-        log_times = np.rint(rows[:, 0] * 1e9).astype(np.int64).tolist()
-        add = self._writer.add_message
-        for i, log_time in enumerate(log_times):
-            add(self._channel, log_time, payloads[i * size:(i + 1) * size], log_time, self._sequence + i)
-        self._sequence += len(rows)
+        self._writer.add_rows(rows)  # encoded into the chunk in progress: nothing accumulates
 
     def finish(self, metadata: dict[str, str]) -> None:
         self._writer.add_metadata(RUN_METADATA, metadata)
