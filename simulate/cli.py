@@ -49,6 +49,11 @@ def build_parser() -> argparse.ArgumentParser:
         _add_run_options(sub, model)
     study = commands.add_parser("study", help="every model x formulation x a tolerance ladder, into recordings/")
     study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR})")
+    sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)")
+    sweep.add_argument("config", type=Path, help="the sweep's TOML file (see README, 'Sweeps')")
+    sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder: recordings + sweep.json")
+    sweep.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: every core)")
+    sweep.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed cluster instead")
     return parser
 
 
@@ -134,6 +139,9 @@ def _run_study(args) -> int:
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.command == "sweep":
+            from simulate import sweep  # (and Dask) imported only for a sweep
+            return sweep.command(args.config, args.out, args.workers, args.scheduler)
         return _run_study(args) if args.command == "study" else _run_one(args)
     except UsageError as error:
         print(f"simulate: error: {error}", file=sys.stderr)

@@ -1,0 +1,391 @@
+"""Sweeps: a grid of runs (models x formulations x tolerances x parameters) from a TOML
+file, run in parallel on the local cores or on a Dask cluster, one recording per point.
+
+    [sweep]
+    models = ["pendulum"]
+    formulations = ["acceleration", "projection"]
+    rtol = [1e-4, 1e-6, 1e-8]
+
+    [pendulum]
+    v0 = [1.0, 4.0]
+    duration = 20
+
+A list is a grid axis, a scalar is fixed. The whole file, and every point of the grid as
+a ``Run``, is validated before any work starts. The recordings go to one folder with an
+index, ``sweep.json``. A point that fails numerically is recorded as failed; a point
+whose worker process dies is retried once, then marked failed ("worker lost twice").
+
+Workers compute a point into their own temporary folder and send the bytes back, so the
+folder is written by this process only and a Dask cluster needs no shared file system.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import multiprocessing
+import os
+import signal
+import sys
+import tempfile
+import time
+import tomllib
+import uuid
+from collections import Counter, deque
+from collections.abc import Callable
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+from tqdm import tqdm
+
+from simulate.errors import UsageError
+from simulate.formulations import FORMULATIONS
+from simulate.models import MODELS
+from simulate.run import Run, _Prepared, record
+
+INDEX = "sweep.json"
+RUN_SETTINGS = {"rtol": float, "atol": float, "method": str, "duration": float, "sample_dt": float}
+OPTIONS = {opt.name: opt for cls in FORMULATIONS.values() for opt in cls.options}
+LOST_TWICE = "worker lost twice"
+# Test hook: a worker about to compute the point with this file name kills its own process
+# (SIGKILL), as an out-of-memory killer or a lost node would. With KILL_ONCE_ENV naming a
+# marker file, it does so only while that file does not exist (and creates it first).
+KILL_ENV, KILL_ONCE_ENV = "DRIFTLAB_SWEEP_TEST_KILL", "DRIFTLAB_SWEEP_TEST_KILL_ONCE"
+INDEX_EVERY_S = 1.0  # the index is rewritten at most this often while points complete
+
+
+@dataclass(frozen=True)
+class Point:
+    run: Run
+    file: str
+
+
+# ---------------------------------------------------------------- the config file
+
+
+def load(path: str | Path) -> list[Point]:
+    """Every point of the sweep in ``path``, validated; raises UsageError naming the field."""
+    path = Path(path)
+    try:
+        config = tomllib.loads(path.read_text())
+    except OSError as error:
+        raise UsageError(f"{path.name}: cannot read: {error.strerror}") from None
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
+        raise UsageError(f"{path.name}: invalid TOML: {error}") from None
+    try:
+        return _points(config)
+    except UsageError as error:
+        raise UsageError(f"{path.name}: {error}") from None
+
+
+def _points(config: dict) -> list[Point]:
+    sweep = config.get("sweep")
+    if not isinstance(sweep, dict):
+        raise UsageError("missing the [sweep] section")
+    shared = {"models": str, "formulations": str} | RUN_SETTINGS | _option_types()
+    axes = _section("sweep", sweep, shared)
+    if "models" not in axes:
+        raise UsageError("[sweep] models: missing (a list of: " + ", ".join(MODELS) + ")")
+    for key, known in (("models", MODELS), ("formulations", FORMULATIONS)):
+        for value in axes.get(key, ()):
+            if value not in known:
+                raise UsageError(f"[sweep] {key}: unknown {key[:-1]} {value!r} (known: {', '.join(known)})")
+    models = axes.pop("models")
+    formulations = axes.pop("formulations", ["acceleration"])
+    for name in config:
+        if name != "sweep" and name not in models:
+            raise UsageError(f"unknown section [{name}] (sections: [sweep] and one per model of "
+                             f"[sweep] models: {', '.join(models)})")
+    for option in OPTIONS:
+        if option in axes and not any(option in _option_names(f) for f in formulations):
+            raise UsageError(f"[sweep] {option}: none of the formulations {formulations} takes it")
+    points = [point for model in models
+              for point in _model_points(model, formulations, axes, config.get(model, {}))]
+    if not points:
+        raise UsageError(f"[sweep]: no point: none of the formulations {formulations} applies to {models}")
+    return _unique(points)
+
+
+def _option_types() -> dict:
+    return {name: str if opt.choices else float for name, opt in OPTIONS.items()}
+
+
+def _option_names(formulation: str) -> set[str]:
+    return {opt.name for opt in FORMULATIONS[formulation].options}
+
+
+def _section(name: str, section, types: dict) -> dict[str, list]:
+    """A section's keys as lists of values (a scalar is a list of one), checked against ``types``."""
+    if not isinstance(section, dict):
+        raise UsageError(f"{name}: must be a section [{name}], got {section!r}")
+    axes = {}
+    for key, raw in section.items():
+        if key not in types:
+            raise UsageError(f"[{name}] {key}: unknown key (known: {', '.join(types)})")
+        values = raw if isinstance(raw, list) else [raw]
+        if not values:
+            raise UsageError(f"[{name}] {key}: an empty list")
+        axes[key] = [_typed(f"[{name}] {key}", value, types[key]) for value in values]
+    return axes
+
+
+def _typed(where: str, value, kind: type):
+    if kind is str:
+        if not isinstance(value, str):
+            raise UsageError(f"{where}: must be a string, got {value!r}")
+        return value
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise UsageError(f"{where}: must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise UsageError(f"{where}: must be a finite number, got {value!r}")
+    return float(value)
+
+
+def _model_points(model_name: str, formulations: list[str], shared: dict, section) -> list[Point]:
+    model = MODELS[model_name]
+    parameters = {prm.name: float for prm in model.parameters}
+    initial = {f"{name}0": float for name in model.state_names}  # x0 = ... like the CLI's --x0
+    axes = shared | _section(model_name, section, parameters | initial | RUN_SETTINGS | _option_types())
+    varied = [key for key, values in axes.items() if len(values) > 1]
+    points = []
+    for formulation in formulations:
+        cls = FORMULATIONS[formulation]
+        if cls.needs_position_constraint and model.phi is None:
+            continue  # as in the study: e.g. ggl has nothing to stabilize on the vehicle
+        keys = [key for key in axes if key not in OPTIONS or key in _option_names(formulation)]
+        for values in itertools.product(*(axes[key] for key in keys)):
+            chosen = dict(zip(keys, values))
+            run = Run(model=model_name, formulation=formulation,
+                      parameters={k: v for k, v in chosen.items() if k in parameters},
+                      initial_state={k[:-1]: v for k, v in chosen.items() if k in initial},
+                      formulation_options={k: v for k, v in chosen.items() if k in OPTIONS},
+                      **{k: v for k, v in chosen.items() if k in RUN_SETTINGS})
+            points.append(Point(run, _filename(run, {k: chosen[k] for k in varied if k in chosen})))
+    return points
+
+
+def _filename(run: Run, varied: dict) -> str:
+    """``Run.default_filename()`` (model, formulation, options, method, rtol) plus the other
+    varied values, so the name says which point it is."""
+    shown = {"method", "rtol"} | set(OPTIONS)
+    extra = "".join(f"_{key}={value:g}" for key, value in varied.items() if key not in shown)
+    return run.default_filename().removesuffix(".mcap") + extra + ".mcap"
+
+
+def _unique(points: list[Point]) -> list[Point]:
+    """Validate every point as simulate would, and make the file names unique (``:g`` and
+    the default name's ``rtol1e-04`` round, so two points may share one)."""
+    for point in points:
+        try:
+            _Prepared(point.run)
+        except UsageError as error:
+            raise UsageError(f"point {point.file.removesuffix('.mcap')}: {error}") from None
+    counts = Counter(point.file for point in points)
+    seen = Counter()
+    unique = []
+    for point in points:
+        if counts[point.file] > 1:
+            seen[point.file] += 1
+            point = Point(point.run, point.file.removesuffix(".mcap") + f"_{seen[point.file]}.mcap")
+        unique.append(point)
+    return unique
+
+
+# ---------------------------------------------------------------- one point, on a worker
+
+
+def record_point(run: Run, file: str) -> tuple[dict, bytes]:
+    """Compute one point (on a worker): its outcome and its recording's bytes."""
+    _test_kill_hook(file)
+    with tempfile.TemporaryDirectory(prefix="driftlab-sweep-") as folder:
+        path = Path(folder) / file
+        try:
+            outcome = record(run, path)
+        except Exception as error:  # anything else is this point's failure, not the sweep's
+            return _failed(f"{type(error).__name__}: {error}")
+        return {"status": outcome.status, "reason": outcome.reason, "stats": outcome.stats}, path.read_bytes()
+
+
+def _test_kill_hook(file: str) -> None:
+    if os.environ.get(KILL_ENV) != file:
+        return
+    marker = os.environ.get(KILL_ONCE_ENV)
+    if marker:
+        if os.path.exists(marker):
+            return
+        Path(marker).touch()
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+# ---------------------------------------------------------------- running a sweep
+
+
+class _Index:
+    """``sweep.json``: one entry per point, rewritten atomically as points complete."""
+
+    def __init__(self, out: Path, points: list[Point]):
+        self.path = out / INDEX
+        self.entries = [{"file": p.file, **_plain(p.run), "status": "pending", "reason": "", "attempts": 0,
+                         "stats": {}}
+                        for p in points]
+        self.written = 0.0
+        self.write()
+
+    def set(self, i: int, status: str, reason: str, stats: dict, attempts: int) -> None:
+        self.entries[i].update(status=status, reason=reason, stats=stats, attempts=attempts)
+        if time.monotonic() - self.written > INDEX_EVERY_S:
+            self.write()
+
+    def write(self) -> None:
+        _write_atomically(self.path, (json.dumps({"schema": "driftlab.sweep/1", "points": self.entries},
+                                                 indent=1) + "\n").encode())
+        self.written = time.monotonic()
+
+
+def _plain(run: Run) -> dict:
+    return {key: dict(value) if isinstance(value, dict) else value for key, value in asdict(run).items()}
+
+
+def _write_atomically(path: Path, data: bytes) -> None:
+    partial = path.with_name(f".{path.name}.partial")
+    partial.write_bytes(data)
+    os.replace(partial, path)
+
+
+def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
+              progress: bool | None = None) -> list[dict]:
+    """Run every point, locally on ``workers`` processes (default: every core) or on the Dask
+    cluster at ``scheduler``; returns the index entries."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    index = _Index(out, points)
+    with tqdm(total=len(points), desc="sweep", unit="run", disable=None if progress is None else not progress) as bar:
+        def finish(i: int, result: tuple[dict, bytes], attempts: int = 1) -> None:
+            outcome, data = result
+            if data:
+                _write_atomically(out / points[i].file, data)
+            index.set(i, outcome["status"], outcome["reason"], outcome["stats"], attempts)
+            if outcome["status"] != "ok":
+                tqdm.write(f"{points[i].file}: {outcome['status']}: {outcome['reason'][:100]}")
+            bar.update()
+
+        try:
+            if scheduler:
+                _run_dask(points, scheduler, finish)
+            else:
+                _run_local(points, workers or os.cpu_count() or 1, finish)
+        finally:
+            index.write()
+    return index.entries
+
+
+def _failed(reason: str) -> tuple[dict, bytes]:
+    return {"status": "failed", "reason": reason, "stats": {}}, b""
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    # forkserver (or spawn): no fork of a process that holds threads (tqdm's, the pool's);
+    # the preload imports driftlab once in the server instead of once per worker
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    context = multiprocessing.get_context(method)
+    if method == "forkserver":
+        context.set_forkserver_preload(["simulate.sweep"])
+    return ProcessPoolExecutor(workers, mp_context=context)
+
+
+def _run_local(points: list[Point], workers: int, finish: Callable) -> None:
+    """A process pool; when a worker process dies the pool breaks and every point in flight
+    fails with it, so those are charged one loss and rerun one at a time: a second loss
+    is then surely the point's own, and it is marked failed."""
+    fresh, suspects, lost = deque(range(len(points))), deque(), Counter()
+    pool, running = _pool(workers), {}
+    try:
+        while fresh or suspects or running:
+            if suspects:
+                if not running:
+                    i = suspects.popleft()
+                    running[pool.submit(record_point, points[i].run, points[i].file)] = i
+            else:  # at most one point per worker in flight, so a break charges few points
+                while fresh and len(running) < workers:
+                    i = fresh.popleft()
+                    running[pool.submit(record_point, points[i].run, points[i].file)] = i
+            done, _ = wait(running, return_when=FIRST_COMPLETED)
+            if any(isinstance(future.exception(), BrokenProcessPool) for future in done):
+                done, _ = wait(running)  # the whole pool is gone: collect every point in flight
+                pool.shutdown(wait=True)
+                pool = _pool(workers)
+            for future in done:
+                i = running.pop(future)
+                if not isinstance(future.exception(), BrokenProcessPool):
+                    finish(i, future.result(), lost[i] + 1)
+                    continue
+                lost[i] += 1
+                if lost[i] >= 2:
+                    finish(i, _failed(LOST_TWICE), 2)
+                else:
+                    suspects.append(i)
+    except BaseException:  # e.g. Ctrl-C: do not wait for the points in flight
+        pool.shutdown(wait=False, cancel_futures=True)
+        raise
+    pool.shutdown()
+
+
+def _run_dask(points: list[Point], scheduler: str, finish: Callable) -> None:
+    """Dask's scheduler reruns a lost worker's task on another worker by itself, up to its
+    ``distributed.scheduler.allowed-failures`` times, and then raises KilledWorker; a
+    point that raises it is resubmitted once, then marked failed."""
+    from distributed import Client, KilledWorker, as_completed
+
+    try:
+        client = Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError, ValueError) as error:
+        raise UsageError(f"cannot reach the Dask scheduler {scheduler!r}: {error}") from None
+    sweep_id = uuid.uuid4().hex[:12]  # keys unique to this sweep, even on a shared cluster
+    keys = {}  # task key -> (point, attempt)
+
+    def submit(i: int, attempt: int):
+        future = client.submit(record_point, points[i].run, points[i].file,
+                               key=f"driftlab-sweep-{sweep_id}-{i}-{attempt}")
+        keys[future.key] = i, attempt
+        return future
+
+    with client:
+        futures = as_completed([submit(i, 1) for i in range(len(points))])
+        for future in futures:
+            i, attempt = keys.pop(future.key)
+            try:
+                result = future.result()
+            except KilledWorker:
+                if attempt == 1:
+                    futures.add(submit(i, 2))
+                    continue
+                result = _failed(LOST_TWICE)
+            except Exception as error:  # e.g. a worker without driftlab installed
+                result = _failed(f"{type(error).__name__}: {error}")
+            future.release()
+            finish(i, result, attempt)
+
+
+def command(config: Path, out: Path, workers: int | None, scheduler: str | None) -> int:
+    """``simulate sweep``: 0 every point ok, 3 some failed (recorded as such); bad input
+    raises UsageError (exit 2) before anything is written."""
+    if workers is not None and workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if workers is not None and scheduler:
+        raise UsageError("--workers is for a local sweep; the Dask cluster at --scheduler has its own workers")
+    points = load(config)
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"--out {str(out)!r} is not a folder")
+    # Ctrl-C stops the sweep at once (simulate's handler would wait for a run's next step)
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        entries = run_sweep(points, out, workers=workers, scheduler=scheduler)
+    except KeyboardInterrupt:
+        print(f"simulate: sweep interrupted; the finished points are in {out}/{INDEX}", file=sys.stderr)
+        return 130
+    failed = sum(entry["status"] != "ok" for entry in entries)
+    print(f"sweep: {len(entries)} points recorded in {out}/ ({failed} failed, recorded as such); index {out / INDEX}")
+    return 3 if failed else 0
