@@ -73,6 +73,10 @@ def _add_run_options(sub, model) -> None:
         run.add_argument(f"--{opt.name.replace('_', '-')}", dest=f"option.{opt.name}",
                          type=str if opt.choices else float, choices=opt.choices or None,
                          metavar="|".join(opt.choices) or "VALUE", help=f"{opt.help} (default {opt.default})")
+    run.add_argument("--backend", metavar="NAME", help="scipy (the reference; the default for the explicit "
+                     "formulations), cyrk (acceleration and baumgarte compiled with numba, integrated by CyRK's C++ "
+                     "RK23/RK45/DOP853: for long or tight-tolerance runs; its first run on a machine compiles for "
+                     "a few seconds) or ida (the DAEs' default)")
     run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "
                      "formulations (default RK45, like ode45); IDA for the DAEs (velocity, ggl)")
     run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")
@@ -94,7 +98,8 @@ def _run_from_args(args) -> Run:
 
     return Run(model=args.command, parameters=group("parameter"), initial_state=group("initial"),
                formulation=args.formulation, formulation_options=group("option"), method=args.method,
-               rtol=args.rtol, atol=args.atol, duration=args.duration, sample_dt=args.sample_dt)
+               rtol=args.rtol, atol=args.atol, duration=args.duration, sample_dt=args.sample_dt,
+               backend=args.backend)
 
 
 def _record_with_progress(run: Run, path: Path, timing: bool = False):

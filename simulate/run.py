@@ -16,13 +16,13 @@ from pathlib import Path
 
 import numpy as np
 
-from simulate.backends import ida, scipy_ivp
+from simulate.backends import cyrk_backend, ida, scipy_ivp
 from simulate.errors import UsageError
 from simulate.formulations import get_formulation
 from simulate.models import Model, get_model
 from simulate.recording import McapRecorder, check_writable
 
-BACKENDS = {"scipy": scipy_ivp, "ida": ida}
+BACKENDS = {"scipy": scipy_ivp, "ida": ida, "cyrk": cyrk_backend}  # cyrk imports numba only when it runs
 DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida"}  # by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
 
@@ -81,6 +81,8 @@ class _Prepared:
             raise UsageError(f"formulation {run.formulation!r} is {'a DAE' if kind == 'dae' else 'an explicit ODE'}, "
                              f"which backend {self.backend_name!r} does not integrate "
                              f"(use {DEFAULT_BACKEND[kind]!r})")
+        if hasattr(self.backend, "refuse"):  # a backend that integrates only some formulations of its kind
+            self.backend.refuse(run.formulation)
         self.method = run.method or self.backend.DEFAULT_METHOD
         if self.method not in self.backend.METHODS:
             raise UsageError(f"unknown method {self.method!r} for formulation {run.formulation!r} "

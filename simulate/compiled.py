@@ -1,0 +1,161 @@
+"""A formulation's right-hand side compiled with numba, from the model's own functions.
+
+Nothing here knows a particular model: ``compiled(fn)`` compiles any model function (the
+contract keeps them plain functions of floats and arrays, ``p`` last), and
+``rhs_address`` composes them into the right-hand side of ``acceleration`` or
+``baumgarte`` as a C callback of the signature CyRK's C++ solvers call,
+``void(double* dy, double t, double* y, double* args)``.
+
+Everything is compiled with ``cache=True`` (into ``__pycache__`` beside the source), so
+only the first process pays for the compilation. The callback is the one template below,
+``_augmented_rhs``, copied once per (model, formulation) with the model's functions and
+sizes as its globals and a name of its own, which names its cache file. Globals, not a
+closure: numba keys a closure's cache on its cells, and a dispatcher's pickle holds an id
+that is new in every process, so such a cache would never be hit. The name carries a hash
+of the model's source, since numba checks only the template's own file for staleness.
+
+``args`` carries ``p``, then the formulation's options, then one slot the callback
+counts its evaluations in (CyRK reports steps but not evaluations).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import types
+from pathlib import Path
+
+import numpy as np
+from numba import carray, cfunc, njit
+from numba.types import CPointer, float64, void
+
+from simulate.models.base import Model
+
+SIGNATURE = void(CPointer(float64), float64, CPointer(float64), CPointer(float64))
+OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta")}  # the formulations compiled here, and their args
+
+_compiled: dict = {}  # one dispatcher per Python function: numba compiles each once per process
+_kernels: dict = {}  # (model, formulation) -> the cfunc, kept alive: CyRK only holds its address
+
+
+def compiled(fn):
+    """``fn`` compiled with numba. The plain functions of the same module it calls (the
+    vehicle's ``driver``) are compiled too and put in its globals in their place; the
+    model's module itself is left as it is."""
+    if fn in _compiled:
+        return _compiled[fn]
+    namespace = dict(fn.__globals__)
+    for name in fn.__code__.co_names:
+        helper = namespace.get(name)
+        if inspect.isfunction(helper) and helper.__module__ == fn.__module__:
+            namespace[name] = compiled(helper)
+    copy = types.FunctionType(fn.__code__, namespace, fn.__name__, fn.__defaults__, fn.__closure__)
+    copy.__qualname__, copy.__module__ = fn.__qualname__, fn.__module__
+    _compiled[fn] = njit(cache=True)(copy)
+    return _compiled[fn]
+
+
+@njit(cache=True)
+def solve_in_place(A, b) -> bool:
+    """Solve ``A x = b`` by Gaussian elimination with partial pivoting (as LAPACK's dgesv;
+    the augmented systems are at most a few rows, where a call into LAPACK costs more
+    than the arithmetic). ``b`` becomes ``x``; False if ``A`` is singular."""
+    size = b.shape[0]
+    for col in range(size):
+        pivot = col
+        for row in range(col + 1, size):
+            if abs(A[row, col]) > abs(A[pivot, col]):
+                pivot = row
+        if A[pivot, col] == 0.0:
+            return False
+        if pivot != col:
+            for j in range(size):
+                A[col, j], A[pivot, j] = A[pivot, j], A[col, j]
+            b[col], b[pivot] = b[pivot], b[col]
+        for row in range(col + 1, size):
+            factor = A[row, col] / A[col, col]
+            for j in range(col, size):
+                A[row, j] -= factor * A[col, j]
+            b[row] -= factor * b[col]
+    for row in range(size - 1, -1, -1):
+        total = b[row]
+        for j in range(row + 1, size):
+            total -= A[row, j] * b[j]
+        b[row] = total / A[row, row]
+    return True
+
+
+def rhs_address(model: Model, formulation: str) -> int:
+    """The address of the compiled ``dy/dt`` of ``formulation`` on ``model``."""
+    key = (model.name, formulation)
+    if key not in _kernels:
+        _kernels[key] = _build(model, formulation)
+    return _kernels[key].address
+
+
+def kernel_args(formulation, evaluations: float = 0.0) -> np.ndarray:
+    """The ``args`` vector for a formulation object: ``p``, its options, the counter."""
+    options = [formulation.settings[name] for name in OPTIONS[formulation.name]]
+    return np.array([*formulation.p, *options, evaluations], dtype=np.float64)
+
+
+def _build(model: Model, formulation: str):
+    n_p = len(model.parameters)
+    source = Path(inspect.getsourcefile(model.mass_matrix)).read_bytes()
+    tag = hashlib.sha256(source).hexdigest()[:16]
+    namespace = globals() | {
+        "N": len(model.coordinates), "K": len(model.reactions), "N_P": n_p,
+        "N_ARGS": n_p + len(OPTIONS[formulation]) + 1,
+        "FEEDBACK": formulation == "baumgarte", "HOLONOMIC": model.phi is not None,
+        "mass_matrix": compiled(model.mass_matrix), "forces": compiled(model.forces),
+        "constraint_matrix": compiled(model.constraint_matrix), "gamma": compiled(model.gamma),
+        "phi": compiled(model.phi) if model.phi is not None else _no_phi,
+    }
+    template = _augmented_rhs
+    kernel = types.FunctionType(template.__code__, namespace, template.__name__)
+    kernel.__qualname__ = f"{model.name}_{formulation}_{tag}".replace("-", "_")
+    return cfunc(SIGNATURE, cache=True)(kernel)
+
+
+@njit(cache=True)
+def _no_phi(q, p):  # stands in for a non-holonomic model's phi, which HOLONOMIC keeps uncalled
+    return np.zeros(0)
+
+
+# N, K, N_P, N_ARGS, FEEDBACK, HOLONOMIC and the model functions are the globals _build
+# gives each copy; numba takes globals as compile-time constants.
+# Explicit loops, not slice assignments: numba takes seconds to compile a 2-d slice
+# assignment and a fraction of one for the loops, which run no slower.
+def _augmented_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compiled)
+    y, dy, args = carray(y_ptr, (2 * N,)), carray(dy_ptr, (2 * N,)), carray(args_ptr, (N_ARGS,))  # noqa: F821
+    p, q, v = args[:N_P], y[:N], y[N:]  # noqa: F821
+    M, f, G, c = mass_matrix(q, p), forces(t, q, v, p), constraint_matrix(t, q, p), gamma(t, q, v, p)  # noqa: F821
+    if FEEDBACK:  # noqa: F821 -- baumgarte: gamma - 2 zeta omega (G v) - omega^2 phi, as formulations.baumgarte
+        omega, zeta = args[N_P], args[N_P + 1]  # noqa: F821
+        for i in range(K):  # noqa: F821
+            for j in range(N):  # noqa: F821
+                c[i] -= 2.0 * zeta * omega * G[i, j] * v[j]
+        if HOLONOMIC:  # noqa: F821
+            position = phi(q, p)  # noqa: F821
+            for i in range(K):  # noqa: F821
+                c[i] -= omega * omega * position[i]
+    A = np.zeros((N + K, N + K))  # [M -G^T; G 0] [dv/dt; lam] = [f; c]  # noqa: F821
+    b = np.empty(N + K)  # noqa: F821
+    for i in range(N):  # noqa: F821
+        for j in range(N):  # noqa: F821
+            A[i, j] = M[i, j]
+        b[i] = f[i]
+    for i in range(K):  # noqa: F821
+        for j in range(N):  # noqa: F821
+            A[N + i, j] = G[i, j]  # noqa: F821
+            A[j, N + i] = -G[i, j]  # noqa: F821
+        b[N + i] = c[i]  # noqa: F821
+    args[N_ARGS - 1] += 1.0  # noqa: F821
+    if not solve_in_place(A, b):
+        b[:] = np.nan  # a singular system: the solver sees a non-finite derivative and stops
+    for i in range(N):  # noqa: F821
+        dy[i] = v[i]
+        dy[N + i] = b[i]  # noqa: F821
+
+
+__all__ = ["SIGNATURE", "OPTIONS", "compiled", "rhs_address", "kernel_args", "solve_in_place"]

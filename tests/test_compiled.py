@@ -1,0 +1,132 @@
+"""The compiled backend (``--backend cyrk``) against the scipy reference.
+
+The kernels are compiled once per process (``simulate.compiled`` keeps them) and loaded
+from numba's disk cache after the first process, so these tests share them: the first
+test to build a kernel pays its compilation (seconds without a cache), the rest reuse it.
+"""
+
+import ctypes
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+pytest.importorskip("CyRK")  # the [fast] extra; the dev extra installs it, so CI runs these
+
+from simulate import Run, simulate  # noqa: E402
+from simulate.backends import cyrk_backend  # noqa: E402
+from simulate.compiled import _kernels, kernel_args, rhs_address  # noqa: E402
+from simulate.errors import UsageError  # noqa: E402
+from simulate.formulations import FORMULATIONS  # noqa: E402
+from simulate.models import MODELS  # noqa: E402
+
+PAIRS = [(model, formulation) for model in ("pendulum", "vehicle") for formulation in ("acceleration", "baumgarte")]
+TIGHT = {"rtol": 1e-10, "atol": 1e-13, "duration": 20.0}
+
+
+def _call_kernel(model, formulation, t, y):
+    """The compiled right-hand side at (t, y), called as CyRK calls it."""
+    rhs_address(model, formulation.name)
+    kernel = _kernels[(model.name, formulation.name)]
+    args = kernel_args(formulation)
+    dy, y = np.empty_like(y), np.ascontiguousarray(y, dtype=float)
+    pointer = ctypes.POINTER(ctypes.c_double)
+    kernel.ctypes(dy.ctypes.data_as(pointer), t, y.ctypes.data_as(pointer), args.ctypes.data_as(pointer))
+    return dy, args[-1]
+
+
+@pytest.mark.parametrize("model_name,formulation_name", PAIRS)
+def test_kernel_is_the_formulations_rhs(model_name, formulation_name):
+    # parameters and options away from their defaults, so a wrong args layout shows
+    model = MODELS[model_name]
+    values = {prm.name: prm.default * 1.3 + 0.1 for prm in model.parameters}
+    options = {"omega": 3.5, "zeta": 0.7} if formulation_name == "baumgarte" else {}
+    formulation = FORMULATIONS[formulation_name](model, model.parameter_vector(values), **options)
+    rng = np.random.default_rng(6)
+    for _ in range(20):
+        t, y = rng.uniform(0, 10), rng.normal(size=2 * len(model.coordinates))
+        dy, evaluations = _call_kernel(model, formulation, t, y)
+        np.testing.assert_allclose(dy, formulation.rhs(t, y), rtol=1e-11, atol=1e-11)
+        assert evaluations == 1.0
+
+
+@pytest.mark.parametrize("model_name,formulation_name", PAIRS)
+def test_same_steps_and_states_as_scipy(model_name, formulation_name):
+    # RK45 against RK45 at rtol 1e-10 over 20 s: the same steps and evaluations, the same
+    # states on a common grid to 1e-9. The step *times* differ a little (up to ~1e-6 s):
+    # at this tolerance the error estimate is a difference of nearly equal stage values,
+    # so last-bit differences of the right-hand side move each step size by ~1e-7
+    # relative; accurate states at slightly different times are not a disagreement.
+    run = dict(model=model_name, formulation=formulation_name, sample_dt=0.25, **TIGHT)
+    reference, compiled = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
+    assert compiled.status == reference.status == "ok"
+    assert compiled.stats["steps"] == reference.stats["steps"]
+    assert compiled.stats["nfev"] == reference.stats["nfev"]
+    assert compiled.rows.shape == reference.rows.shape == (81, len(reference.fields))
+    np.testing.assert_allclose(compiled.rows, reference.rows, rtol=0, atol=1e-9)
+
+
+def test_every_step_is_recorded_like_scipy():
+    run = dict(model="vehicle", rtol=1e-6, atol=1e-9, duration=30.0)
+    reference, compiled = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
+    assert len(compiled.rows) == len(reference.rows) == reference.stats["steps"] + 1
+    np.testing.assert_allclose(compiled.rows, reference.rows, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("formulation,message", [("projection", "no hook after each step"),
+                                                 ("velocity-naive", "no compiled formulation"),
+                                                 ("ggl", "DAE")])
+def test_refuses_what_it_cannot_integrate(formulation, message):
+    with pytest.raises(UsageError, match=message):
+        simulate(Run(formulation=formulation, backend="cyrk"))
+
+
+def test_unknown_method_is_refused():
+    with pytest.raises(UsageError, match="unknown method 'LSODA'"):
+        simulate(Run(backend="cyrk", method="LSODA"))
+
+
+def test_numerical_failure_is_an_outcome():
+    # the mass at the pivot: G = [x, y] = 0, the augmented system is singular and the
+    # kernel returns NaN, which CyRK takes into its first step; the initial state is
+    # still handed on
+    model = MODELS["pendulum"]
+    formulation = FORMULATIONS["acceleration"](model, model.parameter_vector({}))
+    samples = []
+    outcome = cyrk_backend.integrate(formulation, np.array([0.0, 0.0, 1.0, 0.0]), 1.0, method="RK45", rtol=1e-6,
+                                     atol=1e-9, on_samples=lambda t, y: samples.append((t, y)))
+    assert outcome.status == "failed" and outcome.reason == "the state is not finite after t=0.0"
+    assert len(samples) == 1 and samples[0][0].tolist() == [0.0]
+
+
+def test_cli_records_with_the_compiled_backend(cli, tmp_path):
+    import analyze
+
+    out = tmp_path / "fast.mcap"
+    done = cli("simulate", "pendulum", "--backend", "cyrk", "--rtol", "1e-8", "--out", str(out))
+    assert done.returncode == 0, done.stderr
+    run = analyze.load(out)
+    assert run.metadata["backend"] == "cyrk" and run.metadata["status"] == "ok"
+    refused = cli("simulate", "pendulum", "--backend", "cyrk", "--formulation", "projection", "--out", str(out))
+    assert refused.returncode == 2 and "no hook after each step" in refused.stderr
+
+
+def test_a_second_process_loads_the_kernel_from_the_cache():
+    # the kernel is a copy of one template with its own name, not a closure: a closure's
+    # cache key would change in every process (see simulate.compiled)
+    script = ("from simulate.compiled import rhs_address, _kernels; from simulate.models import MODELS;"
+              "rhs_address(MODELS['vehicle'], 'baumgarte'); print(_kernels[('vehicle', 'baumgarte')].cache_hits)")
+    hits = [subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.strip()
+            for _ in range(2)]
+    assert hits[1] == "1"
+
+
+@pytest.mark.slow  # ~30 s: scipy at rtol 1e-10, and fresh processes with and without a cache
+def test_backends_benchmark_runs_and_reports_each_row():
+    from benchmarks import backends
+
+    rows = backends.run(quick=True)  # it checks both backends take the same steps first
+    assert [r["benchmark"] for r in rows][:2] == ["time per step, cyrk, pendulum", "time per step, pysolve_ivp, pendulum"]
+    assert {"cyrk once per process, no cache", "cyrk once per process, cached"} <= {r["benchmark"] for r in rows}
+    assert all(r["driftlab"] > 0 and r["baseline"] > 0 and r["ratio"] > 0 for r in rows)
