@@ -9,7 +9,13 @@ topics) and measures how well each run kept its constraints.
 
 from analyze.recordings import Recording, RecordingError, load, load_all
 from analyze.residuals import pendulum_residuals, recomputed_residuals, wheel_axle_residuals
-from analyze.summary import summarize
+from analyze.drift import (GrowthLaw, cost, envelope, exact_tension, growth_law, residual_check, residual_stats,
+                           residuals, tension_error)
+from analyze.exact import exact_pendulum
+from analyze.report import OutputError, write_report
+from analyze.summary import run_summaries, run_summary, summarize
 
 __all__ = ["Recording", "RecordingError", "load", "load_all", "recomputed_residuals", "pendulum_residuals",
-           "wheel_axle_residuals", "summarize"]
+           "wheel_axle_residuals", "summarize", "run_summary", "run_summaries", "residuals", "residual_stats",
+           "growth_law", "GrowthLaw", "envelope", "tension_error", "exact_tension", "exact_pendulum",
+           "residual_check", "cost", "write_report", "OutputError"]

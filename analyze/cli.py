@@ -1,7 +1,8 @@
 """``analyze``: read driftlab recordings and report on their constraint drift.
 
     analyze summary recordings/            the per-run table
-    analyze summary recordings/ --json     the same, for scripts
+    analyze summary recordings/ --json     the same, for scripts (the entries of summary.json)
+    analyze report recordings/ --out DIR   DIR/report.html, report.md (+ figures/) and summary.json
 
 Exit codes: 0 done, 2 bad input (a missing or unreadable recording).
 """
@@ -9,10 +10,14 @@ Exit codes: 0 done, 2 bad input (a missing or unreadable recording).
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 
-from analyze.recordings import RecordingError, load_all
-from analyze.summary import summarize
+from tqdm import tqdm
+
+from analyze.recordings import RecordingError, load, recording_paths
+from analyze.report import OutputError, write_report
+from analyze.summary import run_summaries, terminal_table
 
 EXIT_USAGE = 2
 
@@ -28,25 +33,34 @@ def build_parser() -> argparse.ArgumentParser:
     summary = commands.add_parser("summary", help="one line per run: status, cost, maximal residuals")
     summary.add_argument("paths", nargs="+", help="recordings, or folders of them")
     summary.add_argument("--json", action="store_true", help="print JSON records instead of a table")
+    report = commands.add_parser("report", help="the drift report: HTML, Markdown and summary.json")
+    report.add_argument("paths", nargs="+", help="recordings, or folders of them")
+    report.add_argument("--out", required=True, help="output folder (created if needed)")
     return parser
 
 
+def _load(paths):
+    """Every recording among ``paths``, with a progress bar on a terminal."""
+    return [load(path) for path in tqdm(recording_paths(paths), desc="reading", unit="file", disable=None)]
+
+
 def _summary(args) -> int:
-    table = summarize(load_all(args.paths))
-    if args.json:
-        print(table.to_json(orient="records", indent=2))
-    else:
-        for model, rows in table.groupby("model", sort=False):
-            rows = rows.drop(columns=["file", "model"]).dropna(axis="columns", how="all")
-            print(f"{model}:\n{rows.to_string(index=False, float_format=lambda v: f'{v:.3g}')}\n")
+    entries = run_summaries(_load(args.paths), progress=None)
+    print(json.dumps(entries, indent=2, allow_nan=False) if args.json else terminal_table(entries))
+    return 0
+
+
+def _report(args) -> int:
+    paths = write_report(_load(args.paths), args.out, progress=None)
+    print(f"report: {paths['html']}, {paths['markdown']}, {paths['json']}")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        return _summary(args)
-    except RecordingError as error:
+        return {"summary": _summary, "report": _report}[args.command](args)
+    except (RecordingError, OutputError) as error:
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough

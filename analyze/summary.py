@@ -1,28 +1,121 @@
-"""One row per run: what it was, whether it finished, what it cost, how far it drifted."""
+"""One entry per run: what it was, whether it finished, what it cost, how far it drifted.
+
+``run_summary`` is the one code path behind ``analyze summary`` (table and ``--json``),
+``summary.json`` in the report, and ``summarize`` (the same, flattened into a DataFrame):
+
+    >>> import analyze
+    >>> runs = analyze.load_all(["recordings/"])
+    >>> entry = analyze.run_summary(runs[0])
+    >>> entry["residuals"]["position_residual"]["max"], entry["residuals"]["position_residual"]["growth"]["p"]
+    >>> table = analyze.summarize(runs)       # columns "residuals.position_residual.max", "cost.nfev", ...
+"""
 
 from __future__ import annotations
 
-import numpy as np
-import pandas as pd
+import math
 
+import pandas as pd
+from tqdm import tqdm
+
+from analyze.drift import (AGREEMENT, RESIDUALS, cost, growth_law, residual_check, residual_stats, residuals,
+                           tension_error)
 from analyze.recordings import Recording
-from analyze.residuals import recomputed_residuals
+
+
+def _number(text: str | None) -> float | None:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return None
+
+
+def run_summary(rec: Recording) -> dict:
+    """Every per-run metric, as plain JSON-ready data (None for what does not apply)."""
+    meta = rec.metadata
+    frame = residuals(rec)
+    check = residual_check(rec)
+    entry = {
+        "file": rec.path.name, "model": rec.model, "formulation": rec.formulation,
+        "options": {key[len("option."):]: value for key, value in sorted(meta.items()) if key.startswith("option.")},
+        "method": meta.get("method", ""), "rtol": _number(meta.get("rtol")), "atol": _number(meta.get("atol")),
+        "duration": _number(meta.get("duration")), "status": rec.status, "reason": rec.reason,
+        "diagnosis": meta.get("diagnosis", ""), "samples": len(rec.data), "cost": cost(rec), "residuals": {},
+        "tension_error": tension_error(rec),
+        "recorded_residuals_agree": all(d <= AGREEMENT for d in check.values()), "recorded_disagreement": check,
+    }
+    for name in RESIDUALS.get(rec.model, ()):
+        if name in frame:
+            law = growth_law(frame["t"], frame[name]) if len(frame) else None
+            entry["residuals"][name] = {**residual_stats(frame[name]), "growth": law.as_dict() if law else None}
+    return _clean(entry)
+
+
+def _clean(value):
+    """NaN and infinities are not JSON: they become None."""
+    if isinstance(value, dict):
+        return {k: _clean(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_clean(v) for v in value]
+    if isinstance(value, float) and not math.isfinite(value):
+        return None
+    return value
+
+
+def run_summaries(recordings: list[Recording], progress: bool | None = False) -> list[dict]:
+    """``run_summary`` of each run; ``progress``: a tqdm bar (None: only on a terminal)."""
+    disable = None if progress is None else not progress
+    return [run_summary(rec) for rec in tqdm(recordings, desc="analysing", unit="run", disable=disable)]
 
 
 def summarize(recordings: list[Recording]) -> pd.DataFrame:
+    """``run_summary`` of every run, flattened: one row per run, dotted column names."""
+    return flatten(run_summaries(recordings))
+
+
+def flatten(entries: list[dict]) -> pd.DataFrame:
     rows = []
-    for rec in recordings:
-        options = " ".join(f"{key[len('option.'):]}={value}" for key, value in sorted(rec.metadata.items())
-                           if key.startswith("option."))
-        row = {"file": rec.path.name, "model": rec.model, "formulation": rec.formulation, "options": options,
-               "method": rec.metadata.get("method", ""), "rtol": float(rec.metadata.get("rtol", "nan")),
-               "status": rec.status, "samples": len(rec.data),
-               "steps": rec.stats.get("steps", np.nan), "nfev": rec.stats.get("nfev", np.nan)}
-        if len(rec.data):
-            for name, values in recomputed_residuals(rec).items():
-                if name == "energy":
-                    row["max |energy drift|"] = float(np.max(np.abs(values - values[0])))
-                else:
-                    row[f"max |{name}|"] = float(np.max(np.abs(values)))
-        rows.append(row)
-    return pd.DataFrame(rows)
+    for entry in entries:
+        entry = dict(entry)
+        entry["options"] = " ".join(f"{k}={v}" for k, v in entry["options"].items())
+        for name, res in entry["residuals"].items():
+            growth = res.get("growth") or {}
+            res = {**res, "growth": {"p": growth.get("p"), "ci_low": (growth.get("ci") or [None])[0],
+                                     "ci_high": (growth.get("ci") or [None, None])[1], "r2": growth.get("r2")}}
+            entry["residuals"] = {**entry["residuals"], name: res}
+        rows.append(entry)
+    frame = pd.json_normalize(rows, max_level=3)
+    return frame.drop(columns=[c for c in frame if c.startswith("recorded_disagreement")])
+
+
+# -- the terminal table ---------------------------------------------------------------------
+
+def _g(value, digits=3) -> str:
+    return "-" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}g}"
+
+
+def terminal_table(entries: list[dict]) -> str:
+    """Per model: one row per run with its cost, then per residual max / final / RMS and
+    the growth exponent with its 95% CI and R^2."""
+    blocks = []
+    for model in dict.fromkeys(e["model"] for e in entries):
+        rows = []
+        for e in (e for e in entries if e["model"] == model):
+            row = {"formulation": e["formulation"], "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
+                   "method": e["method"], "rtol": _g(e["rtol"], 2), "status": e["status"],
+                   "steps": _g(e["cost"]["steps"], 6), "nfev": _g(e["cost"]["nfev"], 7)}
+            if any(x["cost"]["wall_time_s"] is not None for x in entries):
+                row["wall s"] = _g(e["cost"]["wall_time_s"])
+            for name, res in e["residuals"].items():
+                short = name.replace("_residual", "").replace("_", " ")
+                growth = res["growth"]
+                row[f"{short} max"] = _g(res["max"])
+                row[f"{short} final"] = _g(res["final"])
+                row[f"{short} rms"] = _g(res["rms"])
+                row[f"{short} p [95% CI] R²"] = "-" if growth is None else (
+                    f"{growth['p']:.2f} [{growth['ci'][0]:.2f}, {growth['ci'][1]:.2f}] {growth['r2']:.2f}")
+            if model == "pendulum":
+                row["tension err"] = _g((e["tension_error"] or {}).get("max"))
+            row["check"] = "ok" if e["recorded_residuals_agree"] else "DISAGREES"
+            rows.append(row)
+        blocks.append(f"{model}:\n{pd.DataFrame(rows).to_string(index=False)}\n")
+    return "\n".join(blocks)

@@ -3,30 +3,16 @@ right motion (against the exact pendulum and the vehicle reference)."""
 
 import numpy as np
 import pytest
-from reference.pendulum_exact import exact_pendulum
 from reference.vehicle_minimal import vehicle_reference
 from scipy.integrate import solve_ivp
 
 import analyze
+from analyze.exact import exact_pendulum
 from simulate import Run, UsageError, record, simulate
 from simulate.formulations import get_formulation
 
-HORIZON = {"pendulum": 100.0, "vehicle": 120.0}
-RESIDUALS = {"pendulum": ("position_residual", "velocity_residual"),
-             "vehicle": ("rear_axle_residual", "front_axle_residual")}
 EXPLICIT = ("acceleration", "baumgarte", "projection")
 DAE = ("velocity", "ggl")
-
-
-def long_run(model, formulation, rtol, **options):
-    return simulate(Run(model=model, formulation=formulation, formulation_options=options, rtol=rtol,
-                        atol=rtol * 1e-3, duration=HORIZON[model]))
-
-
-def quarter_maxima(run, name):
-    t, r = run.column("t"), np.abs(run.column(name))
-    T = t[-1]
-    return [r[(t >= i * T / 4) & (t <= (i + 1) * T / 4)].max() for i in range(4)]
 
 
 # -- velocity-naive: the source's failed attempt -------------------------------------------
@@ -67,36 +53,8 @@ def test_velocity_naive_lstsq_is_recorded_with_its_diagnosis(tmp_path):
     assert np.max(np.abs(recording.data["rear_axle_residual"])) > 1e-2  # the wheels skid
 
 
-# -- which constraint each formulation keeps ----------------------------------------------
-
-@pytest.mark.parametrize("model", HORIZON)
-@pytest.mark.parametrize("rtol", [1e-4, 1e-6, 1e-8])
-def test_acceleration_level_drifts(model, rtol):
-    run = long_run(model, "acceleration", rtol)
-    for name in RESIDUALS[model]:
-        first, *_, last = quarter_maxima(run, name)
-        assert last > 1.5 * first, (name, first, last)  # grows with time
-        assert last > 10 * rtol * 1e-3  # far above the round-off floor
-
-
-@pytest.mark.parametrize("model", HORIZON)
-@pytest.mark.parametrize("rtol", [1e-4, 1e-6, 1e-8])
-def test_baumgarte_keeps_residuals_bounded(model, rtol):
-    run = long_run(model, "baumgarte", rtol)
-    drifting = long_run(model, "acceleration", rtol)
-    for name in RESIDUALS[model]:
-        maxima = quarter_maxima(run, name)
-        assert max(maxima[1:]) <= 1.5 * maxima[0], (name, maxima)  # no growth after the first quarter
-        assert max(maxima) < quarter_maxima(drifting, name)[-1]
-
-
-@pytest.mark.parametrize("model", HORIZON)
-@pytest.mark.parametrize("rtol", [1e-3, 1e-6, 1e-10])
-def test_projection_keeps_every_residual_below_1e_12(model, rtol):
-    run = long_run(model, "projection", rtol)
-    for name in RESIDUALS[model]:
-        assert np.max(np.abs(run.column(name))) < 1e-12, name
-
+# -- which constraint each formulation keeps: the bounds table, tests/residual_bounds.py,
+# asserted by tests/test_residual_bounds.py ------------------------------------------------
 
 def test_projection_on_a_sampling_grid_projects_every_sample():
     run = simulate(Run(model="pendulum", formulation="projection", sample_dt=0.01, duration=10.0))
@@ -105,32 +63,6 @@ def test_projection_on_a_sampling_grid_projects_every_sample():
 
 
 # -- the DAE formulations (IDA) ---------------------------------------------------------------
-
-@pytest.mark.parametrize("rtol", [1e-4, 1e-7, 1e-10])
-def test_velocity_level_holds_the_velocity_constraint_while_the_position_drifts(rtol):
-    run = long_run("pendulum", "velocity", rtol)
-    assert run.status == "ok"
-    assert np.max(np.abs(run.column("velocity_residual"))) < 5 * rtol
-    first, *_, last = quarter_maxima(run, "position_residual")
-    assert last > 1.5 * first and last > 5 * np.max(np.abs(run.column("velocity_residual")))
-
-
-@pytest.mark.parametrize("rtol", [1e-4, 1e-7, 1e-10])
-def test_velocity_level_holds_both_wheel_axle_constraints(rtol):
-    run = long_run("vehicle", "velocity", rtol)
-    assert run.status == "ok"
-    for name in RESIDUALS["vehicle"]:
-        assert np.max(np.abs(run.column(name))) < 10 * rtol, name
-
-
-@pytest.mark.parametrize("rtol", [1e-4, 1e-7, 1e-10])
-def test_ggl_holds_both_pendulum_constraints(rtol):
-    run = long_run("pendulum", "ggl", rtol)
-    assert run.status == "ok"
-    for name in RESIDUALS["pendulum"]:
-        maxima = quarter_maxima(run, name)
-        assert max(maxima) < 10 * rtol, (name, maxima)
-
 
 def test_ggl_needs_a_position_constraint():
     with pytest.raises(UsageError, match="non-holonomic"):

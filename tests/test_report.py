@@ -1,0 +1,240 @@
+"""``analyze report`` and ``analyze summary`` on a reduced study: the page renders in a real
+browser with every figure, summary.json agrees with a reader that shares no code with the
+simulator or the analysis, and the report says which formulation keeps which constraint."""
+
+import json
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+import pytest
+from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
+from mcap.reader import make_reader
+
+import analyze
+from analyze import cli as analyze_cli
+
+CHROMIUM = Path("/usr/bin/chromium")
+CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
+                  "--disable-component-update", "--disable-sync", "--no-first-run"]
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    """``simulate study`` with a shorter ladder and horizons, then ``analyze report`` on it."""
+    from simulate import cli as simulate_cli
+    from simulate import study as study_module
+
+    recordings = tmp_path_factory.mktemp("recordings")
+    out = tmp_path_factory.mktemp("report")
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(study_module, "RTOL_LADDER", (1e-4, 1e-7))
+        patch.setattr(study_module, "HORIZONS", {"pendulum": 10.0, "vehicle": 20.0})
+        assert simulate_cli.main(["study", "--out", str(recordings)]) == 0
+    assert analyze_cli.main(["report", str(recordings), "--out", str(out)]) == 0
+    return recordings, out
+
+
+def test_report_files_are_written_atomically_and_self_contained(study):
+    recordings, out = study
+    assert sorted(p.name for p in out.iterdir()) == ["figures", "report.html", "report.md", "summary.json"]
+    page = (out / "report.html").read_text()
+    sources = re.findall(r'<img[^>]* src="([^"]*)"', page)
+    assert len(sources) == 6 and all(s.startswith("data:image/png;base64,") for s in sources)
+    assert not re.search(r'(src|href)="(https?:)?//', page)  # nothing to fetch: readable offline
+    markdown = (out / "report.md").read_text()
+    linked = re.findall(r"!\[[^]]*\]\((figures/[^)]+\.png)\)", markdown)
+    assert len(linked) == 6 and all((out / p).read_bytes().startswith(b"\x89PNG") for p in linked)
+    assert not list(out.rglob("*.tmp"))
+
+
+@pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium (.ci/run installs it)")
+def test_report_renders_every_figure_in_headless_chromium(study):
+    from playwright.sync_api import sync_playwright
+
+    _, out = study
+    fetched = []
+    with sync_playwright() as playwright:
+        browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
+        try:
+            page = browser.new_page()
+            page.route("**/*", lambda route: (fetched.append(route.request.url), route.continue_())
+                       if route.request.url.startswith(("file:", "data:")) else (fetched.append(route.request.url),
+                                                                                 route.abort()))
+            page.goto((out / "report.html").as_uri(), wait_until="load")
+            images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
+            headings = page.evaluate("Array.from(document.querySelectorAll('h2')).map(h => h.textContent)")
+            tables = page.evaluate("document.querySelectorAll('table').length")
+        finally:
+            browser.close()
+    assert len(images) == 6 and all(complete and w > 100 and h > 100 for complete, w, h in images), images
+    assert [url for url in fetched if not url.startswith(("file:", "data:"))] == []
+    assert "Which formulation keeps which constraint, at what cost" in headings and tables >= 10
+
+
+# -- a reader of its own: plain mcap + protobuf, residual formulas written here -------------
+
+def read_plain(path):
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        (schema,) = reader.get_summary().schemas.values()
+        pool = descriptor_pool.DescriptorPool()
+        for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+            pool.Add(file)
+        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+        names = [f.name for f in cls.DESCRIPTOR.fields]
+        rows = [[getattr(cls.FromString(m.data), n) for n in names] for _, _, m in reader.iter_messages()]
+        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}["run"]
+    columns = dict(zip(names, np.array(rows, dtype=float).reshape(len(rows), len(names)).T))
+    return columns, meta
+
+
+def residuals_by_hand(c, meta):
+    p = {k.split(".", 1)[1]: float(v) for k, v in meta.items() if k.startswith("parameter.")}
+    if meta["model"] == "pendulum":
+        energy = 0.5 * p["mass"] * (c["vx"] ** 2 + c["vy"] ** 2) - p["mass"] * p["g"] * c["y"]
+        return {"position_residual": c["x"] ** 2 + c["y"] ** 2 - p["length"] ** 2,
+                "velocity_residual": c["x"] * c["vx"] + c["y"] * c["vy"], "energy_drift": energy - energy[0]}
+    th, a, w, h = c["theta"], c["alpha"], c["omega"], p["wheelbase"] / 2
+    return {"rear_axle_residual": np.sin(th) * c["vx"] + np.cos(th) * c["vy"] + h * w,
+            "front_axle_residual": np.sin(th + a) * c["vx"] + np.cos(th + a) * c["vy"] - h * np.cos(a) * w}
+
+
+def test_summary_json_matches_residuals_recomputed_by_an_independent_reader(study):
+    recordings, out = study
+    entries = json.loads((out / "summary.json").read_text())
+    assert len(entries) == len(list(recordings.glob("*.mcap"))) == (6 * 2 + 1) + (5 * 2 + 1)  # ggl: pendulum only
+    for entry in entries:
+        columns, meta = read_plain(recordings / entry["file"])
+        assert entry["status"] == meta["status"] and entry["samples"] == len(columns["t"])
+        assert entry["cost"]["nfev"] == float(meta["stats.nfev"]) and entry["cost"]["steps"] == float(meta["stats.steps"])
+        if not len(columns["t"]):
+            assert all(r["max"] is None for r in entry["residuals"].values())
+            continue
+        mine = residuals_by_hand(columns, meta)
+        assert set(mine) == set(entry["residuals"])
+        for name, r in mine.items():
+            got = entry["residuals"][name]
+            expected = {"max": np.max(np.abs(r)), "final": r[-1], "rms": np.sqrt(np.mean(r**2))}
+            for key, value in expected.items():
+                assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-18), (entry["file"], name, key)
+            recorded = columns.get(name, columns.get("energy", r) - columns.get("energy", r)[0])
+            assert np.max(np.abs(recorded - r)) <= 1e-12 * max(1.0, np.max(np.abs(r)))
+        assert entry["recorded_residuals_agree"] is True
+
+
+def test_acceleration_growth_exponents_come_with_their_fit_quality(study):
+    _, out = study
+    entries = json.loads((out / "summary.json").read_text())
+    accel = [e for e in entries if e["model"] == "pendulum" and e["formulation"] == "acceleration"]
+    assert len(accel) == 2
+    for e in accel:
+        growth = e["residuals"]["position_residual"]["growth"]
+        low, high = growth["ci"]
+        assert low < growth["p"] < high and growth["p"] > 0.5 and 0 <= growth["r2"] <= 1  # it grows; how well
+    projection = [e for e in entries if e["formulation"] == "projection"]
+    assert all(r["max"] < 1e-12 for e in projection for n, r in e["residuals"].items() if n != "energy_drift")
+    assert all(e["tension_error"] is not None for e in entries if e["model"] == "pendulum" and e["samples"])
+    assert all(e["tension_error"] is None for e in entries if e["model"] == "vehicle")
+
+
+def test_acceleration_level_pendulum_drifts_as_a_power_law_over_a_long_run(tmp_path):
+    """On the study's 100 s (50 periods) the envelope of x²+y²−l² is a clean power law."""
+    from simulate import Run, record
+
+    path = tmp_path / "long.mcap"
+    record(Run(model="pendulum", rtol=1e-6, atol=1e-9, duration=100.0), path)
+    frame = analyze.residuals(analyze.load(path))
+    law = analyze.growth_law(frame["t"], frame["position_residual"])
+    assert 1.5 < law.p < 2.3 and law.ci[1] - law.ci[0] < 0.2 and law.r2 > 0.95
+
+
+def test_report_says_which_formulation_keeps_which_constraint_at_what_cost(study):
+    _, out = study
+    markdown = (out / "report.md").read_text()
+    said = dict(re.findall(r"^- \*\*(\w+, [^*]+)\*\* (.*)$", markdown, flags=re.M))
+    assert re.search(r"lets `position_residual` drift as t\^p, p = [\d.]+ to [\d.]+ \(R² ≥ 0\.9\d\)",
+                     said["pendulum, acceleration"])
+    assert "keeps `position_residual` to round-off" in said["pendulum, projection"]
+    assert "keeps `rear_axle_residual` to round-off" in said["vehicle, projection"]
+    assert re.search(r"(keeps|holds) `velocity_residual`", said["pendulum, velocity"])
+    assert "loses `position_residual`" in said["pendulum, velocity-naive (on_singular=lstsq)"]
+    assert "× the function evaluations of `acceleration`" in said["pendulum, baumgarte"]
+    # the velocity level's failure, in the failed runs' own words
+    assert "rank 4 of 5" in markdown and "rank 6 of 8" in markdown and "nothing determines R" in markdown
+
+
+# -- the summary command: the same entries, one code path --------------------------------------
+
+def test_summary_json_is_the_reports_summary(study, capsys):
+    recordings, out = study
+    assert analyze_cli.main(["summary", str(recordings), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out) == json.loads((out / "summary.json").read_text())
+    assert analyze_cli.main(["summary", str(recordings)]) == 0
+    table = capsys.readouterr().out
+    assert table.startswith("pendulum:") and "\nvehicle:" in table
+    assert "position p [95% CI] R²" in table and "rear axle max" in table
+
+
+def test_python_api_flattens_the_same_entries(study):
+    recordings, _ = study
+    table = analyze.summarize(analyze.load_all([recordings]))
+    assert {"residuals.position_residual.max", "residuals.position_residual.growth.p", "cost.nfev",
+            "tension_error.max"} <= set(table.columns)
+
+
+@pytest.mark.parametrize("case", ["missing", "not-mcap", "unwritable-out"])
+def test_bad_input_is_one_line_and_exit_2(case, cli, study, tmp_path):
+    recordings, _ = study
+    blocker = tmp_path / "blocker"
+    blocker.write_text("a file, not a folder")
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"not an mcap file at all")
+    args = {"missing": [str(tmp_path / "nothing.mcap"), "--out", str(tmp_path / "r")],
+            "not-mcap": [str(junk), "--out", str(tmp_path / "r")],
+            "unwritable-out": [str(recordings), "--out", str(blocker / "report")]}[case]
+    result = cli("analyze", "report", *args)
+    assert result.returncode == 2, result.stderr
+    assert result.stderr.startswith("analyze: error: ") and len(result.stderr.strip().splitlines()) == 1
+    assert "Traceback" not in result.stderr
+    assert blocker.read_text() == "a file, not a folder"
+
+
+# -- the metrics, on data whose answer is known -------------------------------------------------
+
+def test_growth_law_recovers_a_power_law():
+    t = np.linspace(0, 100, 20001)
+    law = analyze.growth_law(t, 3e-6 * t**1.5 * np.cos(40 * t) ** 2)  # oscillating under a t^1.5 envelope
+    assert law.p == pytest.approx(1.5, abs=0.05) and law.ci[0] < law.p < law.ci[1] and law.r2 > 0.99
+    assert analyze.growth_law(t, np.zeros_like(t)) is None  # zeros ignored: nothing left to fit
+    flat = analyze.growth_law(t, np.full_like(t, 1e-16))
+    assert flat.p == 0 and flat.ci == (0.0, 0.0)
+    assert analyze.growth_law(t[:2], t[:2]) is None
+
+
+def test_residual_stats():
+    assert analyze.residual_stats([3.0, -4.0, 0.0, -1.0]) == {"max": 4.0, "final": -1.0,
+                                                              "rms": math.sqrt(26 / 4)}
+
+
+def test_a_recorded_residual_that_disagrees_is_reported(study):
+    recordings, _ = study
+    run = analyze.load(next(recordings.glob("pendulum_acceleration_*1e-07.mcap")))
+    run.data["position_residual"] += 1e-6
+    entry = analyze.run_summary(run)
+    assert entry["recorded_residuals_agree"] is False
+    assert entry["recorded_disagreement"]["position_residual"] == pytest.approx(1e-6, rel=1e-3)
+    assert analyze.report.velocity_failure([entry]) == []
+
+
+def test_exact_tension_only_for_a_pendulum_started_at_the_bottom(study, tmp_path):
+    from simulate import Run, record
+
+    path = tmp_path / "high.mcap"
+    record(Run(model="pendulum", initial_state={"x": 0.6, "y": 0.8, "vx": 0.8, "vy": -0.6}, duration=1.0), path)
+    assert analyze.tension_error(analyze.load(path)) is None
+    recordings, _ = study
+    bottom = analyze.load(next(recordings.glob("pendulum_ggl_*1e-07.mcap")))
+    error = analyze.tension_error(bottom)
+    assert error["relative"] < 1e-4
