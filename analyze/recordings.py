@@ -32,6 +32,10 @@ class RecordingError(ValueError):
     """A file that is not a readable driftlab recording; the message names the file."""
 
 
+class _Bad(Exception):
+    """What is wrong with the file being read (``load`` adds its name)."""
+
+
 @dataclass
 class Recording:
     path: Path
@@ -68,14 +72,14 @@ def load(path: str | Path) -> Recording:
     path = Path(path)
     try:
         with open(path, "rb") as stream:
-            scan = _Scan(stream, path)
-    except RecordingError:
-        raise
+            return _Scan(stream, path).recording()
+    except _Bad as error:
+        raise RecordingError(f"{path}: {error}") from None
     except OSError as error:
         raise RecordingError(f"{path}: cannot read: {error.strerror}") from None
     except Exception as error:  # the file's bytes are not ours to trust: whatever they do, say which file
-        raise RecordingError(f"{path}: corrupted MCAP file ({type(error).__name__}: {error})") from None
-    return scan.recording()
+        detail = " ".join(str(error).split())  # one line, whatever the library said
+        raise RecordingError(f"{path}: corrupted MCAP file ({type(error).__name__}: {detail})") from None
 
 
 class _Scan:
@@ -90,6 +94,8 @@ class _Scan:
         self.channels: dict[int, Channel] = {}
         self.decoders: dict[int, _Decoder] = {}  # per state channel
         self.blocks: dict[int, list[np.ndarray]] = {}  # per state channel: (fields, samples) arrays
+        self.loose: dict[int, list[bytes]] = {}  # payloads of messages outside chunks, decoded in batches
+        self.statistics: Statistics | None = None
         self.run: dict[str, str] | None = None
         self.truncated = ""  # where the file ends early, if it does
         if self.size == 0:
@@ -99,11 +105,12 @@ class _Scan:
             self.fail("cut inside its first bytes" if MAGIC.startswith(head)
                       else "not an MCAP file (it does not start with the MCAP magic bytes)")
         self._read(stream)
+        self._flush_loose()
         if not self.truncated:
             self._check_statistics()
 
     def fail(self, what: str):
-        raise RecordingError(f"{self.path}: {what}")
+        raise _Bad(what)
 
     def _read(self, stream) -> None:
         crc, in_data, summary, statistics, first = zlib.crc32(MAGIC), True, [], None, True
@@ -119,7 +126,10 @@ class _Scan:
             first = False
             if length > self.size - position - 9:
                 if opcode == Opcode.CHUNK:
-                    self._chunk(stream.read(), partial=True)
+                    try:
+                        self._chunk(stream.read(), partial=True)
+                    except Exception:  # its header is cut too, or garbled: nothing to recover from it
+                        pass
                 self.truncated = f"cut at byte {self.size}, inside a {_name(opcode)} record starting at byte {position}"
                 return
             content = stream.read(length)
@@ -152,7 +162,7 @@ class _Scan:
                                                                                                      + head)):
                     self.fail("corrupted: the summary does not match its CRC")
                 if stream.read(len(MAGIC) + 1) != MAGIC:
-                    self.truncated = f"the file does not end with the MCAP magic bytes after its footer"
+                    self.truncated = "the file does not end with the MCAP magic bytes after its footer"
                 self.statistics = statistics
                 return
 
@@ -167,11 +177,22 @@ class _Scan:
             if channel.schema_id not in self.schemas:
                 self.fail(f"channel {channel.topic!r} refers to schema {channel.schema_id}, which the file lacks")
             self.decoders[channel.id] = _Decoder(self.schemas[channel.schema_id], channel.id)
-            self.blocks[channel.id] = []
+            self.blocks[channel.id], self.loose[channel.id] = [], []
 
     def _message(self, message: Message) -> None:
         if message.channel_id in self.decoders:
-            self.blocks[message.channel_id].append(self.decoders[message.channel_id].decode([message.data]))
+            self.loose[message.channel_id].append(message.data)
+
+    def _add(self, channel_id: int, block: np.ndarray) -> None:
+        """A block of samples, after the loose messages that came before it in the file."""
+        self._flush_loose()
+        self.blocks[channel_id].append(block)
+
+    def _flush_loose(self) -> None:
+        for channel_id, payloads in self.loose.items():
+            if payloads:
+                self.blocks[channel_id].append(self.decoders[channel_id].decode(payloads))
+                self.loose[channel_id] = []
 
     def _chunk(self, content: bytes, partial: bool = False) -> None:
         """A chunk's messages; ``partial``: the chunk is cut short, recover what decompresses."""
@@ -185,14 +206,11 @@ class _Scan:
             if len(records) != size or (crc and zlib.crc32(records) != crc):
                 self.fail("corrupted: a chunk does not match its size or CRC")
         else:
-            try:
-                records = _decompress_partial(compression, data)
-            except Exception:  # garbled as well as cut: nothing to recover from it
-                return
+            records = _decompress_partial(compression, data)[:size]
         for channel_id, decoder in self.decoders.items():
             block = decoder.fast(records, partial)
             if block is not None:
-                self.blocks[channel_id].append(block)
+                self._add(channel_id, block)
                 return
         self._records(records, partial)
 
@@ -219,10 +237,10 @@ class _Scan:
                 if channel_id in self.decoders:
                     messages.setdefault(channel_id, []).append(content[22:])
         for channel_id, payloads in messages.items():
-            self.blocks[channel_id].append(self.decoders[channel_id].decode(payloads))
+            self._add(channel_id, self.decoders[channel_id].decode(payloads))
 
     def _check_statistics(self) -> None:
-        counts = getattr(self.statistics, "channel_message_counts", None) if hasattr(self, "statistics") else None
+        counts = self.statistics.channel_message_counts if self.statistics else None
         for channel_id, blocks in self.blocks.items():
             found = sum(block.shape[1] for block in blocks)
             if counts is not None and counts.get(channel_id, 0) != found:
@@ -242,11 +260,11 @@ class _Scan:
         # (fields, samples) -> each column contiguous; no copy
         data = pd.DataFrame(values.T, columns=decoder.columns, copy=False)
         metadata = self.run
-        if metadata is None:
-            metadata = {"status": "truncated" if self.truncated else "unknown",
-                        "reason": f"no '{RUN_METADATA}' record: {self.truncated or 'the file has none'}; "
-                                  f"{len(data)} samples recovered"}
+        if metadata is None and self.truncated:  # the run record is written last: a cut file lacks it
+            metadata = {"status": "truncated",
+                        "reason": f"no '{RUN_METADATA}' record: {self.truncated}; {len(data)} samples recovered"}
         model = self.channels[channel_id].topic[1:-len(STATE_TOPIC_SUFFIX)]
+        metadata = metadata or {}
         return Recording(path=self.path, model=model, data=data, metadata=metadata,
                          parameters=_numbers(metadata, "parameter."), stats=_numbers(metadata, "stats."),
                          truncated=bool(self.truncated))
@@ -265,7 +283,7 @@ class _Decoder:
 
     def __init__(self, schema: Schema, channel_id: int):
         if schema.encoding != "protobuf":
-            raise RecordingError(f"schema {schema.name!r} is {schema.encoding!r}, not protobuf")
+            raise _Bad(f"schema {schema.name!r} is {schema.encoding!r}, not protobuf")
         pool = descriptor_pool.DescriptorPool()
         for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
             pool.Add(file)
@@ -357,17 +375,17 @@ def _name(opcode: int) -> str:
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
     if size > MAX_CHUNK:
-        raise RecordingError(f"a chunk claims {size} bytes")
+        raise _Bad(f"corrupted: a chunk claims {size} bytes")
     if compression == "":
         return data
     if compression == "zstd":
         if zstandard.frame_content_size(data) not in (size, -1):
-            raise RecordingError("corrupted: a chunk's zstd frame does not match its size")
+            raise _Bad("corrupted: a chunk's zstd frame does not match its size")
         return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
     if compression == "lz4":
         import lz4.frame  # optional, as for the mcap package: only files written with lz4 need it
         return lz4.frame.decompress(data)
-    raise RecordingError(f"unsupported chunk compression {compression!r}")
+    raise _Bad(f"unsupported chunk compression {compression!r}")
 
 
 def _decompress_partial(compression: str, data: bytes) -> bytes:
