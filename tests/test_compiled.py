@@ -88,15 +88,14 @@ def test_unknown_method_is_refused():
 
 
 def test_numerical_failure_is_an_outcome():
-    # the mass at the pivot: G = [x, y] = 0, the augmented system is singular and the
-    # kernel returns NaN, which CyRK takes into its first step; the initial state is
-    # still handed on
+    # the mass at the pivot: G = [x, y] = 0, the augmented system is singular, the kernel
+    # returns NaN and CyRK's step control fails; the initial state is still handed on
     model = MODELS["pendulum"]
     formulation = FORMULATIONS["acceleration"](model, model.parameter_vector({}))
     samples = []
     outcome = cyrk_backend.integrate(formulation, np.array([0.0, 0.0, 1.0, 0.0]), 1.0, method="RK45", rtol=1e-6,
                                      atol=1e-9, on_samples=lambda t, y: samples.append((t, y)))
-    assert outcome.status == "failed" and outcome.reason == "the state is not finite after t=0.0"
+    assert outcome.status == "failed" and outcome.reason.startswith("CyRK RK45 gave up after t=0.0: ")
     assert len(samples) == 1 and samples[0][0].tolist() == [0.0]
 
 

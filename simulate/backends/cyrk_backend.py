@@ -76,12 +76,16 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         y = np.ctypeslib.as_array(api.c_get_y_ptr(result), (size, api.c_get_num_dy(result))).copy()
         counter = ctypes.cast(api.c_get_args_ptr(result), ctypes.POINTER(ctypes.c_double))[args.size - 1]
         stats = {"steps": int(steps), "corrections": 0, "nfev": int(counter), "njev": 0, "nlu": 0}
-        reason = "" if api.c_get_success(result) else \
-            f"CyRK {method} gave up at t={float(t[-1])!r}: {get_error_message(api.c_get_status(result))}"
-        bad = np.flatnonzero(~np.all(np.isfinite(y), axis=1))
-        if bad.size:  # the solver's derivatives may stay finite while the state does not
-            t, y = t[:bad[0]], y[:bad[0]]
-            reason = f"the state is not finite after t={float(t[-1])!r}"  # y0 is finite: t is not empty
+        # CyRK may store the step it failed on (NaN from a singular system, say): keep the
+        # states before the first non-finite one (y0 is finite, so at least y0)
+        finite = np.all(np.isfinite(y), axis=1)
+        kept = size if finite.all() else int(np.argmin(finite))
+        t, y = t[:kept], y[:kept]
+        reason = ""
+        if not api.c_get_success(result):
+            reason = f"CyRK {method} gave up after t={float(t[-1])!r}: {get_error_message(api.c_get_status(result))}"
+        elif kept < size:
+            reason = f"the state is not finite after t={float(t[-1])!r}"
         if sample_dt is not None:
             grid = _grid_points(1, sample_dt, float(t[-1]), finished=not reason)
             dense = np.empty(grid.size * y0.size)
