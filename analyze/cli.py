@@ -30,7 +30,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="analyze", description=__doc__.split("\n\n")[0])
     commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
-    summary = commands.add_parser("summary", help="one line per run: status, cost, maximal residuals")
+    summary = commands.add_parser("summary", help="per run: status, cost, residuals (max, final, RMS, growth law)")
     summary.add_argument("paths", nargs="+", help="recordings, or folders of them")
     summary.add_argument("--json", action="store_true", help="print JSON records instead of a table")
     report = commands.add_parser("report", help="the drift report: HTML, Markdown and summary.json")

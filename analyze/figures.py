@@ -17,6 +17,7 @@ from analyze.drift import RESIDUALS, envelope, exact_tension, residuals  # noqa:
 from analyze.recordings import Recording  # noqa: E402
 
 FLOOR = 1e-17  # |r| = 0 exactly is drawn at this floor on log axes
+SOURCE_HORIZON = 10.0  # s: the source's pendulum runs
 MAX_POINTS = 4000  # per line: a long run's samples are thinned to about this many
 
 
@@ -72,6 +73,7 @@ def residuals_in_time(recordings: list[Recording], model: str):
             ax.loglog(t[keep], np.maximum(r[keep], FLOOR), color=colors[variant(rec)], lw=0.6, alpha=0.5)
             ax.loglog(t[keep], np.maximum(envelope(r)[keep], FLOOR), color=colors[variant(rec)], lw=1.5,
                       label=variant(rec))
+        ax.set_xlim(left=max(float(rec.data["t"].iloc[-1]) for rec in recordings) * 1e-4)  # past the first steps
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"|{name}| (thin) and its envelope")
         ax.set_title(name)
@@ -84,22 +86,24 @@ def residuals_in_time(recordings: list[Recording], model: str):
 
 
 def trajectories(recordings: list[Recording], model: str):
-    """As the source plots them: the pendulum's x(t), y(t) (and its tension against the
-    exact one); the car's path y(x)."""
+    """As the source plots them: the pendulum's x(t), y(t) over the source's first 10 s
+    (and its tension error against the exact one over the whole run); the car's path y(x)."""
     colors = _colors(map(variant, recordings))
     if model == "pendulum":
-        fig, axes = plt.subplots(3, 1, figsize=(10, 8), sharex=True)
+        fig, axes = plt.subplots(3, 1, figsize=(10, 8))
         for rec in recordings:
             d, c = rec.data, colors[variant(rec)]
-            axes[0].plot(d["t"], d["x"], color=c, lw=0.8, label=variant(rec))
-            axes[1].plot(d["t"], d["y"], color=c, lw=0.8)
+            first = d[d["t"] <= SOURCE_HORIZON]
+            axes[0].plot(first["t"], first["x"], color=c, lw=0.8, label=variant(rec))
+            axes[1].plot(first["t"], first["y"], color=c, lw=0.8)
             exact = exact_tension(rec)
             if exact is not None:
                 axes[2].semilogy(d["t"], np.maximum(np.abs(d["R"] - exact), FLOOR), color=c, lw=0.8)
         for ax, label in zip(axes, ("x [m]", "y [m] (down)", "|R - R_exact| [N]")):
             ax.set_ylabel(label)
             ax.grid(True, alpha=0.3)
-        axes[2].set_xlabel("t [s]")
+        for ax in axes:
+            ax.set_xlabel("t [s]")
         axes[0].legend(fontsize=7, ncol=3)
     else:
         fig, ax = plt.subplots(figsize=(7, 6))

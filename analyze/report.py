@@ -90,7 +90,8 @@ def conclusions(entries: list[dict]) -> list[str]:
                 lines.append(f"**{model}, {label}** fails at once"
                              + (" (its diagnosis: below)." if runs[0]["reason"] else ", with no reason recorded."))
                 continue
-            ratios = [e["cost"]["nfev"] / baseline[e["rtol"]] for e in ok if e["rtol"] in baseline and e["cost"]["nfev"]]
+            ratios = [e["cost"]["nfev"] / baseline[e["rtol"]] for e in ok
+                      if e["rtol"] in baseline and e["cost"]["nfev"]]
             cost = (f"; it costs {median(ratios):.2g}× the function evaluations of `acceleration` at the same rtol "
                     f"(median over {len(ratios)} tolerances)") if ratios and label != "acceleration" else (
                 f"; {_g(min(e['cost']['nfev'] for e in ok), 3)} to {_g(max(e['cost']['nfev'] for e in ok), 3)} "
@@ -152,8 +153,8 @@ def _growth_cell(name):
 
 def model_tables(entries: list[dict], model: str) -> list[tuple[str, list[str], list[list[str]]]]:
     tables = [(f"max |{name}|", *pivot(entries, model, _residual_cell(name))) for name in RESIDUALS[model]]
-    tables += [(f"growth exponent p of |{name}|'s envelope ~ t^p [95% CI], R²", *pivot(entries, model, _growth_cell(name)))
-               for name in RESIDUALS[model]]
+    tables += [(f"growth exponent p of |{name}|'s envelope ~ t^p [95% CI], R²",
+                *pivot(entries, model, _growth_cell(name))) for name in RESIDUALS[model]]
     tables.append(("function evaluations (steps)", *pivot(entries, model, lambda e: (
         f"{_g(e['cost']['nfev'], 6)} ({_g(e['cost']['steps'], 6)})"))))
     if any(e["cost"]["wall_time_s"] for e in entries if e["model"] == model):
@@ -224,7 +225,8 @@ def _sections(entries: list[dict]):
     counts = ", ".join(f"{m}: {sum(e['model'] == m for e in entries)}" for m in models)
     yield "p", (f"{len(entries)} runs ({counts}). "
                 "Every residual is recomputed from the recorded states with the analysis side's own formulas; "
-                "the growth law is the envelope max_{s≤t} |r(s)| fitted as a·t^p on log-log (t ≥ 1% of the horizon).")
+                "the growth law is the envelope max_{s≤t} |r(s)| fitted as a·t^p on log-log "
+                "(t ≥ 1% of the horizon).")
     yield "h2", "Which formulation keeps which constraint, at what cost"
     yield "ul", conclusions(entries)
     failure = velocity_failure(entries)

@@ -52,9 +52,12 @@ _PROJECTED = "projected onto it after every step (Newton to round-off)"
 _SOLVED = "an equation of the DAE: IDA's Newton iteration holds it at the tolerance"
 
 BOUNDS = [
-    Bound("pendulum", "acceleration", "position_residual", LADDER, "100 * rtol * T", "grows", _DRIFT.format("= 2l = 2", 50)),
-    Bound("pendulum", "acceleration", "velocity_residual", LADDER, "75 * rtol * T", "grows", _DRIFT.format("<= 1.5", 50)),
-    Bound("pendulum", "acceleration", "energy_drift", LADDER, "500 * rtol * T", "grows", _DRIFT.format("<= m sqrt(v² + g²) < 10", 50)),
+    Bound("pendulum", "acceleration", "position_residual", LADDER, "100 * rtol * T", "grows",
+          _DRIFT.format("= 2l = 2", 50)),
+    Bound("pendulum", "acceleration", "velocity_residual", LADDER, "75 * rtol * T", "grows",
+          _DRIFT.format("<= 1.5", 50)),
+    Bound("pendulum", "acceleration", "energy_drift", LADDER, "500 * rtol * T", "grows",
+          _DRIFT.format("<= m sqrt(v² + g²) < 10", 50)),
     Bound("pendulum", "baumgarte", "position_residual", LADDER, "10 * rtol", "bounded", _BAUMGARTE),
     Bound("pendulum", "baumgarte", "velocity_residual", LADDER, "10 * rtol", "bounded", _BAUMGARTE),
     Bound("pendulum", "projection", "position_residual", WIDE_LADDER, "1e-12", "", _PROJECTED),
@@ -64,8 +67,10 @@ BOUNDS = [
           _DRIFT.format("= 2l = 2", 500)),
     Bound("pendulum", "ggl", "position_residual", DAE_LADDER, "10 * rtol", "", _SOLVED),
     Bound("pendulum", "ggl", "velocity_residual", DAE_LADDER, "10 * rtol", "", _SOLVED),
-    Bound("vehicle", "acceleration", "rear_axle_residual", LADDER, "1250 * rtol * T", "grows", _DRIFT.format("(per component) <= 25", 50)),
-    Bound("vehicle", "acceleration", "front_axle_residual", LADDER, "1250 * rtol * T", "grows", _DRIFT.format("(per component) <= 25", 50)),
+    Bound("vehicle", "acceleration", "rear_axle_residual", LADDER, "1250 * rtol * T", "grows",
+          _DRIFT.format("(per component) <= 25", 50)),
+    Bound("vehicle", "acceleration", "front_axle_residual", LADDER, "1250 * rtol * T", "grows",
+          _DRIFT.format("(per component) <= 25", 50)),
     Bound("vehicle", "baumgarte", "rear_axle_residual", LADDER, "10 * rtol", "bounded", _BAUMGARTE),
     Bound("vehicle", "baumgarte", "front_axle_residual", LADDER, "10 * rtol", "bounded", _BAUMGARTE),
     Bound("vehicle", "projection", "rear_axle_residual", WIDE_LADDER, "1e-12", "", _PROJECTED),
@@ -77,7 +82,8 @@ BOUNDS = [
 
 def markdown_table() -> str:
     """The table as the README shows it."""
-    lines = ["| model | formulation | residual | rtol (atol = rtol × 1e-3) | T [s] | max \\|r\\| below | growth | why |",
+    lines = ["| model | formulation | residual | rtol (atol = rtol × 1e-3) | T [s] "
+             "| max \\|r\\| below | growth | why |",
              "|---|---|---|---|---|---|---|---|"]
     for b in BOUNDS:
         rtols = ", ".join(f"{r:g}" for r in b.rtols)

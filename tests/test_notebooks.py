@@ -26,8 +26,10 @@ def test_notebook_is_stored_without_outputs(path):
 def test_notebook_executes(path, tmp_path):
     notebook = nbformat.read(path, as_version=4)
     start = time.monotonic()
-    NotebookClient(notebook, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}).execute()
+    client = NotebookClient(notebook, timeout=120, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}})
+    client.execute()
     elapsed = time.monotonic() - start
-    errors = [o for cell in notebook.cells if cell.cell_type == "code" for o in cell.outputs if o.output_type == "error"]
+    errors = [output for cell in notebook.cells if cell.cell_type == "code" for output in cell.outputs
+              if output.output_type == "error"]
     assert not errors
     assert elapsed < 60, f"{path.name} took {elapsed:.0f} s; keep a notebook under ~30 s"

@@ -49,28 +49,60 @@ def test_report_files_are_written_atomically_and_self_contained(study):
     assert not list(out.rglob("*.tmp"))
 
 
-@pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium (.ci/run installs it)")
-def test_report_renders_every_figure_in_headless_chromium(study):
+def open_in_chromium(page_path):
+    """Load the page in headless Chromium with every non-local request refused: what loaded."""
     from playwright.sync_api import sync_playwright
 
-    _, out = study
     fetched = []
+
+    def route(route):
+        fetched.append(route.request.url)
+        return route.continue_() if route.request.url.startswith(("file:", "data:")) else route.abort()
+
     with sync_playwright() as playwright:
         browser = playwright.chromium.launch(executable_path=str(CHROMIUM), args=CHROMIUM_FLAGS)
         try:
             page = browser.new_page()
-            page.route("**/*", lambda route: (fetched.append(route.request.url), route.continue_())
-                       if route.request.url.startswith(("file:", "data:")) else (fetched.append(route.request.url),
-                                                                                 route.abort()))
-            page.goto((out / "report.html").as_uri(), wait_until="load")
-            images = page.evaluate("Array.from(document.images).map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
+            page.route("**/*", route)
+            page.goto(Path(page_path).as_uri(), wait_until="load")
+            images = page.evaluate("Array.from(document.images)"
+                                   ".map(i => [i.complete, i.naturalWidth, i.naturalHeight])")
             headings = page.evaluate("Array.from(document.querySelectorAll('h2')).map(h => h.textContent)")
             tables = page.evaluate("document.querySelectorAll('table').length")
         finally:
             browser.close()
+    return images, headings, tables, [url for url in fetched if not url.startswith(("file:", "data:"))]
+
+
+needs_chromium = pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium (.ci/run installs it)")
+
+
+@needs_chromium
+def test_report_renders_every_figure_in_headless_chromium(study):
+    _, out = study
+    images, headings, tables, remote = open_in_chromium(out / "report.html")
     assert len(images) == 6 and all(complete and w > 100 and h > 100 for complete, w, h in images), images
-    assert [url for url in fetched if not url.startswith(("file:", "data:"))] == []
+    assert remote == []
     assert "Which formulation keeps which constraint, at what cost" in headings and tables >= 10
+
+
+@pytest.mark.slow
+@needs_chromium
+def test_the_full_studys_report_renders(tmp_path):
+    """``simulate study`` as it is (90 runs, about a minute), then its report in the browser."""
+    from simulate import cli as simulate_cli
+
+    assert simulate_cli.main(["study", "--out", str(tmp_path / "recordings")]) == 0
+    assert analyze_cli.main(["report", str(tmp_path / "recordings"), "--out", str(tmp_path / "report")]) == 0
+    images, headings, tables, remote = open_in_chromium(tmp_path / "report" / "report.html")
+    assert len(images) == 6 and all(complete and w > 100 and h > 100 for complete, w, h in images), images
+    assert remote == [] and tables >= 10
+    entries = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert len(entries) == 90
+    for e in entries:
+        if (e["model"], e["formulation"]) == ("pendulum", "acceleration"):
+            growth = e["residuals"]["position_residual"]["growth"]
+            assert 1.4 < growth["p"] < 2.5 and growth["r2"] > 0.95, (e["file"], growth)
 
 
 # -- a reader of its own: plain mcap + protobuf, residual formulas written here -------------
@@ -108,7 +140,8 @@ def test_summary_json_matches_residuals_recomputed_by_an_independent_reader(stud
     for entry in entries:
         columns, meta = read_plain(recordings / entry["file"])
         assert entry["status"] == meta["status"] and entry["samples"] == len(columns["t"])
-        assert entry["cost"]["nfev"] == float(meta["stats.nfev"]) and entry["cost"]["steps"] == float(meta["stats.steps"])
+        assert entry["cost"]["nfev"] == float(meta["stats.nfev"])
+        assert entry["cost"]["steps"] == float(meta["stats.steps"])
         if not len(columns["t"]):
             assert all(r["max"] is None for r in entry["residuals"].values())
             continue
