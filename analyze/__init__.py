@@ -5,6 +5,15 @@ topics) and measures how well each run kept its constraints.
     >>> run = analyze.load("recordings/pendulum_acceleration_RK45_rtol1e-03.mcap")
     >>> run.data[["t", "x", "y", "R"]]
     >>> analyze.recomputed_residuals(run)["position_residual"].abs().max()
+    >>> r = analyze.residuals(run)                  # t and every residual (energy as E(t) - E(0))
+    >>> analyze.growth_law(r["t"], r["position_residual"]).p
+    >>> analyze.tension_error(run)["relative"]      # against the exact pendulum (analyze.exact)
+    >>> analyze.run_summary(run)                    # every metric: one entry of summary.json
+    >>> analyze.write_report(analyze.load_all(["recordings/"]), "report/")
+
+One module per job: recordings (MCAP -> Recording), residuals (the constraint formulas),
+exact (the closed-form pendulum), drift (the per-run metrics), summary (one entry per run),
+figures, report (HTML, Markdown, summary.json), cli.
 """
 
 from analyze.recordings import Recording, RecordingError, load, load_all
