@@ -129,3 +129,11 @@ def test_backends_benchmark_runs_and_reports_each_row():
     assert [r["benchmark"] for r in rows][:2] == ["time per step, cyrk, pendulum", "time per step, pysolve_ivp, pendulum"]
     assert {"cyrk once per process, no cache", "cyrk once per process, cached"} <= {r["benchmark"] for r in rows}
     assert all(r["driftlab"] > 0 and r["baseline"] > 0 and r["ratio"] > 0 for r in rows)
+
+
+def test_other_backends_never_import_numba():
+    # a default (scipy) run must not pay numba's ~0.5 s import, let alone a compilation
+    script = ("import sys; from simulate import Run, simulate; simulate(Run(duration=0.1));"
+              "print('numba' in sys.modules, 'CyRK' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["False", "False"]
