@@ -35,7 +35,7 @@ def run_summary(rec: Recording) -> dict:
     frame = residuals(rec)
     check = residual_check(rec)
     entry = {
-        "file": rec.path.name, "model": rec.model, "formulation": rec.formulation,
+        "file": rec.path.name, "path": str(rec.path), "model": rec.model, "formulation": rec.formulation,
         "options": {key[len("option."):]: value for key, value in sorted(meta.items()) if key.startswith("option.")},
         "method": meta.get("method", ""), "rtol": _number(meta.get("rtol")), "atol": _number(meta.get("atol")),
         "duration": _number(meta.get("duration")), "status": rec.status, "reason": rec.reason,
@@ -73,18 +73,18 @@ def summarize(recordings: list[Recording]) -> pd.DataFrame:
 
 
 def flatten(entries: list[dict]) -> pd.DataFrame:
-    rows = []
-    for entry in entries:
-        entry = dict(entry)
-        entry["options"] = " ".join(f"{k}={v}" for k, v in entry["options"].items())
-        for name, res in entry["residuals"].items():
-            growth = res.get("growth") or {}
-            res = {**res, "growth": {"p": growth.get("p"), "ci_low": (growth.get("ci") or [None])[0],
-                                     "ci_high": (growth.get("ci") or [None, None])[1], "r2": growth.get("r2")}}
-            entry["residuals"] = {**entry["residuals"], name: res}
-        rows.append(entry)
-    frame = pd.json_normalize(rows, max_level=3)
-    return frame.drop(columns=[c for c in frame if c.startswith("recorded_disagreement")])
+    """Entries -> DataFrame: nested keys joined with dots, the growth CI as two columns."""
+    def growth(law):
+        law = law or {}
+        low, high = law.get("ci") or (None, None)
+        return {"p": law.get("p"), "ci_low": low, "ci_high": high, "r2": law.get("r2")}
+
+    rows = [{**{k: v for k, v in e.items() if k != "recorded_disagreement"},
+             "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
+             "tension_error": e["tension_error"] or {"max": None, "relative": None, "final": None},
+             "residuals": {name: {**res, "growth": growth(res["growth"])} for name, res in e["residuals"].items()}}
+            for e in entries]
+    return pd.json_normalize(rows)
 
 
 # -- the terminal table ---------------------------------------------------------------------
