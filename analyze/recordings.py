@@ -93,7 +93,7 @@ class _Scan:
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.decoders: dict[int, _Decoder] = {}  # per state channel
-        self.blocks: dict[int, list[np.ndarray]] = {}  # per state channel: (fields, samples) arrays
+        self.samples: dict[int, _Columns] = {}  # per state channel
         self.loose: dict[int, list[bytes]] = {}  # payloads of messages outside chunks, decoded in batches
         self.statistics: Statistics | None = None
         self.run: dict[str, str] | None = None
@@ -104,6 +104,8 @@ class _Scan:
         if head != MAGIC:
             self.fail("cut inside its first bytes" if MAGIC.startswith(head)
                       else "not an MCAP file (it does not start with the MCAP magic bytes)")
+        self.expected = _summary_counts(stream, self.size)
+        stream.seek(len(MAGIC))
         self._read(stream)
         self._flush_loose()
         if not self.truncated:
@@ -177,22 +179,23 @@ class _Scan:
             if channel.schema_id not in self.schemas:
                 self.fail(f"channel {channel.topic!r} refers to schema {channel.schema_id}, which the file lacks")
             self.decoders[channel.id] = _Decoder(self.schemas[channel.schema_id], channel.id)
-            self.blocks[channel.id], self.loose[channel.id] = [], []
+            self.samples[channel.id] = _Columns(self.decoders[channel.id].columns, self.expected.get(channel.id))
+            self.loose[channel.id] = []
 
     def _message(self, message: Message) -> None:
         if message.channel_id in self.decoders:
             self.loose[message.channel_id].append(message.data)
 
-    def _add(self, channel_id: int, block: np.ndarray) -> None:
-        """A block of samples, after the loose messages that came before it in the file."""
+    def _add(self, channel_id: int, block: list[np.ndarray]) -> None:
+        """A block of samples (one array per field), after the loose messages before it in the file."""
         self._flush_loose()
-        self.blocks[channel_id].append(block)
+        self.samples[channel_id].add(block)
 
     def _flush_loose(self) -> None:
         for channel_id, payloads in self.loose.items():
             if payloads:
-                self.blocks[channel_id].append(self.decoders[channel_id].decode(payloads))
                 self.loose[channel_id] = []
+                self._add(channel_id, self.decoders[channel_id].decode(payloads))
 
     def _chunk(self, content: bytes, partial: bool = False) -> None:
         """A chunk's messages; ``partial``: the chunk is cut short, recover what decompresses."""
@@ -241,8 +244,8 @@ class _Scan:
 
     def _check_statistics(self) -> None:
         counts = self.statistics.channel_message_counts if self.statistics else None
-        for channel_id, blocks in self.blocks.items():
-            found = sum(block.shape[1] for block in blocks)
+        for channel_id, samples in self.samples.items():
+            found = samples.count
             if counts is not None and counts.get(channel_id, 0) != found:
                 self.fail(f"corrupted: {found} messages on {self.channels[channel_id].topic!r}, "
                           f"the summary says {counts.get(channel_id, 0)}")
@@ -254,11 +257,7 @@ class _Scan:
             self.fail(f"not a driftlab recording: no single '/<model>/state' protobuf topic "
                       f"(found: {found}){where}")
         ((channel_id, decoder),) = self.decoders.items()
-        blocks = self.blocks[channel_id]
-        values = np.concatenate(blocks, axis=1) if blocks else np.empty((len(decoder.columns), 0))
-        del blocks[:]  # the blocks' memory goes before the DataFrame is built
-        # (fields, samples) -> each column contiguous; no copy
-        data = pd.DataFrame(values.T, columns=decoder.columns, copy=False)
+        data = self.samples[channel_id].frame()
         metadata = self.run
         if metadata is None and self.truncated:  # the run record is written last: a cut file lacks it
             metadata = {"status": "truncated",
@@ -268,6 +267,40 @@ class _Scan:
         return Recording(path=self.path, model=model, data=data, metadata=metadata,
                          parameters=_numbers(metadata, "parameter."), stats=_numbers(metadata, "stats."),
                          truncated=bool(self.truncated))
+
+
+class _Columns:
+    """A state channel's samples, column by column. When the summary says how many there
+    are, they are written into arrays of that size: one copy of the data in memory, whatever
+    the file's size. Otherwise (a file cut short, or without statistics) each column is kept
+    as one piece per chunk and joined at the end, one column at a time."""
+
+    def __init__(self, names: list[str], expected: int | None):
+        self.names, self.count = names, 0
+        self.full = [np.empty(expected) for _ in names] if expected else None
+        self.pieces: list[list[np.ndarray]] = [[] for _ in names]
+
+    def add(self, block: list[np.ndarray]) -> None:
+        n = len(block[0]) if block else 0
+        if self.full is not None and self.count + n > len(self.full[0]):  # more than the summary said
+            self.pieces, self.full = [[column[:self.count]] for column in self.full], None
+        if self.full is not None:
+            for column, values in zip(self.full, block):
+                column[self.count:self.count + n] = values
+        else:
+            for pieces, values in zip(self.pieces, block):
+                pieces.append(values)
+        self.count += n
+
+    def frame(self) -> pd.DataFrame:
+        columns = {}
+        for i, name in enumerate(self.names):
+            if self.full is not None:
+                columns[name] = self.full[i][:self.count]
+            else:
+                columns[name] = np.concatenate(self.pieces[i]) if self.pieces[i] else np.empty(0)
+                self.pieces[i] = []  # this column's pieces go before the next one is joined
+        return pd.DataFrame(columns, columns=self.names, copy=False)  # copy=False: no second copy
 
 
 class _Decoder:
@@ -325,15 +358,12 @@ class _Decoder:
         if not np.array_equal(raw[:, self.mask], np.broadcast_to(self.constant, (count, len(self.constant)))):
             return None
         packed = raw.view(self.dtype)[:, 0]
-        block = np.empty((len(self.columns), count))
-        for i, name in enumerate(self.columns):
-            block[i] = packed[name]
-        return block
+        return [packed[name].copy() for name in self.columns]  # contiguous, free of the chunk's bytes
 
-    def decode(self, payloads: list[bytes]) -> np.ndarray:
+    def decode(self, payloads: list[bytes]) -> list[np.ndarray]:
         parse, columns = self.message_class.FromString, self.columns
         rows = [[getattr(message, name) for name in columns] for message in map(parse, payloads)]
-        return np.array(rows, dtype=float).reshape(len(payloads), len(columns)).T
+        return list(np.array(rows, dtype=float).reshape(len(payloads), len(columns)).T.copy())
 
 
 def load_all(paths) -> list[Recording]:
@@ -371,6 +401,35 @@ def _name(opcode: int) -> str:
         return Opcode(opcode).name.lower().replace("_", " ")
     except ValueError:
         return f"unknown (opcode {opcode:#x})"
+
+
+def _summary_counts(stream, size: int) -> dict[int, int]:
+    """Messages per channel from the summary's statistics, if the file ends with a footer
+    whose summary matches its CRC; else nothing (the main pass says what is wrong)."""
+    footer = 1 + 8 + 20
+    if size < 2 * len(MAGIC) + footer:
+        return {}
+    stream.seek(size - len(MAGIC) - footer)
+    tail = stream.read(len(MAGIC) + footer)
+    if tail[-len(MAGIC):] != MAGIC or tail[0] != Opcode.FOOTER:
+        return {}
+    summary_start, _, crc = struct.unpack_from("<QQI", tail, 9)
+    if not len(MAGIC) < summary_start < size - len(tail):
+        return {}
+    stream.seek(summary_start)
+    summary = stream.read(size - len(tail) - summary_start)
+    if crc and zlib.crc32(tail[:25], zlib.crc32(summary)) != crc:
+        return {}
+    position = 0
+    while position + 9 <= len(summary):
+        opcode, length = struct.unpack_from("<BQ", summary, position)
+        if opcode == Opcode.STATISTICS:
+            try:
+                return dict(Statistics.read(_data(summary[position + 9:position + 9 + length])).channel_message_counts)
+            except Exception:  # garbled: the main pass finds it too
+                return {}
+        position += 9 + length
+    return {}
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:

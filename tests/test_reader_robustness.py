@@ -60,8 +60,6 @@ def test_a_file_cut_inside_a_chunk_gives_the_samples_before_the_cut(recorded):
     assert_samples_of(recording, rows)
 
 
-@pytest.mark.xfail(reason="analyze.summary computes residuals from the run's parameters, which a file cut "
-                          "before its run record lacks (KeyError); run_summary should skip them then", strict=False)
 def test_analyze_summary_shows_a_truncated_run(recorded, cli):
     folder, data, _ = recorded
     (folder / "cut-for-cli.mcap").write_bytes(data[:len(data) // 2])
