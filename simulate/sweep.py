@@ -53,6 +53,8 @@ LOST_TWICE = "worker lost twice"
 # Test hook: a worker about to compute the point with this file name kills its own process
 # (SIGKILL), as an out-of-memory killer or a lost node would. With KILL_ONCE_ENV naming a
 # marker file, it does so only while that file does not exist (and creates it first).
+# Set them before the first sweep of a process: local workers fork from a server that
+# keeps the environment it started with.
 KILL_ENV, KILL_ONCE_ENV = "DRIFTLAB_SWEEP_TEST_KILL", "DRIFTLAB_SWEEP_TEST_KILL_ONCE"
 INDEX_EVERY_S = 1.0  # the index is rewritten at most this often while points complete
 
@@ -228,9 +230,8 @@ class _Index:
 
     def __init__(self, out: Path, points: list[Point]):
         self.path = out / INDEX
-        self.entries = [{"file": p.file, **_plain(p.run), "status": "pending", "reason": "", "attempts": 0,
-                         "stats": {}}
-                        for p in points]
+        self.entries = [{"file": p.file, **asdict(p.run), "status": "pending", "reason": "", "attempts": 0,
+                         "stats": {}} for p in points]
         self.written = 0.0
         self.write()
 
@@ -245,10 +246,6 @@ class _Index:
         self.written = time.monotonic()
 
 
-def _plain(run: Run) -> dict:
-    return {key: dict(value) if isinstance(value, dict) else value for key, value in asdict(run).items()}
-
-
 def _write_atomically(path: Path, data: bytes) -> None:
     partial = path.with_name(f".{path.name}.partial")
     partial.write_bytes(data)
@@ -260,6 +257,7 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
     """Run every point, locally on ``workers`` processes (default: every core) or on the Dask
     cluster at ``scheduler``; returns the index entries."""
     out = Path(out)
+    client = _dask_client(scheduler) if scheduler else None  # an unreachable cluster: nothing written
     out.mkdir(parents=True, exist_ok=True)
     index = _Index(out, points)
     with tqdm(total=len(points), desc="sweep", unit="run", disable=None if progress is None else not progress) as bar:
@@ -267,14 +265,17 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
             outcome, data = result
             if data:
                 _write_atomically(out / points[i].file, data)
+            else:  # no recording (its worker was lost): no stale one from an earlier sweep either
+                (out / points[i].file).unlink(missing_ok=True)
             index.set(i, outcome["status"], outcome["reason"], outcome["stats"], attempts)
             if outcome["status"] != "ok":
                 tqdm.write(f"{points[i].file}: {outcome['status']}: {outcome['reason'][:100]}")
             bar.update()
 
         try:
-            if scheduler:
-                _run_dask(points, scheduler, finish)
+            if client is not None:
+                with client:
+                    _run_dask(points, client, finish)
             else:
                 _run_local(points, workers or os.cpu_count() or 1, finish)
         finally:
@@ -333,16 +334,21 @@ def _run_local(points: list[Point], workers: int, finish: Callable) -> None:
     pool.shutdown()
 
 
-def _run_dask(points: list[Point], scheduler: str, finish: Callable) -> None:
+def _dask_client(scheduler: str):
+    from distributed import Client
+
+    try:
+        return Client(scheduler, timeout="10s")
+    except (OSError, TimeoutError, ValueError, TypeError) as error:
+        raise UsageError(f"cannot reach the Dask scheduler {scheduler!r}: {error}") from None
+
+
+def _run_dask(points: list[Point], client, finish: Callable) -> None:
     """Dask's scheduler reruns a lost worker's task on another worker by itself, up to its
     ``distributed.scheduler.allowed-failures`` times, and then raises KilledWorker; a
     point that raises it is resubmitted once, then marked failed."""
-    from distributed import Client, KilledWorker, as_completed
+    from distributed import KilledWorker, as_completed
 
-    try:
-        client = Client(scheduler, timeout="10s")
-    except (OSError, TimeoutError, ValueError) as error:
-        raise UsageError(f"cannot reach the Dask scheduler {scheduler!r}: {error}") from None
     sweep_id = uuid.uuid4().hex[:12]  # keys unique to this sweep, even on a shared cluster
     keys = {}  # task key -> (point, attempt)
 
@@ -352,21 +358,20 @@ def _run_dask(points: list[Point], scheduler: str, finish: Callable) -> None:
         keys[future.key] = i, attempt
         return future
 
-    with client:
-        futures = as_completed([submit(i, 1) for i in range(len(points))])
-        for future in futures:
-            i, attempt = keys.pop(future.key)
-            try:
-                result = future.result()
-            except KilledWorker:
-                if attempt == 1:
-                    futures.add(submit(i, 2))
-                    continue
-                result = _failed(LOST_TWICE)
-            except Exception as error:  # e.g. a worker without driftlab installed
-                result = _failed(f"{type(error).__name__}: {error}")
-            future.release()
-            finish(i, result, attempt)
+    futures = as_completed([submit(i, 1) for i in range(len(points))])
+    for future in futures:
+        i, attempt = keys.pop(future.key)
+        try:
+            result = future.result()
+        except KilledWorker:
+            if attempt == 1:
+                futures.add(submit(i, 2))
+                continue
+            result = _failed(LOST_TWICE)
+        except Exception as error:  # e.g. a worker without driftlab installed
+            result = _failed(f"{type(error).__name__}: {error}")
+        future.release()  # the recording's bytes leave the cluster's memory
+        finish(i, result, attempt)
 
 
 def command(config: Path, out: Path, workers: int | None, scheduler: str | None) -> int:

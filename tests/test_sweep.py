@@ -13,7 +13,7 @@ import time
 import pytest
 
 import analyze
-from simulate import sweep
+from simulate import UsageError, sweep
 
 GRID = """
 [sweep]
@@ -65,13 +65,36 @@ BAD = [
 
 
 @pytest.mark.parametrize("config, message", BAD, ids=[m for _, m in BAD])
-def test_bad_config_is_refused_with_one_line_and_nothing_written(tmp_path, config, message):
+def test_bad_config_is_refused_naming_the_field_and_the_value(tmp_path, config, message):
+    (tmp_path / "sweep.toml").write_text(config)
+    with pytest.raises(UsageError) as error:
+        sweep.load(tmp_path / "sweep.toml")
+    assert str(error.value).startswith("sweep.toml: ") and message in str(error.value)
+    assert "\n" not in str(error.value)
+
+
+@pytest.mark.parametrize("config, message", [BAD[0], BAD[-4]], ids=["field", "point"])
+def test_bad_config_exits_2_with_one_line_and_nothing_written(tmp_path, config, message):
     result = run_sweep_cli(tmp_path, config)
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert result.stderr.startswith("simulate: error: sweep.toml: ") and message in result.stderr, result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.toml"]  # no output folder
 
+
+
+def test_an_unreachable_scheduler_is_bad_input_and_nothing_is_written(tmp_path):
+    port = _free_port()  # nobody listens there
+    result = run_sweep_cli(tmp_path, GRID, "--scheduler", f"tcp://127.0.0.1:{port}")
+    assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
+    assert "cannot reach the Dask scheduler" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.toml"]
+
+
+def test_workers_must_be_positive(tmp_path):
+    result = run_sweep_cli(tmp_path, GRID, "--workers", "0")
+    assert result.returncode == 2 and "--workers must be >= 1, got 0" in result.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.toml"]
 
 def test_the_grid_is_the_product_of_the_lists(tmp_path):
     (tmp_path / "s.toml").write_text("""
@@ -125,6 +148,16 @@ def test_local_sweep_records_every_point_with_an_index(tmp_path):
     assert by_name[VICTIM].parameters["v0"] == 4.0 and by_name[VICTIM].formulation == "projection"
     assert not [p for p in (tmp_path / "out").iterdir() if p.name.startswith(".")]  # no partial files
 
+
+
+@pytest.mark.slow
+def test_analyze_report_takes_the_sweep_folder(tmp_path, cli):
+    assert run_sweep_cli(tmp_path, GRID, "--workers", "2").returncode == 0
+    result = cli("analyze", "report", str(tmp_path / "out"), "--out", str(tmp_path / "report"))
+    if "invalid choice: 'report'" in result.stderr:
+        pytest.skip("analyze report is not there yet")
+    assert result.returncode == 0, result.stderr
+    assert (tmp_path / "report" / "report.md").exists()
 
 def test_a_failed_point_is_recorded_as_failed_and_the_rest_go_on(tmp_path):
     config = "[sweep]\nmodels = ['pendulum']\nformulations = ['velocity-naive', 'acceleration']\nduration = 2\n"
@@ -245,3 +278,11 @@ def test_dask_sweep_marks_a_point_lost_twice_failed(tmp_path, dask_cluster):
     assert entries.pop(VICTIM)["reason"] == sweep.LOST_TWICE
     assert len(entries) == 7 and all(e["status"] == "ok" and e["attempts"] == 1 for e in entries.values())
     assert len(list((tmp_path / "out").glob("*.mcap"))) == 7
+
+
+def test_the_sweep_benchmark_times_the_same_grid_both_ways():
+    from benchmarks import sweep as benchmark
+
+    (row,) = benchmark.run(quick=True)
+    assert set(row) == {"benchmark", "driftlab", "baseline", "unit", "ratio", "against"}
+    assert row["driftlab"] > 0 and row["baseline"] > 0 and row["ratio"] == row["baseline"] / row["driftlab"]
