@@ -3,6 +3,8 @@
     analyze summary recordings/            the per-run table
     analyze summary recordings/ --json     the same, for scripts (the entries of summary.json)
     analyze report recordings/ --out DIR   DIR/report.html, report.md (+ figures/) and summary.json
+    analyze replay runs/*.mcap --rrd OUT.rrd [--spawn | --serve-web]
+                                           the runs as one Rerun recording, overlaid
 
 Exit codes: 0 done, 2 bad input (a missing or unreadable recording).
 """
@@ -11,7 +13,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import subprocess
 import sys
+from pathlib import Path
 
 from tqdm import tqdm
 
@@ -36,6 +40,12 @@ def build_parser() -> argparse.ArgumentParser:
     report = commands.add_parser("report", help="the drift report: HTML, Markdown and summary.json")
     report.add_argument("paths", nargs="+", help="recordings, or folders of them")
     report.add_argument("--out", required=True, help="output folder (created if needed)")
+    replay = commands.add_parser("replay", help="the runs as one Rerun recording (.rrd), overlaid in one scene")
+    replay.add_argument("paths", nargs="+", help="recordings, or folders of them")
+    replay.add_argument("--rrd", type=Path, required=True, metavar="OUT.rrd", help="the Rerun file to write")
+    viewer = replay.add_mutually_exclusive_group()
+    viewer.add_argument("--spawn", action="store_true", help="then open it in the native Rerun viewer")
+    viewer.add_argument("--serve-web", action="store_true", help="then serve it to a web viewer (until Ctrl-C)")
     return parser
 
 
@@ -56,9 +66,34 @@ def _report(args) -> int:
     return 0
 
 
+def _replay(args) -> int:
+    from analyze.replay import ReplayError, write_rrd  # imports rerun: only for this command
+
+    recordings = [load(path) for path in recording_paths(args.paths)]
+    if not recordings:
+        raise RecordingError(f"no recordings in {' '.join(args.paths)}")
+    try:
+        samples = write_rrd(recordings, args.rrd)
+    except ReplayError as error:
+        print(f"analyze: error: {error}", file=sys.stderr)
+        return EXIT_USAGE
+    print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
+    viewer = [sys.executable, "-m", "rerun", *(["--serve-web"] if args.serve_web else []), str(args.rrd)]
+    if args.spawn:
+        subprocess.Popen(viewer, start_new_session=True)
+    elif args.serve_web:
+        try:
+            subprocess.run(viewer, check=False)
+        except KeyboardInterrupt:
+            pass
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     try:
+        if args.command == "replay":
+            return _replay(args)
         return {"summary": _summary, "report": _report}[args.command](args)
     except (RecordingError, OutputError) as error:
         print(f"analyze: error: {error}", file=sys.stderr)

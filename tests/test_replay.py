@@ -1,0 +1,127 @@
+"""``analyze replay``: the .rrd is the product, so each test writes one,
+has ``rerun rrd verify`` check it, and reads it back with rerun's own reader
+(``rerun.chunk.RrdReader``) to count each entity's samples."""
+
+import subprocess
+from collections import defaultdict
+
+import numpy as np
+import pyarrow as pa
+import pytest
+from rerun.chunk import RrdReader
+
+import analyze
+from analyze.cli import main
+from analyze.replay import PLOTS, SCENE, write_rrd
+from simulate import Run, record
+
+RUNS = {"pendulum": Run(model="pendulum", duration=2.0, sample_dt=0.01),  # 201 samples
+        "vehicle": Run(model="vehicle", duration=12.0, sample_dt=0.02)}  # 601 samples
+
+
+def contents(path) -> dict[str, dict]:
+    """Per entity: temporal rows on ``sim_time``, static rows, and the columns' values."""
+    entities = defaultdict(lambda: {"rows": 0, "static": 0, "columns": defaultdict(list)})
+    for chunk in RrdReader(path).stream():
+        entity = entities[chunk.entity_path]
+        if chunk.is_static:
+            entity["static"] += chunk.num_rows
+        else:
+            assert chunk.timeline_names == ["sim_time"], chunk.entity_path
+            entity["rows"] += chunk.num_rows
+        batch = chunk.to_record_batch()
+        for name in batch.schema.names:
+            entity["columns"][name].append(batch.column(name))
+    return entities
+
+
+def column(entity: dict, name: str) -> np.ndarray:
+    """A component column of single-instance rows as an array, rows first."""
+    values = pa.concat_arrays(entity["columns"][name]).to_pylist()
+    return np.array([value[0] for value in values], dtype=float)
+
+
+def verify(rerun_cli, path) -> None:
+    result = subprocess.run([rerun_cli, "rrd", "verify", str(path)], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+
+
+def check_run(entities: dict, model: str, name: str, samples: int) -> None:
+    for path in SCENE[model]:
+        entity = entities[f"/scene/{name}/{path}"]
+        assert entity["static"] >= 1, path  # its style (colour, radius)
+        assert entity["rows"] == (0 if path == "pivot" else samples), path
+    for quantity in PLOTS[model]:
+        assert entities[f"/plots/{quantity}/{name}"]["rows"] == samples, quantity
+    assert entities[f"/metadata/{name}"]["static"] == 1
+
+
+@pytest.mark.parametrize("model", ["pendulum", "vehicle"])
+def test_a_replay_verifies_and_reads_back_every_entity_and_sample(tmp_path, rerun_cli, model):
+    record(RUNS[model], tmp_path / "run.mcap")
+    recording = analyze.load(tmp_path / "run.mcap")
+    samples = write_rrd([recording], tmp_path / "replay.rrd")
+    assert samples == len(recording.data) > 100
+    verify(rerun_cli, tmp_path / "replay.rrd")
+    reader = RrdReader(tmp_path / "replay.rrd")
+    assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
+    entities = contents(tmp_path / "replay.rrd")
+    check_run(entities, model, "acceleration", samples)
+    for quantity in PLOTS[model]:  # the series are the recorded columns
+        np.testing.assert_allclose(column(entities[f"/plots/{quantity}/acceleration"], "Scalars:scalars"),
+                                   recording.data[quantity])
+    assert [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []  # written under a temporary name
+    if model == "pendulum":
+        positions = np.array([row[0] for row in pa.concat_arrays(
+            entities["/scene/acceleration/mass"]["columns"]["Points2D:positions"]).to_pylist()])
+        np.testing.assert_allclose(positions, recording.data[["x", "y"]], rtol=1e-6, atol=1e-6)  # float32
+    else:  # the chassis runs from the rear wheel to the front wheel, a wheelbase apart
+        strips = np.array([row[0] for row in pa.concat_arrays(
+            entities["/scene/acceleration/chassis"]["columns"]["LineStrips2D:strips"]).to_pylist()])
+        np.testing.assert_allclose(np.linalg.norm(strips[:, 1] - strips[:, 0], axis=1), recording.parameters["wheelbase"],
+                                   rtol=1e-5)
+        np.testing.assert_allclose(strips.mean(axis=1), recording.data[["x", "y"]], rtol=1e-5, atol=1e-5)
+
+
+def test_the_formulations_of_a_model_overlay_in_one_replay(tmp_path, rerun_cli, capsys):
+    formulations = ("acceleration", "baumgarte", "projection")
+    paths = []
+    for formulation in formulations:
+        paths.append(tmp_path / f"{formulation}.mcap")
+        record(Run(model="pendulum", formulation=formulation, duration=1.0, sample_dt=0.01), paths[-1])
+    assert main(["replay", *map(str, paths), "--rrd", str(tmp_path / "overlay.rrd")]) == 0
+    assert "3 run(s), 303 samples" in capsys.readouterr().out
+    verify(rerun_cli, tmp_path / "overlay.rrd")
+    entities = contents(tmp_path / "overlay.rrd")
+    for formulation in formulations:
+        check_run(entities, "pendulum", formulation, 101)
+    # each run its own colour, in its scene and its series alike
+    colours = {f: pa.concat_arrays(entities[f"/scene/{f}/mass"]["columns"]["Points2D:colors"]).to_pylist()[0][0]
+               for f in formulations}
+    series = {f: pa.concat_arrays(entities[f"/plots/energy/{f}"]["columns"]["SeriesLines:colors"]).to_pylist()[0][0]
+              for f in formulations}
+    assert colours == series and len(set(colours.values())) == 3
+
+
+def test_runs_that_share_a_formulation_get_distinct_names(tmp_path):
+    for rtol in (1e-3, 1e-6):
+        record(Run(model="pendulum", rtol=rtol, duration=0.5), tmp_path / f"r{rtol:g}.mcap")
+    samples = write_rrd(analyze.load_all([tmp_path]), tmp_path / "r.rrd")
+    scenes = {path.split("/")[2] for path in contents(tmp_path / "r.rrd") if path.startswith("/scene/")}
+    assert scenes == {"acceleration_RK45_rtol1e-03", "acceleration_RK45_rtol1e-06"} and samples > 0
+
+
+def test_bad_input_is_one_line_and_exit_2_and_leaves_the_output_alone(tmp_path, cli, capsys):
+    record(RUNS["pendulum"], tmp_path / "ok.mcap")
+    (tmp_path / "old.rrd").write_bytes(b"previous")
+    (tmp_path / "junk.mcap").write_text("not an MCAP file")
+    ok, old = str(tmp_path / "ok.mcap"), str(tmp_path / "old.rrd")
+    result = cli("analyze", "replay", "missing.mcap", "--rrd", "old.rrd", cwd=tmp_path)  # as a user runs it
+    assert result.returncode == 2 and result.stderr == "analyze: error: missing.mcap: no such file or folder\n"
+    for args in ([str(tmp_path / "junk.mcap"), "--rrd", old], [ok, "--rrd", str(tmp_path / "out.txt")],
+                 [ok, "--rrd", str(tmp_path / "no" / "folder" / "out.rrd")]):
+        assert main(["replay", *args]) == 2, args  # the same entry point, in this process: faster
+        error = capsys.readouterr().err
+        assert error.startswith("analyze: error: ") and error.count("\n") == 1, error
+    assert (tmp_path / "old.rrd").read_bytes() == b"previous"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap", "ok.mcap", "old.rrd"]
