@@ -1,4 +1,4 @@
-"""``analyze replay``: the .rrd is the product, so each test writes one,
+"""``analyze replay`` and the live stream: the .rrd is the product, so each test writes one,
 has ``rerun rrd verify`` check it, and reads it back with rerun's own reader
 (``rerun.chunk.RrdReader``) to count each entity's samples."""
 
@@ -13,7 +13,9 @@ from rerun.chunk import RrdReader
 import analyze
 from analyze.cli import main
 from analyze.replay import PLOTS, SCENE, write_rrd
-from simulate import Run, record
+from simulate import Run, record, simulate
+from simulate.live import LiveRerun
+from simulate.models import MODELS
 
 RUNS = {"pendulum": Run(model="pendulum", duration=2.0, sample_dt=0.01),  # 201 samples
         "vehicle": Run(model="vehicle", duration=12.0, sample_dt=0.02)}  # 601 samples
@@ -125,3 +127,35 @@ def test_bad_input_is_one_line_and_exit_2_and_leaves_the_output_alone(tmp_path, 
         assert error.startswith("analyze: error: ") and error.count("\n") == 1, error
     assert (tmp_path / "old.rrd").read_bytes() == b"previous"
     assert sorted(p.name for p in tmp_path.iterdir()) == ["junk.mcap", "ok.mcap", "old.rrd"]
+
+
+@pytest.mark.parametrize("model", ["pendulum", "vehicle"])
+def test_the_live_stream_sends_every_block(tmp_path, rerun_cli, model):
+    trajectory = simulate(RUNS[model])
+    definition = MODELS[model]
+    parameters = {p.name: p.default for p in definition.parameters}
+    live = LiveRerun(model, definition.fields, "acceleration RK45", parameters=parameters, spawn=False,
+                     rrd_path=tmp_path / "live.rrd")
+    for block in np.array_split(trajectory.rows, 3):  # as the run hands them on
+        live.write(block)
+    assert not (tmp_path / "live.rrd").exists()  # not before it is complete
+    live.close()
+    verify(rerun_cli, tmp_path / "live.rrd")
+    entities = contents(tmp_path / "live.rrd")
+    samples = len(trajectory.rows)
+    check_run(entities, model, "acceleration_RK45", samples)
+    trail = "trail" if model == "pendulum" else "path"
+    strips = np.array([row[0] for row in pa.concat_arrays(
+        entities[f"/scene/acceleration_RK45/{trail}"]["columns"]["LineStrips2D:strips"]).to_pylist()])
+    xy = trajectory.rows[:, 1:3]
+    np.testing.assert_allclose(strips[1:, 0], xy[:-1], rtol=1e-5, atol=1e-5)  # each segment from the previous sample,
+    np.testing.assert_allclose(strips[:, 1], xy, rtol=1e-5, atol=1e-5)  # across the blocks' seams too
+
+
+def test_an_interrupted_live_stream_leaves_no_file(tmp_path):
+    definition = MODELS["pendulum"]
+    with pytest.raises(KeyboardInterrupt):
+        with LiveRerun("pendulum", definition.fields, "run", spawn=False, rrd_path=tmp_path / "live.rrd") as live:
+            live.write(simulate(RUNS["pendulum"]).rows[:10])
+            raise KeyboardInterrupt
+    assert list(tmp_path.iterdir()) == []
