@@ -159,3 +159,11 @@ def test_an_interrupted_live_stream_leaves_no_file(tmp_path):
             live.write(simulate(RUNS["pendulum"]).rows[:10])
             raise KeyboardInterrupt
     assert list(tmp_path.iterdir()) == []
+
+
+def test_the_replay_benchmark_runs():
+    from benchmarks import replay
+
+    rows = replay.run(quick=True, samples=2_000, per_row_samples=200)
+    assert [r["unit"] for r in rows] == ["samples/s"]
+    assert all(r["driftlab"] > 0 and r["baseline"] > 0 and r["ratio"] > 0 for r in rows)
