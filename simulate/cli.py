@@ -3,6 +3,7 @@
     simulate pendulum --v0 2 --rtol 1e-8 --out recordings/swing.mcap
     simulate vehicle --formulation acceleration
     simulate study
+    simulate sweep examples/sweep.toml --out recordings/sweep
 
 Exit codes: 0 done, 2 bad input (nothing written), 3 the numerics failed (the recording
 is written, with status ``failed`` and the reason).
@@ -49,7 +50,10 @@ def build_parser() -> argparse.ArgumentParser:
         _add_run_options(sub, model)
     study = commands.add_parser("study", help="every model x formulation x a tolerance ladder, into recordings/")
     study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR})")
-    sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)")
+    sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)",
+                                description="Run a grid of runs (lists in the TOML file are axes) into DIR, one "
+                                "recording per point plus the index sweep.json. Exit codes: 0 every point ok, 2 bad "
+                                "input (nothing written), 3 some points failed (recorded as such).")
     sweep.add_argument("config", type=Path, help="the sweep's TOML file (see README, 'Sweeps')")
     sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder: recordings + sweep.json")
     sweep.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: every core)")

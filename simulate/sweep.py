@@ -374,6 +374,10 @@ def _run_dask(points: list[Point], client, finish: Callable) -> None:
         finish(i, result, attempt)
 
 
+def _interrupt(signum, frame):
+    raise KeyboardInterrupt
+
+
 def command(config: Path, out: Path, workers: int | None, scheduler: str | None) -> int:
     """``simulate sweep``: 0 every point ok, 3 some failed (recorded as such); bad input
     raises UsageError (exit 2) before anything is written."""
@@ -384,8 +388,10 @@ def command(config: Path, out: Path, workers: int | None, scheduler: str | None)
     points = load(config)
     if out.exists() and not out.is_dir():
         raise UsageError(f"--out {str(out)!r} is not a folder")
-    # Ctrl-C stops the sweep at once (simulate's handler would wait for a run's next step)
+    # SIGINT and SIGTERM stop the sweep at once (simulate's handler waits for a run's next
+    # step, which never comes in this process); the finished points stay, with the index
     signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, _interrupt)
     try:
         entries = run_sweep(points, out, workers=workers, scheduler=scheduler)
     except KeyboardInterrupt:
