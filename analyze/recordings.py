@@ -2,6 +2,12 @@
 
 This reads any MCAP file with a protobuf topic ``/<model>/state`` of double fields and a
 metadata record ``run``, whichever tool wrote it: ``analyze`` never imports ``simulate``.
+
+The file is read once, front to back, a chunk at a time; memory holds one chunk and the
+columns. Chunks in driftlab's own layout are decoded with numpy (``_Decoder.fast``), any
+other with protobuf. A file that is not a readable recording raises ``RecordingError``
+saying which file and what is wrong; one cut short (a run killed while recording) gives
+the samples it still holds, with ``truncated`` set.
 """
 
 from __future__ import annotations

@@ -150,8 +150,8 @@ class ChunkWriter:
         self._stream = stream
         self._field_count = field_count
         self._chunk_size = chunk_size
-        # level 1: doubles compress about as well as at the default level 3 (measured: 75% vs
-        # 75% of the size on random values), in half the time, and zstd is most of a chunk's cost
+        # level 1: zstd is most of a chunk's cost, and simulated samples compress nearly as
+        # well as at the default level 3 (measured: 71% vs 67% of the size) in half the time
         self._compressor = zstandard.ZstdCompressor(level=1)
         self._offset = 0
         self._crc = 0  # of the data section, for the DataEnd record
@@ -162,7 +162,7 @@ class ChunkWriter:
         self._statistics = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
                                       metadata_count=0, chunk_count=0, message_start_time=0, message_end_time=0,
                                       channel_message_counts={})
-        self._buffer = self._log_times = None  # the chunk being filled, allocated once the channel is known
+        self._encoder = self._buffer = self._log_times = None  # the chunk being filled: set up with the channel
         self._filled = 0
 
     def start(self, profile: str = "", library: str = "driftlab") -> None:
