@@ -303,18 +303,26 @@ def _run_local(points: list[Point], workers: int, finish: Callable) -> None:
     is then surely the point's own, and it is marked failed."""
     fresh, suspects, lost = deque(range(len(points))), deque(), Counter()
     pool, running = _pool(workers), {}
+
+    def start(queue: deque) -> None:
+        i = queue[0]  # taken off the queue only once submitted, in case the pool just broke
+        running[pool.submit(record_point, points[i].run, points[i].file)] = i
+        queue.popleft()
+
     try:
         while fresh or suspects or running:
-            if suspects:
-                if not running:
-                    i = suspects.popleft()
-                    running[pool.submit(record_point, points[i].run, points[i].file)] = i
-            else:  # at most one point per worker in flight, so a break charges few points
-                while fresh and len(running) < workers:
-                    i = fresh.popleft()
-                    running[pool.submit(record_point, points[i].run, points[i].file)] = i
-            done, _ = wait(running, return_when=FIRST_COMPLETED)
-            if any(isinstance(future.exception(), BrokenProcessPool) for future in done):
+            try:
+                if suspects:
+                    if not running:
+                        start(suspects)
+                else:  # at most one point per worker in flight, so a break charges few points
+                    while fresh and len(running) < workers:
+                        start(fresh)
+                done, _ = wait(running, return_when=FIRST_COMPLETED)
+                broken = any(isinstance(future.exception(), BrokenProcessPool) for future in done)
+            except BrokenProcessPool:  # a worker died since the last wait
+                broken = True
+            if broken:
                 done, _ = wait(running)  # the whole pool is gone: collect every point in flight
                 pool.shutdown(wait=True)
                 pool = _pool(workers)
