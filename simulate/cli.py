@@ -5,33 +5,40 @@
     simulate study
     simulate sweep examples/sweep.toml --out recordings/sweep
 
-Exit codes: 0 done, 2 bad input (nothing written), 3 the numerics failed (the recording
-is written, with status ``failed`` and the reason).
+Exit codes: 0 done; 2 bad input (nothing written); 3 the numerics failed (the recording
+is written, with status ``failed`` and the reason); 130 interrupted by SIGINT or SIGTERM
+(the recording is completed with the samples so far, status ``interrupted``).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from pathlib import Path
 
 from tqdm import tqdm
 
 from simulate.backends.scipy_ivp import METHODS
-from simulate.errors import UsageError
+from simulate.errors import Interrupted, UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS
 from simulate.run import Run, record
 from simulate.study import STUDY_DIR, study_runs
 
-EXIT_USAGE, EXIT_FAILED = 2, 3
+EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
+
+
+def one_line(message: str) -> str:
+    """A message that stays on one line whatever the user typed into it."""
+    return " ".join(message.splitlines())
 
 
 class _Parser(argparse.ArgumentParser):
     """argparse, with its errors on one line and without the usage block."""
 
     def error(self, message):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line(message)}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -106,12 +113,43 @@ def _run_from_args(args) -> Run:
                backend=args.backend)
 
 
+class _StopRequest:
+    """SIGINT and SIGTERM ask the run to stop at its next step, so that its recording is
+    completed with the samples so far (status ``interrupted``). A second SIGINT stops at
+    once (the temporary file is then removed and nothing is written)."""
+
+    def __init__(self):
+        self.signal_name = ""
+
+    def __enter__(self):
+        self.signal_name = ""
+        self._previous = {signum: signal.signal(signum, self._handle) for signum in (signal.SIGINT, signal.SIGTERM)}
+        return self
+
+    def __exit__(self, *exc):
+        for signum, handler in self._previous.items():  # main() may run inside another program
+            signal.signal(signum, handler)
+
+    def _handle(self, signum, frame):
+        if self.signal_name and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        self.signal_name = signal.Signals(signum).name
+
+    def check(self, t: float) -> None:
+        if self.signal_name:
+            raise Interrupted(self.signal_name)
+
+
+STOP = _StopRequest()
+
+
 def _record_with_progress(run: Run, path: Path, timing: bool = False):
     duration = run.duration or MODELS[run.model].default_duration
     with tqdm(total=duration, unit="s", desc=path.name, leave=False, disable=None,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.3g}/{total:g} s [{elapsed}]") as bar:
         def on_progress(t):
             bar.update(t - bar.n)
+            STOP.check(t)
         return record(run, path, timing=timing, on_progress=on_progress)
 
 
@@ -119,12 +157,16 @@ def _run_one(args) -> int:
     run = _run_from_args(args)
     path = args.out or Path(STUDY_DIR) / run.default_filename()
     outcome = _record_with_progress(run, path, timing=args.timing)
+    for warning in outcome.warnings:
+        print(f"simulate: warning: {warning}", file=sys.stderr)
     if outcome.diagnosis and outcome.status == "ok":
         print(f"simulate: warning: {run.formulation}: {outcome.diagnosis}", file=sys.stderr)
     if outcome.status != "ok":
-        print(f"simulate: the run failed: {outcome.reason} (recorded in {path}, status 'failed')", file=sys.stderr)
-        return EXIT_FAILED
-    print(f"recorded {path}: {outcome.stats['steps']} steps, {outcome.stats['nfev']} evaluations")
+        print(f"simulate: {outcome.reason} (recorded in {outcome.path}, status {outcome.status!r})", file=sys.stderr)
+        return EXIT_INTERRUPTED if outcome.status == "interrupted" else EXIT_FAILED
+    steps = outcome.stats.get("steps")
+    print(f"recorded {outcome.path}: " + (f"{steps} steps, " if steps is not None else "")
+          + f"{outcome.stats['nfev']} evaluations")
     return 0
 
 
@@ -132,12 +174,10 @@ def _run_study(args) -> int:
     runs = study_runs()
     failed = 0
     for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
-        try:
-            outcome = record(run, args.out / filename)
-        except UsageError as error:  # an impossible combination: say so and go on
-            tqdm.write(f"skipped {filename}: {error}", file=sys.stderr)
-            failed += 1
-            continue
+        outcome = record(run, args.out / filename, on_progress=STOP.check)
+        if outcome.status == "interrupted":
+            print(f"study: {outcome.reason}; stopped after {filename} (recorded as interrupted)", file=sys.stderr)
+            return EXIT_INTERRUPTED
         if outcome.status != "ok":
             tqdm.write(f"{filename}: {outcome.status}: {outcome.reason[:100]}...", file=sys.stderr)
             failed += 1
@@ -151,13 +191,14 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "sweep":
             from simulate import sweep  # (and Dask) imported only for a sweep
             return sweep.command(args.config, args.out, args.workers, args.scheduler)
-        return _run_study(args) if args.command == "study" else _run_one(args)
+        with STOP:
+            return _run_study(args) if args.command == "study" else _run_one(args)
     except UsageError as error:
-        print(f"simulate: error: {error}", file=sys.stderr)
+        print(f"simulate: error: {one_line(str(error))}", file=sys.stderr)
         return EXIT_USAGE
     except KeyboardInterrupt:
-        print("simulate: interrupted", file=sys.stderr)
-        return 130
+        print("simulate: interrupted at once; nothing written", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -9,3 +9,8 @@ class UsageError(ValueError):
 
 class NumericalFailure(RuntimeError):
     """The integration could not go on; the message says why, for a student to read."""
+
+
+class Interrupted(Exception):
+    """A stop was requested (SIGINT, SIGTERM): the run ends at the next step with the
+    samples so far, recorded with status ``interrupted``."""

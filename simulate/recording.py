@@ -14,6 +14,7 @@ the output path holds either the previous file or a finished recording, never a 
 
 from __future__ import annotations
 
+import glob
 import os
 import struct
 import zlib
@@ -111,8 +112,26 @@ def _varint(value: int) -> bytes:
             return bytes(out)
 
 
-def temporary_path(path: Path) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def temporary_path(path: Path, pid: int | None = None) -> Path:
+    return path.with_name(f".{path.name}.{os.getpid() if pid is None else pid}.tmp")
+
+
+def remove_stale_temporaries(path: Path) -> None:
+    """Delete what a killed writer of ``path`` left behind (its process no longer runs)."""
+    for leftover in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
+        pid = leftover.name[len(path.name) + 2:-len(".tmp")]
+        if pid.isdigit() and int(pid) != os.getpid() and not _running(int(pid)):
+            leftover.unlink(missing_ok=True)
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:  # someone else's live process
+        return True
+    return True
 
 
 def check_writable(path: Path) -> None:
@@ -283,6 +302,7 @@ class McapRecorder:
 
     def __init__(self, path: Path, model_name: str, fields: tuple[str, ...]):
         self.path = Path(path)
+        remove_stale_temporaries(self.path)
         self._temporary = temporary_path(self.path)
         try:
             self._stream = open(self._temporary, "wb")
@@ -296,11 +316,12 @@ class McapRecorder:
     def write(self, rows: np.ndarray) -> None:
         self._writer.add_rows(rows)  # encoded into the chunk in progress: nothing accumulates
 
-    def finish(self, metadata: dict[str, str]) -> None:
+    def finish(self, metadata: dict[str, str], path: Path | None = None) -> None:
+        """Complete the file and move it to ``path`` (default: the path it was opened for)."""
         self._writer.add_metadata(RUN_METADATA, metadata)
         self._writer.finish()
         self._stream.close()
-        os.replace(self._temporary, self.path)
+        os.replace(self._temporary, path or self.path)
 
     def abort(self) -> None:
         self._stream.close()

@@ -7,6 +7,7 @@ Both go through ``execute``, which validates everything before any work is done.
 from __future__ import annotations
 
 import importlib.metadata
+import json
 import math
 import platform
 import time
@@ -25,6 +26,10 @@ from simulate.recording import McapRecorder, check_writable
 BACKENDS = {"scipy": scipy_ivp, "ida": ida, "cyrk": cyrk_backend}  # cyrk imports numba only when it runs
 DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida"}  # by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
+RTOL_RANGE = (1e-13, 0.1)  # below ~100 machine epsilons no integrator can deliver; above, nothing is controlled
+ATOL_RANGE = (1e-300, 1e3)
+DURATION_RANGE = (1e-9, 1e7)
+MAX_SAMPLES = 1e8  # a uniform grid of more samples than this is surely a typo in --sample-dt
 
 
 @dataclass(frozen=True)
@@ -90,10 +95,11 @@ class _Prepared:
         if formulation_class.corrects_state and self.method not in scipy_ivp.CORRECTABLE:
             raise UsageError(f"method {self.method!r} cannot continue from the states formulation "
                              f"{run.formulation!r} corrects (use one of {', '.join(scipy_ivp.CORRECTABLE)})")
-        self.rtol = _positive("rtol", run.rtol, self.model.default_rtol)
-        self.atol = _positive("atol", run.atol, self.model.default_atol)
-        self.duration = _positive("duration", run.duration, self.model.default_duration)
-        self.sample_dt = None if run.sample_dt is None else _positive("sample_dt", run.sample_dt, None)
+        self.rtol = _positive("rtol", run.rtol, self.model.default_rtol, RTOL_RANGE)
+        self.atol = _positive("atol", run.atol, self.model.default_atol, ATOL_RANGE)
+        self.duration = _positive("duration", run.duration, self.model.default_duration, DURATION_RANGE)
+        self.sample_dt = None if run.sample_dt is None else _positive("sample_dt", run.sample_dt, None,
+                                                                     (self.duration / MAX_SAMPLES, self.duration))
         self.p = self.model.parameter_vector(run.parameters)
         self.y0 = self.model.consistent_initial_state(self.p, run.initial_state)
         self.formulation = formulation_class(self.model, self.p, **run.formulation_options)
@@ -144,7 +150,7 @@ def package_versions() -> dict[str, str]:
     return versions
 
 
-def _positive(name: str, value, default):
+def _positive(name: str, value, default, limits: tuple[float, float]):
     if value is None:
         return default
     try:
@@ -153,18 +159,52 @@ def _positive(name: str, value, default):
         raise UsageError(f"{name} must be a number, got {value!r}") from None
     if not math.isfinite(value) or value <= 0:
         raise UsageError(f"{name} must be a finite number > 0, got {value!r}")
+    low, high = limits
+    if not low <= value <= high:
+        raise UsageError(f"{name} must be within [{low:g}, {high:g}], got {value!r}")
     return value
+
+
+class SignWatch:
+    """Intervals where a one-sided reaction (a cable's tension) turned negative."""
+
+    def __init__(self, model: Model):
+        self.columns = {name: model.fields.index(name) for name in model.one_sided_reactions}
+        self.intervals: dict[str, list[list[float]]] = {name: [] for name in self.columns}
+        self._open: dict[str, bool] = dict.fromkeys(self.columns, False)
+
+    def update(self, rows: np.ndarray) -> None:
+        t = rows[:, 0]
+        for name, column in self.columns.items():
+            for ti, negative in zip(t, rows[:, column] < 0):
+                if negative and not self._open[name]:
+                    self.intervals[name].append([float(ti), float(ti)])
+                if negative:
+                    self.intervals[name][-1][1] = float(ti)
+                self._open[name] = bool(negative)
+
+    def warnings(self, model: Model) -> list[str]:
+        return [f"{name} < 0 during {_spans(spans)}: {model.one_sided_reactions[name]}"
+                for name, spans in self.intervals.items() if spans]
+
+
+def _spans(spans: list[list[float]], shown: int = 5) -> str:
+    text = ", ".join(f"t = {a:.4g}..{b:.4g} s" for a, b in spans[:shown])
+    return text + (f" and {len(spans) - shown} more" if len(spans) > shown else "")
 
 
 def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timing: bool = False,
             on_progress: Callable[[float], None] | None = None) -> scipy_ivp.Outcome:
     """Integrate a validated run, handing its recorded rows to ``on_rows`` in blocks."""
     buffer_t, buffer_y, buffered = [], [], 0
+    watch = SignWatch(prepared.model)
 
     def flush():
         nonlocal buffered
         if buffered:
-            on_rows(prepared.sample_rows(np.concatenate(buffer_t), np.concatenate(buffer_y)))
+            rows = prepared.sample_rows(np.concatenate(buffer_t), np.concatenate(buffer_y))
+            watch.update(rows)
+            on_rows(rows)
             buffer_t.clear(), buffer_y.clear()
             buffered = 0
 
@@ -183,6 +223,8 @@ def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timin
     if timing:
         outcome.stats["wall_time_s"] = time.perf_counter() - started
     outcome.diagnosis = prepared.formulation.diagnosis
+    outcome.warnings = watch.warnings(prepared.model)
+    outcome.sign_intervals = {name: spans for name, spans in watch.intervals.items() if spans}
     return outcome
 
 
@@ -197,14 +239,20 @@ def simulate(run: Run, *, timing: bool = False) -> Trajectory:
 
 def record(run: Run, path: str | Path, *, timing: bool = False,
            on_progress: Callable[[float], None] | None = None) -> scipy_ivp.Outcome:
-    """Compute a run and write it to ``path`` (an MCAP file), failed runs included."""
+    """Compute a run and write it to ``path`` (an MCAP file), failed and interrupted runs
+    included. A run that did not finish never replaces an existing file: it is written
+    beside it as ``NAME.failed.mcap`` or ``NAME.interrupted.mcap`` (``outcome.path``)."""
     path = Path(path)
     prepared = _Prepared(run)  # everything is validated before the file system is touched
     check_writable(path)
     recorder = McapRecorder(path, prepared.model.name, prepared.model.fields)
     try:
         outcome = execute(prepared, recorder.write, timing=timing, on_progress=on_progress)
-        recorder.finish(prepared.description(outcome.status, outcome.reason, outcome.stats))
+        outcome.path = path if outcome.status == "ok" or not path.exists() else \
+            path.with_name(f"{path.stem}.{outcome.status}{path.suffix}")
+        metadata = prepared.description(outcome.status, outcome.reason, outcome.stats)
+        metadata |= {f"negative.{name}": json.dumps(spans) for name, spans in outcome.sign_intervals.items()}
+        recorder.finish(metadata, outcome.path)
     except BaseException:
         recorder.abort()
         raise

@@ -15,7 +15,7 @@ import numpy as np
 from sksundae.ida import IDA
 
 from simulate.backends.scipy_ivp import Outcome
-from simulate.errors import NumericalFailure
+from simulate.errors import Interrupted, NumericalFailure
 from simulate.formulations.dae import DaeFormulation
 
 KIND = "dae"
@@ -33,6 +33,8 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
     def residual(t, Y, Yp, res):
         stats["nfev"] += 1
         formulation.residual(t, Y, Yp, res)
+        if not np.isfinite(res).all():  # IDA would shrink its step on NaN for ever: stop here
+            raise NumericalFailure(f"the residual is not finite at t={float(t)!r}")
 
     try:
         formulation.check_start(0.0, y0)
@@ -63,6 +65,8 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
         return Outcome("ok", stats=stats)
     except NumericalFailure as failure:
         return Outcome("failed", str(failure), stats)
+    except Interrupted as stop:
+        return Outcome("interrupted", f"interrupted by {stop} at t={float(result.t)!r}", stats)
     except RuntimeError as error:  # scikit-sundae raises these from IDA's setup
         return Outcome("failed", f"IDA: {error}", stats)
 

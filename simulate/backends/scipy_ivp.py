@@ -10,12 +10,13 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 from scipy.integrate._ivp.rk import RungeKutta
 
-from simulate.errors import NumericalFailure
+from simulate.errors import Interrupted, NumericalFailure
 from simulate.formulations.base import Formulation
 
 KIND = "ode"
@@ -29,10 +30,13 @@ CORRECTABLE = ("RK45", "RK23", "DOP853", "Radau", "BDF")
 
 @dataclass
 class Outcome:
-    status: str  # "ok" or "failed"
+    status: str  # "ok", "failed" or "interrupted"
     reason: str = ""
     stats: dict[str, int] = field(default_factory=dict)
     diagnosis: str = ""  # what the formulation found (e.g. a singular system it carried on with)
+    warnings: list[str] = field(default_factory=list)  # e.g. a cable that would have gone slack
+    sign_intervals: dict[str, list] = field(default_factory=dict)  # [[t0, t1], ...] per one-sided reaction
+    path: Path | None = None  # where the recording went, if one was written
 
 
 def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
@@ -40,7 +44,8 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
               sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None) -> Outcome:
     """Integrate from t = 0 to ``duration``. ``on_samples(t, y)`` receives the initial
     state, then every accepted step (or, with ``sample_dt``, the uniform grid points the
-    step covered, from the solver's dense output)."""
+    step covered, from the solver's dense output). ``on_progress(t)`` is called after
+    every step, a safe point: it may raise ``Interrupted`` to end the run there."""
     stats = {"steps": 0, "corrections": 0}
     solver = None
     try:
@@ -52,7 +57,7 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         while solver.status == "running":
             message = solver.step()
             if solver.status == "failed":
-                raise NumericalFailure(f"{method} gave up at t={solver.t!r}: {message}")
+                raise NumericalFailure(f"{method} gave up at t={float(solver.t)!r}: {message}")
             stats["steps"] += 1
             t, y = solver.t, solver.y
             if not np.all(np.isfinite(y)):
@@ -74,6 +79,8 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         return Outcome("ok", stats=_with_counts(stats, solver))
     except NumericalFailure as failure:
         return Outcome("failed", str(failure), _with_counts(stats, solver))
+    except Interrupted as stop:
+        return Outcome("interrupted", f"interrupted by {stop} at t={float(solver.t)!r}", _with_counts(stats, solver))
 
 
 def _with_counts(stats: dict, solver) -> dict:

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -34,6 +34,9 @@ class Parameter:
     default: float
     help: str
     positive: bool = False  # must be > 0 (lengths, masses); otherwise any finite value
+    # magnitudes beyond this are refused: far outside any mechanism, they only drive the
+    # integrator into denormal step sizes or overflow
+    limit: float = 1e6
 
 
 @dataclass(frozen=True)
@@ -60,6 +63,9 @@ class Model:
     residual_scales: Callable  # (q, v, p) -> the size a residual is measured against
     extra_values: Callable  # (t, q, v, p) -> extras
     phi: Callable | None = None  # (q, p) -> phi, shape (k,); None for non-holonomic models
+    # reactions that a real device can only apply one way (a cable pulls, never pushes), with
+    # what a negative value means; the model itself stays bilateral, the run flags the intervals
+    one_sided_reactions: Mapping[str, str] = field(default_factory=dict)
 
     @property
     def state_names(self) -> tuple[str, ...]:
@@ -81,6 +87,9 @@ class Model:
             value = _finite(prm.name, values.get(prm.name, prm.default))
             if prm.positive and value <= 0:
                 raise UsageError(f"{prm.name} must be > 0, got {value!r}")
+            if abs(value) > prm.limit or (prm.positive and value < 1 / prm.limit):
+                allowed = f"within [{1 / prm.limit:g}, {prm.limit:g}]" if prm.positive else f"at most {prm.limit:g} in size"
+                raise UsageError(f"{prm.name} must be {allowed}, got {value!r}")
             vector.append(value)
         return tuple(vector)
 

@@ -85,4 +85,5 @@ PENDULUM = Model(
     residual_scales=residual_scales,
     extra_values=extra_values,
     phi=phi,
+    one_sided_reactions={"R": "the cable would go slack; this model holds the mass like a rigid rod"},
 )
