@@ -23,7 +23,7 @@ from simulate.backends.scipy_ivp import METHODS
 from simulate.errors import Interrupted, UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS
-from simulate.run import Run, record
+from simulate.run import Run, check, record
 from simulate.study import STUDY_DIR, study_runs
 
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
@@ -97,6 +97,8 @@ def _add_run_options(sub, model) -> None:
                                                       "instead of at every accepted step")
     out = sub.add_argument_group("output")
     out.add_argument("--out", type=Path, metavar="PATH", help="the MCAP file to write (default recordings/<run>.mcap)")
+    out.add_argument("--rerun", action="store_true",
+                     help="also stream the run live to a spawned Rerun viewer as it is computed")
     out.add_argument("--timing", action="store_true",
                      help="record the wall time too (the file then differs between identical runs)")
 
@@ -143,20 +145,36 @@ class _StopRequest:
 STOP = _StopRequest()
 
 
-def _record_with_progress(run: Run, path: Path, timing: bool = False):
+def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None):
     duration = run.duration or MODELS[run.model].default_duration
     with tqdm(total=duration, unit="s", desc=path.name, leave=False, disable=None,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.3g}/{total:g} s [{elapsed}]") as bar:
         def on_progress(t):
             bar.update(t - bar.n)
             STOP.check(t)
-        return record(run, path, timing=timing, on_progress=on_progress)
+        return record(run, path, timing=timing, on_progress=on_progress, also=live.write if live else None)
+
+
+def _live_viewer(run: Run):
+    """A spawned Rerun viewer fed with the run's rows as they come (--rerun)."""
+    from simulate.live import LiveRerun  # imports rerun: only when asked for
+
+    model = MODELS[run.model]
+    parameters = {prm.name: float(run.parameters.get(prm.name, prm.default)) for prm in model.parameters}
+    return LiveRerun(model.name, model.fields, f"{run.formulation} rtol={run.rtol or model.default_rtol:g}",
+                     parameters=parameters)
 
 
 def _run_one(args) -> int:
     run = _run_from_args(args)
     path = args.out or Path(STUDY_DIR) / run.default_filename()
-    outcome = _record_with_progress(run, path, timing=args.timing)
+    check(run)  # before a viewer is spawned for it
+    live = _live_viewer(run) if args.rerun else None
+    try:
+        outcome = _record_with_progress(run, path, timing=args.timing, live=live)
+    finally:
+        if live is not None:
+            live.close()
     for warning in outcome.warnings:
         print(f"simulate: warning: {warning}", file=sys.stderr)
     if outcome.diagnosis and outcome.status == "ok":

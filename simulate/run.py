@@ -228,6 +228,11 @@ def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timin
     return outcome
 
 
+def check(run: Run) -> None:
+    """Raise ``UsageError`` if the run cannot be done, before anything else is started."""
+    _Prepared(run)
+
+
 def simulate(run: Run, *, timing: bool = False) -> Trajectory:
     """Compute a run in memory."""
     blocks = []
@@ -238,16 +243,23 @@ def simulate(run: Run, *, timing: bool = False) -> Trajectory:
 
 
 def record(run: Run, path: str | Path, *, timing: bool = False,
-           on_progress: Callable[[float], None] | None = None) -> scipy_ivp.Outcome:
+           on_progress: Callable[[float], None] | None = None,
+           also: Callable[[np.ndarray], None] | None = None) -> scipy_ivp.Outcome:
     """Compute a run and write it to ``path`` (an MCAP file), failed and interrupted runs
     included. A run that did not finish never replaces an existing file: it is written
-    beside it as ``NAME.failed.mcap`` or ``NAME.interrupted.mcap`` (``outcome.path``)."""
+    beside it as ``NAME.failed.mcap`` or ``NAME.interrupted.mcap`` (``outcome.path``).
+    ``also(rows)`` receives every block of rows too (a live viewer, say)."""
     path = Path(path)
     prepared = _Prepared(run)  # everything is validated before the file system is touched
     check_writable(path)
     recorder = McapRecorder(path, prepared.model.name, prepared.model.fields)
     try:
-        outcome = execute(prepared, recorder.write, timing=timing, on_progress=on_progress)
+        def sink(rows):
+            recorder.write(rows)
+            if also is not None:
+                also(rows)
+
+        outcome = execute(prepared, sink, timing=timing, on_progress=on_progress)
         outcome.path = path if outcome.status == "ok" or not path.exists() else \
             path.with_name(f"{path.stem}.{outcome.status}{path.suffix}")
         metadata = prepared.description(outcome.status, outcome.reason, outcome.stats)

@@ -167,3 +167,20 @@ def test_the_replay_benchmark_runs():
     rows = replay.run(quick=True, samples=2_000, per_row_samples=200)
     assert [r["unit"] for r in rows] == ["samples/s"]
     assert all(r["driftlab"] > 0 and r["baseline"] > 0 and r["ratio"] > 0 for r in rows)
+
+
+def test_simulate_rerun_streams_the_run_as_it_is_computed(tmp_path, monkeypatch, rerun_cli):
+    """``simulate ... --rerun`` feeds LiveRerun with every block; here it streams to a file
+    instead of a spawned viewer (there is no display)."""
+    import simulate.live
+    from simulate import cli as simulate_cli
+
+    rrd = tmp_path / "live.rrd"
+    real = simulate.live.LiveRerun
+    monkeypatch.setattr(simulate.live, "LiveRerun",
+                        lambda *args, **kwargs: real(*args, **kwargs | {"spawn": False, "rrd_path": rrd}))
+    out = tmp_path / "run.mcap"
+    assert simulate_cli.main(["pendulum", "--duration", "2", "--rerun", "--out", str(out)]) == 0
+    verified = subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
+    assert verified.returncode == 0, verified.stderr
+    assert rrd.stat().st_size > 0 and out.exists()
