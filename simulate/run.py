@@ -8,7 +8,6 @@ from __future__ import annotations
 
 import importlib.metadata
 import json
-import math
 import platform
 import time
 from collections.abc import Callable, Mapping
@@ -18,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from simulate.backends import cyrk_backend, ida, scipy_ivp
-from simulate.errors import UsageError
+from simulate.errors import UsageError, positive_number
 from simulate.formulations import get_formulation
 from simulate.models import Model, get_model
 from simulate.recording import McapRecorder, check_writable
@@ -151,18 +150,7 @@ def package_versions() -> dict[str, str]:
 
 
 def _positive(name: str, value, default, limits: tuple[float, float]):
-    if value is None:
-        return default
-    try:
-        value = float(value)
-    except (TypeError, ValueError):
-        raise UsageError(f"{name} must be a number, got {value!r}") from None
-    if not math.isfinite(value) or value <= 0:
-        raise UsageError(f"{name} must be a finite number > 0, got {value!r}")
-    low, high = limits
-    if not low <= value <= high:
-        raise UsageError(f"{name} must be within [{low:g}, {high:g}], got {value!r}")
-    return value
+    return default if value is None else positive_number(name, value, limits)
 
 
 class SignWatch:

@@ -15,7 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 import analyze
-from simulate import Run, UsageError, record, simulate
+from simulate import Run, UsageError, record
 from simulate import cli as simulate_cli
 from simulate.models import MODELS
 from simulate.models.pendulum import PENDULUM

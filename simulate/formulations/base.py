@@ -8,14 +8,13 @@ they use the model's functions only, so any model works with any formulation.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
 from scipy.linalg.lapack import dgesv
 
-from simulate.errors import NumericalFailure, UsageError
+from simulate.errors import NumericalFailure, UsageError, positive_number
 from simulate.models.base import Model
 
 
@@ -33,13 +32,7 @@ class Option:
             if value not in self.choices:
                 raise UsageError(f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}")
             return value
-        try:
-            number = float(value)
-        except (TypeError, ValueError):
-            raise UsageError(f"{self.name} must be a number, got {value!r}") from None
-        if not math.isfinite(number) or number <= 0:
-            raise UsageError(f"{self.name} must be a finite number > 0, got {value!r}")
-        return number
+        return positive_number(self.name, value)
 
 
 class Formulation:
