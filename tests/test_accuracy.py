@@ -3,7 +3,7 @@ pendulum (Jacobi elliptic functions) and a minimal-coordinate vehicle model."""
 
 import numpy as np
 import pytest
-from reference.pendulum_exact import exact_pendulum
+from analyze.exact import exact_pendulum
 from reference.vehicle_minimal import vehicle_reference
 
 from simulate import Run, simulate

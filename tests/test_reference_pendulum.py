@@ -5,7 +5,7 @@ import pytest
 from scipy.integrate import solve_ivp
 from scipy.special import ellipk
 
-from reference.pendulum_exact import exact_pendulum
+from analyze.exact import exact_pendulum
 
 G, L, M = 9.81, 1.0, 1.0
 # libration, large-amplitude libration, rotation over the top, separatrix
