@@ -125,24 +125,34 @@ def exact_applies(recording: Recording) -> bool:
     return initial.get("x") == 0.0 and initial.get("vy") == 0.0 and initial.get("y", 0.0) > 0
 
 
-def exact_tension(recording: Recording) -> np.ndarray | None:
-    """The exact pendulum's tension at the recorded times, or None where it does not apply."""
+EXACT_BLOCK = 1_000_000  # samples of the closed form evaluated at once: its temporaries stay small
+
+
+def exact_tension(recording: Recording, rows: slice = slice(None)) -> np.ndarray | None:
+    """The exact pendulum's tension at the recorded times (``rows`` of them), or None where
+    it does not apply."""
     if not exact_applies(recording):
         return None
     prm = recording.parameters
     v0 = float(recording.metadata["initial.vx"])
-    return exact_pendulum(recording.data["t"].to_numpy(), prm["length"], prm["mass"], prm["g"], v0)["R"]
+    return exact_pendulum(recording.data["t"].to_numpy()[rows], prm["length"], prm["mass"], prm["g"], v0)["R"]
 
 
 def tension_error(recording: Recording) -> dict[str, float] | None:
     """max |R - R_exact| and that relative to max |R_exact|; None where the exact solution
-    does not apply (another model, or a pendulum not started at the bottom)."""
-    exact = exact_tension(recording)
-    if exact is None:
+    does not apply (another model, or a pendulum not started at the bottom). Computed in
+    blocks, so that a run of 10^7 samples does not hold the closed form's temporaries."""
+    if not exact_applies(recording):
         return None
-    error = np.abs(recording.data["R"].to_numpy() - exact)
-    return {"max": float(error.max()), "relative": float(error.max() / np.max(np.abs(exact))),
-            "final": float(error[-1])}
+    recorded = recording.data["R"].to_numpy()
+    largest_error = largest_exact = final = 0.0
+    for start in range(0, len(recorded), EXACT_BLOCK):
+        rows = slice(start, start + EXACT_BLOCK)
+        exact = exact_tension(recording, rows)
+        error = np.abs(recorded[rows] - exact)
+        largest_error, largest_exact = max(largest_error, float(error.max())), max(largest_exact, float(np.abs(exact).max()))
+        final = float(error[-1])
+    return {"max": largest_error, "relative": largest_error / largest_exact, "final": final}
 
 
 def residual_check(recording: Recording) -> dict[str, float]:
