@@ -14,7 +14,7 @@ import json
 import platform
 from pathlib import Path
 
-MODULES = ["rhs", "backends", "sweep", "recording", "memory", "replay"]  # modules of this package, in the order they run
+MODULES = ["rhs", "backends", "sweep", "recording", "memory", "replay", "study"]  # modules of this package, in the order they run
 RESULTS = Path(__file__).with_name("results.json")
 
 
