@@ -168,8 +168,10 @@ def _live_viewer(run: Run):
 def _run_one(args) -> int:
     run = _run_from_args(args)
     path = args.out or Path(STUDY_DIR) / run.default_filename()
-    check(run)  # before a viewer is spawned for it
-    live = _live_viewer(run) if args.rerun else None
+    live = None
+    if args.rerun:
+        check(run)  # before a viewer is spawned for it
+        live = _live_viewer(run)
     try:
         outcome = _record_with_progress(run, path, timing=args.timing, live=live)
     finally:
