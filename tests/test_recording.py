@@ -6,8 +6,7 @@ import sys
 
 import numpy as np
 import pytest
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from mcap.reader import make_reader
+from plain_mcap import read_with_plain_mcap
 
 import analyze
 from simulate import Run, record, simulate
@@ -16,27 +15,6 @@ RUNS = {
     "pendulum": Run(model="pendulum", parameters={"v0": 2.0}, duration=3.0),
     "vehicle": Run(model="vehicle", duration=20.0),
 }
-
-
-def read_with_plain_mcap(path):
-    """Decode every message with protobuf from the file's own FileDescriptorSet."""
-    with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        summary = reader.get_summary()
-        (schema,) = summary.schemas.values()
-        descriptors = descriptor_pb2.FileDescriptorSet.FromString(schema.data)
-        pool = descriptor_pool.DescriptorPool()
-        for file in descriptors.file:
-            pool.Add(file)
-        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
-        names = [f.name for f in cls.DESCRIPTOR.fields]
-        rows, log_times = [], []
-        for _, channel, message in reader.iter_messages():
-            decoded = cls.FromString(message.data)
-            rows.append([getattr(decoded, n) for n in names])
-            log_times.append(message.log_time)
-        metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
-        return summary, channel, names, np.array(rows), np.array(log_times), metadata
 
 
 @pytest.mark.parametrize("model", RUNS)

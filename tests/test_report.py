@@ -9,8 +9,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-from mcap.reader import make_reader
+from plain_mcap import read_with_plain_mcap
 
 import analyze
 from analyze import cli as analyze_cli
@@ -108,18 +107,9 @@ def test_the_full_studys_report_renders(tmp_path):
 # -- a reader of its own: plain mcap + protobuf, residual formulas written here -------------
 
 def read_plain(path):
-    with open(path, "rb") as stream:
-        reader = make_reader(stream)
-        (schema,) = reader.get_summary().schemas.values()
-        pool = descriptor_pool.DescriptorPool()
-        for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
-            pool.Add(file)
-        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
-        names = [f.name for f in cls.DESCRIPTOR.fields]
-        rows = [[getattr(cls.FromString(m.data), n) for n in names] for _, _, m in reader.iter_messages()]
-        meta = {m.name: dict(m.metadata) for m in reader.iter_metadata()}["run"]
-    columns = dict(zip(names, np.array(rows, dtype=float).reshape(len(rows), len(names)).T))
-    return columns, meta
+    _, _, names, rows, _, metadata = read_with_plain_mcap(path)
+    columns = dict(zip(names, rows.astype(float).reshape(len(rows), len(names)).T))
+    return columns, metadata["run"]
 
 
 def residuals_by_hand(c, meta):
