@@ -85,15 +85,12 @@ class _Prepared:
             raise UsageError(f"formulation {run.formulation!r} is {'a DAE' if kind == 'dae' else 'an explicit ODE'}, "
                              f"which backend {self.backend_name!r} does not integrate "
                              f"(use {DEFAULT_BACKEND[kind]!r})")
-        if hasattr(self.backend, "refuse"):  # a backend that integrates only some formulations of its kind
-            self.backend.refuse(run.formulation)
         self.method = run.method or self.backend.DEFAULT_METHOD
         if self.method not in self.backend.METHODS:
             raise UsageError(f"unknown method {self.method!r} for formulation {run.formulation!r} "
                              f"(known: {', '.join(self.backend.METHODS)})")
-        if formulation_class.corrects_state and self.method not in scipy_ivp.CORRECTABLE:
-            raise UsageError(f"method {self.method!r} cannot continue from the states formulation "
-                             f"{run.formulation!r} corrects (use one of {', '.join(scipy_ivp.CORRECTABLE)})")
+        if hasattr(self.backend, "refuse"):  # combinations of its kind that a backend cannot integrate
+            self.backend.refuse(formulation_class, self.method)
         self.rtol = _positive("rtol", run.rtol, self.model.default_rtol, RTOL_RANGE)
         self.atol = _positive("atol", run.atol, self.model.default_atol, ATOL_RANGE)
         self.duration = _positive("duration", run.duration, self.model.default_duration, DURATION_RANGE)

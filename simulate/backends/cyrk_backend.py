@@ -31,8 +31,9 @@ FORMULATIONS = ("acceleration", "baumgarte")  # those simulate.compiled compiles
 BLOCK = 4096  # samples handed on at a time, with a progress report after each block
 
 
-def refuse(formulation_name: str) -> None:
+def refuse(formulation_class: type[Formulation], method: str) -> None:
     """Raise ``UsageError`` for a formulation this backend cannot integrate."""
+    formulation_name = formulation_class.name
     if formulation_name == "projection":
         raise UsageError("backend 'cyrk' cannot integrate formulation 'projection': CyRK's C++ solver runs "
                          "the whole integration in one call, with no hook after each step to correct the "
@@ -49,7 +50,7 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
               sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None) -> Outcome:
     """As ``scipy_ivp.integrate``: the initial state and every accepted step (or the
     ``sample_dt`` grid, from dense output) go to ``on_samples``, after the solve."""
-    refuse(formulation.name)
+    refuse(type(formulation), method)
     from CyRK import get_error_message
     from CyRK.nb import numba_solver as api  # the ctypes bindings of CyRK's C API
 

@@ -16,7 +16,7 @@ import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
 from scipy.integrate._ivp.rk import RungeKutta
 
-from simulate.errors import Interrupted, NumericalFailure
+from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
 KIND = "ode"
@@ -37,6 +37,13 @@ class Outcome:
     warnings: list[str] = field(default_factory=list)  # e.g. a cable that would have gone slack
     sign_intervals: dict[str, list] = field(default_factory=dict)  # [[t0, t1], ...] per one-sided reaction
     path: Path | None = None  # where the recording went, if one was written
+
+
+def refuse(formulation_class: type[Formulation], method: str) -> None:
+    """Raise ``UsageError`` for a combination this backend cannot integrate."""
+    if formulation_class.corrects_state and method not in CORRECTABLE:
+        raise UsageError(f"method {method!r} cannot continue from the states formulation "
+                         f"{formulation_class.name!r} corrects (use one of {', '.join(CORRECTABLE)})")
 
 
 def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
