@@ -9,22 +9,22 @@ topics) and measures how well each run kept its constraints.
     >>> analyze.growth_law(r["t"], r["position_residual"]).p
     >>> analyze.tension_error(run)["relative"]      # against the exact pendulum (analyze.exact)
     >>> analyze.run_summary(run)                    # every metric: one entry of summary.json
-    >>> analyze.write_report(analyze.load_all(["recordings/"]), "report/")
+    >>> analyze.write_report(analyze.load_each(["recordings/"]), "report/")   # one run in memory at a time
 
 One module per job: recordings (MCAP -> Recording), residuals (the constraint formulas),
 exact (the closed-form pendulum), drift (the per-run metrics), summary (one entry per run),
 figures, report (HTML, Markdown, summary.json), cli.
 """
 
-from analyze.recordings import Recording, RecordingError, load, load_all
+from analyze.recordings import Recording, RecordingError, load, load_all, load_each
 from analyze.residuals import pendulum_residuals, recomputed_residuals, wheel_axle_residuals
-from analyze.drift import (GrowthLaw, cost, envelope, exact_tension, growth_law, residual_check, residual_stats,
-                           residuals, tension_error)
+from analyze.drift import (Drift, GrowthLaw, cost, envelope, exact_tension, growth_law, measure, residual_check,
+                           residual_stats, residuals, tension_error)
 from analyze.exact import exact_pendulum
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, run_summary, summarize
 
-__all__ = ["Recording", "RecordingError", "load", "load_all", "recomputed_residuals", "pendulum_residuals",
+__all__ = ["Recording", "RecordingError", "load", "load_all", "load_each", "measure", "Drift", "recomputed_residuals", "pendulum_residuals",
            "wheel_axle_residuals", "summarize", "run_summary", "run_summaries", "residuals", "residual_stats",
            "growth_law", "GrowthLaw", "envelope", "tension_error", "exact_tension", "exact_pendulum",
            "residual_check", "cost", "write_report", "OutputError"]

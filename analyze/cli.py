@@ -17,9 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
-from analyze.recordings import RecordingError, load, recording_paths
+from analyze.recordings import RecordingError, load, load_each, recording_paths
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, terminal_table
 
@@ -49,19 +47,14 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def _load(paths):
-    """Every recording among ``paths``, with a progress bar on a terminal."""
-    return [load(path) for path in tqdm(recording_paths(paths), desc="reading", unit="file", disable=None)]
-
-
 def _summary(args) -> int:
-    entries = run_summaries(_load(args.paths), progress=None)
+    entries = run_summaries(load_each(args.paths), progress=None)
     print(json.dumps(entries, indent=2, allow_nan=False) if args.json else terminal_table(entries))
     return 0
 
 
 def _report(args) -> int:
-    paths = write_report(_load(args.paths), args.out, progress=None)
+    paths = write_report(load_each(args.paths), args.out, progress=None)
     print(f"report: {paths['html']}, {paths['markdown']}, {paths['json']}")
     return 0
 

@@ -9,9 +9,13 @@
     >>> analyze.tension_error(run)                      # against the exact pendulum, or None
     >>> analyze.residual_check(run)                     # recorded channels vs recomputed
     >>> analyze.cost(run)                               # steps, nfev, ... (wall time if recorded)
+    >>> analyze.measure(run)                            # all of them at once (what the report uses)
 
 Every residual is recomputed from the recorded states (``analyze.residuals``), never read
 from the residual channels the simulator wrote; ``residual_check`` compares the two.
+``residuals`` gives whole columns, for plotting; ``measure`` (behind the summary, the report,
+``tension_error`` and ``residual_check``) works through a run a block of samples at a time,
+so that a run of 10^7 samples is measured in about the memory that holds its columns.
 """
 
 from __future__ import annotations
@@ -94,27 +98,45 @@ def growth_law(t, values, t_start: float | None = None) -> GrowthLaw | None:
     fewer than 3 usable points remain.
     """
     t = np.asarray(t, dtype=float)
+    grid = _fit_grid(t, t_start)
+    if grid is None:
+        return None
     env = envelope(values)
-    if t.size < 3 or not np.isfinite(env).all():
+    return _fit(grid, env[grid.rows]) if np.isfinite(env).all() else None
+
+
+@dataclass(frozen=True)
+class _FitGrid:
+    t_start: float
+    times: np.ndarray  # log-spaced in [t_start, t_end]
+    rows: np.ndarray  # the last sample at or before each of them (the envelope is a step function)
+
+
+def _fit_grid(t: np.ndarray, t_start: float | None = None) -> _FitGrid | None:
+    if t.size < 3:
         return None
     if t_start is None:
         t_start = max(t[-1] * FIT_START_FRACTION, t[1] if t[0] <= 0 else t[0])
     if t_start <= 0 or t_start >= t[-1]:
         return None
-    grid = np.geomspace(t_start, t[-1], FIT_POINTS)
-    at = env[np.clip(np.searchsorted(t, grid, side="right") - 1, 0, t.size - 1)]  # the envelope is a step function
+    times = np.geomspace(t_start, t[-1], FIT_POINTS)
+    return _FitGrid(float(t_start), times, np.clip(np.searchsorted(t, times, side="right") - 1, 0, t.size - 1))
+
+
+def _fit(grid: _FitGrid, at: np.ndarray) -> GrowthLaw | None:
+    """The power law through the envelope's values ``at`` the grid's times."""
     keep = at > 0
     if keep.sum() < 3:
         return None
-    log_t, log_r = np.log(grid[keep]), np.log(at[keep])
+    log_t, log_r = np.log(grid.times[keep]), np.log(at[keep])
     if np.ptp(log_r) == 0:  # a flat envelope: p = 0 exactly, nothing left to explain
-        return GrowthLaw(p=0.0, ci=(0.0, 0.0), r2=1.0, a=float(at[keep][0]), t_start=float(t_start),
+        return GrowthLaw(p=0.0, ci=(0.0, 0.0), r2=1.0, a=float(at[keep][0]), t_start=grid.t_start,
                          points=int(keep.sum()))
     fit = scipy_stats.linregress(log_t, log_r)
     half = scipy_stats.t.ppf(0.975, keep.sum() - 2) * fit.stderr
     return GrowthLaw(p=float(fit.slope), ci=(float(fit.slope - half), float(fit.slope + half)),
-                     r2=float(fit.rvalue**2), a=float(np.exp(fit.intercept)),
-                     t_start=float(t_start), points=int(keep.sum()))
+                     r2=float(fit.rvalue**2), a=float(np.exp(fit.intercept)), t_start=grid.t_start,
+                     points=int(keep.sum()))
 
 
 def exact_applies(recording: Recording) -> bool:
@@ -123,9 +145,6 @@ def exact_applies(recording: Recording) -> bool:
         return False
     initial = {key[len("initial."):]: float(v) for key, v in recording.metadata.items() if key.startswith("initial.")}
     return initial.get("x") == 0.0 and initial.get("vy") == 0.0 and initial.get("y", 0.0) > 0
-
-
-EXACT_BLOCK = 1_000_000  # samples of the closed form evaluated at once: its temporaries stay small
 
 
 def exact_tension(recording: Recording, rows: slice = slice(None)) -> np.ndarray | None:
@@ -140,34 +159,136 @@ def exact_tension(recording: Recording, rows: slice = slice(None)) -> np.ndarray
 
 def tension_error(recording: Recording) -> dict[str, float] | None:
     """max |R - R_exact| and that relative to max |R_exact|; None where the exact solution
-    does not apply (another model, or a pendulum not started at the bottom). Computed in
-    blocks, so that a run of 10^7 samples does not hold the closed form's temporaries."""
-    if not exact_applies(recording):
-        return None
-    recorded = recording.data["R"].to_numpy()
-    largest_error = largest_exact = final = 0.0
-    for start in range(0, len(recorded), EXACT_BLOCK):
-        rows = slice(start, start + EXACT_BLOCK)
-        exact = exact_tension(recording, rows)
-        error = np.abs(recorded[rows] - exact)
-        largest_error, largest_exact = max(largest_error, float(error.max())), max(largest_exact, float(np.abs(exact).max()))
-        final = float(error[-1])
-    return {"max": largest_error, "relative": largest_error / largest_exact, "final": final}
+    does not apply (another model, or a pendulum not started at the bottom)."""
+    return measure(recording).tension_error
 
 
 def residual_check(recording: Recording) -> dict[str, float]:
     """For each residual channel the run recorded: max |recorded - recomputed|, relative to
     max(1, |value|). Above ``AGREEMENT`` the simulator and this reader disagree."""
+    return measure(recording).check
+
+
+# -- every metric of a run, in one pass over blocks of samples --------------------------------
+
+BLOCK = 1_000_000  # samples measured at once: what is derived from a run stays a few blocks' size
+PLOT_POINTS = 4000  # a curve of a long run keeps about this many points (a few MB, whatever its length)
+
+
+@dataclass(frozen=True)
+class Curve:
+    """A series reduced for drawing: per bucket of consecutive samples, its largest value
+    (no peak is lost, as thinning would lose it) at the bucket's last time."""
+
+    t: np.ndarray
+    peak: np.ndarray
+
+
+@dataclass(frozen=True)
+class Drift:
+    """What ``measure`` found in one run."""
+
+    residuals: dict[str, dict]  # per residual: max, final, rms, growth (a GrowthLaw or None)
+    curves: dict[str, Curve]  # per residual: |r| over log-spaced buckets of time
+    check: dict[str, float]  # as ``residual_check``
+    tension_error: dict[str, float] | None  # as ``tension_error``
+    tension_curve: Curve | None  # |R - R_exact| over linearly spaced buckets of time
+
+
+class _Peaks:
+    """The largest value in each bucket of rows, filled block by block. Buckets start at
+    ``starts`` (increasing, the first 0), the last one ends with the run."""
+
+    def __init__(self, t: np.ndarray, edges: np.ndarray):
+        starts = np.searchsorted(t, edges)
+        self.starts = np.unique(np.concatenate([[0], starts[starts < t.size]]))  # no empty bucket
+        self.peak = np.full(self.starts.size, -np.inf)
+        self.t = t[np.append(self.starts[1:], t.size) - 1]
+
+    def add(self, first: int, values: np.ndarray) -> None:
+        low = np.searchsorted(self.starts, first, side="right") - 1
+        high = np.searchsorted(self.starts, first + values.size)
+        offsets = np.maximum(self.starts[low:high] - first, 0)  # the first bucket may have begun in an earlier block
+        np.maximum(self.peak[low:high], np.maximum.reduceat(values, offsets), out=self.peak[low:high])
+
+    def curve(self) -> Curve:
+        return Curve(self.t, self.peak)
+
+
+NO_SAMPLES = {"max": None, "final": None, "rms": None, "growth": None}
+
+
+class _Track:
+    """One residual, block by block: max |r|, final r, RMS, the envelope at the growth fit's
+    rows and the per-bucket maxima of |r|."""
+
+    def __init__(self, t: np.ndarray, grid: _FitGrid | None, buckets: np.ndarray):
+        self.grid, self.peaks = grid, _Peaks(t, buckets)
+        self.at = np.full(0 if grid is None else grid.rows.size, np.nan)
+        self.reached, self.squares, self.final, self.count = 0.0, 0.0, np.nan, 0
+
+    def add(self, first: int, r: np.ndarray) -> None:
+        size = np.abs(r)
+        env = np.maximum(np.maximum.accumulate(size), self.reached)
+        if self.grid is not None:
+            inside = (self.grid.rows >= first) & (self.grid.rows < first + r.size)
+            self.at[inside] = env[self.grid.rows[inside] - first]
+        self.peaks.add(first, size)
+        self.reached, self.final = env[-1], r[-1]
+        self.squares += float(np.dot(r, r))
+        self.count += r.size
+
+    def result(self) -> dict:
+        law = _fit(self.grid, self.at) if self.grid is not None and np.isfinite(self.at).all() else None
+        return {"max": float(self.reached), "final": float(self.final), "rms": float(np.sqrt(self.squares / self.count)),
+                "growth": law}
+
+
+def measure(recording: Recording) -> Drift:
+    """Every drift metric of a run, computed ``BLOCK`` samples at a time: memory holds the
+    run's columns and a few blocks' temporaries, however long the run."""
+    names = RESIDUALS.get(recording.model, ())
     if not _recomputable(recording):
-        return {}
-    recomputed = recomputed_residuals(recording)
-    out = {}
-    for name in recomputed:
-        if name in recording.data:
-            recorded = recording.data[name].to_numpy()
-            scale = max(1.0, float(np.max(np.abs(recorded))))
-            out[name] = float(np.max(np.abs(recorded - recomputed[name].to_numpy())) / scale)
-    return out
+        return Drift({name: dict(NO_SAMPLES) for name in names}, {}, {}, None, None)
+    data = recording.data
+    t = data["t"].to_numpy()
+    grid = _fit_grid(t)
+    log_buckets = np.geomspace(max(t[-1], 1e-300) * 1e-4, max(t[-1], 1e-300), PLOT_POINTS)
+    tracks = {name: _Track(t, grid, log_buckets) for name in names}
+    exact = exact_applies(recording)
+    tension = _Peaks(t, np.linspace(t[0], t[-1], PLOT_POINTS)) if exact else None
+    largest_error = largest_exact = 0.0
+    differences: dict[str, float] = {}
+    scales: dict[str, float] = {}
+    energy0 = None
+    for first in range(0, t.size, BLOCK):
+        rows = slice(first, first + BLOCK)
+        frame = recomputed_residuals(recording, rows)
+        for name in frame:  # the recorded channels against these
+            if name in data:
+                recorded = data[name].to_numpy()[rows]
+                difference = float(np.max(np.abs(recorded - frame[name].to_numpy())))
+                differences[name] = max(differences.get(name, 0.0), difference)
+                scales[name] = max(scales.get(name, 1.0), float(np.max(np.abs(recorded))))
+        if "energy" in frame:
+            energy = frame["energy"].to_numpy()
+            energy0 = energy[0] if energy0 is None else energy0
+            frame["energy_drift"] = energy - energy0
+        for name, track in tracks.items():
+            track.add(first, frame[name].to_numpy())
+        if exact:
+            exact_r = exact_tension(recording, rows)
+            error = np.abs(data["R"].to_numpy()[rows] - exact_r)
+            tension.add(first, error)
+            largest_error = max(largest_error, float(error.max()))
+            largest_exact = max(largest_exact, float(np.abs(exact_r).max()))
+    return Drift(
+        residuals={name: track.result() for name, track in tracks.items()},
+        curves={name: track.peaks.curve() for name, track in tracks.items()},
+        check={name: differences[name] / scales[name] for name in differences},
+        tension_error={"max": largest_error, "relative": largest_error / largest_exact, "final": float(error[-1])}
+        if exact else None,
+        tension_curve=tension.curve() if exact else None)
 
 
 def cost(recording: Recording) -> dict[str, float | None]:

@@ -377,6 +377,21 @@ def load_all(paths) -> list[Recording]:
     return [load(path) for path in recording_paths(paths)]
 
 
+class load_each:  # noqa: N801 (used as a function)
+    """The recordings among ``paths``, as ``load_all`` finds them, each read only when the
+    iteration reaches it: ``analyze.write_report(analyze.load_each(["recordings/"]), "report/")``
+    holds one run in memory at a time. It has a ``len`` (for progress bars)."""
+
+    def __init__(self, paths):
+        self.paths = recording_paths(paths)
+
+    def __len__(self) -> int:
+        return len(self.paths)
+
+    def __iter__(self):
+        return map(load, self.paths)
+
+
 def recording_paths(paths) -> list[Path]:
     found = []
     for path in map(Path, paths):

@@ -2,7 +2,7 @@
 Markdown (with PNG files beside it) and summary.json (``run_summary`` of every run).
 
     >>> import analyze
-    >>> analyze.write_report(analyze.load_all(["recordings/"]), "report/")
+    >>> analyze.write_report(analyze.load_each(["recordings/"]), "report/")
     {'html': PosixPath('report/report.html'), 'markdown': ..., 'json': ...}
 """
 
@@ -15,15 +15,16 @@ import json
 import math
 import os
 import tempfile
+from collections.abc import Iterable
 from pathlib import Path
 from statistics import median
 
 import matplotlib.pyplot as plt
 
 from analyze import figures
-from analyze.drift import AGREEMENT, RESIDUALS
+from analyze.drift import AGREEMENT, RESIDUALS, measure
 from analyze.recordings import Recording
-from analyze.summary import run_summaries
+from analyze.summary import progress_bar, run_summary
 
 ROUND_OFF = 1e-12  # below this a residual is kept "to round-off"
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
@@ -188,22 +189,24 @@ def _md_inline(text: str) -> str:
 
 # -- the report ---------------------------------------------------------------------------
 
-def _representative(recordings: list[Recording], model: str, target: float = 1e-6) -> list[Recording]:
+def _representative(views: list[figures.RunView], entries: list[dict], model: str,
+                    target: float = 1e-6) -> list[figures.RunView]:
     """The ok runs of one model at the tolerance closest to ``target`` (log scale)."""
-    ok = [r for r in recordings if r.model == model and r.status == "ok" and len(r.data)]
+    ok = [(v, e) for v, e in zip(views, entries) if e["model"] == model and e["status"] == "ok" and e["samples"]
+          and e["rtol"]]
     if not ok:
         return []
-    best = min({float(r.metadata.get("rtol", "nan")) for r in ok}, key=lambda r: abs(math.log10(r / target)))
-    return [r for r in ok if float(r.metadata["rtol"]) == best]
+    best = min({e["rtol"] for _, e in ok}, key=lambda r: abs(math.log10(r / target)))
+    return [v for v, e in ok if e["rtol"] == best]
 
 
-def build_figures(recordings: list[Recording], entries: list[dict]) -> list[tuple[str, str, bytes]]:
-    """(file name, caption, PNG bytes) of every figure."""
+def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tuple[str, str, bytes]]:
+    """(file name, caption, PNG bytes) of every figure; ``views[i]`` is the run of ``entries[i]``."""
     out = []
     for model in dict.fromkeys(e["model"] for e in entries):
         if model not in RESIDUALS:
             continue
-        chosen = _representative(recordings, model)
+        chosen = _representative(views, entries, model)
         made = [(f"{model}_work_precision.png", f"{model}: work-precision (max residual against function "
                  "evaluations, over the tolerance ladder)", figures.work_precision(entries, model))]
         if chosen:
@@ -282,8 +285,11 @@ def render(entries: list[dict], images: list[tuple[str, str, bytes]]) -> tuple[s
     return "\n".join(md), page
 
 
-def write_report(recordings: list[Recording], out: str | Path, progress: bool | None = False) -> dict[str, Path]:
-    """Write out/report.html, out/report.md (+ out/figures/*.png) and out/summary.json."""
+def write_report(recordings: Iterable[Recording], out: str | Path, progress: bool | None = False) -> dict[str, Path]:
+    """Write out/report.html, out/report.md (+ out/figures/*.png) and out/summary.json.
+
+    The runs are measured one after the other and only their summaries and ``RunView``s are
+    kept: given a generator (as ``analyze report`` gives it), memory holds one run at a time."""
     out = Path(out)
     try:
         (out / "figures").mkdir(parents=True, exist_ok=True)
@@ -291,8 +297,12 @@ def write_report(recordings: list[Recording], out: str | Path, progress: bool | 
         probe.close()
     except OSError as error:
         raise OutputError(f"{out}: cannot write the report there: {error.strerror or error}") from None
-    entries = run_summaries(recordings, progress=progress)
-    images = build_figures(recordings, entries)
+    entries, views = [], []
+    for recording in progress_bar(recordings, progress):
+        drift = measure(recording)
+        entries.append(run_summary(recording, drift))
+        views.append(figures.view(recording, drift))
+    images = build_figures(views, entries)
     markdown, page = render(entries, images)
     paths = {"html": out / "report.html", "markdown": out / "report.md", "json": out / "summary.json"}
     try:

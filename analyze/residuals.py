@@ -32,11 +32,12 @@ def wheel_axle_residuals(data: pd.DataFrame, wheelbase: float) -> pd.DataFrame:
     })
 
 
-def recomputed_residuals(recording: Recording) -> pd.DataFrame:
-    """The residual columns of a recording, recomputed from its states and parameters."""
-    prm = recording.parameters
+def recomputed_residuals(recording: Recording, rows: slice = slice(None)) -> pd.DataFrame:
+    """The residual columns of a recording (of its ``rows``), recomputed from its states and
+    parameters."""
+    prm, data = recording.parameters, recording.data.iloc[rows]
     if recording.model == "pendulum":
-        return pendulum_residuals(recording.data, prm["length"], prm["mass"], prm["g"])
+        return pendulum_residuals(data, prm["length"], prm["mass"], prm["g"])
     if recording.model == "vehicle":
-        return wheel_axle_residuals(recording.data, prm["wheelbase"])
+        return wheel_axle_residuals(data, prm["wheelbase"])
     raise ValueError(f"{recording.path}: no residual formulas for model {recording.model!r}")

@@ -13,12 +13,12 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 
 import pandas as pd
 from tqdm import tqdm
 
-from analyze.drift import (AGREEMENT, RESIDUALS, cost, growth_law, residual_check, residual_stats, residuals,
-                           tension_error)
+from analyze.drift import AGREEMENT, RESIDUALS, Drift, cost, measure
 from analyze.recordings import Recording
 
 
@@ -29,25 +29,23 @@ def _number(text: str | None) -> float | None:
         return None
 
 
-def run_summary(rec: Recording) -> dict:
-    """Every per-run metric, as plain JSON-ready data (None for what does not apply)."""
+def run_summary(rec: Recording, drift: Drift | None = None) -> dict:
+    """Every per-run metric, as plain JSON-ready data (None for what does not apply);
+    ``drift``: the run's ``measure``, if already taken."""
     meta = rec.metadata
-    frame = residuals(rec)
-    check = residual_check(rec)
-    entry = {
+    drift = drift or measure(rec)
+    check = drift.check
+    return _clean({
         "file": rec.path.name, "path": str(rec.path), "model": rec.model, "formulation": rec.formulation,
         "options": {key[len("option."):]: value for key, value in sorted(meta.items()) if key.startswith("option.")},
         "method": meta.get("method", ""), "rtol": _number(meta.get("rtol")), "atol": _number(meta.get("atol")),
         "duration": _number(meta.get("duration")), "status": rec.status, "reason": rec.reason,
-        "diagnosis": meta.get("diagnosis", ""), "samples": len(rec.data), "cost": cost(rec), "residuals": {},
-        "tension_error": tension_error(rec),
+        "diagnosis": meta.get("diagnosis", ""), "samples": len(rec.data), "cost": cost(rec),
+        "residuals": {name: {**stats, "growth": stats["growth"] and stats["growth"].as_dict()}
+                      for name, stats in drift.residuals.items()},
+        "tension_error": drift.tension_error,
         "recorded_residuals_agree": all(d <= AGREEMENT for d in check.values()), "recorded_disagreement": check,
-    }
-    for name in RESIDUALS.get(rec.model, ()):
-        if name in frame:
-            law = growth_law(frame["t"], frame[name]) if len(frame) else None
-            entry["residuals"][name] = {**residual_stats(frame[name]), "growth": law.as_dict() if law else None}
-    return _clean(entry)
+    })
 
 
 def _clean(value):
@@ -61,13 +59,18 @@ def _clean(value):
     return value
 
 
-def run_summaries(recordings: list[Recording], progress: bool | None = False) -> list[dict]:
-    """``run_summary`` of each run; ``progress``: a tqdm bar (None: only on a terminal)."""
-    disable = None if progress is None else not progress
-    return [run_summary(rec) for rec in tqdm(recordings, desc="analysing", unit="run", disable=disable)]
+def run_summaries(recordings: Iterable[Recording], progress: bool | None = False) -> list[dict]:
+    """``run_summary`` of each run; ``progress``: a tqdm bar (None: only on a terminal).
+    ``recordings`` may be a generator: then one run at a time is in memory."""
+    return [run_summary(rec) for rec in progress_bar(recordings, progress)]
 
 
-def summarize(recordings: list[Recording]) -> pd.DataFrame:
+def progress_bar(recordings: Iterable[Recording], progress: bool | None) -> Iterable[Recording]:
+    """``recordings`` through a tqdm bar (its total from ``__len__`` where there is one)."""
+    return tqdm(recordings, desc="analysing", unit="run", disable=None if progress is None else not progress)
+
+
+def summarize(recordings: Iterable[Recording]) -> pd.DataFrame:
     """``run_summary`` of every run, flattened: one row per run, dotted column names."""
     return flatten(run_summaries(recordings))
 

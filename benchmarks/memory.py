@@ -4,6 +4,8 @@ for 10^7 samples (the pendulum for 1000 s at --sample-dt 1e-4; ``--quick``: 10^6
     simulate+record   ``simulate pendulum --duration T --sample-dt 1e-4 --out FILE``
     read              ``analyze.load(FILE)``, the whole run as a DataFrame
     summarize         ``analyze summary FILE``
+    report            ``analyze report FILE --out DIR``
+    replay            ``analyze replay FILE --rrd OUT.rrd``
 
 Each stage runs as the only child of a small launcher that reports
 ``getrusage(RUSAGE_CHILDREN).ru_maxrss``, the stage's own peak resident set (the launcher's
@@ -45,6 +47,8 @@ def stages(samples: int, path: Path) -> dict[str, list[str]]:
                             "--out", str(path)],
         "read": [python, "-c", READ, str(path), str(samples)],
         "summarize": [python, "-m", "analyze.cli", "summary", str(path)],
+        "report": [python, "-m", "analyze.cli", "report", str(path), "--out", str(path.with_name("report"))],
+        "replay": [python, "-m", "analyze.cli", "replay", str(path), "--rrd", str(path.with_suffix(".rrd"))],
     }
 
 

@@ -1,0 +1,93 @@
+"""``analyze.measure`` works through a run block by block: its numbers are those of whole
+columns (computed here with numpy, directly), its curves keep every peak, and what it
+allocates stays a few blocks' size however long the run."""
+
+import tracemalloc
+from pathlib import Path
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import analyze
+from analyze import drift
+
+LENGTH, MASS, G, V0 = 1.0, 1.0, 9.81, 1.0
+
+
+def pendulum_run(samples: int, duration: float = 50.0) -> analyze.Recording:
+    """A pendulum "recording" made here, not simulated: the exact motion, pushed off the circle
+    by a growing, oscillating error, the tension off the exact one by a known amount."""
+    t = np.linspace(0.0, duration, samples)
+    exact = analyze.exact_pendulum(t, LENGTH, MASS, G, V0)
+    error = 1e-6 * t**1.5 * np.cos(7 * t) ** 2
+    x, y = exact["x"] * (1 + error), exact["y"] * (1 + error)
+    vx, vy = exact["vx"] + 3e-7 * np.sin(t), exact["vy"]
+    data = pd.DataFrame({"t": t, "x": x, "y": y, "vx": vx, "vy": vy, "R": exact["R"] + 1e-3 * np.sin(3 * t),
+                         "position_residual": x**2 + y**2 - LENGTH**2, "velocity_residual": x * vx + y * vy,
+                         "energy": 0.5 * MASS * (vx**2 + vy**2) - MASS * G * y})
+    metadata = {"model": "pendulum", "status": "ok", "rtol": "1e-06", "initial.x": "0.0", "initial.y": "1.0",
+                "initial.vx": repr(V0), "initial.vy": "0.0"}
+    return analyze.Recording(path=Path("made.mcap"), model="pendulum", data=data, metadata=metadata,
+                             parameters={"length": LENGTH, "mass": MASS, "g": G})
+
+
+def test_blocks_give_the_numbers_of_whole_columns(monkeypatch):
+    run = pendulum_run(100_003)
+    monkeypatch.setattr(drift, "BLOCK", 997)  # blocks that straddle the buckets and the fit's rows
+    found = analyze.measure(run)
+    d = run.data
+    position = d["x"].to_numpy() ** 2 + d["y"].to_numpy() ** 2 - LENGTH**2
+    energy = 0.5 * MASS * (d["vx"] ** 2 + d["vy"] ** 2).to_numpy() - MASS * G * d["y"].to_numpy()
+    for name, r in {"position_residual": position, "energy_drift": energy - energy[0]}.items():
+        got = found.residuals[name]
+        assert got["max"] == np.max(np.abs(r)) and got["final"] == r[-1]
+        assert got["rms"] == pytest.approx(np.sqrt(np.mean(r**2)), rel=1e-12)
+        assert got["growth"] == analyze.growth_law(d["t"], r)
+        curve = found.curves[name]  # every bucket's largest |r|, at the bucket's last time
+        starts = np.searchsorted(d["t"].to_numpy(), curve.t, side="right")[:-1]
+        assert np.array_equal(curve.peak, np.maximum.reduceat(np.abs(r), np.concatenate([[0], starts])))
+        assert curve.peak.max() == np.max(np.abs(r)) and 1000 < curve.t.size <= drift.PLOT_POINTS + 1
+    assert found.residuals["position_residual"]["growth"].p == pytest.approx(1.5, abs=0.1)
+    error = np.abs(d["R"].to_numpy() - analyze.exact_pendulum(d["t"], LENGTH, MASS, G, V0)["R"])
+    assert found.tension_error["max"] == pytest.approx(1e-3, rel=1e-6) and found.tension_error["max"] == error.max()
+    assert found.tension_curve.peak.max() == error.max()
+    assert all(value < 1e-12 for value in found.check.values()) and set(found.check) == {
+        "position_residual", "velocity_residual", "energy"}
+
+
+def test_what_measure_allocates_does_not_grow_with_the_run(monkeypatch):
+    """With 10^4-sample blocks, measuring 2 * 10^6 samples allocates under a tenth of the
+    run's own columns (whole-column residuals alone would be a third of them)."""
+    run = pendulum_run(2_000_000)
+    monkeypatch.setattr(drift, "BLOCK", 10_000)
+    columns = run.data.memory_usage(index=False).sum()
+    tracemalloc.start()
+    try:
+        analyze.measure(run)
+        _, peak = tracemalloc.get_traced_memory()
+    finally:
+        tracemalloc.stop()
+    assert peak < columns / 10, (peak, columns)
+
+
+def test_a_run_without_samples_measures_to_nothing():
+    run = pendulum_run(3)
+    run.data = run.data.iloc[:0]
+    found = analyze.measure(run)
+    assert found.residuals["position_residual"] == {"max": None, "final": None, "rms": None, "growth": None}
+    assert found.curves == {} and found.check == {} and found.tension_error is None
+
+
+def test_load_each_reads_a_file_only_when_the_iteration_reaches_it(tmp_path, monkeypatch):
+    from simulate import Run, record
+
+    for name in ("a", "b"):
+        record(Run(model="pendulum", duration=0.5), tmp_path / f"{name}.mcap")
+    each = analyze.load_each([tmp_path])
+    read = []
+    monkeypatch.setattr(analyze.recordings, "load", lambda path: read.append(Path(path).name) or path)
+    assert len(each) == 2 and read == []
+    iterator = iter(each)
+    next(iterator)
+    assert read == ["a.mcap"]
