@@ -14,7 +14,9 @@ parameter vector ``p`` last (floats in the order of ``Model.parameters``), so th
 can be compiled with numba unchanged: no Python objects in the hot path. In Python they
 receive tuples and lists of floats (indexing those is several times cheaper than
 indexing numpy arrays, which matters at a few microseconds per evaluation); compiled,
-they receive float arrays.
+they receive float arrays. Matrices are built from nested tuples, ``np.array(((a, b),
+(c, d)))``: from nested lists numba builds every list first, ten times slower (~150 ns
+for a 3x3 matrix, most of a compiled evaluation).
 """
 
 from __future__ import annotations

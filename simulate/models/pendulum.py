@@ -20,7 +20,7 @@ def initial_state(p):
 
 
 def mass_matrix(q, p):
-    return np.array([[p[MASS], 0.0], [0.0, p[MASS]]])
+    return np.array(((p[MASS], 0.0), (0.0, p[MASS])))
 
 
 def forces(t, q, v, p):
@@ -28,7 +28,7 @@ def forces(t, q, v, p):
 
 
 def constraint_matrix(t, q, p):
-    return np.array([[q[0], q[1]]])
+    return np.array(((q[0], q[1]),))
 
 
 def gamma(t, q, v, p):

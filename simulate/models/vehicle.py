@@ -34,7 +34,7 @@ def initial_state(p):
 
 def mass_matrix(q, p):
     m = p[MASS]
-    return np.array([[m, 0.0, 0.0], [0.0, m, 0.0], [0.0, 0.0, 0.0]])  # massless chassis
+    return np.array(((m, 0.0, 0.0), (0.0, m, 0.0), (0.0, 0.0, 0.0)))  # massless chassis
 
 
 def forces(t, q, v, p):
@@ -47,10 +47,10 @@ def forces(t, q, v, p):
 def constraint_matrix(t, q, p):
     alpha, _, _ = driver(t, p)
     theta, half = q[2], 0.5 * p[WHEELBASE]
-    return np.array([
-        [math.sin(theta), math.cos(theta), half],  # rear wheel
-        [math.sin(theta + alpha), math.cos(theta + alpha), -half * math.cos(alpha)],  # front wheel
-    ])
+    return np.array((
+        (math.sin(theta), math.cos(theta), half),  # rear wheel
+        (math.sin(theta + alpha), math.cos(theta + alpha), -half * math.cos(alpha)),  # front wheel
+    ))
 
 
 def gamma(t, q, v, p):
