@@ -267,9 +267,9 @@ def measure(recording: Recording) -> Drift:
         for name in frame:  # the recorded channels against these
             if name in data:
                 recorded = data[name].to_numpy()[rows]
-                difference = float(np.max(np.abs(recorded - frame[name].to_numpy())))
-                differences[name] = max(differences.get(name, 0.0), difference)
-                scales[name] = max(scales.get(name, 1.0), float(np.max(np.abs(recorded))))
+                difference = np.max(np.abs(recorded - frame[name].to_numpy()))
+                differences[name] = float(np.maximum(differences.get(name, 0.0), difference))  # NaN stays NaN
+                scales[name] = float(np.maximum(scales.get(name, 1.0), np.max(np.abs(recorded))))
         if "energy" in frame:
             energy = frame["energy"].to_numpy()
             energy0 = energy[0] if energy0 is None else energy0
@@ -280,8 +280,8 @@ def measure(recording: Recording) -> Drift:
             exact_r = exact_tension(recording, rows)
             error = np.abs(data["R"].to_numpy()[rows] - exact_r)
             tension.add(first, error)
-            largest_error = max(largest_error, float(error.max()))
-            largest_exact = max(largest_exact, float(np.abs(exact_r).max()))
+            largest_error = float(np.maximum(largest_error, error.max()))
+            largest_exact = float(np.maximum(largest_exact, np.abs(exact_r).max()))
     return Drift(
         residuals={name: track.result() for name, track in tracks.items()},
         curves={name: track.peaks.curve() for name, track in tracks.items()},

@@ -91,3 +91,14 @@ def test_load_each_reads_a_file_only_when_the_iteration_reaches_it(tmp_path, mon
     iterator = iter(each)
     next(iterator)
     assert read == ["a.mcap"]
+
+
+def test_a_non_finite_sample_is_not_measured_away(monkeypatch):
+    run = pendulum_run(1000)
+    run.data.loc[10, "x"] = np.nan
+    run.data.loc[20, "R"] = np.nan
+    monkeypatch.setattr(drift, "BLOCK", 100)  # the NaN in the first block, finite blocks after it
+    entry = analyze.run_summary(run)
+    assert entry["residuals"]["position_residual"]["max"] is None  # NaN, which JSON cannot hold
+    assert entry["recorded_residuals_agree"] is False and entry["recorded_disagreement"]["position_residual"] is None
+    assert entry["tension_error"]["max"] is None
