@@ -2,13 +2,14 @@
 
 Nothing here knows a particular model: ``compiled(fn)`` compiles any model function (the
 contract keeps them plain functions of floats and arrays, ``p`` last), and
-``rhs_address`` composes them into the right-hand side of ``acceleration`` or
-``baumgarte`` as a C callback of the signature CyRK's C++ solvers call,
+``rhs_address`` composes them into the right-hand side of ``acceleration``, ``baumgarte``
+or ``velocity-naive`` (its ``on_singular = lstsq``: with ``stop`` the run ends before the
+first step) as a C callback of the signature CyRK's C++ solvers call,
 ``void(double* dy, double t, double* y, double* args)``.
 
 Everything is compiled with ``cache=True`` (into ``__pycache__`` beside the source), so
-only the first process pays for the compilation. The callback is the one template below,
-``_augmented_rhs``, copied once per (model, formulation) with the model's functions and
+only the first process pays for the compilation. The callback is a template below
+(``_augmented_rhs``, ``_velocity_naive_rhs``), copied once per (model, formulation) with the model's functions and
 sizes as its globals and a name of its own, which names its cache file. Globals, not a
 closure: numba keys a closure's cache on its cells, and a dispatcher's pickle holds an id
 that is new in every process, so such a cache would never be hit. The name carries a hash
@@ -32,7 +33,7 @@ from numba.types import CPointer, float64, void
 from simulate.models.base import Model
 
 SIGNATURE = void(CPointer(float64), float64, CPointer(float64), CPointer(float64))
-OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta")}  # the formulations compiled here, and their args
+OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta"), "velocity-naive": ()}  # those compiled here, their args
 
 _compiled: dict = {}  # one dispatcher per Python function: numba compiles each once per process
 _kernels: dict = {}  # (model, formulation) -> the cfunc, kept alive: CyRK only holds its address
@@ -111,7 +112,7 @@ def _build(model: Model, formulation: str):
         "constraint_matrix": compiled(model.constraint_matrix), "gamma": compiled(model.gamma),
         "phi": compiled(model.phi) if model.phi is not None else _no_phi,
     }
-    template = _augmented_rhs
+    template = _velocity_naive_rhs if formulation == "velocity-naive" else _augmented_rhs
     kernel = types.FunctionType(template.__code__, namespace, template.__name__)
     kernel.__qualname__ = f"{model.name}_{formulation}_{tag}".replace("-", "_")
     return cfunc(SIGNATURE, cache=True)(kernel)
@@ -156,6 +157,29 @@ def _augmented_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compil
     for i in range(N):  # noqa: F821
         dy[i] = v[i]
         dy[N + i] = b[i]  # noqa: F821
+
+
+def _velocity_naive_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compiled)
+    """formulations.velocity_naive's singular system, solved by least squares as numpy's
+    ``lstsq`` solves it there (LAPACK's gelsd, the same cut-off for singular values)."""
+    y, dy, args = carray(y_ptr, (2 * N,)), carray(dy_ptr, (2 * N,)), carray(args_ptr, (N_ARGS,))  # noqa: F821
+    p, q, v = args[:N_P], y[:N], y[N:]  # noqa: F821
+    M, f, G = mass_matrix(q, p), forces(t, q, v, p), constraint_matrix(t, q, p)  # noqa: F821
+    size = 2 * N + K  # [I 0 0; 0 M -G^T; G 0 0] [dq/dt; dv/dt; lam] = [v; f; 0]  # noqa: F821
+    A, b = np.zeros((size, size)), np.zeros(size)
+    for i in range(N):  # noqa: F821
+        A[i, i] = 1.0
+        b[i], b[N + i] = v[i], f[i]  # noqa: F821
+        for j in range(N):  # noqa: F821
+            A[N + i, N + j] = M[i, j]  # noqa: F821
+    for i in range(K):  # noqa: F821
+        for j in range(N):  # noqa: F821
+            A[N + j, 2 * N + i] = -G[i, j]  # noqa: F821
+            A[2 * N + i, j] = G[i, j]  # noqa: F821
+    args[N_ARGS - 1] += 1.0  # noqa: F821
+    x = np.linalg.lstsq(A, b, np.finfo(np.float64).eps * size)[0]  # numpy's rcond=None
+    for i in range(2 * N):  # noqa: F821
+        dy[i] = x[i]
 
 
 __all__ = ["SIGNATURE", "OPTIONS", "compiled", "rhs_address", "kernel_args", "solve_in_place"]

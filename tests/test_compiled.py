@@ -21,7 +21,9 @@ from simulate.errors import UsageError  # noqa: E402
 from simulate.formulations import FORMULATIONS  # noqa: E402
 from simulate.models import MODELS  # noqa: E402
 
-PAIRS = [(model, formulation) for model in ("pendulum", "vehicle") for formulation in ("acceleration", "baumgarte")]
+PAIRS = [(model, formulation) for model in ("pendulum", "vehicle")
+         for formulation in ("acceleration", "baumgarte", "velocity-naive")]
+OPTIONS = {"baumgarte": {"omega": 3.5, "zeta": 0.7}, "velocity-naive": {"on_singular": "lstsq"}}
 TIGHT = {"rtol": 1e-10, "atol": 1e-13, "duration": 20.0}
 
 
@@ -41,8 +43,8 @@ def test_kernel_is_the_formulations_rhs(model_name, formulation_name):
     # parameters and options away from their defaults, so a wrong args layout shows
     model = MODELS[model_name]
     values = {prm.name: prm.default * 1.3 + 0.1 for prm in model.parameters}
-    options = {"omega": 3.5, "zeta": 0.7} if formulation_name == "baumgarte" else {}
-    formulation = FORMULATIONS[formulation_name](model, model.parameter_vector(values), **options)
+    formulation = FORMULATIONS[formulation_name](model, model.parameter_vector(values),
+                                                 **OPTIONS.get(formulation_name, {}))
     rng = np.random.default_rng(6)
     for _ in range(20):
         t, y = rng.uniform(0, 10), rng.normal(size=2 * len(model.coordinates))
@@ -58,7 +60,8 @@ def test_same_steps_and_states_as_scipy(model_name, formulation_name):
     # at this tolerance the error estimate is a difference of nearly equal stage values,
     # so last-bit differences of the right-hand side move each step size by ~1e-7
     # relative; accurate states at slightly different times are not a disagreement.
-    run = dict(model=model_name, formulation=formulation_name, sample_dt=0.25, **TIGHT)
+    run = dict(model=model_name, formulation=formulation_name, sample_dt=0.25,
+               formulation_options=OPTIONS.get(formulation_name, {}), **TIGHT)
     reference, compiled = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
     assert compiled.status == reference.status == "ok"
     assert compiled.stats["steps"] == reference.stats["steps"]
@@ -74,9 +77,7 @@ def test_every_step_is_recorded_like_scipy():
     np.testing.assert_allclose(compiled.rows, reference.rows, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("formulation,message", [("projection", "no hook after each step"),
-                                                 ("velocity-naive", "no compiled formulation"),
-                                                 ("ggl", "DAE")])
+@pytest.mark.parametrize("formulation,message", [("projection", "no hook after each step"), ("ggl", "DAE")])
 def test_refuses_what_it_cannot_integrate(formulation, message):
     with pytest.raises(UsageError, match=message):
         simulate(Run(formulation=formulation, backend="cyrk"))
@@ -137,3 +138,11 @@ def test_other_backends_never_import_numba():
               "print('numba' in sys.modules, 'CyRK' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert done.stdout.split() == ["False", "False"]
+
+
+def test_velocity_naive_stops_with_the_same_diagnosis_as_scipy():
+    reference = simulate(Run(formulation="velocity-naive"))
+    compiled = simulate(Run(formulation="velocity-naive", backend="cyrk"))
+    assert compiled.status == reference.status == "failed" and "is singular" in compiled.reason
+    assert compiled.reason == reference.reason and compiled.stats == reference.stats
+    assert len(compiled.rows) == len(reference.rows) == 0

@@ -21,13 +21,13 @@ from collections.abc import Callable
 import numpy as np
 
 from simulate.backends.scipy_ivp import Outcome, _grid_points
-from simulate.errors import UsageError
+from simulate.errors import NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
 KIND = "ode"
 METHODS = ("RK45", "RK23", "DOP853")  # the explicit methods of CyRK that are also scipy's
 DEFAULT_METHOD = "RK45"
-FORMULATIONS = ("acceleration", "baumgarte")  # those simulate.compiled compiles
+FORMULATIONS = ("acceleration", "baumgarte", "velocity-naive")  # those simulate.compiled compiles
 BLOCK = 4096  # samples handed on at a time, with a progress report after each block
 
 
@@ -56,7 +56,10 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
 
     from simulate.compiled import kernel_args, rhs_address
 
-    formulation.check_start(0.0, y0)
+    try:
+        formulation.check_start(0.0, y0)
+    except NumericalFailure as failure:  # as on scipy: the run fails before its first sample
+        return Outcome("failed", str(failure), {"steps": 0, "corrections": 0, "nfev": 0, "njev": 0, "nlu": 0})
     address = rhs_address(formulation.model, formulation.name)
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     args = kernel_args(formulation)
