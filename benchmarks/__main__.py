@@ -5,17 +5,41 @@ side by side in the same run and reports the ratio; absolute numbers are context
 Each module in ``MODULES`` has ``run(quick: bool) -> list[dict]`` returning rows with the
 keys ``benchmark``, ``driftlab``, ``baseline`` (numbers, in ``unit``), ``unit``,
 ``ratio`` (> 1: driftlab is better) and ``against`` (what the baseline is).
-Results are printed and written to ``benchmarks/results.json``.
+Results are printed; a full run (every benchmark, not ``--quick``) writes them to
+``benchmarks/results.json`` and to the README's results table, any other run to
+``benchmarks/results-partial.json`` (not tracked).
 """
 
 import argparse
 import importlib
 import json
+import os
 import platform
+import re
 from pathlib import Path
 
 MODULES = ["rhs", "backends", "sweep", "recording", "memory", "replay", "study"]  # modules of this package, in the order they run
 RESULTS = Path(__file__).with_name("results.json")
+PARTIAL = Path(__file__).with_name("results-partial.json")
+README = Path(__file__).parent.parent / "README.md"
+TABLE = re.compile(r"(<!-- benchmark results: .*? -->\n).*?(<!-- end of benchmark results -->)", re.S)
+
+
+def table(results: dict) -> str:
+    """The README's Markdown table of a results.json."""
+    lines = [f"Measured on {results['machine']}, Python {results['python']}, {results['cpus']} CPUs.", "",
+             "| benchmark | driftlab | baseline | ratio | against |", "|---|---:|---:|---:|---|"]
+    for row in results["results"]:
+        lines.append(f"| {row['benchmark']} | {row['driftlab']:.4g} {row['unit']} | {row['baseline']:.4g} {row['unit']} "
+                     f"| {row['ratio']:.2f}x | {row['against'].replace('|', '/')} |")
+    return "\n".join(lines) + "\n"
+
+
+def write_readme_table(results: dict) -> None:
+    text = README.read_text()
+    if not TABLE.search(text):
+        raise SystemExit(f"{README}: no '<!-- benchmark results: ... -->' marker to write the table under")
+    README.write_text(TABLE.sub(lambda m: m.group(1) + table(results) + m.group(2), text, count=1))
 
 
 def main() -> None:
@@ -33,8 +57,12 @@ def main() -> None:
             rows.append(row)
             print(f"{row['benchmark']:<34}{row['driftlab']:>11.4g} {row['unit']:<2}{row['baseline']:>11.4g} "
                   f"{row['unit']:<2} {row['ratio']:>6.2f}x  {row['against']}", flush=True)
-    RESULTS.write_text(json.dumps({"machine": platform.machine(), "python": platform.python_version(),
-                                   "quick": args.quick, "results": rows}, indent=2) + "\n")
+    results = {"machine": platform.machine(), "python": platform.python_version(), "cpus": os.cpu_count(),
+               "quick": args.quick, "results": rows}
+    full = not args.quick and not args.names
+    (RESULTS if full else PARTIAL).write_text(json.dumps(results, indent=2) + "\n")
+    if full:
+        write_readme_table(results)
 
 
 if __name__ == "__main__":
