@@ -15,8 +15,12 @@ closure: numba keys a closure's cache on its cells, and a dispatcher's pickle ho
 that is new in every process, so such a cache would never be hit. The name carries a hash
 of the model's source, since numba checks only the template's own file for staleness.
 
-``args`` carries ``p``, then the formulation's options, then one slot the callback
-counts its evaluations in (CyRK reports steps but not evaluations).
+``args`` carries ``p``, then the formulation's options, then the address of the backend's
+control block, three doubles that the callback reads and writes while CyRK runs:
+``[stop, t, evaluations]``. It counts its evaluations there (CyRK reports steps, not
+evaluations), notes the latest ``t`` (for a progress bar), and when ``stop`` is set answers
+NaN, which ends the integration: that is how a run on another thread is interrupted.
+(CyRK copies ``args``, so the block itself cannot be in them.)
 """
 
 from __future__ import annotations
@@ -27,7 +31,9 @@ import types
 from pathlib import Path
 
 import numpy as np
+from llvmlite import ir
 from numba import carray, cfunc, njit
+from numba.extending import intrinsic
 from numba.types import CPointer, float64, void
 
 from simulate.models.base import Model
@@ -94,10 +100,35 @@ def rhs_address(model: Model, formulation: str) -> int:
     return _kernels[key].address
 
 
-def kernel_args(formulation, evaluations: float = 0.0) -> np.ndarray:
-    """The ``args`` vector for a formulation object: ``p``, its options, the counter."""
+def control_block() -> np.ndarray:
+    """A fresh ``[stop, t, evaluations]`` for one run."""
+    return np.zeros(3)
+
+
+def kernel_args(formulation, control: np.ndarray) -> np.ndarray:
+    """The ``args`` vector for a formulation object: ``p``, its options, the address of
+    ``control`` (bit for bit in a double). ``control`` must outlive the integration."""
     options = [formulation.settings[name] for name in OPTIONS[formulation.name]]
-    return np.array([*formulation.p, *options, evaluations], dtype=np.float64)
+    address = np.array([control.ctypes.data], dtype=np.int64).view(np.float64)[0]
+    return np.array([*formulation.p, *options, address], dtype=np.float64)
+
+
+@intrinsic
+def _block_at(typingctx, bits):
+    """The ``double*`` whose address the double ``bits`` holds bit for bit."""
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(builder.bitcast(args[0], ir.IntType(64)), context.get_value_type(CPointer(float64)))
+    return CPointer(float64)(float64), codegen
+
+
+@njit(cache=True)
+def go_on(t, bits) -> bool:
+    """One evaluation at ``t``, noted in the control block at ``bits``: False once a stop is set."""
+    control = carray(_block_at(bits), (3,))
+    if control[0] != 0.0:
+        return False
+    control[1], control[2] = t, control[2] + 1.0
+    return True
 
 
 def _build(model: Model, formulation: str):
@@ -129,6 +160,9 @@ def _no_phi(q, p):  # stands in for a non-holonomic model's phi, which HOLONOMIC
 # assignment and a fraction of one for the loops, which run no slower.
 def _augmented_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compiled)
     y, dy, args = carray(y_ptr, (2 * N,)), carray(dy_ptr, (2 * N,)), carray(args_ptr, (N_ARGS,))  # noqa: F821
+    if not go_on(t, args[N_ARGS - 1]):  # noqa: F821
+        dy[:] = np.nan
+        return
     p, q, v = args[:N_P], y[:N], y[N:]  # noqa: F821
     M, f, G, c = mass_matrix(q, p), forces(t, q, v, p), constraint_matrix(t, q, p), gamma(t, q, v, p)  # noqa: F821
     if FEEDBACK:  # noqa: F821 -- baumgarte: gamma - 2 zeta omega (G v) - omega^2 phi, as formulations.baumgarte
@@ -151,7 +185,6 @@ def _augmented_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compil
             A[N + i, j] = G[i, j]  # noqa: F821
             A[j, N + i] = -G[i, j]  # noqa: F821
         b[N + i] = c[i]  # noqa: F821
-    args[N_ARGS - 1] += 1.0  # noqa: F821
     if not solve_in_place(A, b):
         b[:] = np.nan  # a singular system: the solver sees a non-finite derivative and stops
     for i in range(N):  # noqa: F821
@@ -163,6 +196,9 @@ def _velocity_naive_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs c
     """formulations.velocity_naive's singular system, solved by least squares as numpy's
     ``lstsq`` solves it there (LAPACK's gelsd, the same cut-off for singular values)."""
     y, dy, args = carray(y_ptr, (2 * N,)), carray(dy_ptr, (2 * N,)), carray(args_ptr, (N_ARGS,))  # noqa: F821
+    if not go_on(t, args[N_ARGS - 1]):  # noqa: F821
+        dy[:] = np.nan
+        return
     p, q, v = args[:N_P], y[:N], y[N:]  # noqa: F821
     M, f, G = mass_matrix(q, p), forces(t, q, v, p), constraint_matrix(t, q, p)  # noqa: F821
     size = 2 * N + K  # [I 0 0; 0 M -G^T; G 0 0] [dq/dt; dv/dt; lam] = [v; f; 0]  # noqa: F821
@@ -176,10 +212,9 @@ def _velocity_naive_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs c
         for j in range(N):  # noqa: F821
             A[N + j, 2 * N + i] = -G[i, j]  # noqa: F821
             A[2 * N + i, j] = G[i, j]  # noqa: F821
-    args[N_ARGS - 1] += 1.0  # noqa: F821
     x = np.linalg.lstsq(A, b, np.finfo(np.float64).eps * size)[0]  # numpy's rcond=None
     for i in range(2 * N):  # noqa: F821
         dy[i] = x[i]
 
 
-__all__ = ["SIGNATURE", "OPTIONS", "compiled", "rhs_address", "kernel_args", "solve_in_place"]
+__all__ = ["SIGNATURE", "OPTIONS", "compiled", "rhs_address", "kernel_args", "control_block", "solve_in_place"]

@@ -16,7 +16,7 @@ pytest.importorskip("CyRK")  # the [fast] extra; the dev extra installs it, so C
 
 from simulate import Run, simulate  # noqa: E402
 from simulate.backends import cyrk_backend  # noqa: E402
-from simulate.compiled import _kernels, kernel_args, rhs_address  # noqa: E402
+from simulate.compiled import _kernels, control_block, kernel_args, rhs_address  # noqa: E402
 from simulate.errors import UsageError  # noqa: E402
 from simulate.formulations import FORMULATIONS  # noqa: E402
 from simulate.models import MODELS  # noqa: E402
@@ -31,11 +31,13 @@ def _call_kernel(model, formulation, t, y):
     """The compiled right-hand side at (t, y), called as CyRK calls it."""
     rhs_address(model, formulation.name)
     kernel = _kernels[(model.name, formulation.name)]
-    args = kernel_args(formulation)
+    control = control_block()
+    args = kernel_args(formulation, control)
     dy, y = np.empty_like(y), np.ascontiguousarray(y, dtype=float)
     pointer = ctypes.POINTER(ctypes.c_double)
     kernel.ctypes(dy.ctypes.data_as(pointer), t, y.ctypes.data_as(pointer), args.ctypes.data_as(pointer))
-    return dy, args[-1]
+    assert control[1] == t
+    return dy, control[2]
 
 
 @pytest.mark.parametrize("model_name,formulation_name", PAIRS)
@@ -146,3 +148,28 @@ def test_velocity_naive_stops_with_the_same_diagnosis_as_scipy():
     assert compiled.status == reference.status == "failed" and "is singular" in compiled.reason
     assert compiled.reason == reference.reason and compiled.stats == reference.stats
     assert len(compiled.rows) == len(reference.rows) == 0
+
+
+def test_a_run_is_interrupted_part_way_and_keeps_its_steps():
+    """The solve runs on a thread; progress comes while it runs, and an ``Interrupted`` from
+    the progress callback stops CyRK at its next evaluation (10^5 s would take ~10 s)."""
+    from simulate.errors import Interrupted
+
+    model = MODELS["pendulum"]
+    formulation = FORMULATIONS["acceleration"](model, model.parameter_vector({}))
+    reached, samples = [], []
+
+    def on_progress(t):
+        reached.append(t)
+        if t > 0:
+            raise Interrupted("SIGINT")
+
+    outcome = cyrk_backend.integrate(formulation, model.consistent_initial_state(model.parameter_vector({}), {}),
+                                     1e5, method="RK45", rtol=1e-10, atol=1e-13, on_progress=on_progress,
+                                     on_samples=lambda t, y: samples.append((t, y)))
+    t = np.concatenate([block for block, _ in samples])
+    y = np.concatenate([block for _, block in samples])
+    assert outcome.status == "interrupted" and outcome.reason.startswith("interrupted by SIGINT at t=")
+    assert 0 < t[-1] < 1e4 and np.all(np.diff(t) > 0) and np.isfinite(y).all()
+    assert abs(t[-1] - reached[-1]) < 1.0  # it stopped where the progress report saw it (steps ~0.01 s)
+    assert len(t) <= outcome.stats["steps"] + 1 and outcome.stats["nfev"] >= 6 * (len(t) - 1)

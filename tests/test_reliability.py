@@ -145,8 +145,8 @@ def test_a_swing_below_the_horizontal_is_not_flagged(tmp_path):
 LONG_RUN = ["pendulum", "--duration", "100000", "--rtol", "1e-10", "--atol", "1e-13"]
 
 
-def start_long_run(out):
-    return subprocess.Popen([sys.executable, "-m", "simulate.cli", *LONG_RUN, "--out", str(out)],
+def start_long_run(out, *extra):
+    return subprocess.Popen([sys.executable, "-m", "simulate.cli", *LONG_RUN, *extra, "--out", str(out)],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
@@ -160,10 +160,11 @@ def wait_for_temporary(folder, timeout=60.0):
     raise AssertionError("the run never started writing")
 
 
+@pytest.mark.parametrize("backend", ["scipy", "cyrk"])  # cyrk: one compiled call, on a thread of its own
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
-def test_a_signal_completes_the_recording_as_interrupted(signum, tmp_path):
+def test_a_signal_completes_the_recording_as_interrupted(signum, backend, tmp_path):
     out = tmp_path / "long.mcap"
-    process = start_long_run(out)
+    process = start_long_run(out, "--backend", backend)
     try:
         wait_for_temporary(tmp_path)
         time.sleep(1.0)

@@ -4,7 +4,9 @@
 CyRK's RK45 is scipy's, step for step: the same tableau, error norm, step-size control
 and first-step choice, so the two backends take the same steps (the tests check it).
 The whole integration is one C++ call, which is what makes it fast and also why
-``projection`` is refused: there is no hook between steps to correct the state.
+``projection`` is refused: there is no hook between steps to correct the state. The call
+runs on a thread of its own, so that this one reports progress and takes Ctrl-C; a stop
+reaches the solver through the compiled right-hand side (``simulate.compiled``).
 
 The solver is called through CyRK's C API with ctypes, from Python, rather than through
 ``nbsolve2_ivp``: that function is itself numba-compiled with the API's addresses as
@@ -14,14 +16,14 @@ numba and CyRK are imported on the first run, so choosing another backend costs 
 
 from __future__ import annotations
 
-import ctypes
 import importlib.util
+import threading
 from collections.abc import Callable
 
 import numpy as np
 
 from simulate.backends.scipy_ivp import Outcome, _grid_points
-from simulate.errors import NumericalFailure, UsageError
+from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
 KIND = "ode"
@@ -29,6 +31,7 @@ METHODS = ("RK45", "RK23", "DOP853")  # the explicit methods of CyRK that are al
 DEFAULT_METHOD = "RK45"
 FORMULATIONS = ("acceleration", "baumgarte", "velocity-naive")  # those simulate.compiled compiles
 BLOCK = 4096  # samples handed on at a time, with a progress report after each block
+PROGRESS_S = 0.1  # while CyRK runs, the t it has reached is reported this often
 
 
 def refuse(formulation_class: type[Formulation], method: str) -> None:
@@ -49,12 +52,13 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
               atol: float, on_samples: Callable[[np.ndarray, np.ndarray], None],
               sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None) -> Outcome:
     """As ``scipy_ivp.integrate``: the initial state and every accepted step (or the
-    ``sample_dt`` grid, from dense output) go to ``on_samples``, after the solve."""
+    ``sample_dt`` grid, from dense output) go to ``on_samples``, after the solve;
+    ``on_progress(t)`` is called during the solve too, and may raise ``Interrupted``."""
     refuse(type(formulation), method)
     from CyRK import get_error_message
     from CyRK.nb import numba_solver as api  # the ctypes bindings of CyRK's C API
 
-    from simulate.compiled import kernel_args, rhs_address
+    from simulate.compiled import control_block, kernel_args, rhs_address
 
     try:
         formulation.check_start(0.0, y0)
@@ -62,31 +66,33 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         return Outcome("failed", str(failure), {"steps": 0, "corrections": 0, "nfev": 0, "njev": 0, "nlu": 0})
     address = rhs_address(formulation.model, formulation.name)
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
-    args = kernel_args(formulation)
+    control = control_block()
+    args = kernel_args(formulation, control)
     rtols, atols, no_t_eval = np.array([rtol]), np.array([atol]), np.empty(0)
-    result = api.c_numba_cysolve_ivp(
+    result, stop = _solve_watched(lambda: api.c_numba_cysolve_ivp(
         address, 0.0, float(duration), y0.ctypes.data, y0.size, int(api.find_ode_method_int(method)),
         0, 0,  # expected size (0: CyRK guesses), extra outputs
         args.ctypes.data, args.nbytes, 0, 2000,  # max steps (0: no limit), max RAM [MB]
         sample_dt is not None, no_t_eval.ctypes.data, 0,  # dense output for the grid; no t_eval
         None, None, 0,  # pre-evaluation hook, events
         rtols.ctypes.data, 1, atols.ctypes.data, 1, np.inf, 0.0,  # max step, first step (0: CyRK's = scipy's)
-        True)  # keep the solver: the dense output needs it
+        True), control, on_progress)  # keep the solver: the dense output needs it
     if not result:
         raise MemoryError("CyRK could not allocate its solver")
     try:
         size, steps = api.c_get_size(result), api.c_get_steps(result)
         t = np.ctypeslib.as_array(api.c_get_t_ptr(result), (size,)).copy()
         y = np.ctypeslib.as_array(api.c_get_y_ptr(result), (size, api.c_get_num_dy(result))).copy()
-        counter = ctypes.cast(api.c_get_args_ptr(result), ctypes.POINTER(ctypes.c_double))[args.size - 1]
-        stats = {"steps": int(steps), "corrections": 0, "nfev": int(counter), "njev": 0, "nlu": 0}
+        stats = {"steps": int(steps), "corrections": 0, "nfev": int(control[2]), "njev": 0, "nlu": 0}
         # CyRK may store the step it failed on (NaN from a singular system, say): keep the
         # states before the first non-finite one (y0 is finite, so at least y0)
         finite = np.all(np.isfinite(y), axis=1)
         kept = size if finite.all() else int(np.argmin(finite))
         t, y = t[:kept], y[:kept]
         reason = ""
-        if not api.c_get_success(result):
+        if stop is not None:
+            reason = f"interrupted by {stop} at t={float(t[-1])!r}"
+        elif not api.c_get_success(result):
             reason = f"CyRK {method} gave up after t={float(t[-1])!r}: {get_error_message(api.c_get_status(result))}"
         elif kept < size:
             reason = f"the state is not finite after t={float(t[-1])!r}"
@@ -101,6 +107,37 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         api.c_free(result)
     for start in range(0, t.size, BLOCK):
         on_samples(t[start:start + BLOCK], y[start:start + BLOCK])
-        if on_progress is not None:
-            on_progress(float(t[min(start + BLOCK, t.size) - 1]))
+        if on_progress is not None and stop is None:
+            try:
+                on_progress(float(t[min(start + BLOCK, t.size) - 1]))
+            except Interrupted as late:  # while the samples are handed on: the rest are dropped
+                reached = float(t[min(start + BLOCK, t.size) - 1])
+                return Outcome("interrupted", f"interrupted by {late} at t={reached!r}", stats)
+    if stop is not None:
+        return Outcome("interrupted", reason, stats)
     return Outcome("failed", reason, stats) if reason else Outcome("ok", stats=stats)
+
+
+def _solve_watched(solve: Callable[[], int], control: np.ndarray,
+                   on_progress: Callable[[float], None] | None) -> tuple[int, Interrupted | None]:
+    """``solve()`` (one call into CyRK, which ctypes makes without the GIL) on a thread of
+    its own, while this thread reports the ``t`` it has reached every ``PROGRESS_S`` and
+    stays free to take signals. An ``Interrupted`` from ``on_progress`` (or any exception
+    here, KeyboardInterrupt say) sets the control block's stop flag, on which the compiled
+    right-hand side answers NaN and CyRK ends at its next evaluation. Returns the result
+    and the ``Interrupted``, if there was one."""
+    out: dict[str, int] = {}
+    worker = threading.Thread(target=lambda: out.setdefault("result", solve()), name="cyrk", daemon=True)
+    worker.start()
+    stop = None
+    try:
+        while worker.is_alive():
+            worker.join(PROGRESS_S)
+            if on_progress is not None and worker.is_alive():
+                on_progress(float(control[1]))
+    except Interrupted as requested:
+        stop = requested
+    finally:
+        control[0] = 1.0  # a no-op once the solve is over; otherwise it ends the solve
+        worker.join()
+    return out["result"], stop
