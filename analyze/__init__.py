@@ -24,7 +24,7 @@ from analyze.exact import exact_pendulum
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, run_summary, summarize
 
-__all__ = ["Recording", "RecordingError", "load", "load_all", "load_each", "measure", "Drift", "recomputed_residuals", "pendulum_residuals",
-           "wheel_axle_residuals", "summarize", "run_summary", "run_summaries", "residuals", "residual_stats",
+__all__ = ["Recording", "RecordingError", "load", "load_all", "load_each", "measure", "Drift", "recomputed_residuals",
+           "pendulum_residuals", "wheel_axle_residuals", "summarize", "run_summary", "run_summaries", "residuals", "residual_stats",
            "growth_law", "GrowthLaw", "envelope", "tension_error", "exact_tension", "exact_pendulum",
            "residual_check", "cost", "write_report", "OutputError"]

@@ -240,8 +240,8 @@ class _Track:
 
     def result(self) -> dict:
         law = _fit(self.grid, self.at) if self.grid is not None and np.isfinite(self.at).all() else None
-        return {"max": float(self.reached), "final": float(self.final), "rms": float(np.sqrt(self.squares / self.count)),
-                "growth": law}
+        return {"max": float(self.reached), "final": float(self.final),
+                "rms": float(np.sqrt(self.squares / self.count)), "growth": law}
 
 
 def measure(recording: Recording) -> Drift:

@@ -33,7 +33,6 @@ TRAJECTORY = {"pendulum": ("t", "x", "y"), "vehicle": ("x", "y")}  # the columns
 class RunView:
     """What the figures draw of one run."""
 
-    model: str
     label: str  # ``variant``: the legend's name for it
     rtol: str
     t_end: float
@@ -43,11 +42,12 @@ class RunView:
 
 
 def view(recording: Recording, drift: Drift) -> RunView:
+    """The run's ``RunView``, from its columns and its ``measure``."""
     data = recording.data
     if recording.model == "pendulum":
         data = data.iloc[:int(np.searchsorted(data["t"].to_numpy(), SOURCE_HORIZON, side="right"))]
     every = max(1, len(data) // (5 * PLOT_POINTS))  # smooth curves: a uniform subsample draws them faithfully
-    return RunView(model=recording.model, label=variant(recording), rtol=recording.metadata.get("rtol", ""),
+    return RunView(label=variant(recording), rtol=recording.metadata.get("rtol", ""),
                    t_end=float(recording.data["t"].iloc[-1]) if len(recording.data) else 0.0,
                    residuals=drift.curves, tension_error=drift.tension_curve,
                    trajectory={c: data[c].to_numpy()[::every].copy() for c in TRAJECTORY.get(recording.model, ())

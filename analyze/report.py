@@ -289,7 +289,7 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
     """Write out/report.html, out/report.md (+ out/figures/*.png) and out/summary.json.
 
     The runs are measured one after the other and only their summaries and ``RunView``s are
-    kept: given a generator (as ``analyze report`` gives it), memory holds one run at a time."""
+    kept: given ``load_each(...)`` (as ``analyze report`` gives it), memory holds one run at a time."""
     out = Path(out)
     try:
         (out / "figures").mkdir(parents=True, exist_ok=True)

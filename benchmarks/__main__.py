@@ -30,8 +30,8 @@ def table(results: dict) -> str:
     lines = [f"Measured on {results['machine']}, Python {results['python']}, {results['cpus']} CPUs.", "",
              "| benchmark | driftlab | baseline | ratio | against |", "|---|---:|---:|---:|---|"]
     for row in results["results"]:
-        lines.append(f"| {row['benchmark']} | {row['driftlab']:.4g} {row['unit']} | {row['baseline']:.4g} {row['unit']} "
-                     f"| {row['ratio']:.2f}x | {row['against'].replace('|', '/')} |")
+        lines.append(f"| {row['benchmark']} | {row['driftlab']:.4g} {row['unit']} "
+                     f"| {row['baseline']:.4g} {row['unit']} | {row['ratio']:.2f}x | {row['against'].replace('|', '/')} |")
     return "\n".join(lines) + "\n"
 
 

@@ -86,8 +86,8 @@ def _add_run_options(sub, model) -> None:
                          metavar="|".join(opt.choices) or "VALUE", help=f"{opt.help} (default {opt.default})")
     run.add_argument("--backend", metavar="NAME", help="scipy (the reference; the default for the explicit "
                      "formulations), cyrk (acceleration, baumgarte and velocity-naive compiled with numba, "
-                     "integrated by CyRK's C++ RK23/RK45/DOP853: for long or tight-tolerance runs; its first run on a machine compiles for "
-                     "a few seconds) or ida (the DAEs' default)")
+                     "integrated by CyRK's C++ RK23/RK45/DOP853: for long or tight-tolerance runs; its first "
+                     "run on a machine compiles for a few seconds) or ida (the DAEs' default)")
     run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "
                      "formulations (default RK45, like ode45); IDA for the DAEs (velocity, ggl)")
     run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")

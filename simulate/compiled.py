@@ -9,8 +9,9 @@ first step) as a C callback of the signature CyRK's C++ solvers call,
 
 Everything is compiled with ``cache=True`` (into ``__pycache__`` beside the source), so
 only the first process pays for the compilation. The callback is a template below
-(``_augmented_rhs``, ``_velocity_naive_rhs``), copied once per (model, formulation) with the model's functions and
-sizes as its globals and a name of its own, which names its cache file. Globals, not a
+(``_augmented_rhs``, ``_velocity_naive_rhs``), copied once per (model, formulation) with
+the model's functions and sizes as its globals and a name of its own, which names its
+cache file. Globals, not a
 closure: numba keys a closure's cache on its cells, and a dispatcher's pickle holds an id
 that is new in every process, so such a cache would never be hit. The name carries a hash
 of the model's source, since numba checks only the template's own file for staleness.
