@@ -17,7 +17,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from analyze.recordings import RecordingError, load, load_each, recording_paths
+from analyze.recordings import RecordingError, load_each
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, terminal_table
 
@@ -62,8 +62,8 @@ def _report(args) -> int:
 def _replay(args) -> int:
     from analyze.replay import ReplayError, write_rrd  # imports rerun: only for this command
 
-    recordings = [load(path) for path in recording_paths(args.paths)]
-    if not recordings:
+    recordings = load_each(args.paths)
+    if not len(recordings):
         raise RecordingError(f"no recordings in {' '.join(args.paths)}")
     try:
         samples = write_rrd(recordings, args.rrd)

@@ -23,7 +23,8 @@ from __future__ import annotations
 
 import os
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -81,17 +82,18 @@ def color(index: int) -> tuple[int, int, int]:
     return PALETTE[index % len(PALETTE)]
 
 
-def arrow_scale(model: str, parameters: Mapping[str, float], forces: np.ndarray) -> float:
-    """Metres of arrow per newton: a typical force (the 95th percentile of ``forces``, all
-    runs of a model together so that their arrows compare) is drawn ARROW_LENGTH long."""
+def arrow_scale(model: str, parameters: Mapping[str, float], typical: float) -> float:
+    """Metres of arrow per newton: a ``typical`` force (``typical_force``; the largest of a
+    model's runs, so that their arrows compare) is drawn ARROW_LENGTH long."""
     name, fraction = ARROW_LENGTH[model]
-    typical = float(np.percentile(np.abs(forces), 95)) if np.size(forces) else 0.0
     return fraction * parameters.get(name, 1.0) / (typical if np.isfinite(typical) and typical > 0 else 1.0)
 
 
-def forces_of(model: str, data) -> np.ndarray:
+def typical_force(model: str, data) -> float:
+    """The 95th percentile of a run's force magnitudes (0 without samples)."""
     columns = {"pendulum": ("R",), "vehicle": ("R_R", "R_F", "P")}[model]
-    return np.concatenate([np.asarray(data[c], dtype=float) for c in columns])
+    forces = np.concatenate([np.abs(np.asarray(data[c], dtype=float)) for c in columns])
+    return float(np.percentile(forces, 95)) if forces.size else 0.0
 
 
 def log_run_style(rec: rr.RecordingStream, model: str, name: str, rgb, parameters: Mapping[str, float],
@@ -206,46 +208,74 @@ def blueprint(runs: Sequence[tuple[str, str]], bounds: Mapping[str, tuple[float,
         rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state=play_state))
 
 
-def scene_bounds(model: str, parameters: Mapping[str, float], frames) -> tuple[float, float, float, float]:
-    """What the 2D scene frames: every run's path and the origin (the pendulum's pivot, the
-    vehicle's start), with a margin."""
-    margin = {"pendulum": 0.2 * parameters.get("length", 1.0), "vehicle": parameters.get("wheelbase", 1.0)}[model]
-    x = np.concatenate([f["x"].to_numpy(dtype=float) for f in frames] + [np.zeros(1)])
-    y = np.concatenate([f["y"].to_numpy(dtype=float) for f in frames] + [np.zeros(1)])
+def extent(data) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of a run's finite positions and the origin (the pendulum's
+    pivot, the vehicle's start)."""
+    x, y = (np.append(data[c].to_numpy(dtype=float), 0.0) for c in ("x", "y"))
     x, y = x[np.isfinite(x)], y[np.isfinite(y)]
-    return (x.min() - margin, x.max() + margin, y.min() - margin, y.max() + margin)
+    return (x.min(), x.max(), y.min(), y.max())
 
 
-def send_recordings(rec: rr.RecordingStream, recordings: Sequence[Recording]) -> int:
-    """Send every run of ``recordings`` to ``rec``, blueprint included; returns the number of samples."""
+def scene_bounds(model: str, parameters: Mapping[str, float], extents) -> tuple[float, float, float, float]:
+    """What the 2D scene frames: every run's ``extent``, with a margin."""
+    margin = {"pendulum": 0.2 * parameters.get("length", 1.0), "vehicle": parameters.get("wheelbase", 1.0)}[model]
+    low_x, high_x, low_y, high_y = zip(*extents)
+    return (min(low_x) - margin, max(high_x) + margin, min(low_y) - margin, max(high_y) + margin)
+
+
+def send_recordings(rec: rr.RecordingStream, recordings: Iterable[Recording]) -> int:
+    """Send every run of ``recordings`` to ``rec``, blueprint included; returns the number of
+    samples. ``recordings`` is iterated twice: first for what the blueprint and the arrows
+    need of every run (``_overview``), then to send them; with ``load_each(...)`` one run is
+    in memory at a time (each file is read twice)."""
+    names, scales, bounds, runs = _overview(recordings)
+    rec.send_blueprint(blueprint(runs, bounds))
+    samples, i = 0, 0
+    for recording in recordings:  # (zip and enumerate would keep the run before alive while the next is read)
+        samples += _send_run(rec, recording, names[i], color(i), scales[recording.model])
+        i += 1
+        del recording
+    return samples
+
+
+def _send_run(rec: rr.RecordingStream, recording: Recording, name: str, rgb, scale: float) -> int:
+    log_run_style(rec, recording.model, name, rgb, recording.parameters, scale, recording.metadata,
+                  f"`{recording.path}`: {recording.label}, status {recording.status or '?'}")
+    data = recording.data
+    columns = {key: data[key].to_numpy(dtype=float) for key in data.columns}
+    previous = None
+    for start in range(0, len(data), BLOCK_ROWS):
+        previous = send_block(rec, recording.model, name, {k: v[start:start + BLOCK_ROWS] for k, v in columns.items()},
+                              recording.parameters, scale, previous)
+    return len(data)
+
+
+def _overview(recordings: Iterable[Recording]):
+    """Names, arrow scales and scene bounds (per model) and (model, name) pairs of the runs,
+    from one pass that keeps none of their samples."""
+    seen = []  # per run: the recording without its samples, its typical force, its extent
     for recording in recordings:
         _check_model(recording.model)
         missing = [c for c in COLUMNS[recording.model] + PLOTS[recording.model] if c not in recording.data.columns]
         if missing:
             raise ReplayError(f"{recording.path}: no column {', '.join(missing)} to replay")
-    names = run_names(recordings)
-    by_model = {model: [r for r in recordings if r.model == model] for model in dict.fromkeys(r.model for r in recordings)}
-    scales = {model: arrow_scale(model, runs[0].parameters, np.concatenate([forces_of(model, r.data) for r in runs]))
-              for model, runs in by_model.items()}
-    bounds = {model: scene_bounds(model, runs[0].parameters, [r.data for r in runs]) for model, runs in by_model.items()}
-    rec.send_blueprint(blueprint([(r.model, name) for r, name in zip(recordings, names)], bounds))
-    samples = 0
-    for i, (recording, name) in enumerate(zip(recordings, names)):
-        model, data = recording.model, recording.data
-        log_run_style(rec, model, name, color(i), recording.parameters, scales[model], recording.metadata,
-                      f"`{recording.path}`: {recording.label}, status {recording.status or '?'}")
-        columns = {key: data[key].to_numpy(dtype=float) for key in data.columns}
-        previous = None
-        for start in range(0, len(data), BLOCK_ROWS):
-            previous = send_block(rec, model, name, {k: v[start:start + BLOCK_ROWS] for k, v in columns.items()},
-                                  recording.parameters, scales[model], previous)
-        samples += len(data)
-    return samples
+        seen.append((replace(recording, data=recording.data.iloc[:0]), typical_force(recording.model, recording.data),
+                     extent(recording.data)))
+        del recording  # before the next file is read
+    names = run_names([r for r, _, _ in seen])
+    models = dict.fromkeys(r.model for r, _, _ in seen)
+    first = {model: next(r for r, _, _ in seen if r.model == model) for model in models}
+    scales = {model: arrow_scale(model, first[model].parameters, max(f for r, f, _ in seen if r.model == model))
+              for model in models}
+    bounds = {model: scene_bounds(model, first[model].parameters, [e for r, _, e in seen if r.model == model])
+              for model in models}
+    return names, scales, bounds, [(r.model, name) for (r, _, _), name in zip(seen, names)]
 
 
-def write_rrd(recordings: Sequence[Recording], path: str | Path) -> int:
-    """Write the replay of ``recordings`` to ``path`` (``.rrd``), under a temporary name beside
-    it and renamed when complete; returns the number of samples."""
+def write_rrd(recordings: Iterable[Recording], path: str | Path) -> int:
+    """Write the replay of ``recordings`` (a list, or ``load_each(...)``: see
+    ``send_recordings``) to ``path`` (``.rrd``), under a temporary name beside it and renamed
+    when complete; returns the number of samples."""
     path = Path(path)
     check_rrd_path(path)
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")

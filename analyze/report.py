@@ -24,7 +24,7 @@ import matplotlib.pyplot as plt
 from analyze import figures
 from analyze.drift import AGREEMENT, RESIDUALS, measure
 from analyze.recordings import Recording
-from analyze.summary import progress_bar, run_summary
+from analyze.summary import one_at_a_time, run_summary
 
 ROUND_OFF = 1e-12  # below this a residual is kept "to round-off"
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
@@ -298,10 +298,11 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
     except OSError as error:
         raise OutputError(f"{out}: cannot write the report there: {error.strerror or error}") from None
     entries, views = [], []
-    for recording in progress_bar(recordings, progress):
+    for recording in one_at_a_time(recordings, progress):
         drift = measure(recording)
         entries.append(run_summary(recording, drift))
         views.append(figures.view(recording, drift))
+        del recording  # before the next file is read
     images = build_figures(views, entries)
     markdown, page = render(entries, images)
     paths = {"html": out / "report.html", "markdown": out / "report.md", "json": out / "summary.json"}

@@ -13,7 +13,7 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Iterator, Sized
 
 import pandas as pd
 from tqdm import tqdm
@@ -61,13 +61,24 @@ def _clean(value):
 
 def run_summaries(recordings: Iterable[Recording], progress: bool | None = False) -> list[dict]:
     """``run_summary`` of each run; ``progress``: a tqdm bar (None: only on a terminal).
-    ``recordings`` may be a generator: then one run at a time is in memory."""
-    return [run_summary(rec) for rec in progress_bar(recordings, progress)]
+    With ``load_each(...)`` one run at a time is in memory."""
+    entries = []
+    for recording in one_at_a_time(recordings, progress):
+        entries.append(run_summary(recording))
+        del recording  # before the next file is read
+    return entries
 
 
-def progress_bar(recordings: Iterable[Recording], progress: bool | None) -> Iterable[Recording]:
-    """``recordings`` through a tqdm bar (its total from ``__len__`` where there is one)."""
-    return tqdm(recordings, desc="analysing", unit="run", disable=None if progress is None else not progress)
+def one_at_a_time(recordings: Iterable[Recording], progress: bool | None) -> Iterator[Recording]:
+    """``recordings`` with a tqdm bar (its total from ``__len__`` where there is one),
+    keeping no reference to a run once the caller moves on (``tqdm(recordings)`` would keep
+    the last one while the next file is read; the caller must ``del`` its own)."""
+    total = len(recordings) if isinstance(recordings, Sized) else None
+    with tqdm(total=total, desc="analysing", unit="run", disable=None if progress is None else not progress) as bar:
+        for recording in recordings:
+            yield recording
+            del recording
+            bar.update()
 
 
 def summarize(recordings: Iterable[Recording]) -> pd.DataFrame:

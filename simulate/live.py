@@ -71,7 +71,7 @@ class LiveRerun:
             return
         data = {name: rows[:, i] for i, name in enumerate(self.fields)}
         if self._scale is None:  # arrows are scaled by the first block's forces, then kept
-            self._scale = replay.arrow_scale(self.model, self.parameters, replay.forces_of(self.model, data))
+            self._scale = replay.arrow_scale(self.model, self.parameters, replay.typical_force(self.model, data))
             replay.log_run_style(self.recording, self.model, self.name, replay.color(0), self.parameters, self._scale,
                                  self.metadata, f"{self.label} (live)")
         for start in range(0, len(rows), replay.BLOCK_ROWS):

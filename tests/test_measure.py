@@ -102,3 +102,26 @@ def test_a_non_finite_sample_is_not_measured_away(monkeypatch):
     assert entry["residuals"]["position_residual"]["max"] is None  # NaN, which JSON cannot hold
     assert entry["recorded_residuals_agree"] is False and entry["recorded_disagreement"]["position_residual"] is None
     assert entry["tension_error"]["max"] is None
+
+
+def test_summary_and_report_hold_one_run_at_a_time(tmp_path, monkeypatch):
+    """When ``analyze summary`` or ``analyze report`` reads a file, no run read before is alive."""
+    import weakref
+
+    from simulate import Run, record
+
+    for v0 in (0.5, 1.0, 1.5):
+        record(Run(model="pendulum", parameters={"v0": v0}, duration=0.5), tmp_path / f"v{v0}.mcap")
+    runs, alive = [], []
+    read = analyze.recordings.load
+
+    def load(path):
+        alive.append(sum(ref() is not None for ref in runs))
+        run = read(path)
+        runs.append(weakref.ref(run))
+        return run
+
+    monkeypatch.setattr(analyze.recordings, "load", load)
+    assert len(analyze.run_summaries(analyze.load_each([tmp_path]), progress=True)) == 3
+    analyze.write_report(analyze.load_each([tmp_path]), tmp_path / "report")
+    assert alive == [0] * 6

@@ -184,3 +184,29 @@ def test_simulate_rerun_streams_the_run_as_it_is_computed(tmp_path, monkeypatch,
     verified = subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert verified.returncode == 0, verified.stderr
     assert rrd.stat().st_size > 0 and out.exists()
+
+
+def test_a_replay_from_load_each_holds_one_run_at_a_time(tmp_path, monkeypatch):
+    """The blueprint and the arrow scale need every run first: the replay reads the files
+    twice rather than keep them all (when a file is read, no run read before is alive)."""
+    import weakref
+
+    from analyze import recordings
+
+    for v0 in (0.5, 1.0, 1.5, 2.0):
+        record(Run(model="pendulum", parameters={"v0": v0}, duration=0.5), tmp_path / f"v{v0}.mcap")
+    runs, most = [], []
+    read = recordings.load
+
+    def load(path):
+        most.append(sum(ref() is not None for ref in runs))
+        run = read(path)
+        runs.append(weakref.ref(run))
+        return run
+
+    monkeypatch.setattr(recordings, "load", load)
+    samples = write_rrd(analyze.load_each([tmp_path]), tmp_path / "each.rrd")
+    assert len(most) == 8 and max(most) == 0, most  # each file read twice; the run before is gone by then
+    reference = write_rrd(analyze.load_all([tmp_path]), tmp_path / "all.rrd")
+    assert samples == reference > 0
+    assert contents(tmp_path / "each.rrd").keys() == contents(tmp_path / "all.rrd").keys()
