@@ -107,11 +107,11 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         api.c_free(result)
     for start in range(0, t.size, BLOCK):
         on_samples(t[start:start + BLOCK], y[start:start + BLOCK])
+        reached = float(t[min(start + BLOCK, t.size) - 1])
         if on_progress is not None and stop is None:
             try:
-                on_progress(float(t[min(start + BLOCK, t.size) - 1]))
+                on_progress(reached)
             except Interrupted as late:  # while the samples are handed on: the rest are dropped
-                reached = float(t[min(start + BLOCK, t.size) - 1])
                 return Outcome("interrupted", f"interrupted by {late} at t={reached!r}", stats)
     if stop is not None:
         return Outcome("interrupted", reason, stats)
