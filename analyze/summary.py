@@ -18,7 +18,7 @@ from collections.abc import Iterable, Iterator, Sized
 import pandas as pd
 from tqdm import tqdm
 
-from analyze.drift import AGREEMENT, RESIDUALS, Drift, cost, measure
+from analyze.drift import AGREEMENT, Drift, cost, measure
 from analyze.recordings import Recording
 
 
