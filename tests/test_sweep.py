@@ -283,6 +283,8 @@ def test_dask_sweep_marks_a_point_lost_twice_failed(tmp_path, dask_cluster):
 def test_the_sweep_benchmark_times_the_same_grid_both_ways():
     from benchmarks import sweep as benchmark
 
-    (row,) = benchmark.run(quick=True)
-    assert set(row) == {"benchmark", "driftlab", "baseline", "unit", "ratio", "against"}
-    assert row["driftlab"] > 0 and row["baseline"] > 0 and row["ratio"] == row["baseline"] / row["driftlab"]
+    sweep, ceiling = benchmark.run(quick=True)  # the sweep, and plain CPU-bound tasks timed alongside it
+    for row in (sweep, ceiling):
+        assert set(row) == {"benchmark", "driftlab", "baseline", "unit", "ratio", "against"}
+        assert row["driftlab"] > 0 and row["baseline"] > 0 and row["ratio"] == row["baseline"] / row["driftlab"]
+    assert sweep["benchmark"].startswith("sweep of") and f"{ceiling['ratio']:.2f}x" in sweep["against"]
