@@ -34,6 +34,7 @@ from simulate.errors import UsageError
 
 SCHEMA_PACKAGE = "driftlab"
 RUN_METADATA = "run"
+MODEL_METADATA = "model"  # the model's description (docs/model-description.md), written before the samples
 OPCODE_MESSAGE = 0x05
 MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel id, sequence, log time, publish time
 
@@ -300,7 +301,7 @@ class ChunkWriter:
 class McapRecorder:
     """Streams sample blocks into a temporary MCAP file; ``finish`` completes and renames it."""
 
-    def __init__(self, path: Path, model_name: str, fields: tuple[str, ...]):
+    def __init__(self, path: Path, model_name: str, fields: tuple[str, ...], model: dict[str, str] | None = None):
         self.path = Path(path)
         remove_stale_temporaries(self.path)
         self._temporary = temporary_path(self.path)
@@ -312,6 +313,8 @@ class McapRecorder:
         self._writer.start(profile="", library="driftlab")
         schema_id = register_schema(self._writer, message_class(model_name, fields))
         self._writer.register_channel(topic(model_name), "protobuf", schema_id)
+        if model is not None:  # first, so that a recording cut short still describes its model
+            self._writer.add_metadata(MODEL_METADATA, model)
 
     def write(self, rows: np.ndarray) -> None:
         self._writer.add_rows(rows)  # encoded into the chunk in progress: nothing accumulates

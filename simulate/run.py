@@ -111,6 +111,15 @@ class _Prepared:
                                       model.residual_values(ti, q, v, p), model.extra_values(ti, q, v, p)))
         return rows
 
+    def model_record(self) -> dict[str, str] | None:
+        """The MCAP ``model`` metadata record: the model's description and this run's parameters."""
+        if self.model.description is None:
+            return None
+        return {"description": json.dumps(self.model.description, sort_keys=True)} | self._parameter_entries()
+
+    def _parameter_entries(self) -> dict[str, str]:
+        return {f"parameter.{prm.name}": repr(float(value)) for prm, value in zip(self.model.parameters, self.p)}
+
     def description(self, status: str, reason: str, stats: Mapping[str, float]) -> dict[str, str]:
         """The MCAP ``run`` metadata record: every string a reader needs to redo the run."""
         meta = {
@@ -127,7 +136,7 @@ class _Prepared:
             "reason": reason,
             "diagnosis": self.formulation.diagnosis,
         }
-        meta |= {f"parameter.{prm.name}": repr(float(value)) for prm, value in zip(self.model.parameters, self.p)}
+        meta |= self._parameter_entries()
         meta |= {f"initial.{name}": repr(float(value)) for name, value in zip(self.model.state_names, self.y0)}
         meta |= {f"option.{name}": value if isinstance(value, str) else repr(value)
                  for name, value in self.formulation.settings.items()}
@@ -237,7 +246,7 @@ def record(run: Run, path: str | Path, *, timing: bool = False,
     path = Path(path)
     prepared = _Prepared(run)  # everything is validated before the file system is touched
     check_writable(path)
-    recorder = McapRecorder(path, prepared.model.name, prepared.model.fields)
+    recorder = McapRecorder(path, prepared.model.name, prepared.model.fields, prepared.model_record())
     try:
         def sink(rows):
             recorder.write(rows)

@@ -46,7 +46,9 @@ def test_file_layout_is_indexed_zstd_with_summary(tmp_path):
     assert summary.statistics.message_count > 1000
     assert summary.chunk_indexes and all(c.compression == "zstd" for c in summary.chunk_indexes)
     assert all(c.message_index_offsets for c in summary.chunk_indexes)
-    assert summary.metadata_indexes and summary.metadata_indexes[0].name == "run"
+    # the model's description first (a file cut short keeps it), the run's outcome last
+    assert [index.name for index in summary.metadata_indexes] == ["model", "run"]
+    assert summary.metadata_indexes[0].offset < summary.chunk_indexes[0].chunk_start_offset
 
 
 def test_same_run_twice_gives_identical_bytes(tmp_path):

@@ -68,6 +68,9 @@ class Model:
     # reactions that a real device can only apply one way (a cable pulls, never pushes), with
     # what a negative value means; the model itself stays bilateral, the run flags the intervals
     one_sided_reactions: Mapping[str, str] = field(default_factory=dict)
+    # what a recording says of the model (docs/model-description.md): the fields' roles, the
+    # residuals and extras as formulas, the geometry to draw; JSON-ready
+    description: Mapping | None = None
 
     @property
     def state_names(self) -> tuple[str, ...]:
