@@ -1,5 +1,5 @@
 """The documented bounds on each formulation's residuals: ONE table, asserted by
-tests/test_residual_bounds.py and shown in the README (a test checks the two match).
+tests/test_residual_bounds.py and shown in docs/formulations.md (a test checks the two match).
 
 Each row: a model, a formulation, a residual, the tolerances it is run at (atol = rtol x
 1e-3) on the model's horizon T, the bound on max |r| over the run (an expression in rtol
@@ -81,7 +81,7 @@ BOUNDS = [
 
 
 def markdown_table() -> str:
-    """The table as the README shows it."""
+    """The table as docs/formulations.md shows it."""
     lines = ["| model | formulation | residual | rtol (atol = rtol × 1e-3) | T [s] "
              "| max \\|r\\| below | growth | why |",
              "|---|---|---|---|---|---|---|---|"]

@@ -1,5 +1,5 @@
 """Every formulation against the documented bounds on its residuals (tests/residual_bounds.py,
-the one table that the README shows too)."""
+the one table that docs/formulations.md shows too)."""
 
 import functools
 from pathlib import Path
@@ -10,7 +10,7 @@ from residual_bounds import BOUNDS, HORIZON, markdown_table
 
 from simulate import Run, simulate
 
-README = Path(__file__).resolve().parents[1] / "README.md"
+FORMULATIONS_PAGE = Path(__file__).resolve().parents[1] / "docs" / "formulations.md"
 
 
 @functools.lru_cache(maxsize=None)
@@ -50,8 +50,9 @@ def test_residuals_within_their_documented_bounds(model, formulation, rtol):
             assert max(later) <= 1.5 * first, (bound.residual, first, later)
 
 
-def test_readme_shows_the_bounds_table():
-    assert markdown_table() in README.read_text(), "README's bounds table differs from tests/residual_bounds.py"
+def test_the_formulations_page_shows_the_bounds_table():
+    assert markdown_table() in FORMULATIONS_PAGE.read_text(), \
+        "docs/formulations.md's bounds table differs from tests/residual_bounds.py"
 
 
 def test_every_bound_names_a_recorded_residual():
