@@ -6,7 +6,7 @@ Each module in ``MODULES`` has ``run(quick: bool) -> list[dict]`` returning rows
 keys ``benchmark``, ``driftlab``, ``baseline`` (numbers, in ``unit``), ``unit``,
 ``ratio`` (> 1: driftlab is better) and ``against`` (what the baseline is).
 Results are printed; a full run (every benchmark, not ``--quick``) writes them to
-``benchmarks/results.json`` and to the README's results table, any other run to
+``benchmarks/results.json`` and to the results table of docs/benchmarks.md, any other run to
 ``benchmarks/results-partial.json`` (not tracked).
 """
 
@@ -21,12 +21,12 @@ from pathlib import Path
 MODULES = ["rhs", "backends", "sweep", "recording", "memory", "replay", "study"]  # modules of this package, in the order they run
 RESULTS = Path(__file__).with_name("results.json")
 PARTIAL = Path(__file__).with_name("results-partial.json")
-README = Path(__file__).parent.parent / "README.md"
+PAGE = Path(__file__).parent.parent / "docs" / "benchmarks.md"  # holds the results table
 TABLE = re.compile(r"(<!-- benchmark results: .*? -->\n).*?(<!-- end of benchmark results -->)", re.S)
 
 
 def table(results: dict) -> str:
-    """The README's Markdown table of a results.json."""
+    """The Markdown results table of a results.json, as docs/benchmarks.md shows it."""
     lines = [f"Measured on {results['machine']}, Python {results['python']}, {results['cpus']} CPUs.", "",
              "| benchmark | driftlab | baseline | ratio | against |", "|---|---:|---:|---:|---|"]
     for row in results["results"]:
@@ -35,11 +35,11 @@ def table(results: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def write_readme_table(results: dict) -> None:
-    text = README.read_text()
+def write_results_table(results: dict) -> None:
+    text = PAGE.read_text()
     if not TABLE.search(text):
-        raise SystemExit(f"{README}: no '<!-- benchmark results: ... -->' marker to write the table under")
-    README.write_text(TABLE.sub(lambda m: m.group(1) + table(results) + m.group(2), text, count=1))
+        raise SystemExit(f"{PAGE}: no '<!-- benchmark results: ... -->' marker to write the table under")
+    PAGE.write_text(TABLE.sub(lambda m: m.group(1) + table(results) + m.group(2), text, count=1))
 
 
 def main() -> None:
@@ -62,7 +62,7 @@ def main() -> None:
     full = not args.quick and not args.names
     (RESULTS if full else PARTIAL).write_text(json.dumps(results, indent=2) + "\n")
     if full:
-        write_readme_table(results)
+        write_results_table(results)
 
 
 if __name__ == "__main__":

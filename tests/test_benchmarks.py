@@ -18,16 +18,16 @@ def test_study_benchmark_times_recording_against_the_same_runs_in_memory():
     assert row["unit"] == "s" and row["driftlab"] > 0 and row["baseline"] > 0
 
 
-def test_the_readme_shows_the_last_full_benchmark_run():
-    """The README's results table is the one ``python -m benchmarks`` wrote from results.json,
+def test_the_benchmarks_page_shows_the_last_full_benchmark_run():
+    """docs/benchmarks.md's results table is the one ``python -m benchmarks`` wrote from results.json,
     and results.json is a full run: every benchmark, not --quick."""
     import json
 
-    from benchmarks.__main__ import README, RESULTS, TABLE, table
+    from benchmarks.__main__ import PAGE, RESULTS, TABLE, table
 
     results = json.loads(RESULTS.read_text())
     assert results["quick"] is False
-    shown = TABLE.search(README.read_text())
+    shown = TABLE.search(PAGE.read_text())
     assert shown and shown.group(0) == shown.group(1) + table(results) + shown.group(2)
     names = " ".join(row["benchmark"] for row in results["results"])
     for expected in ("rhs evaluation", "time per step, cyrk", "sweep", "MCAP write", "MCAP read", "peak RSS, report",
