@@ -4,6 +4,7 @@ simulator or the analysis, and the report says which formulation keeps which con
 
 import json
 import math
+import os
 import re
 from pathlib import Path
 
@@ -73,7 +74,10 @@ def open_in_chromium(page_path):
     return images, headings, tables, [url for url in fetched if not url.startswith(("file:", "data:"))]
 
 
-needs_chromium = pytest.mark.skipif(not CHROMIUM.exists(), reason="needs Debian's chromium (.ci/run installs it)")
+# Skipped locally without chromium; mandatory under CI=true, where a missing browser must fail.
+needs_chromium = pytest.mark.skipif(not CHROMIUM.exists() and os.environ.get("CI") != "true",
+                                    reason=f"needs Debian's chromium at {CHROMIUM}: apt-get install chromium "
+                                           "(.ci/run installs it)")
 
 
 @needs_chromium
