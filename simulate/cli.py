@@ -61,7 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Run a grid of runs (lists in the TOML file are axes) into DIR, one "
                                 "recording per point plus the index sweep.json. Exit codes: 0 every point ok, 2 bad "
                                 "input (nothing written), 3 some points failed (recorded as such).")
-    sweep.add_argument("config", type=Path, help="the sweep's TOML file (see README, 'Sweeps')")
+    sweep.add_argument("config", type=Path, help="the sweep's TOML file (see docs/sweeps.md)")
     sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder: recordings + sweep.json")
     sweep.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: every core)")
     sweep.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed cluster instead")
