@@ -76,10 +76,13 @@ def _model_description(model) -> str:
 
 
 def _add_run_options(sub, model) -> None:
+    """The run options of ``model``: only the formulations that apply to it (no ggl without a
+    ``phi``) and only their options, so that the help offers nothing the run would refuse."""
+    formulations = {name: cls for name, cls in FORMULATIONS.items() if cls.applies_to(model)}
     run = sub.add_argument_group("formulation and solver")
     run.add_argument("--formulation", default="acceleration", metavar="NAME",
-                     help="; ".join(f"{name}: {cls.summary}" for name, cls in FORMULATIONS.items()))
-    options = {opt.name: opt for cls in FORMULATIONS.values() for opt in cls.options}
+                     help="; ".join(f"{name}: {cls.summary}" for name, cls in formulations.items()))
+    options = {opt.name: opt for cls in formulations.values() for opt in cls.options}
     for opt in options.values():
         run.add_argument(f"--{opt.name.replace('_', '-')}", dest=f"option.{opt.name}",
                          type=str if opt.choices else float, choices=opt.choices or None,
@@ -88,8 +91,9 @@ def _add_run_options(sub, model) -> None:
                      "formulations), cyrk (acceleration, baumgarte and velocity-naive compiled with numba, "
                      "integrated by CyRK's C++ RK23/RK45/DOP853: for long or tight-tolerance runs; its first "
                      "run on a machine compiles for a few seconds) or ida (the DAEs' default)")
+    daes = [name for name, cls in formulations.items() if cls.kind == "dae"]
     run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "
-                     "formulations (default RK45, like ode45); IDA for the DAEs (velocity, ggl)")
+                     f"formulations (default RK45, like ode45); IDA for the DAEs ({', '.join(daes)})")
     run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")
     run.add_argument("--atol", type=float, metavar="VALUE", help=f"absolute tolerance (default {model.default_atol:g})")
     run.add_argument("--duration", type=float, metavar="VALUE", help=f"simulated time [s] (default {model.default_duration:g})")

@@ -4,6 +4,10 @@ input refused with one line, exit code 2, and nothing written or lost."""
 import pytest
 
 import analyze
+from simulate.errors import UsageError
+from simulate.formulations import FORMULATIONS
+from simulate.models import MODELS
+from simulate.run import Run, check
 
 BAD_INPUT = [
     (["pendulum", "--length", "0"], "length"),
@@ -118,3 +122,39 @@ def test_study_records_every_formulation_and_goes_on_after_failures(cli, tmp_pat
     assert set(failed.formulation) == {"velocity-naive"} and len(failed) == 2  # one diagnosis per model
     # per model: each formulation and the lstsq variant at both tolerances, the diagnosis once
     assert len(pendulum) == 6 * 2 + 1 and len(table) - len(pendulum) == 5 * 2 + 1
+
+
+def _refused(model: str, formulation: str) -> bool:
+    """Whether a run refuses the formulation for the model (the truth the help must match)."""
+    try:
+        check(Run(model=model, formulation=formulation))
+    except UsageError:
+        return True
+    return False
+
+
+@pytest.mark.parametrize("model", sorted(MODELS))
+def test_help_lists_only_the_formulations_and_options_that_apply(model, cli, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "10000")  # one line per option: nothing wrapped at a hyphen
+    result = cli("simulate", model, "--help")
+    assert result.returncode == 0, result.stderr
+    lines = result.stdout.splitlines()
+    (formulation_help,) = [line for line in lines if line.strip().startswith("--formulation NAME")]
+    applying = {name for name in FORMULATIONS if not _refused(model, name)}  # what a run accepts
+    assert applying and applying >= {"acceleration"}
+    for name in FORMULATIONS:
+        assert (f" {name}: " in formulation_help or f"; {name}: " in formulation_help) == (name in applying), name
+    refused = set(FORMULATIONS) - applying
+    assert not any(name in line for name in refused for line in lines if "--method" in line or "--formulation" in line)
+    shown = {line.split()[0][2:].replace("-", "_") for line in lines if line.strip().startswith("--")}
+    for name, cls in FORMULATIONS.items():
+        for option in cls.options:
+            expected = any(option in other.options for n, other in FORMULATIONS.items() if n in applying)
+            assert (option.name in shown) == expected, (name, option.name)
+
+
+def test_the_vehicle_help_no_longer_offers_ggl(cli, monkeypatch):
+    monkeypatch.setenv("COLUMNS", "10000")
+    assert _refused("vehicle", "ggl") and not _refused("pendulum", "ggl")
+    assert "ggl" not in cli("simulate", "vehicle", "--help").stdout
+    assert "ggl:" in cli("simulate", "pendulum", "--help").stdout

@@ -43,8 +43,13 @@ class Formulation:
     needs_position_constraint: ClassVar[bool] = False
     corrects_state: ClassVar[bool] = False  # True where ``project`` changes the state
 
+    @classmethod
+    def applies_to(cls, model: Model) -> bool:
+        """Whether this formulation can integrate ``model`` (one that holds ``phi = 0`` needs a ``phi``)."""
+        return not (cls.needs_position_constraint and model.phi is None)
+
     def __init__(self, model: Model, p: tuple[float, ...], **options):
-        if self.needs_position_constraint and model.phi is None:
+        if not self.applies_to(model):
             raise UsageError(f"formulation {self.name!r} needs a position constraint phi(q) = 0, "
                              f"which the {model.name} (non-holonomic) does not have")
         known = {opt.name: opt for opt in self.options}
