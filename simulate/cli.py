@@ -101,6 +101,9 @@ def _add_run_options(sub, model) -> None:
                                                       "instead of at every accepted step")
     out = sub.add_argument_group("output")
     out.add_argument("--out", type=Path, metavar="PATH", help="the MCAP file to write (default recordings/<run>.mcap)")
+    out.add_argument("--scene", action="store_true",
+                     help=f"also record /{model.name}/scene: foxglove.SceneUpdate messages of the mechanism (at most "
+                     "30 per simulated second), for Foxglove's 3D panel (docs/foxglove.md)")
     out.add_argument("--rerun", action="store_true",
                      help="also stream the run live to a spawned Rerun viewer as it is computed")
     out.add_argument("--timing", action="store_true",
@@ -149,14 +152,15 @@ class _StopRequest:
 STOP = _StopRequest()
 
 
-def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None):
+def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None, scene: bool = False):
     duration = run.duration or MODELS[run.model].default_duration
     with tqdm(total=duration, unit="s", desc=path.name, leave=False, disable=None,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.3g}/{total:g} s [{elapsed}]") as bar:
         def on_progress(t):
             bar.update(t - bar.n)
             STOP.check(t)
-        return record(run, path, timing=timing, on_progress=on_progress, also=live.write if live else None)
+        return record(run, path, timing=timing, on_progress=on_progress, also=live.write if live else None,
+                      scene=scene)
 
 
 def _live_viewer(run: Run):
@@ -177,7 +181,7 @@ def _run_one(args) -> int:
         check(run)  # before a viewer is spawned for it
         live = _live_viewer(run)
     try:
-        outcome = _record_with_progress(run, path, timing=args.timing, live=live)
+        outcome = _record_with_progress(run, path, timing=args.timing, live=live, scene=args.scene)
     finally:
         if live is not None:
             live.close()

@@ -10,6 +10,9 @@ the file depends on the clock, so the same run gives the same bytes.
 
 The file is written under a temporary name beside the target and renamed when complete:
 the output path holds either the previous file or a finished recording, never a torso.
+
+With a scene (``simulate/scene.py``, ``--scene``), a second channel ``/<model>/scene`` of
+``foxglove.SceneUpdate`` messages follows the state topic's chunks, in chunks of its own.
 """
 
 from __future__ import annotations
@@ -25,8 +28,8 @@ import zstandard
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Metadata, MetadataIndex, Schema, Statistics,
-                          SummaryOffset)
+from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Message, Metadata, MetadataIndex, Schema,
+                          Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC as MCAP_MAGIC
 from mcap_protobuf.schema import register_schema
 
@@ -153,11 +156,14 @@ def check_writable(path: Path) -> None:
 
 
 class ChunkWriter:
-    """A small MCAP writer for one channel of rows of doubles, a chunk at a time with numpy.
+    """A small MCAP writer for one channel of rows of doubles, a chunk at a time with numpy,
+    and any other channels of already serialized messages (``add_message``).
 
     The ``mcap`` package's Writer builds every message record in Python (~200,000 per
     second); here a chunk's message records are one numpy array (``PayloadEncoder``) and its
-    message index another, so the cost per sample is a few array copies and zstd. Every
+    message index another, so the cost per sample is a few array copies and zstd. The first
+    channel registered is the rows'; messages of the others (few: a decimated scene) go
+    into chunks of their own, so that a rows' chunk stays one fixed-layout array. Every
     other record (header, schema, channel, metadata, chunk and summary records) is
     serialized by ``mcap.records``, so the layout is the spec's: schema and channel first,
     zstd chunks each followed by its message index, then the metadata, the data end (with
@@ -176,7 +182,8 @@ class ChunkWriter:
         self._offset = 0
         self._crc = 0  # of the data section, for the DataEnd record
         self._schemas: list[Schema] = []
-        self._channel: Channel | None = None
+        self._channel: Channel | None = None  # the rows'
+        self._channels: list[Channel] = []  # every channel, the rows' first
         self._chunk_indexes: list[ChunkIndex] = []
         self._metadata_indexes: list[MetadataIndex] = []
         self._statistics = Statistics(message_count=0, schema_count=0, channel_count=0, attachment_count=0,
@@ -184,6 +191,9 @@ class ChunkWriter:
                                       channel_message_counts={})
         self._encoder = self._buffer = self._log_times = None  # the chunk being filled: set up with the channel
         self._filled = 0
+        self._rows_written = 0  # the rows' message sequence numbers
+        self._messages = bytearray()  # the other channels' chunk being filled
+        self._message_index: dict[int, list[tuple[int, int]]] = {}  # channel id -> (log time, offset) in it
 
     def start(self, profile: str = "", library: str = "driftlab") -> None:
         self._emit(MCAP_MAGIC)
@@ -197,12 +207,15 @@ class ChunkWriter:
         return schema.id
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata=None) -> int:
+        """The first channel registered takes ``add_rows``; any later one, ``add_message``."""
+        channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
+                          schema_id=schema_id, metadata=dict(metadata or {}))
+        self._channels.append(channel)
+        self._statistics.channel_count = len(self._channels)
+        self._emit_record(channel)
         if self._channel is not None:
-            raise ValueError("ChunkWriter writes a single channel")
-        self._channel = Channel(id=1, topic=topic, message_encoding=message_encoding, schema_id=schema_id,
-                                metadata=dict(metadata or {}))
-        self._statistics.channel_count = 1
-        self._emit_record(self._channel)
+            return channel.id
+        self._channel = channel
         self._encoder = PayloadEncoder(self._field_count, self._channel.id)
         self._chunk_rows = max(1, self._chunk_size // self._encoder.record_size)
         self._buffer = self._encoder.empty(self._chunk_rows)
@@ -216,12 +229,24 @@ class ChunkWriter:
             take = min(len(rows) - done, self._chunk_rows - self._filled)
             part = slice(self._filled, self._filled + take)
             self._log_times[part] = self._encoder.fill(self._buffer[part], rows[done:done + take],
-                                                       self._statistics.message_count)
+                                                       self._rows_written)
             self._filled += take
-            self._statistics.message_count += take
+            self._rows_written += take
             done += take
             if self._filled == self._chunk_rows:
-                self._finish_chunk()
+                self._finish_rows_chunk()
+
+    def add_message(self, channel_id: int, log_time: int, data: bytes, publish_time: int, sequence: int = 0) -> None:
+        """One serialized message on a channel other than the rows' (the ``mcap`` Writer's signature)."""
+        if not 1 < channel_id <= len(self._channels):
+            raise ValueError(f"channel {channel_id} is not a registered channel of messages")
+        self._message_index.setdefault(channel_id, []).append((log_time, len(self._messages)))
+        builder = RecordBuilder()
+        Message(channel_id=channel_id, log_time=log_time, data=data, publish_time=publish_time,
+                sequence=sequence).write(builder)
+        self._messages += builder.end()
+        if len(self._messages) >= self._chunk_size:
+            self._finish_messages_chunk()
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         self._finish_chunk()
@@ -235,7 +260,7 @@ class ChunkWriter:
         self._emit_record(DataEnd(data_section_crc=self._crc))
         summary_start = self._offset
         builder, offsets = RecordBuilder(), []
-        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, [self._channel] if self._channel else []),
+        groups = [(Opcode.SCHEMA, self._schemas), (Opcode.CHANNEL, self._channels),
                   (Opcode.STATISTICS, [self._statistics]), (Opcode.CHUNK_INDEX, self._chunk_indexes),
                   (Opcode.METADATA_INDEX, self._metadata_indexes)]
         for opcode, records in groups:
@@ -255,34 +280,52 @@ class ChunkWriter:
         self._stream.write(summary + footer_start + struct.pack("<I", crc) + MCAP_MAGIC)
 
     def _finish_chunk(self) -> None:
+        self._finish_rows_chunk()
+        self._finish_messages_chunk()
+
+    def _finish_rows_chunk(self) -> None:
         count, self._filled = self._filled, 0
         if not count:
             return
-        records = self._buffer[:count].tobytes()
-        log_times = self._log_times[:count]
-        start, end = int(log_times.min()), int(log_times.max())
+        # the message index: (log_time, offset of the record in the uncompressed chunk) per message
+        entries = np.empty((count, 2), dtype="<u8")
+        entries[:, 0] = self._log_times[:count]
+        entries[:, 1] = np.arange(count, dtype=np.uint64) * self._encoder.record_size
+        self._emit_chunk(self._buffer[:count].tobytes(), {self._channel.id: entries})
+
+    def _finish_messages_chunk(self) -> None:
+        if not self._messages:
+            return
+        records, self._messages = bytes(self._messages), bytearray()
+        indexes, self._message_index = self._message_index, {}
+        self._emit_chunk(records, {channel_id: np.array(entries, dtype="<u8").reshape(-1, 2)
+                                   for channel_id, entries in sorted(indexes.items())})
+
+    def _emit_chunk(self, records: bytes, indexes: dict[int, np.ndarray]) -> None:
+        """A zstd chunk of ``records``, then a message index per channel in it (entries: log time, offset)."""
+        start = min(int(entries[:, 0].min()) for entries in indexes.values())
+        end = max(int(entries[:, 0].max()) for entries in indexes.values())
         compressed = self._compressor.compress(records)
         chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
                       uncompressed_crc=zlib.crc32(records), uncompressed_size=len(records))
         chunk_offset = self._offset
         chunk_length = self._emit_record(chunk)
-        # the message index: (log_time, offset of the record in the uncompressed chunk) per message
-        entries = np.empty((count, 2), dtype="<u8")
-        entries[:, 0] = log_times
-        entries[:, 1] = np.arange(count, dtype=np.uint64) * self._encoder.record_size
-        index = (struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + entries.nbytes, self._channel.id, entries.nbytes)
-                 + entries.tobytes())
-        index_offset = self._offset
-        self._emit(index)
+        index_offsets, index_start = {}, self._offset
+        for channel_id, entries in indexes.items():
+            index_offsets[channel_id] = self._offset
+            self._emit(struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + entries.nbytes, channel_id, entries.nbytes)
+                       + entries.tobytes())
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
-            chunk_length=chunk_length, message_index_offsets={self._channel.id: index_offset},
-            message_index_length=len(index), compression="zstd", compressed_size=len(compressed),
+            chunk_length=chunk_length, message_index_offsets=index_offsets,
+            message_index_length=self._offset - index_start, compression="zstd", compressed_size=len(compressed),
             uncompressed_size=len(records)))
         stats = self._statistics
         stats.message_start_time = start if stats.chunk_count == 0 else min(start, stats.message_start_time)
         stats.message_end_time = max(end, stats.message_end_time)
-        stats.channel_message_counts[self._channel.id] = stats.channel_message_counts.get(self._channel.id, 0) + count
+        for channel_id, entries in indexes.items():
+            stats.channel_message_counts[channel_id] = stats.channel_message_counts.get(channel_id, 0) + len(entries)
+            stats.message_count += len(entries)
         stats.chunk_count += 1
 
     def _emit_record(self, record) -> int:
@@ -299,9 +342,12 @@ class ChunkWriter:
 
 
 class McapRecorder:
-    """Streams sample blocks into a temporary MCAP file; ``finish`` completes and renames it."""
+    """Streams sample blocks into a temporary MCAP file; ``finish`` completes and renames it.
+    A ``scene`` (``simulate.scene.SceneStream``) sees every block too, and its messages are
+    written on their own channel when the file is finished."""
 
-    def __init__(self, path: Path, model_name: str, fields: tuple[str, ...], model: dict[str, str] | None = None):
+    def __init__(self, path: Path, model_name: str, fields: tuple[str, ...], model: dict[str, str] | None = None,
+                 scene=None):
         self.path = Path(path)
         remove_stale_temporaries(self.path)
         self._temporary = temporary_path(self.path)
@@ -313,14 +359,23 @@ class McapRecorder:
         self._writer.start(profile="", library="driftlab")
         schema_id = register_schema(self._writer, message_class(model_name, fields))
         self._writer.register_channel(topic(model_name), "protobuf", schema_id)
+        self._scene = scene
+        if scene is not None:
+            scene_schema_id = register_schema(self._writer, scene.message_class)
+            self._scene_channel = self._writer.register_channel(scene.topic, "protobuf", scene_schema_id)
         if model is not None:  # first, so that a recording cut short still describes its model
             self._writer.add_metadata(MODEL_METADATA, model)
 
     def write(self, rows: np.ndarray) -> None:
         self._writer.add_rows(rows)  # encoded into the chunk in progress: nothing accumulates
+        if self._scene is not None:
+            self._scene.take(rows)  # keeps a decimated few
 
     def finish(self, metadata: dict[str, str], path: Path | None = None) -> None:
         """Complete the file and move it to ``path`` (default: the path it was opened for)."""
+        if self._scene is not None:
+            for sequence, (log_time, data) in enumerate(self._scene.messages()):
+                self._writer.add_message(self._scene_channel, log_time, data, log_time, sequence)
         self._writer.add_metadata(RUN_METADATA, metadata)
         self._writer.finish()
         self._stream.close()

@@ -117,6 +117,13 @@ class _Prepared:
             return None
         return {"description": json.dumps(self.model.description, sort_keys=True)} | self._parameter_entries()
 
+    def scene(self):
+        """The run's ``simulate.scene.SceneStream``, drawn from the model's described geometry."""
+        from simulate.scene import SceneStream  # imports the foxglove schemas and analyze: only when asked for
+
+        parameters = {prm.name: float(value) for prm, value in zip(self.model.parameters, self.p)}
+        return SceneStream(self.model.name, self.model.description, self.model.fields, parameters, self.duration)
+
     def _parameter_entries(self) -> dict[str, str]:
         return {f"parameter.{prm.name}": repr(float(value)) for prm, value in zip(self.model.parameters, self.p)}
 
@@ -238,15 +245,17 @@ def simulate(run: Run, *, timing: bool = False) -> Trajectory:
 
 def record(run: Run, path: str | Path, *, timing: bool = False,
            on_progress: Callable[[float], None] | None = None,
-           also: Callable[[np.ndarray], None] | None = None) -> scipy_ivp.Outcome:
+           also: Callable[[np.ndarray], None] | None = None, scene: bool = False) -> scipy_ivp.Outcome:
     """Compute a run and write it to ``path`` (an MCAP file), failed and interrupted runs
     included. A run that did not finish never replaces an existing file: it is written
     beside it as ``NAME.failed.mcap`` or ``NAME.interrupted.mcap`` (``outcome.path``).
-    ``also(rows)`` receives every block of rows too (a live viewer, say)."""
+    ``also(rows)`` receives every block of rows too (a live viewer, say). ``scene``: also a
+    ``/<model>/scene`` channel of ``foxglove.SceneUpdate`` messages (``simulate/scene.py``)."""
     path = Path(path)
     prepared = _Prepared(run)  # everything is validated before the file system is touched
+    drawing = prepared.scene() if scene else None
     check_writable(path)
-    recorder = McapRecorder(path, prepared.model.name, prepared.model.fields, prepared.model_record())
+    recorder = McapRecorder(path, prepared.model.name, prepared.model.fields, prepared.model_record(), drawing)
     try:
         def sink(rows):
             recorder.write(rows)

@@ -27,3 +27,19 @@ def read_with_plain_mcap(path):
             log_times.append(message.log_time)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         return summary, channel, names, np.array(rows), np.array(log_times), metadata
+
+
+def decode_topic(path, topic):
+    """Every message on ``topic``, decoded with protobuf from that channel's own schema in the
+    file: ``(summary, [(log_time, message), ...])``, in log-time order."""
+    with open(path, "rb") as stream:
+        reader = make_reader(stream)
+        summary = reader.get_summary()
+        (channel,) = [c for c in summary.channels.values() if c.topic == topic]
+        schema = summary.schemas[channel.schema_id]
+        pool = descriptor_pool.DescriptorPool()
+        for file in descriptor_pb2.FileDescriptorSet.FromString(schema.data).file:
+            pool.Add(file)
+        cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
+        return summary, [(message.log_time, cls.FromString(message.data))
+                         for _, _, message in reader.iter_messages(topics=[topic])]

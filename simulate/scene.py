@@ -1,0 +1,223 @@
+"""A run's motion as ``foxglove.SceneUpdate`` messages on ``/<model>/scene`` (``--scene``), so
+that Foxglove's 3D panel plays it beside the state topic's plots (docs/foxglove.md).
+
+Everything drawn comes from the model's described geometry (docs/model-description.md),
+evaluated with the recording's own formulas by ``analyze.expressions``: nothing here knows
+a model by name. Each message holds one entity per drawn thing, replaced by the next message
+(same ids): ``links/<link>`` (a line), ``bodies/<point>`` (a sphere), ``fixed/<point>`` (a
+small sphere for a point that never moves, such as a pivot), ``arrows/<arrow>`` (an arrow)
+and ``trails/<point>`` (the point's path from the start up to now).
+
+The mechanism's plane is the 3D scene's x-y plane (z = 0), with y flipped for a y-down
+model so that "down" is down in Foxglove's top-down view. Arrows are in force units in the
+description: a typical force (the 95th percentile of every arrow's magnitude over the run)
+is drawn ARROW_FRACTION of the geometry's ``size`` long, so the scale is known only once the
+run is done; the sampled states are kept (at most MAX_MESSAGES rows) and the messages are
+written when the recording is finished.
+
+Cost is bounded: at most RATE messages per simulated second (the first sample in each
+1/RATE s slot, and the last sample), at most MAX_MESSAGES in all (a longer run is drawn at a
+coarser rate), and a trail of at most TRAIL_POINTS points (evenly strided over the path so
+far), so a 10^6-sample run writes at most MAX_MESSAGES small messages.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator, Mapping, Sequence
+
+import numpy as np
+from foxglove_schemas_protobuf.Color_pb2 import Color
+from foxglove_schemas_protobuf.KeyValuePair_pb2 import KeyValuePair
+from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
+from foxglove_schemas_protobuf.Point3_pb2 import Point3
+from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
+
+from analyze.expressions import ExpressionError, parse
+from simulate.errors import UsageError
+
+RATE = 30.0  # scene messages per simulated second, at most: a smooth playback, not every step
+MAX_MESSAGES = 10_000
+TRAIL_POINTS = 120
+ARROW_FRACTION = 0.5  # a typical force's arrow, as a fraction of the mechanism's size (as analyze replay draws it)
+FRAME = "world"
+BODY_DIAMETER, FIXED_DIAMETER = 0.12, 0.06  # of the mechanism's size
+SHAFT_DIAMETER, HEAD_DIAMETER, HEAD_LENGTH = 0.02, 0.06, 0.12  # of the size; a head is at most 30% of an arrow
+COLORS = {kind: Color(r=r, g=g, b=b, a=a) for kind, (r, g, b, a) in {
+    "links": (0.12, 0.47, 0.71, 1.0), "bodies": (0.12, 0.47, 0.71, 1.0), "fixed": (0.6, 0.6, 0.6, 1.0),
+    "arrows": (0.9, 0.24, 0.24, 1.0), "trails": (0.56, 0.73, 0.85, 0.8)}.items()}
+LINE_PIXELS = {"links": 3.0, "trails": 1.5}
+
+
+def topic(model_name: str) -> str:
+    return f"/{model_name}/scene"
+
+
+class SceneGeometry:
+    """A model description's ``geometry``, its formulas parsed against the recorded fields and
+    the run's parameters; ``positions`` and ``vectors`` evaluate them over columns of samples,
+    as drawn (x, y or x, -y)."""
+
+    def __init__(self, description: Mapping | None, fields: Sequence[str], parameters: Mapping[str, float]):
+        geometry = (description or {}).get("geometry")
+        model = (description or {}).get("name", "this model")
+        if not geometry:
+            raise UsageError(f"--scene needs the model's described geometry, which {model} does not have")
+        self.parameters = dict(parameters)
+        names = (*fields, *self.parameters)
+        try:
+            pair = lambda texts: tuple(parse(text, names) for text in texts)  # noqa: E731
+            self.points = {name: pair(xy) for name, xy in geometry["points"].items()}
+            self.links = [(link["name"], link["from"], link["to"]) for link in geometry.get("links", [])]
+            self.bodies = list(geometry.get("bodies", []))
+            self.arrows = [(arrow["name"], arrow["at"], pair(arrow["vector"])) for arrow in geometry.get("arrows", [])]
+            self.trails = list(geometry.get("trails", []))
+            self.size = parse(geometry["size"], names)
+        except (ExpressionError, KeyError, TypeError) as error:
+            raise UsageError(f"the geometry of {model} cannot be drawn: {error}") from None
+        self.y_sign = -1.0 if geometry.get("y_down") else 1.0
+        # points that never move (a pivot): drawn small, unless they are drawn as bodies already
+        self.fixed = [name for name, xy in self.points.items()
+                      if not any(e.names - self.parameters.keys() for e in xy) and name not in self.bodies]
+
+    def _xy(self, pair, columns: Mapping[str, np.ndarray], n: int) -> np.ndarray:
+        values = {**self.parameters, **columns}
+        x, y = (expression.evaluate(values, size=n) for expression in pair)
+        return np.column_stack([x, self.y_sign * y])
+
+    def positions(self, columns: Mapping[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+        return {name: self._xy(pair, columns, n) for name, pair in self.points.items()}
+
+    def vectors(self, columns: Mapping[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
+        return {name: self._xy(pair, columns, n) for name, _, pair in self.arrows}
+
+    def mechanism_size(self, columns: Mapping[str, np.ndarray], n: int) -> float:
+        """The median of ``|size|`` over the samples; 1 where that is not a positive number."""
+        size = float(np.median(np.abs(self.size.evaluate({**self.parameters, **columns}, size=n)))) if n else 1.0
+        return size if math.isfinite(size) and size > 0 else 1.0
+
+
+def arrow_scale(vectors: Mapping[str, np.ndarray], size: float) -> float:
+    """Length drawn per unit of force: a typical force (95th percentile of every arrow's
+    magnitude) is drawn ARROW_FRACTION * size long."""
+    magnitudes = np.concatenate([np.hypot(v[:, 0], v[:, 1]) for v in vectors.values()]) if vectors else np.empty(0)
+    magnitudes = magnitudes[np.isfinite(magnitudes)]
+    typical = float(np.percentile(magnitudes, 95)) if magnitudes.size else 0.0
+    return ARROW_FRACTION * size / (typical if typical > 0 else 1.0)
+
+
+class Decimator:
+    """Picks the scene's samples from the run's blocks of rows as they come: the first sample
+    of each ``interval``-long slot of simulated time, and (``last``) the run's last sample."""
+
+    def __init__(self, duration: float):
+        self.interval = max(1.0 / RATE, duration / MAX_MESSAGES)
+        self.kept: list[np.ndarray] = []
+        self._slot = -math.inf
+        self._last: np.ndarray | None = None
+
+    def take(self, rows: np.ndarray) -> None:
+        if not len(rows):
+            return
+        slots = np.floor(rows[:, 0] / self.interval)
+        new = np.diff(np.concatenate(([self._slot], slots))) > 0
+        if new.any():
+            self.kept.append(rows[new].copy())
+        self._slot = max(self._slot, float(slots[-1]))
+        self._last = rows[-1].copy()
+
+    def rows(self) -> np.ndarray:
+        """Every kept sample, the run's last one included, in time order."""
+        kept = list(self.kept)
+        if self._last is not None and not (kept and kept[-1][-1, 0] == self._last[0]):
+            kept.append(self._last[None])
+        return np.concatenate(kept) if kept else np.empty((0, 0))
+
+
+class SceneStream:
+    """A run's scene: ``take`` sees every block of rows, ``messages`` yields the
+    ``(log_time_ns, SceneUpdate bytes)`` of the sampled ones once the run is done."""
+
+    message_class = SceneUpdate
+
+    def __init__(self, model_name: str, description: Mapping | None, fields: Sequence[str],
+                 parameters: Mapping[str, float], duration: float):
+        self.topic = topic(model_name)
+        self.fields = tuple(fields)
+        self.geometry = SceneGeometry(description, fields, parameters)
+        self.decimator = Decimator(duration)
+
+    def take(self, rows: np.ndarray) -> None:
+        self.decimator.take(rows)
+
+    def messages(self) -> Iterator[tuple[int, bytes]]:
+        rows = self.decimator.rows()
+        n = len(rows)
+        if not n:
+            return
+        columns = {name: rows[:, i] for i, name in enumerate(self.fields)}
+        geometry = self.geometry
+        points = geometry.positions(columns, n)
+        vectors = geometry.vectors(columns, n)
+        size = geometry.mechanism_size(columns, n)
+        scale = arrow_scale(vectors, size)
+        scale_note = [KeyValuePair(key="scale", value=f"1 unit of force is drawn {scale:.4g} long")]
+        trail_points = {name: [Point3(x=x, y=y) for x, y in points[name].tolist()] for name in geometry.trails}
+        log_times = np.rint(rows[:, 0] * 1e9).astype(np.int64).tolist()
+        for i, log_time in enumerate(log_times):
+            update = SceneUpdate()
+            entity = lambda kind, name: _entity(update, kind, name, log_time)  # noqa: E731
+            for name, start, end in geometry.links:
+                _line(entity("links", name), LinePrimitive.LINE_LIST, "links",
+                      [_point(points[start][i]), _point(points[end][i])])
+            for kind, names, diameter in (("bodies", geometry.bodies, BODY_DIAMETER),
+                                          ("fixed", geometry.fixed, FIXED_DIAMETER)):
+                for name in names:
+                    sphere = entity(kind, name).spheres.add(color=COLORS[kind])
+                    _place(sphere.pose, points[name][i])
+                    sphere.size.x = sphere.size.y = sphere.size.z = diameter * size
+            for name, at, _ in geometry.arrows:
+                arrow_entity = entity("arrows", name)
+                arrow_entity.metadata.extend(scale_note)
+                _arrow(arrow_entity, points[at][i], vectors[name][i] * scale, size)
+            for name in geometry.trails:
+                stride = -(-(i + 1) // TRAIL_POINTS)  # anchored at the start: the drawn points stay put
+                path = trail_points[name][:i + 1:stride]
+                if (i % stride) != 0:
+                    path.append(trail_points[name][i])
+                _line(entity("trails", name), LinePrimitive.LINE_STRIP, "trails", path)
+            yield log_time, update.SerializeToString()
+
+
+def _entity(update: SceneUpdate, kind: str, name: str, log_time: int):
+    entity = update.entities.add(id=f"{kind}/{name}", frame_id=FRAME)
+    entity.timestamp.FromNanoseconds(log_time)
+    return entity
+
+
+def _point(xy) -> Point3:
+    return Point3(x=float(xy[0]), y=float(xy[1]))
+
+
+def _place(pose, xy, angle: float = 0.0) -> None:
+    """A pose at ``xy`` in the plane, turned by ``angle`` about z (a primitive's x axis along it)."""
+    pose.position.x, pose.position.y = float(xy[0]), float(xy[1])
+    pose.orientation.z, pose.orientation.w = math.sin(angle / 2), math.cos(angle / 2)
+
+
+def _line(entity, kind: int, style: str, points: list[Point3]) -> None:
+    line = entity.lines.add(type=kind, thickness=LINE_PIXELS[style], scale_invariant=True, color=COLORS[style])
+    line.points.extend(points)
+
+
+def _arrow(entity, at, drawn, size: float) -> None:
+    """An arrow from ``at`` along ``drawn`` (already scaled to lengths); a zero force has length 0."""
+    length = float(np.hypot(drawn[0], drawn[1]))
+    length = length if math.isfinite(length) else 0.0
+    head = min(0.3 * length, HEAD_LENGTH * size)
+    arrow = entity.arrows.add(shaft_length=length - head, head_length=head, shaft_diameter=SHAFT_DIAMETER * size,
+                              head_diameter=HEAD_DIAMETER * size, color=COLORS["arrows"])
+    _place(arrow.pose, at, math.atan2(drawn[1], drawn[0]) if length > 0 else 0.0)
+
+
+__all__ = ["SceneStream", "SceneGeometry", "Decimator", "arrow_scale", "topic", "RATE", "MAX_MESSAGES"]
