@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import subprocess
 import sys
 from pathlib import Path
 
@@ -71,15 +70,31 @@ def _replay(args) -> int:
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
-    viewer = [sys.executable, "-m", "rerun", *(["--serve-web"] if args.serve_web else []), str(args.rrd)]
-    if args.spawn:
-        subprocess.Popen(viewer, start_new_session=True)
-    elif args.serve_web:
+    if args.spawn or args.serve_web:
         try:
-            subprocess.run(viewer, check=False)
-        except KeyboardInterrupt:
+            _show(recordings, serve_web=args.serve_web)
+        except KeyboardInterrupt:  # how serving ends; the .rrd is complete anyway
             pass
     return 0
+
+
+def _show(recordings, serve_web: bool) -> None:
+    """Stream the replay to a spawned native viewer (--spawn), or serve it to a web viewer
+    until Ctrl-C (--serve-web), with Rerun's script helpers: ``rr.script_setup`` connects
+    the viewer that the options of ``rr.script_add_args`` ask for (none: spawn one;
+    ``--serve``: a gRPC and web server). Only these two are offered: its other options
+    (``--save``, ``--headless``...) would duplicate ``--rrd`` or do nothing here."""
+    import rerun as rr
+
+    from analyze.replay import APPLICATION_ID, send_recordings
+
+    helpers = argparse.ArgumentParser(add_help=False)
+    rr.script_add_args(helpers)
+    viewer = helpers.parse_args(["--serve"] if serve_web else [])
+    rec = rr.script_setup(viewer, APPLICATION_ID)
+    send_recordings(rec, recordings)  # the blueprint included
+    rec.flush()
+    rr.script_teardown(viewer)  # serving: until Ctrl-C
 
 
 def main(argv: list[str] | None = None) -> int:

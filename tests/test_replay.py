@@ -210,3 +210,34 @@ def test_a_replay_from_load_each_holds_one_run_at_a_time(tmp_path, monkeypatch):
     reference = write_rrd(analyze.load_all([tmp_path]), tmp_path / "all.rrd")
     assert samples == reference > 0
     assert contents(tmp_path / "each.rrd").keys() == contents(tmp_path / "all.rrd").keys()
+
+
+@pytest.mark.parametrize("viewer", ["--spawn", "--serve-web"])
+def test_the_viewer_options_stream_the_replay_through_rerun_script_setup(viewer, tmp_path, rerun_cli, monkeypatch):
+    """--spawn and --serve-web connect the viewer with ``rr.script_setup``, from the options
+    ``rr.script_add_args`` defines (none: spawn; ``--serve``), and stream the replay the .rrd
+    holds. Without a display the viewer is replaced by a file, at that one call."""
+    import rerun as rr
+
+    record(RUNS["pendulum"], tmp_path / "run.mcap")
+    seen = {}
+
+    def setup(args, application_id, **options):
+        seen["args"], seen["application"] = vars(args), application_id
+        seen["stream"] = rr.RecordingStream(application_id, make_default=False, make_thread_default=False)
+        seen["stream"].save(tmp_path / "viewer.rrd")
+        return seen["stream"]
+
+    monkeypatch.setattr(rr, "script_setup", setup)
+    monkeypatch.setattr(rr, "script_teardown", lambda args: seen.setdefault("teardown", vars(args)))
+    assert main(["replay", str(tmp_path / "run.mcap"), "--rrd", str(tmp_path / "replay.rrd"), viewer]) == 0
+    seen["stream"].disconnect()
+    asked = seen["args"]
+    assert asked["serve"] == (viewer == "--serve-web") and seen["application"] == "driftlab"
+    assert not (asked["headless"] or asked["connect"] or asked["stdout"]) and asked["save"] is None  # else: spawn
+    assert seen["teardown"] == asked  # serving waits there until Ctrl-C
+    verify(rerun_cli, tmp_path / "viewer.rrd")
+    streamed, written = contents(tmp_path / "viewer.rrd"), contents(tmp_path / "replay.rrd")
+    assert {path: (e["rows"], e["static"]) for path, e in streamed.items()} == \
+        {path: (e["rows"], e["static"]) for path, e in written.items()}
+    check_run(streamed, "pendulum", "acceleration", 201)
