@@ -6,7 +6,9 @@ side by side on the same samples in one run.
   ``add_message`` and ``finish`` are timed);
 - read: ``analyze.load`` to a DataFrame, against the ``mcap`` reader with every message
   decoded by protobuf into rows, on the same file; both results are checked to agree bit
-  for bit first.
+  for bit first;
+- write with ``--scene`` (``simulate/scene.py``: foxglove.SceneUpdate messages, at most 30 per
+  simulated second), against the same write without it: what the scene costs.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from mcap_protobuf.schema import register_schema
 
 import analyze
 from simulate import Run, simulate
+from simulate.models import MODELS
 from simulate.recording import McapRecorder, PayloadEncoder, message_class, topic
 from simulate.run import FLUSH_ROWS
 
@@ -38,13 +41,21 @@ def sample_rows(count: int) -> tuple[tuple[str, ...], np.ndarray]:
     return trajectory.fields, rows
 
 
-def write_driftlab(path: Path, fields, rows: np.ndarray) -> float:
+def write_driftlab(path: Path, fields, rows: np.ndarray, scene: bool = False) -> float:
     started = time.perf_counter()
-    recorder = McapRecorder(path, "pendulum", fields)
+    recorder = McapRecorder(path, "pendulum", fields, scene=_scene(fields, rows) if scene else None)
     for start in range(0, len(rows), FLUSH_ROWS):
         recorder.write(rows[start:start + FLUSH_ROWS])
     recorder.finish({"model": "pendulum", "status": "ok"})
     return time.perf_counter() - started
+
+
+def _scene(fields, rows: np.ndarray):
+    from simulate.scene import SceneStream
+
+    model = MODELS["pendulum"]
+    parameters = {prm.name: prm.default for prm in model.parameters}
+    return SceneStream(model.name, model.description, fields, parameters, float(rows[-1, 0]))
 
 
 def write_plain_mcap(path: Path, fields, rows: np.ndarray) -> float:
@@ -106,6 +117,7 @@ def run(quick: bool = False) -> list[dict]:
         del loaded, plain
         read_ours = _best(lambda: _timed(lambda: analyze.load(ours_path)), repeat)
         read_theirs = _best(lambda: _timed(lambda: read_plain_mcap(ours_path)), repeat)
+        with_scene = _best(lambda: write_driftlab(ours_path, fields, rows, scene=True), repeat)
     return [
         {"benchmark": "MCAP write, pendulum samples", "driftlab": count / ours, "baseline": count / theirs,
          "unit": "/s", "ratio": theirs / ours,
@@ -113,6 +125,9 @@ def run(quick: bool = False) -> list[dict]:
         {"benchmark": "MCAP read to a DataFrame", "driftlab": count / read_ours, "baseline": count / read_theirs,
          "unit": "/s", "ratio": read_theirs / read_ours,
          "against": "mcap reader + protobuf decoding of every message (samples/s, higher is better)"},
+        {"benchmark": "MCAP write with --scene", "driftlab": count / with_scene, "baseline": count / ours,
+         "unit": "/s", "ratio": ours / with_scene,
+         "against": f"the same write without the scene ({count * DT:g} simulated s: samples/s, higher is better)"},
     ]
 
 

@@ -17,8 +17,8 @@ written when the recording is finished.
 
 Cost is bounded: at most RATE messages per simulated second (the first sample in each
 1/RATE s slot, and the last sample), at most MAX_MESSAGES in all (a longer run is drawn at a
-coarser rate), and a trail of at most TRAIL_POINTS points (evenly strided over the path so
-far), so a 10^6-sample run writes at most MAX_MESSAGES small messages.
+coarser rate), and a trail of at most TRAIL_POINTS + 1 points (evenly strided over the path
+so far), so a 10^6-sample run writes at most MAX_MESSAGES small messages.
 """
 
 from __future__ import annotations
@@ -162,14 +162,13 @@ class SceneStream:
         size = geometry.mechanism_size(columns, n)
         scale = arrow_scale(vectors, size)
         scale_note = [KeyValuePair(key="scale", value=f"1 unit of force is drawn {scale:.4g} long")]
-        trail_points = {name: [Point3(x=x, y=y) for x, y in points[name].tolist()] for name in geometry.trails}
+        trails = {name: _Trail(points[name]) for name in geometry.trails}
         log_times = np.rint(rows[:, 0] * 1e9).astype(np.int64).tolist()
         for i, log_time in enumerate(log_times):
             update = SceneUpdate()
             entity = lambda kind, name: _entity(update, kind, name, log_time)  # noqa: E731
             for name, start, end in geometry.links:
-                _line(entity("links", name), LinePrimitive.LINE_LIST, "links",
-                      [_point(points[start][i]), _point(points[end][i])])
+                _link(entity("links", name), points[start][i], points[end][i])
             for kind, names, diameter in (("bodies", geometry.bodies, BODY_DIAMETER),
                                           ("fixed", geometry.fixed, FIXED_DIAMETER)):
                 for name in names:
@@ -180,18 +179,40 @@ class SceneStream:
                 arrow_entity = entity("arrows", name)
                 arrow_entity.metadata.extend(scale_note)
                 _arrow(arrow_entity, points[at][i], vectors[name][i] * scale, size)
-            for name in geometry.trails:
-                stride = -(-(i + 1) // TRAIL_POINTS)  # anchored at the start: the drawn points stay put
-                path = trail_points[name][:i + 1:stride]
-                if (i % stride) != 0:
-                    path.append(trail_points[name][i])
-                _line(entity("trails", name), LinePrimitive.LINE_STRIP, "trails", path)
+            for name, trail in trails.items():
+                trail.draw(entity("trails", name).lines.add(), i)
             yield log_time, update.SerializeToString()
+
+
+class _Trail:
+    """A point's path from the start up to sample ``i``, through every ``stride``-th sample
+    (anchored at the first, so that drawn points stay put; at most TRAIL_POINTS of them) and
+    the current one. The strided part is one LinePrimitive, grown as samples come and
+    rebuilt when the stride grows; each message copies it (in C, not point by point)."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = points  # drawn positions at every scene sample
+        self.stride = 0
+        self.line = LinePrimitive(type=LinePrimitive.LINE_STRIP, thickness=LINE_PIXELS["trails"],
+                                  scale_invariant=True, color=COLORS["trails"])
+
+    def draw(self, line: LinePrimitive, i: int) -> None:
+        stride = -(-(i + 1) // TRAIL_POINTS)
+        if stride != self.stride:
+            self.stride = stride
+            del self.line.points[:]
+            for x, y in self.points[:i + 1:stride].tolist():
+                self.line.points.add(x=x, y=y)
+        elif i % stride == 0:
+            self.line.points.add(x=float(self.points[i, 0]), y=float(self.points[i, 1]))
+        line.CopyFrom(self.line)
+        if i % stride:
+            line.points.add(x=float(self.points[i, 0]), y=float(self.points[i, 1]))
 
 
 def _entity(update: SceneUpdate, kind: str, name: str, log_time: int):
     entity = update.entities.add(id=f"{kind}/{name}", frame_id=FRAME)
-    entity.timestamp.FromNanoseconds(log_time)
+    entity.timestamp.seconds, entity.timestamp.nanos = divmod(log_time, 1_000_000_000)  # log_time >= 0
     return entity
 
 
@@ -205,9 +226,10 @@ def _place(pose, xy, angle: float = 0.0) -> None:
     pose.orientation.z, pose.orientation.w = math.sin(angle / 2), math.cos(angle / 2)
 
 
-def _line(entity, kind: int, style: str, points: list[Point3]) -> None:
-    line = entity.lines.add(type=kind, thickness=LINE_PIXELS[style], scale_invariant=True, color=COLORS[style])
-    line.points.extend(points)
+def _link(entity, start, end) -> None:
+    line = entity.lines.add(type=LinePrimitive.LINE_LIST, thickness=LINE_PIXELS["links"], scale_invariant=True,
+                            color=COLORS["links"])
+    line.points.extend([_point(start), _point(end)])
 
 
 def _arrow(entity, at, drawn, size: float) -> None:

@@ -189,6 +189,7 @@ def test_every_model_draws_its_described_geometry(model, tmp_path):
             (line,) = entities[f"trails/{trail}"].lines
             np.testing.assert_allclose(_xy(line.points[-1]), where(trail, s), rtol=1e-12, atol=1e-12)
         for entity in entities.values():
+            assert entity.timestamp.ToNanoseconds() == t and entity.frame_id == "world", entity.id
             values = [v for a in entity.arrows for v in (a.shaft_length, a.head_length, a.pose.position.x)]
             values += [c for line in entity.lines for p in line.points for c in (p.x, p.y)]
             assert np.all(np.isfinite(values)), entity.id
