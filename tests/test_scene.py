@@ -165,7 +165,9 @@ def test_every_model_draws_its_described_geometry(model, tmp_path):
     path = _record(run, tmp_path / "run.mcap")
     names, rows, log_times = _states(path, model)
     state = _row_at(names, rows, log_times)
-    parameters = {p: v for p, v in analyze.load(path).parameters.items()}
+    with open(path, "rb") as stream:  # the run's parameters, as the plain reader finds them
+        run_record = {m.name: dict(m.metadata) for m in make_reader(stream).iter_metadata()}["run"]
+    parameters = {key.split(".", 1)[1]: float(value) for key, value in run_record.items() if key.startswith("parameter.")}
     flip = -1.0 if geometry.get("y_down") else 1.0
 
     def where(point, s):
