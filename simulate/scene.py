@@ -75,6 +75,11 @@ class SceneGeometry:
             self.size = parse(geometry["size"], names)
         except (ExpressionError, KeyError, TypeError) as error:
             raise UsageError(f"the geometry of {model} cannot be drawn: {error}") from None
+        named = [*(point for _, start, end in self.links for point in (start, end)), *self.bodies,
+                 *(at for _, at, _ in self.arrows), *self.trails]
+        unknown = sorted(set(named) - self.points.keys())
+        if unknown:
+            raise UsageError(f"the geometry of {model} cannot be drawn: no point {', '.join(map(repr, unknown))}")
         self.y_sign = -1.0 if geometry.get("y_down") else 1.0
         # points that never move (a pivot): drawn small, unless they are drawn as bodies already
         self.fixed = [name for name, xy in self.points.items()

@@ -284,6 +284,9 @@ def test_a_model_without_geometry_is_refused_in_one_line():
     broken = dict(model.description, geometry=dict(model.description["geometry"], size="__import__('os')"))
     with pytest.raises(UsageError, match="cannot be drawn"):
         SceneGeometry(broken, model.fields, {"length": 1.0})
+    dangling = dict(model.description, geometry=dict(model.description["geometry"], trails=["bob"]))
+    with pytest.raises(UsageError, match="no point 'bob'"):
+        SceneGeometry(dangling, model.fields, {"length": 1.0})
 
 
 def test_the_scene_option_on_the_command_line(cli, tmp_path):
