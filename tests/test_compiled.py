@@ -15,7 +15,7 @@ import pytest
 pytest.importorskip("CyRK")  # the [fast] extra; the dev extra installs it, so CI runs these
 
 from simulate import Run, simulate  # noqa: E402
-from simulate.backends import cyrk_backend  # noqa: E402
+from simulate.backends import cyrk_backend, scipy_ivp  # noqa: E402
 from simulate.compiled import _kernels, control_block, kernel_args, rhs_address  # noqa: E402
 from simulate.errors import UsageError  # noqa: E402
 from simulate.formulations import FORMULATIONS  # noqa: E402
@@ -57,11 +57,9 @@ def test_kernel_is_the_formulations_rhs(model_name, formulation_name):
 
 @pytest.mark.parametrize("model_name,formulation_name", PAIRS)
 def test_same_steps_and_states_as_scipy(model_name, formulation_name):
-    # RK45 against RK45 at rtol 1e-10 over 20 s: the same steps and evaluations, the same
-    # states on a common grid to 1e-9. The step *times* differ a little (up to ~1e-6 s):
-    # at this tolerance the error estimate is a difference of nearly equal stage values,
-    # so last-bit differences of the right-hand side move each step size by ~1e-7
-    # relative; accurate states at slightly different times are not a disagreement.
+    # RK45 against RK45 at rtol 1e-10 over 20 s: the same number of steps and evaluations,
+    # the same states on a common grid to 1e-9 (see test_same_first_step_and_states for
+    # why the step *times* themselves are not compared)
     run = dict(model=model_name, formulation=formulation_name, sample_dt=0.25,
                formulation_options=OPTIONS.get(formulation_name, {}), **TIGHT)
     reference, compiled = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
@@ -70,6 +68,48 @@ def test_same_steps_and_states_as_scipy(model_name, formulation_name):
     assert compiled.stats["nfev"] == reference.stats["nfev"]
     assert compiled.rows.shape == reference.rows.shape == (81, len(reference.fields))
     np.testing.assert_allclose(compiled.rows, reference.rows, rtol=0, atol=1e-9)
+
+
+RK_METHODS = [pytest.param("RK45"), pytest.param("DOP853"),
+              pytest.param("RK23", marks=pytest.mark.slow)]  # RK23: 76,000 scipy steps on the pendulum, ~45 s
+
+
+@pytest.mark.parametrize("method", RK_METHODS)
+@pytest.mark.parametrize("model_name", list(MODELS))
+def test_same_first_step_and_states(model_name, method):
+    """Every explicit method both backends have, on every model: the first step is the
+    shared rule's, bit for bit, on both; the states agree on a common grid to 1e-9 (at
+    rtol 1e-10 over 20 s). The later step times are not compared: scipy and CyRK sum
+    the stages in different orders, and at this tolerance the error estimate is a
+    difference of nearly equal sums, so last-bit differences move later steps by up to
+    ~1e-6 s (docs/compiled.md has the figures) while both stay accurate."""
+    every_step = dict(model=model_name, method=method, duration=1.0, rtol=1e-10, atol=1e-13)
+    reference, compiled = simulate(Run(**every_step)), simulate(Run(backend="cyrk", **every_step))
+    assert reference.rows[1, 0] == compiled.rows[1, 0]  # the first step, bit for bit
+    on_grid = dict(every_step, duration=20.0, sample_dt=0.25)
+    reference, compiled = simulate(Run(**on_grid)), simulate(Run(backend="cyrk", **on_grid))
+    assert compiled.status == reference.status == "ok"
+    assert abs(compiled.stats["steps"] - reference.stats["steps"]) <= 1  # DOP853 may reject once more
+    np.testing.assert_allclose(compiled.rows, reference.rows, rtol=0, atol=1e-9)
+
+
+@pytest.mark.parametrize("method", ["RK45", "RK23", "DOP853"])
+@pytest.mark.parametrize("model_name", list(MODELS))
+def test_the_first_step_rule_is_scipys(model_name, method):
+    # an independent implementation of the same rule: scipy's, when it chooses itself
+    from scipy.integrate import DOP853, RK23, RK45
+
+    from simulate.backends.first_step import first_step
+
+    model = MODELS[model_name]
+    p = model.parameter_vector({})
+    formulation = FORMULATIONS["acceleration"](model, p)
+    y0 = model.consistent_initial_state(p, {})
+    solver = {"RK45": RK45, "RK23": RK23, "DOP853": DOP853}[method](formulation.rhs, 0.0, y0, 50.0,
+                                                                   rtol=1e-8, atol=1e-11)
+    solver.step()
+    ours = first_step(formulation.rhs, y0, 50.0, method=method, rtol=1e-8, atol=1e-11)
+    assert solver.step_size == pytest.approx(ours, rel=1e-12)
 
 
 def test_every_step_is_recorded_like_scipy():
@@ -91,15 +131,17 @@ def test_unknown_method_is_refused():
 
 
 def test_numerical_failure_is_an_outcome():
-    # the mass at the pivot: G = [x, y] = 0, the augmented system is singular, the kernel
-    # returns NaN and CyRK's step control fails; the initial state is still handed on
+    # the mass at the pivot: G = [x, y] = 0, the augmented system is singular: the
+    # first-step rule, which both backends evaluate first, finds it
     model = MODELS["pendulum"]
     formulation = FORMULATIONS["acceleration"](model, model.parameter_vector({}))
     samples = []
     outcome = cyrk_backend.integrate(formulation, np.array([0.0, 0.0, 1.0, 0.0]), 1.0, method="RK45", rtol=1e-6,
                                      atol=1e-9, on_samples=lambda t, y: samples.append((t, y)))
-    assert outcome.status == "failed" and outcome.reason.startswith("CyRK RK45 gave up after t=0.0: ")
-    assert len(samples) == 1 and samples[0][0].tolist() == [0.0]
+    assert outcome.status == "failed" and "singular at t=0.0" in outcome.reason
+    reference = scipy_ivp.integrate(formulation, np.array([0.0, 0.0, 1.0, 0.0]), 1.0, method="RK45", rtol=1e-6,
+                                    atol=1e-9, on_samples=lambda t, y: samples.append((t, y)))
+    assert outcome.reason == reference.reason and samples == []  # as on scipy: before the first sample
 
 
 def test_cli_records_with_the_compiled_backend(cli, tmp_path):

@@ -1,16 +1,21 @@
 """The compiled backend: the formulation's right-hand side compiled with numba
 (``simulate.compiled``), integrated by CyRK's C++ Runge-Kutta solvers.
 
-CyRK's RK45 is scipy's, step for step: the same tableau, error norm, step-size control
-and first-step choice, so the two backends take the same steps (the tests check it).
+CyRK's RK23, RK45 and DOP853 are scipy's: the same tableaux, error norms and step-size
+control; the first step is computed once by driftlab's rule (``first_step``) and given to
+both, so the two backends take the same steps, to the limits ``docs/compiled.md`` states
+(the tests check them).
 The whole integration is one C++ call, which is what makes it fast and also why
 ``projection`` is refused: there is no hook between steps to correct the state. The call
 runs on a thread of its own, so that this one reports progress and takes Ctrl-C; a stop
 reaches the solver through the compiled right-hand side (``simulate.compiled``).
 
 The solver is called through CyRK's C API with ctypes, from Python, rather than through
-``nbsolve2_ivp``: that function is itself numba-compiled with the API's addresses as
-constants, which numba cannot cache, and costs seconds of compilation in every process.
+its public ``nbsolve2_ivp``: that function is itself numba-compiled with the API's
+addresses as constants, which numba cannot cache, and costs seconds of compilation in
+every process. The C API's 25 positional arguments are CyRK's internals, so ``_solve``
+is the one place that calls it, and ``refuse`` checks that the installed CyRK is one it
+was tested with (``INTERNALS_TESTED``).
 numba and CyRK are imported on the first run, so choosing another backend costs nothing.
 """
 
@@ -22,6 +27,8 @@ from collections.abc import Callable
 
 import numpy as np
 
+from simulate.backends import require_tested_version
+from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.backends.scipy_ivp import Outcome, _grid_points
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
@@ -32,6 +39,7 @@ DEFAULT_METHOD = "RK45"
 FORMULATIONS = ("acceleration", "baumgarte", "velocity-naive")  # those simulate.compiled compiles
 BLOCK = 4096  # samples handed on at a time, with a progress report after each block
 PROGRESS_S = 0.1  # while CyRK runs, the t it has reached is reported this often
+INTERNALS_TESTED = ((0, 20), (0, 21))  # the CyRK versions whose C API _solve was tested with
 
 
 def refuse(formulation_class: type[Formulation], method: str) -> None:
@@ -46,6 +54,7 @@ def refuse(formulation_class: type[Formulation], method: str) -> None:
                          f"(it has: {', '.join(FORMULATIONS)}; use --backend scipy)")
     if importlib.util.find_spec("CyRK") is None or importlib.util.find_spec("numba") is None:
         raise UsageError("backend 'cyrk' needs CyRK and numba: pip install 'driftlab[fast]'")
+    require_tested_version("CyRK", INTERNALS_TESTED, "backend 'cyrk'")
 
 
 def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
@@ -62,28 +71,22 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
 
     try:
         formulation.check_start(0.0, y0)
+        step = first_step(formulation.rhs, y0, duration, method=method, rtol=rtol, atol=atol)
     except NumericalFailure as failure:  # as on scipy: the run fails before its first sample
         return Outcome("failed", str(failure), {"steps": 0, "corrections": 0, "nfev": 0, "njev": 0, "nlu": 0})
-    address = rhs_address(formulation.model, formulation.name)
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     control = control_block()
     args = kernel_args(formulation, control)
-    rtols, atols, no_t_eval = np.array([rtol]), np.array([atol]), np.empty(0)
-    result, stop = _solve_watched(lambda: api.c_numba_cysolve_ivp(
-        address, 0.0, float(duration), y0.ctypes.data, y0.size, int(api.find_ode_method_int(method)),
-        0, 0,  # expected size (0: CyRK guesses), extra outputs
-        args.ctypes.data, args.nbytes, 0, 2000,  # max steps (0: no limit), max RAM [MB]
-        sample_dt is not None, no_t_eval.ctypes.data, 0,  # dense output for the grid; no t_eval
-        None, None, 0,  # pre-evaluation hook, events
-        rtols.ctypes.data, 1, atols.ctypes.data, 1, np.inf, 0.0,  # max step, first step (0: CyRK's = scipy's)
-        True), control, on_progress)  # keep the solver: the dense output needs it
+    result, stop = _solve_watched(lambda: _solve(api, rhs_address(formulation.model, formulation.name), y0,
+                                                 float(duration), method, args, rtol, atol, step,
+                                                 dense=sample_dt is not None), control, on_progress)
     if not result:
         raise MemoryError("CyRK could not allocate its solver")
     try:
         size, steps = api.c_get_size(result), api.c_get_steps(result)
         t = np.ctypeslib.as_array(api.c_get_t_ptr(result), (size,)).copy()
         y = np.ctypeslib.as_array(api.c_get_y_ptr(result), (size, api.c_get_num_dy(result))).copy()
-        stats = {"steps": int(steps), "corrections": 0, "nfev": int(control[2]), "njev": 0, "nlu": 0}
+        stats = {"steps": int(steps), "corrections": 0, "nfev": int(control[2]) + EVALUATIONS, "njev": 0, "nlu": 0}
         # CyRK may store the step it failed on (NaN from a singular system, say): keep the
         # states before the first non-finite one (y0 is finite, so at least y0)
         finite = np.all(np.isfinite(y), axis=1)
@@ -116,6 +119,22 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     if stop is not None:
         return Outcome("interrupted", reason, stats)
     return Outcome("failed", reason, stats) if reason else Outcome("ok", stats=stats)
+
+
+def _solve(api, address: int, y0: np.ndarray, duration: float, method: str, args: np.ndarray,
+           rtol: float, atol: float, step: float, dense: bool) -> int:
+    """One call of CyRK's C solver from t = 0 to ``duration`` with the compiled
+    right-hand side at ``address``, starting with ``step``: the solver's result (a
+    pointer, kept alive, as the dense output needs it; the caller frees it)."""
+    rtols, atols, no_t_eval = np.array([rtol]), np.array([atol]), np.empty(0)
+    return api.c_numba_cysolve_ivp(
+        address, 0.0, duration, y0.ctypes.data, y0.size, int(api.find_ode_method_int(method)),
+        0, 0,  # expected size (0: CyRK guesses), extra outputs
+        args.ctypes.data, args.nbytes, 0, 2000,  # max steps (0: no limit), max RAM [MB]
+        dense, no_t_eval.ctypes.data, 0,  # dense output (for a grid); no t_eval
+        None, None, 0,  # pre-evaluation hook, events
+        rtols.ctypes.data, 1, atols.ctypes.data, 1, np.inf, step,  # max step, first step
+        True)  # keep the solver: the dense output needs it
 
 
 def _solve_watched(solve: Callable[[], int], control: np.ndarray,

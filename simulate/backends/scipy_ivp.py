@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
-from scipy.integrate._ivp.rk import RungeKutta
 
+from simulate.backends import require_tested_version
+from simulate.backends.first_step import ERROR_ESTIMATOR_ORDER, EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
@@ -26,6 +27,9 @@ DEFAULT_METHOD = "RK45"  # Dormand-Prince, as MATLAB's ode45
 # history in Fortran, and a restart from scratch after every step would creep along at
 # first order with tiny steps
 CORRECTABLE = ("RK45", "RK23", "DOP853", "Radau", "BDF")
+# scipy has no public way to go on from a corrected state (see _continue_from), so that
+# one place writes solver attributes: the scipy versions it was tested with
+INTERNALS_TESTED = ((1, 17), (1, 18))
 
 
 @dataclass
@@ -44,6 +48,8 @@ def refuse(formulation_class: type[Formulation], method: str) -> None:
     if formulation_class.corrects_state and method not in CORRECTABLE:
         raise UsageError(f"method {method!r} cannot continue from the states formulation "
                          f"{formulation_class.name!r} corrects (use one of {', '.join(CORRECTABLE)})")
+    if formulation_class.corrects_state:
+        require_tested_version("scipy", INTERNALS_TESTED, f"formulation {formulation_class.name!r}")
 
 
 def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
@@ -58,7 +64,8 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     try:
         formulation.check_start(0.0, y0)
         y0 = _on_manifold(formulation, np.array([0.0]), y0[None, :])[0]
-        solver = METHODS[method](formulation.rhs, 0.0, y0, duration, rtol=rtol, atol=atol)
+        solver = METHODS[method](formulation.rhs, 0.0, y0, duration, rtol=rtol, atol=atol,
+                                 **_shared_first_step(formulation, y0, duration, method, rtol, atol, stats))
         on_samples(np.array([0.0]), y0[None, :])
         grid_index = 1  # the next grid point t = grid_index * sample_dt still to emit
         while solver.status == "running":
@@ -90,11 +97,24 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         return Outcome("interrupted", f"interrupted by {stop} at t={float(solver.t)!r}", _with_counts(stats, solver))
 
 
+def _shared_first_step(formulation: Formulation, y0: np.ndarray, duration: float, method: str,
+                       rtol: float, atol: float, stats: dict) -> dict:
+    """``first_step=`` for the explicit Runge-Kutta methods, from the rule both backends
+    use (``first_step``); the implicit ones keep scipy's own choice. The rule's
+    evaluations are counted in ``stats["rule_nfev"]``."""
+    if method not in ERROR_ESTIMATOR_ORDER:
+        return {}
+    stats["rule_nfev"] = EVALUATIONS
+    return {"first_step": first_step(formulation.rhs, y0, duration, method=method, rtol=rtol, atol=atol)}
+
+
 def _with_counts(stats: dict, solver) -> dict:
-    """The step statistics with the solver's evaluation counts."""
-    if solver is None:
-        return stats | {"nfev": 0, "njev": 0, "nlu": 0}
-    return stats | {key: int(getattr(solver, key)) for key in ("nfev", "njev", "nlu")}
+    """The step statistics with the evaluation counts: the solver's, plus the first-step
+    rule's in ``nfev``."""
+    counts = dict.fromkeys(("nfev", "njev", "nlu"), 0) if solver is None else \
+        {key: int(getattr(solver, key)) for key in ("nfev", "njev", "nlu")}
+    counts["nfev"] += stats.get("rule_nfev", 0)
+    return {key: value for key, value in stats.items() if key != "rule_nfev"} | counts
 
 
 def _on_manifold(formulation: Formulation, t: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -108,8 +128,13 @@ def _continue_from(solver, t, y) -> None:
     size and order. One-step solvers (Runge-Kutta, Radau) only need their state and the derivative
     they reuse at the next step replaced. BDF's history is a difference table whose first
     row is the current state: replacing that row shifts its interpolating polynomial by
-    the correction. LSODA's state lives in Fortran (see ``CORRECTABLE``)."""
-    if isinstance(solver, (RungeKutta, Radau)):
+    the correction. LSODA's state lives in Fortran (see ``CORRECTABLE``).
+
+    scipy has no public API for this (a new solver from the corrected state would start
+    again from a first step of its own choosing, and BDF from first order), so this is
+    the one place that writes solver internals; ``refuse`` checks that the installed
+    scipy is one it was tested with (``INTERNALS_TESTED``)."""
+    if isinstance(solver, (RK23, RK45, DOP853, Radau)):
         solver.y = y
         solver.f = solver.fun(t, y)
     elif isinstance(solver, BDF):
