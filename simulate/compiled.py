@@ -9,9 +9,11 @@ first step) as a C callback of the signature CyRK's C++ solvers call,
 
 Everything is compiled with ``cache=True`` (into ``__pycache__`` beside the source), so
 only the first process pays for the compilation. The callback is a template below
-(``_augmented_rhs``, ``_velocity_naive_rhs``), copied once per (model, formulation) with
-the model's functions and sizes as its globals and a name of its own, which names its
-cache file. Globals, not a
+(``_rhs``, which calls ``SOLUTION``: ``_augmented_solution`` or
+``_velocity_naive_solution``), copied once per (model, formulation) with the model's
+functions and sizes as its globals and a name of its own, which names its cache file.
+``sample_rows_function`` compiles ``_sample_rows`` the same way: a block of samples'
+recorded columns (reactions, residuals, extras) in one call. Globals, not a
 closure: numba keys a closure's cache on its cells, and a dispatcher's pickle holds an id
 that is new in every process, so such a cache would never be hit. The name carries a hash
 of the model's source, since numba checks only the template's own file for staleness.
@@ -44,6 +46,7 @@ OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta"), "velocity-naive":
 
 _compiled: dict = {}  # one dispatcher per Python function: numba compiles each once per process
 _kernels: dict = {}  # (model, formulation) -> the cfunc, kept alive: CyRK only holds its address
+_row_kernels: dict = {}  # (model, formulation) -> the compiled _sample_rows
 
 
 def compiled(fn):
@@ -132,22 +135,52 @@ def go_on(t, bits) -> bool:
     return True
 
 
+def sample_rows_function(model: Model, formulation):
+    """``rows(t, Y)``: the recorded columns (``model.fields``) of the samples ``t``, ``Y``
+    of a run of ``formulation`` (an object), computed compiled over the whole block."""
+    key = (model.name, formulation.name)
+    if key not in _row_kernels:
+        _row_kernels[key] = _copy(_sample_rows, _namespace(model, formulation.name), model, formulation.name, njit)
+    kernel, args, width = _row_kernels[key], kernel_args(formulation, control_block()), len(model.fields)
+
+    def rows(t: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        out = np.empty((len(t), width))
+        kernel(np.ascontiguousarray(t, dtype=np.float64), np.ascontiguousarray(Y, dtype=np.float64), args, out)
+        return out
+    return rows
+
+
 def _build(model: Model, formulation: str):
-    n_p = len(model.parameters)
-    source = Path(inspect.getsourcefile(model.mass_matrix)).read_bytes()
-    tag = hashlib.sha256(source).hexdigest()[:16]
+    return _copy(_rhs, _namespace(model, formulation), model, formulation, lambda **kw: cfunc(SIGNATURE, **kw))
+
+
+def _namespace(model: Model, formulation: str) -> dict:
+    """The globals of the templates' copies for ``model`` and ``formulation``: sizes,
+    switches, the compiled model functions and SOLUTION, the formulation's system."""
+    n_p, n = len(model.parameters), len(model.coordinates)
     namespace = globals() | {
-        "N": len(model.coordinates), "K": len(model.reactions), "N_P": n_p,
+        "N": n, "K": len(model.reactions), "N_P": n_p,
         "N_ARGS": n_p + len(OPTIONS[formulation]) + 1,
         "FEEDBACK": formulation == "baumgarte", "HOLONOMIC": model.phi is not None,
-        "mass_matrix": compiled(model.mass_matrix), "forces": compiled(model.forces),
-        "constraint_matrix": compiled(model.constraint_matrix), "gamma": compiled(model.gamma),
+        "SOLVES_DQ": formulation == "velocity-naive", "MULTIPLIERS": 2 * n if formulation == "velocity-naive" else n,
         "phi": compiled(model.phi) if model.phi is not None else _no_phi,
     }
-    template = _velocity_naive_rhs if formulation == "velocity-naive" else _augmented_rhs
-    kernel = types.FunctionType(template.__code__, namespace, template.__name__)
-    kernel.__qualname__ = f"{model.name}_{formulation}_{tag}".replace("-", "_")
-    return cfunc(SIGNATURE, cache=True)(kernel)
+    for name in ("mass_matrix", "forces", "constraint_matrix", "gamma", "physical_reactions",
+                 "residual_values", "extra_values"):
+        namespace[name] = compiled(getattr(model, name))
+    solution = _velocity_naive_solution if formulation == "velocity-naive" else _augmented_solution
+    namespace["SOLUTION"] = _copy(solution, namespace, model, formulation, njit)
+    return namespace
+
+
+def _copy(template, namespace: dict, model: Model, formulation: str, compile_with):
+    """``template`` with ``namespace`` as its globals, compiled (cached) under a name of
+    its own: the model, the formulation, the template and a hash of the model's source."""
+    source = Path(inspect.getsourcefile(model.mass_matrix)).read_bytes()
+    tag = hashlib.sha256(source).hexdigest()[:16]
+    copy = types.FunctionType(template.__code__, namespace, template.__name__)
+    copy.__qualname__ = f"{model.name}_{formulation}{template.__name__}_{tag}".replace("-", "_")
+    return compile_with(cache=True)(copy)
 
 
 @njit(cache=True)
@@ -155,16 +188,16 @@ def _no_phi(q, p):  # stands in for a non-holonomic model's phi, which HOLONOMIC
     return np.zeros(0)
 
 
-# N, K, N_P, N_ARGS, FEEDBACK, HOLONOMIC and the model functions are the globals _build
-# gives each copy; numba takes globals as compile-time constants.
+# N, K, N_P, N_ARGS, FEEDBACK, HOLONOMIC, SOLVES_DQ, MULTIPLIERS, SOLUTION and the model
+# functions are the globals _namespace gives each copy; numba takes globals as
+# compile-time constants.
 # Explicit loops, not slice assignments: numba takes seconds to compile a 2-d slice
 # assignment and a fraction of one for the loops, which run no slower.
-def _augmented_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compiled)
-    y, dy, args = carray(y_ptr, (2 * N,)), carray(dy_ptr, (2 * N,)), carray(args_ptr, (N_ARGS,))  # noqa: F821
-    if not go_on(t, args[N_ARGS - 1]):  # noqa: F821
-        dy[:] = np.nan
-        return
-    p, q, v = args[:N_P], y[:N], y[N:]  # noqa: F821
+def _augmented_solution(t, q, v, args):  # pragma: no cover (runs compiled)
+    """``[dv/dt, lam]`` from ``[M -G^T; G 0] [dv/dt; lam] = [f; c]``, with ``c`` the
+    constraint rows' right-hand side (gamma, and baumgarte's feedback); NaN where the
+    system is singular."""
+    p = args[:N_P]  # noqa: F821
     M, f, G, c = mass_matrix(q, p), forces(t, q, v, p), constraint_matrix(t, q, p), gamma(t, q, v, p)  # noqa: F821
     if FEEDBACK:  # noqa: F821 -- baumgarte: gamma - 2 zeta omega (G v) - omega^2 phi, as formulations.baumgarte
         omega, zeta = args[N_P], args[N_P + 1]  # noqa: F821
@@ -175,7 +208,7 @@ def _augmented_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compil
             position = phi(q, p)  # noqa: F821
             for i in range(K):  # noqa: F821
                 c[i] -= omega * omega * position[i]
-    A = np.zeros((N + K, N + K))  # [M -G^T; G 0] [dv/dt; lam] = [f; c]  # noqa: F821
+    A = np.zeros((N + K, N + K))  # noqa: F821
     b = np.empty(N + K)  # noqa: F821
     for i in range(N):  # noqa: F821
         for j in range(N):  # noqa: F821
@@ -188,19 +221,14 @@ def _augmented_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compil
         b[N + i] = c[i]  # noqa: F821
     if not solve_in_place(A, b):
         b[:] = np.nan  # a singular system: the solver sees a non-finite derivative and stops
-    for i in range(N):  # noqa: F821
-        dy[i] = v[i]
-        dy[N + i] = b[i]  # noqa: F821
+    return b
 
 
-def _velocity_naive_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compiled)
-    """formulations.velocity_naive's singular system, solved by least squares as numpy's
-    ``lstsq`` solves it there (LAPACK's gelsd, the same cut-off for singular values)."""
-    y, dy, args = carray(y_ptr, (2 * N,)), carray(dy_ptr, (2 * N,)), carray(args_ptr, (N_ARGS,))  # noqa: F821
-    if not go_on(t, args[N_ARGS - 1]):  # noqa: F821
-        dy[:] = np.nan
-        return
-    p, q, v = args[:N_P], y[:N], y[N:]  # noqa: F821
+def _velocity_naive_solution(t, q, v, args):  # pragma: no cover (runs compiled)
+    """formulations.velocity_naive's singular system in ``[dq/dt, dv/dt, lam]``, solved by
+    least squares as numpy's ``lstsq`` solves it there (LAPACK's gelsd, the same cut-off
+    for singular values)."""
+    p = args[:N_P]  # noqa: F821
     M, f, G = mass_matrix(q, p), forces(t, q, v, p), constraint_matrix(t, q, p)  # noqa: F821
     size = 2 * N + K  # [I 0 0; 0 M -G^T; G 0 0] [dq/dt; dv/dt; lam] = [v; f; 0]  # noqa: F821
     A, b = np.zeros((size, size)), np.zeros(size)
@@ -213,9 +241,39 @@ def _velocity_naive_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs c
         for j in range(N):  # noqa: F821
             A[N + j, 2 * N + i] = -G[i, j]  # noqa: F821
             A[2 * N + i, j] = G[i, j]  # noqa: F821
-    x = np.linalg.lstsq(A, b, np.finfo(np.float64).eps * size)[0]  # numpy's rcond=None
-    for i in range(2 * N):  # noqa: F821
-        dy[i] = x[i]
+    return np.linalg.lstsq(A, b, np.finfo(np.float64).eps * size)[0]  # numpy's rcond=None
 
 
-__all__ = ["SIGNATURE", "OPTIONS", "compiled", "rhs_address", "kernel_args", "control_block", "solve_in_place"]
+def _rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compiled)
+    """dy/dt from SOLUTION: ``[v, dv/dt]``, or, where the solution has ``dq/dt`` too
+    (velocity-naive's least squares), ``[dq/dt, dv/dt]`` as it found them."""
+    y, dy, args = carray(y_ptr, (2 * N,)), carray(dy_ptr, (2 * N,)), carray(args_ptr, (N_ARGS,))  # noqa: F821
+    if not go_on(t, args[N_ARGS - 1]):  # noqa: F821
+        dy[:] = np.nan
+        return
+    q, v = y[:N], y[N:]  # noqa: F821
+    x = SOLUTION(t, q, v, args)  # noqa: F821
+    for i in range(N):  # noqa: F821
+        dy[i] = x[i] if SOLVES_DQ else v[i]  # noqa: F821
+        dy[N + i] = x[MULTIPLIERS - N + i]  # noqa: F821
+
+
+def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
+    """The recorded columns of every sample (``t``, ``Y`` their times and states) into
+    ``rows``: t, the state, the reactions from SOLUTION's multipliers, residuals, extras."""
+    p = args[:N_P]  # noqa: F821
+    for s in range(t.shape[0]):
+        q, v = Y[s, :N], Y[s, N:]  # noqa: F821
+        lam = SOLUTION(t[s], q, v, args)[MULTIPLIERS:MULTIPLIERS + K]  # noqa: F821
+        reactions = physical_reactions(t[s], q, v, lam, p)  # noqa: F821
+        residuals, extras = residual_values(t[s], q, v, p), extra_values(t[s], q, v, p)  # noqa: F821
+        rows[s, 0] = t[s]
+        column = 1
+        for values in (Y[s], reactions, residuals, extras):
+            for value in values:
+                rows[s, column] = value
+                column += 1
+
+
+__all__ = ["SIGNATURE", "OPTIONS", "compiled", "rhs_address", "kernel_args", "control_block", "solve_in_place",
+           "sample_rows_function"]

@@ -99,9 +99,38 @@ class _Prepared:
         self.p = self.model.parameter_vector(run.parameters)
         self.y0 = self.model.consistent_initial_state(self.p, run.initial_state)
         self.formulation = formulation_class(self.model, self.p, **run.formulation_options)
+        self._compiled_rows = None  # the backend's compiled sample_rows (False: it has none), on first use
 
     def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The recorded columns for states ``y`` at times ``t``."""
+        """The recorded columns for states ``y`` at times ``t``, computed over the whole
+        block at once where there is a way: compiled, where the backend compiles the
+        formulation (cyrk); otherwise from the model's batch functions (``model.batch``)
+        where the formulation has a block-wise form; otherwise sample by sample."""
+        if self._compiled_rows is None:
+            block_rows = getattr(self.backend, "block_rows", None)
+            self._compiled_rows = (block_rows(self.formulation) if block_rows else None) or False
+        if self._compiled_rows:
+            return self._compiled_rows(t, y)
+        batch = getattr(self.model, "batch", None)
+        rows = self._batch_rows(batch, t, y) if batch is not None else None
+        return rows if rows is not None else self._rows_one_by_one(t, y)
+
+    def _batch_rows(self, batch, t: np.ndarray, y: np.ndarray) -> np.ndarray | None:
+        """The rows from the model's batch functions, or None where the formulation has no
+        block-wise multipliers or a system of the block is singular (the sample-by-sample
+        path then says where)."""
+        n, p = len(self.model.coordinates), self.p
+        Q, V = y[:, :n], y[:, n:]
+        try:
+            lam = self.formulation.batch_multipliers(batch, t, Q, V)
+        except np.linalg.LinAlgError:
+            return None
+        if lam is None:
+            return None
+        return np.hstack((t[:, None], y, batch.physical_reactions(t, Q, V, lam, p),
+                          batch.residual_values(t, Q, V, p), batch.extra_values(t, Q, V, p)))
+
+    def _rows_one_by_one(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         model, p = self.model, self.p
         rows = np.empty((len(t), len(model.fields)))
         for i, (ti, yi) in enumerate(zip(t.tolist(), y)):

@@ -121,6 +121,14 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     return Outcome("failed", reason, stats) if reason else Outcome("ok", stats=stats)
 
 
+def block_rows(formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+    """``rows(t, y)``: the recorded columns of a block of samples, computed by the
+    compiled formulation (``simulate.compiled``) instead of sample by sample in Python."""
+    from simulate.compiled import sample_rows_function
+
+    return sample_rows_function(formulation.model, formulation)
+
+
 def _solve(api, address: int, y0: np.ndarray, duration: float, method: str, args: np.ndarray,
            rtol: float, atol: float, step: float, dense: bool) -> int:
     """One call of CyRK's C solver from t = 0 to ``duration`` with the compiled

@@ -70,6 +70,12 @@ class Formulation:
         """The constraint multipliers ``lam`` at (t, y), for recording the reactions."""
         raise NotImplementedError
 
+    def batch_multipliers(self, batch, t: np.ndarray, Q: np.ndarray, V: np.ndarray) -> np.ndarray | None:
+        """``lam`` of N samples at once, ``(N, k)``, from the model's batch functions
+        (``model.batch``); None where this formulation has no block-wise form (then the
+        samples are taken one by one with ``multipliers``)."""
+        return None
+
     def check_start(self, t: float, y: np.ndarray) -> None:
         """Called once before integrating; raises ``NumericalFailure`` if the formulation
         cannot work at all for this model."""
@@ -100,6 +106,19 @@ class Formulation:
             raise NumericalFailure(f"the augmented system [M -G^T; G 0] is singular at t={t!r}")
         return solution
 
+    def batch_solve_augmented(self, batch, t, Q, V, C) -> np.ndarray:
+        """``solve_augmented`` for N samples at once (``C``: the constraint rows' right-hand
+        sides, ``(N, k)``): ``[dv/dt, lam]``, ``(N, n + k)``, by one stacked
+        ``np.linalg.solve``, which raises ``LinAlgError`` if any system is singular."""
+        n, p = self.n, self.p
+        G = batch.constraint_matrix(t, Q, self.p)
+        A = np.zeros((len(t), n + self.k, n + self.k))
+        A[:, :n, :n] = batch.mass_matrix(Q, p)
+        A[:, :n, n:] = -np.swapaxes(G, 1, 2)
+        A[:, n:, :n] = G
+        b = np.concatenate((batch.forces(t, Q, V, p), C), axis=1)
+        return np.linalg.solve(A, b[:, :, None])[:, :, 0]
+
 
 class AugmentedFormulation(Formulation):
     """Explicit formulations that solve the augmented system at every evaluation; they
@@ -118,3 +137,10 @@ class AugmentedFormulation(Formulation):
 
     def multipliers(self, t, y):
         return self._solution(t, y)[self.n:]
+
+    def batch_constraint_rhs(self, batch, t, Q, V) -> np.ndarray:
+        """``constraint_rhs`` of N samples at once, ``(N, k)``."""
+        return batch.gamma(t, Q, V, self.p)
+
+    def batch_multipliers(self, batch, t, Q, V):
+        return self.batch_solve_augmented(batch, t, Q, V, self.batch_constraint_rhs(batch, t, Q, V))[:, self.n:]

@@ -36,3 +36,12 @@ class Baumgarte(AugmentedFormulation):
         if model.phi is not None:
             feedback += omega * omega * model.phi(q, p)
         return model.gamma(t, q, v, p) - feedback
+
+    def batch_constraint_rhs(self, batch, t, Q, V):
+        # the model's batch functions have no phi: it is taken sample by sample
+        model, p = self.model, self.p
+        omega, zeta = self.settings["omega"], self.settings["zeta"]
+        feedback = 2.0 * zeta * omega * np.einsum("skn,sn->sk", batch.constraint_matrix(t, Q, p), V)
+        if model.phi is not None:
+            feedback += omega * omega * np.array([model.phi(q, p) for q in Q.tolist()])
+        return batch.gamma(t, Q, V, p) - feedback

@@ -63,3 +63,6 @@ class DaeFormulation(Formulation):
     def multipliers(self, t, y):
         q, v = self.split(y)
         return self.solve_augmented(t, q, v, self.model.gamma(t, q, v, self.p))[self.n:]
+
+    def batch_multipliers(self, batch, t, Q, V):
+        return self.batch_solve_augmented(batch, t, Q, V, batch.gamma(t, Q, V, self.p))[:, self.n:]
