@@ -190,12 +190,16 @@ class SignWatch:
     def update(self, rows: np.ndarray) -> None:
         t = rows[:, 0]
         for name, column in self.columns.items():
-            for ti, negative in zip(t, rows[:, column] < 0):
-                if negative and not self._open[name]:
-                    self.intervals[name].append([float(ti), float(ti)])
-                if negative:
-                    self.intervals[name][-1][1] = float(ti)
-                self._open[name] = bool(negative)
+            negative = rows[:, column] < 0
+            before = np.concatenate(([self._open[name]], negative[:-1]))  # was the previous sample negative?
+            after = np.concatenate((negative[1:], [False]))
+            starts, ends = np.flatnonzero(negative & ~before), np.flatnonzero(negative & ~after)
+            spans = self.intervals[name]
+            if self._open[name] and negative[:1].any():  # the interval open at the last block goes on
+                spans[-1][1], ends = float(t[ends[0]]), ends[1:]
+            spans.extend([float(t[start]), float(t[end])] for start, end in zip(starts, ends))
+            if len(t):
+                self._open[name] = bool(negative[-1])
 
     def warnings(self, model: Model) -> list[str]:
         return [f"{name} < 0 during {_spans(spans)}: {model.one_sided_reactions[name]}"

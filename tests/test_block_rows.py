@@ -159,3 +159,28 @@ def test_the_hand_written_batch_is_the_models_physics():
     rows = prepared._batch_rows(batch, np.array([0.0]), prepared.y0[None, :])
     assert rows[0, prepared.model.fields.index("R")] == pytest.approx(p[1] * 4.0 / p[0] + p[1] * p[2], rel=1e-14)
     assert math.isclose(rows[0, prepared.model.fields.index("energy")], 0.5 * 4.0 - 9.81 * 1.0, rel_tol=1e-14)
+
+
+def test_negative_intervals_found_block_wise_are_the_runs_of_the_whole_sequence():
+    from simulate.run import SignWatch
+
+    model = MODELS["pendulum"]
+    column = model.fields.index("R")
+    rng = np.random.default_rng(5)
+    values = np.repeat(rng.choice([-1.0, 1.0, np.nan], size=300, p=[0.45, 0.45, 0.1]), rng.integers(1, 4, 300))
+    rows = np.zeros((len(values), len(model.fields)))
+    rows[:, 0], rows[:, column] = np.arange(len(values)) * 0.5, values
+    watch = SignWatch(model)
+    cuts = np.sort(rng.choice(np.arange(1, len(values)), size=40, replace=False))
+    for block in np.split(rows, cuts):
+        watch.update(block)
+    runs, start = [], None  # the runs of negative values, directly
+    for i, value in enumerate(values):
+        if value < 0 and start is None:
+            start = i
+        if not value < 0 and start is not None:
+            runs.append([start * 0.5, (i - 1) * 0.5])
+            start = None
+    if start is not None:
+        runs.append([start * 0.5, (len(values) - 1) * 0.5])
+    assert watch.intervals["R"] == runs and len(runs) > 20

@@ -119,6 +119,8 @@ def _with_counts(stats: dict, solver) -> dict:
 
 def _on_manifold(formulation: Formulation, t: np.ndarray, y: np.ndarray) -> np.ndarray:
     """Samples as the formulation corrects them (projection), otherwise as they are."""
+    if not formulation.corrects_state:
+        return y
     corrected = [formulation.project(ti, yi) for ti, yi in zip(t, y)]
     return np.array([yi if ci is None else ci for yi, ci in zip(y, corrected)])
 
