@@ -1,4 +1,4 @@
-"""Peak memory of a long run, stage by stage, each in a fresh process: the budget is 2 GB
+"""Peak memory of a long run, stage by stage, each in a fresh process: the budget is 1 GB
 for 10^7 samples (the pendulum for 1000 s at --sample-dt 1e-4; ``--quick``: 10^6).
 
     simulate+record   ``simulate pendulum --duration T --sample-dt 1e-4 --out FILE``
@@ -20,7 +20,7 @@ import tempfile
 import time
 from pathlib import Path
 
-BUDGET_MB = 2048.0
+BUDGET_MB = 1024.0
 DT = 1e-4
 
 LAUNCHER = ("import resource, subprocess, sys\n"
@@ -60,7 +60,7 @@ def run(quick: bool = False) -> list[dict]:
             peak, seconds = peak_rss_mb(command)
             rows.append({"benchmark": f"peak RSS, {stage}, {samples:.0e} samples", "driftlab": peak,
                          "baseline": BUDGET_MB, "unit": "MB", "ratio": BUDGET_MB / peak,
-                         "against": f"the 2 GB budget (stage took {seconds:.0f} s)"})
+                         "against": f"the 1 GB budget (stage took {seconds:.0f} s)"})
     return rows
 
 

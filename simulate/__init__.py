@@ -7,6 +7,18 @@ formulations, every run recorded to MCAP.
 """
 
 from simulate.errors import NumericalFailure, UsageError
-from simulate.run import Run, Trajectory, record, simulate
+
+_FROM_RUN = ("Run", "Trajectory", "record", "simulate")
+
+
+def __getattr__(name: str):
+    """``Run``, ``simulate`` etc. from ``simulate.run``, imported on first use: a command
+    line that only asks for help (``simulate --help``) never loads the integrators."""
+    if name in _FROM_RUN:
+        from simulate import run
+
+        return getattr(run, name)
+    raise AttributeError(f"module 'simulate' has no attribute {name!r}")
+
 
 __all__ = ["Run", "Trajectory", "simulate", "record", "UsageError", "NumericalFailure"]

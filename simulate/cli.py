@@ -17,13 +17,11 @@ import signal
 import sys
 from pathlib import Path
 
-from tqdm import tqdm
-
-from simulate.backends.scipy_ivp import METHODS
+from simulate.backends import SCIPY_METHODS as METHODS
 from simulate.errors import Interrupted, UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS
-from simulate.run import Run, check, record
+from simulate.run import Run, check, record  # light: the integrators load when a run starts
 from simulate.study import STUDY_DIR, study_runs
 
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
@@ -146,6 +144,8 @@ STOP = _StopRequest()
 
 
 def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None):
+    from tqdm import tqdm  # imported for a run, not for --help
+
     duration = run.duration or MODELS[run.model].default_duration
     with tqdm(total=duration, unit="s", desc=path.name, leave=False, disable=None,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.3g}/{total:g} s [{elapsed}]") as bar:
@@ -191,6 +191,8 @@ def _run_one(args) -> int:
 
 
 def _run_study(args) -> int:
+    from tqdm import tqdm
+
     runs = study_runs()
     failed = 0
     for run, filename in tqdm(runs, desc="study", unit="run", disable=None):

@@ -6,23 +6,44 @@ Both go through ``execute``, which validates everything before any work is done.
 
 from __future__ import annotations
 
-import importlib.metadata
+import importlib
 import json
 import platform
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from simulate.backends import cyrk_backend, ida, scipy_ivp
 from simulate.errors import UsageError, positive_number
 from simulate.formulations import get_formulation
 from simulate.models import Model, get_model
-from simulate.recording import McapRecorder, check_writable
 
-BACKENDS = {"scipy": scipy_ivp, "ida": ida, "cyrk": cyrk_backend}  # cyrk imports numba only when it runs
+if TYPE_CHECKING:
+    from simulate.backends import scipy_ivp
+
+
+class _Backends(Mapping):
+    """name -> backend module, each imported when first looked up: scipy's integrators,
+    SUNDIALS and (on its first run) numba load only in a process that runs them, and
+    ``simulate --help`` none of them."""
+
+    MODULES = {"scipy": "simulate.backends.scipy_ivp", "ida": "simulate.backends.ida",
+               "cyrk": "simulate.backends.cyrk_backend"}
+
+    def __getitem__(self, name: str):
+        return importlib.import_module(self.MODULES[name])
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.MODULES)
+
+    def __len__(self) -> int:
+        return len(self.MODULES)
+
+
+BACKENDS = _Backends()
 DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida"}  # by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
 RTOL_RANGE = (1e-13, 0.1)  # below ~100 machine epsilons no integrator can deliver; above, nothing is controlled
@@ -166,6 +187,8 @@ class _Prepared:
 
 
 def package_versions() -> dict[str, str]:
+    import importlib.metadata  # here: importing it costs more than numpy on some machines
+
     versions = {"python": platform.python_version()}
     for package in ("driftlab", "numpy", "scipy", "mcap", "mcap-protobuf-support", "protobuf"):
         try:
@@ -267,6 +290,8 @@ def record(run: Run, path: str | Path, *, timing: bool = False,
     included. A run that did not finish never replaces an existing file: it is written
     beside it as ``NAME.failed.mcap`` or ``NAME.interrupted.mcap`` (``outcome.path``).
     ``also(rows)`` receives every block of rows too (a live viewer, say)."""
+    from simulate.recording import McapRecorder, check_writable  # mcap and protobuf: only to write
+
     path = Path(path)
     prepared = _Prepared(run)  # everything is validated before the file system is touched
     check_writable(path)

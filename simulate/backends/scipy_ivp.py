@@ -13,15 +13,16 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import BDF, DOP853, LSODA, RK23, RK45, Radau
+import scipy.integrate
+from scipy.integrate import BDF, DOP853, RK23, RK45, Radau
 
-from simulate.backends import require_tested_version
+from simulate.backends import SCIPY_METHODS, require_tested_version
 from simulate.backends.first_step import ERROR_ESTIMATOR_ORDER, EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
 KIND = "ode"
-METHODS = {cls.__name__: cls for cls in (RK45, RK23, DOP853, Radau, BDF, LSODA)}
+METHODS = {name: getattr(scipy.integrate, name) for name in SCIPY_METHODS}
 DEFAULT_METHOD = "RK45"  # Dormand-Prince, as MATLAB's ode45
 # methods that can go on from a state a formulation corrected (projection): LSODA keeps its
 # history in Fortran, and a restart from scratch after every step would creep along at

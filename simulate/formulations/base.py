@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from scipy.linalg.lapack import dgesv
 
 from simulate.errors import NumericalFailure, UsageError, positive_number
 from simulate.models.base import Model
@@ -61,6 +60,9 @@ class Formulation:
         n, k = self.n, self.k
         self._matrix = np.zeros((n + k, n + k))  # reused by every solve: no allocation per call
         self._rhs = np.zeros(n + k)
+        from scipy.linalg.lapack import dgesv  # here, not on import: `simulate --help` needs no scipy
+
+        self._dgesv = dgesv
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt at (t, y)."""
@@ -101,7 +103,7 @@ class Formulation:
         b[:n] = model.forces(t, q, v, p)
         b[n:] = gamma
         # LAPACK directly: np.linalg.solve costs five times more on systems this small
-        _, _, solution, info = dgesv(A, b)
+        _, _, solution, info = self._dgesv(A, b)
         if info != 0:
             raise NumericalFailure(f"the augmented system [M -G^T; G 0] is singular at t={t!r}")
         return solution

@@ -1,0 +1,29 @@
+"""``simulate --help`` loads none of the heavy packages: they are imported where a command
+needs them (the time it takes is measured by benchmarks/cli.py, not here)."""
+
+import subprocess
+import sys
+
+HEAVY = ("scipy", "numba", "rerun", "pandas", "matplotlib", "dask", "sympy", "CyRK", "sksundae", "mcap", "tqdm")
+
+
+def _imported_by(argv: list[str]) -> set[str]:
+    script = ("import sys\nfrom simulate import cli\ntry:\n    cli.main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+              "print(' '.join(sorted({name.split('.')[0] for name in sys.modules})))")
+    done = subprocess.run([sys.executable, "-c", script, *argv], capture_output=True, text=True, check=True)
+    return set(done.stdout.split("\n")[-2].split())
+
+
+def test_help_imports_no_heavy_package():
+    imported = _imported_by(["--help"])
+    assert "simulate" in imported and "numpy" in imported  # the check itself sees imports
+    assert imported.isdisjoint(HEAVY), imported & set(HEAVY)
+
+
+def test_a_models_help_imports_no_heavy_package_either():
+    assert _imported_by(["pendulum", "--help"]).isdisjoint(HEAVY)
+
+
+def test_a_run_imports_what_it_needs(tmp_path):
+    imported = _imported_by(["pendulum", "--duration", "0.1", "--out", str(tmp_path / "r.mcap")])
+    assert {"scipy", "mcap", "tqdm"} <= imported and imported.isdisjoint({"numba", "CyRK", "pandas", "matplotlib"})
