@@ -99,26 +99,44 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
             reason = f"CyRK {method} gave up after t={float(t[-1])!r}: {get_error_message(api.c_get_status(result))}"
         elif kept < size:
             reason = f"the state is not finite after t={float(t[-1])!r}"
-        if sample_dt is not None:
-            grid = _grid_points(1, sample_dt, float(t[-1]), finished=not reason)
-            dense = np.empty(grid.size * y0.size)
-            if grid.size:
-                grid = np.ascontiguousarray(grid)
-                api.c_call_vec(result, grid.ctypes.data, grid.size, dense.ctypes.data)
-            t, y = np.concatenate(([0.0], grid)), np.vstack((y0, dense.reshape(grid.size, y0.size)))
+        if sample_dt is None:
+            blocks = ((t[start:start + BLOCK], y[start:start + BLOCK]) for start in range(0, t.size, BLOCK))
+        else:
+            blocks = _dense_blocks(api, result, y0, sample_dt, float(t[-1]), finished=not reason)
+        late = _hand_on(blocks, on_samples, on_progress if stop is None else None)
     finally:
         api.c_free(result)
-    for start in range(0, t.size, BLOCK):
-        on_samples(t[start:start + BLOCK], y[start:start + BLOCK])
-        reached = float(t[min(start + BLOCK, t.size) - 1])
-        if on_progress is not None and stop is None:
-            try:
-                on_progress(reached)
-            except Interrupted as late:  # while the samples are handed on: the rest are dropped
-                return Outcome("interrupted", f"interrupted by {late} at t={reached!r}", stats)
+    if late is not None:
+        return Outcome("interrupted", late, stats)
     if stop is not None:
         return Outcome("interrupted", reason, stats)
     return Outcome("failed", reason, stats) if reason else Outcome("ok", stats=stats)
+
+
+def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, finished: bool):
+    """The initial state, then the ``sample_dt`` grid up to ``t_end`` from CyRK's dense
+    output, ``BLOCK`` points at a time: a 10^7-sample run never holds more than a block."""
+    yield np.array([0.0]), y0[None, :]
+    first = max(1, int(t_end / sample_dt) - 1)  # the grid's last points, to count it without making it
+    count = first - 1 + _grid_points(first, sample_dt, t_end, finished).size
+    for start in range(1, count + 1, BLOCK):
+        times = np.arange(start, min(start + BLOCK, count + 1)) * sample_dt  # as _grid_points computes them
+        states = np.empty((times.size, y0.size))
+        api.c_call_vec(result, times.ctypes.data, times.size, states.ctypes.data)
+        yield times, states
+
+
+def _hand_on(blocks, on_samples, on_progress) -> str | None:
+    """Each block to ``on_samples``, with a progress report after it; an ``Interrupted``
+    from the report drops the rest: then the reason, else None."""
+    for times, states in blocks:
+        on_samples(times, states)
+        if on_progress is not None:
+            try:
+                on_progress(float(times[-1]))
+            except Interrupted as late:
+                return f"interrupted by {late} at t={float(times[-1])!r}"
+    return None
 
 
 def block_rows(formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
