@@ -12,6 +12,7 @@ import platform
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -120,21 +121,24 @@ class _Prepared:
         self.p = self.model.parameter_vector(run.parameters)
         self.y0 = self.model.consistent_initial_state(self.p, run.initial_state)
         self.formulation = formulation_class(self.model, self.p, **run.formulation_options)
-        self._compiled_rows = None  # the backend's compiled sample_rows (False: it has none), on first use
 
     def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The recorded columns for states ``y`` at times ``t``, computed over the whole
         block at once where there is a way: compiled, where the backend compiles the
         formulation (cyrk); otherwise from the model's batch functions (``model.batch``)
         where the formulation has a block-wise form; otherwise sample by sample."""
-        if self._compiled_rows is None:
-            block_rows = getattr(self.backend, "block_rows", None)
-            self._compiled_rows = (block_rows(self.formulation) if block_rows else None) or False
-        if self._compiled_rows:
+        if self._compiled_rows is not None:
             return self._compiled_rows(t, y)
         batch = getattr(self.model, "batch", None)
         rows = self._batch_rows(batch, t, y) if batch is not None else None
         return rows if rows is not None else self._rows_one_by_one(t, y)
+
+    @cached_property
+    def _compiled_rows(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+        """The backend's compiled ``rows(t, y)`` (cyrk's), or None; made on first use, so
+        that validating a run (``check``) loads no compiler."""
+        block_rows = getattr(self.backend, "block_rows", None)
+        return block_rows(self.formulation) if block_rows is not None else None
 
     def _batch_rows(self, batch, t: np.ndarray, y: np.ndarray) -> np.ndarray | None:
         """The rows from the model's batch functions, or None where the formulation has no

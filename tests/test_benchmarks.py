@@ -33,3 +33,19 @@ def test_the_readme_shows_the_last_full_benchmark_run():
     for expected in ("rhs evaluation", "time per step, cyrk", "sweep", "MCAP write", "MCAP read", "peak RSS, report",
                      "peak RSS, replay", "replay", "study"):
         assert expected in names, expected
+
+
+def test_compiled_benchmark_times_help_against_the_numpy_import():
+    from benchmarks import compiled
+
+    row = compiled.help_time(repeat=1)
+    assert row["benchmark"] == "simulate --help" and row["driftlab"] > 0 and row["baseline"] > 0
+
+
+@pytest.mark.slow  # nbsolve2_ivp compiles in every process (6 to 20 s)
+def test_compiled_benchmark_compares_the_same_steps_as_nbsolve2_ivp():
+    pytest.importorskip("CyRK")
+    from benchmarks import compiled
+
+    row = compiled.per_step_against_nbsolve(duration=5.0, repeat=1)  # it asserts equal step counts first
+    assert row["unit"] == "us" and row["driftlab"] > 0 and row["baseline"] > 0

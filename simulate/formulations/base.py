@@ -113,7 +113,7 @@ class Formulation:
         sides, ``(N, k)``): ``[dv/dt, lam]``, ``(N, n + k)``, by one stacked
         ``np.linalg.solve``, which raises ``LinAlgError`` if any system is singular."""
         n, p = self.n, self.p
-        G = batch.constraint_matrix(t, Q, self.p)
+        G = batch.constraint_matrix(t, Q, p)
         A = np.zeros((len(t), n + self.k, n + self.k))
         A[:, :n, :n] = batch.mass_matrix(Q, p)
         A[:, :n, n:] = -np.swapaxes(G, 1, 2)
