@@ -215,3 +215,20 @@ def test_a_run_is_interrupted_part_way_and_keeps_its_steps():
     assert 0 < t[-1] < 1e4 and np.all(np.diff(t) > 0) and np.isfinite(y).all()
     assert abs(t[-1] - reached[-1]) < 1.0  # it stopped where the progress report saw it (steps ~0.01 s)
     assert len(t) <= outcome.stats["steps"] + 1 and outcome.stats["nfev"] >= 6 * (len(t) - 1)
+
+
+@pytest.mark.parametrize("package,version,run", [
+    ("CyRK", "0.21.0", dict(backend="cyrk")),
+    ("scipy", "1.16.2", dict(formulation="projection")),
+])
+def test_private_interfaces_refuse_an_untested_version_in_one_line(monkeypatch, package, version, run):
+    # the ctypes call into CyRK's C API, and projection's writes into scipy's solvers, rely on
+    # internals: another version is refused before anything runs, naming the one installed
+    import importlib.metadata
+
+    installed = importlib.metadata.version
+    monkeypatch.setattr(importlib.metadata, "version", lambda name: version if name == package else installed(name))
+    with pytest.raises(UsageError) as refused:
+        simulate(Run(duration=0.1, **run))
+    message = str(refused.value)
+    assert f"this is {package} {version}" in message and "tested with" in message and "\n" not in message
