@@ -28,9 +28,6 @@ DEFAULT_METHOD = "RK45"  # Dormand-Prince, as MATLAB's ode45
 # history in Fortran, and a restart from scratch after every step would creep along at
 # first order with tiny steps
 CORRECTABLE = ("RK45", "RK23", "DOP853", "Radau", "BDF")
-# scipy has no public way to go on from a corrected state (see _continue_from), so that
-# one place writes solver attributes: the scipy versions it was tested with
-INTERNALS_TESTED = ((1, 17), (1, 18))
 
 
 @dataclass
@@ -42,6 +39,11 @@ class Outcome:
     warnings: list[str] = field(default_factory=list)  # e.g. a cable that would have gone slack
     sign_intervals: dict[str, list] = field(default_factory=dict)  # [[t0, t1], ...] per one-sided reaction
     path: Path | None = None  # where the recording went, if one was written
+
+
+# scipy has no public way to go on from a corrected state (see _continue_from), so that
+# one place writes solver attributes: the scipy versions it was tested with
+INTERNALS_TESTED = ((1, 17), (1, 18))
 
 
 def refuse(formulation_class: type[Formulation], method: str) -> None:
