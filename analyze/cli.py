@@ -5,8 +5,11 @@
     analyze report recordings/ --out DIR   DIR/report.html, report.md (+ figures/) and summary.json
     analyze replay runs/*.mcap --rrd OUT.rrd [--spawn | --serve-web]
                                            the runs as one Rerun recording, overlaid
+    analyze check recordings/ --bounds bounds.toml [--json] [--junit-xml OUT.xml]
+                                           every run against the bounds that apply to it
 
-Exit codes: 0 done, 2 bad input (a missing or unreadable recording).
+Exit codes: 0 done, 2 bad input (a missing or unreadable recording, a bad bounds file);
+`analyze check`: 0 when every bound holds, 1 when any is exceeded.
 """
 
 from __future__ import annotations
@@ -17,10 +20,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+from analyze.bounds import BoundsError, check, checks_table, load_bounds, write_junit_xml
 from analyze.recordings import RecordingError, load_each
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, terminal_table
 
+EXIT_EXCEEDED = 1
 EXIT_USAGE = 2
 
 
@@ -44,7 +49,35 @@ def build_parser() -> argparse.ArgumentParser:
     viewer = replay.add_mutually_exclusive_group()
     viewer.add_argument("--spawn", action="store_true", help="then open it in the native Rerun viewer")
     viewer.add_argument("--serve-web", action="store_true", help="then serve it to a web viewer (until Ctrl-C)")
+    bounds = commands.add_parser("check", help="every run against the bounds that apply to it (docs/bounds.md)")
+    bounds.add_argument("paths", nargs="+", help="recordings, or folders of them")
+    bounds.add_argument("--bounds", type=Path, required=True, metavar="FILE", help="the bounds file (TOML)")
+    bounds.add_argument("--json", action="store_true", help="print the checks as JSON instead of a table")
+    bounds.add_argument("--junit-xml", type=Path, metavar="OUT", help="also write the checks as JUnit XML")
     return parser
+
+
+def _check(args) -> int:
+    bounds = load_bounds(args.bounds)  # a bad file is reported before any recording is read
+    recordings = load_each(args.paths)
+    if not len(recordings):
+        raise RecordingError(f"no recordings in {' '.join(args.paths)}")
+    checks = check(recordings, bounds)
+    if args.junit_xml:
+        write_junit_xml(checks, args.junit_xml)
+    exceeded = [c for c in checks if not c.holds]
+    if args.json:
+        print(json.dumps({"bounds": str(args.bounds), "recordings": len(recordings), "checks": len(checks),
+                          "exceeded": len(exceeded), "results": [c.as_dict() for c in checks]},
+                         indent=2, allow_nan=False))
+    else:
+        checked = len({c.path for c in checks})
+        print(checks_table(checks))
+        print(f"\n{len(checks)} checks on {checked} of {len(recordings)} recordings: "
+              + (f"{len(exceeded)} exceeded" if exceeded else "all hold"))
+        for c in exceeded:
+            print(f"EXCEEDED {c.describe()}")
+    return EXIT_EXCEEDED if exceeded else 0
 
 
 def _summary(args) -> int:
@@ -87,8 +120,8 @@ def main(argv: list[str] | None = None) -> int:
     try:
         if args.command == "replay":
             return _replay(args)
-        return {"summary": _summary, "report": _report}[args.command](args)
-    except (RecordingError, OutputError) as error:
+        return {"summary": _summary, "report": _report, "check": _check}[args.command](args)
+    except (RecordingError, OutputError, BoundsError) as error:
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough

@@ -1,0 +1,115 @@
+"""A pytest plugin: a bounds file's checks as test items (docs/bounds.md).
+
+    pytest --driftlab-bounds bounds.toml --driftlab-recordings recordings/
+
+collects one test item per (recording, bound that applies to it), under the bounds file:
+
+    bounds.toml::pendulum_acceleration_RK45_rtol1e-06.mcap::bound1-pendulum-acceleration-position_residual
+
+so that ``-k`` selects by model, formulation, method or residual (``-k "pendulum and
+projection"``); a failure says what was measured against what. Installed as a ``pytest11``
+entry point, the plugin is inert unless ``--driftlab-bounds`` is given: it only adds its
+options. The recordings are measured once, while collecting (one in memory at a time);
+each item then reports its bound's checks.
+"""
+
+from __future__ import annotations
+
+from collections import defaultdict
+from pathlib import Path
+
+import pytest
+
+BOUNDS_FILE = pytest.StashKey[Path]()
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    group = parser.getgroup("driftlab", "driftlab residual bounds (docs/bounds.md)")
+    group.addoption("--driftlab-bounds", metavar="FILE", help="a bounds file: one test per recording and bound")
+    group.addoption("--driftlab-recordings", metavar="PATH", action="append",
+                    help="recordings, or folders of them, to check against --driftlab-bounds (repeatable)")
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    bounds, recordings = config.getoption("driftlab_bounds"), config.getoption("driftlab_recordings")
+    if bounds is None and recordings is None:
+        return
+    if bounds is None or recordings is None:
+        raise pytest.UsageError("--driftlab-bounds and --driftlab-recordings are given together")
+    path = Path(bounds).resolve()
+    if not path.is_file():
+        raise pytest.UsageError(f"--driftlab-bounds {bounds}: no such file")
+    config.stash[BOUNDS_FILE] = path
+    config.args.append(str(path))  # collected like a test file (pytest_collect_file), whatever the other arguments
+
+
+def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Collector | None:
+    if file_path == parent.config.stash.get(BOUNDS_FILE, None):
+        return BoundsFile.from_parent(parent, path=file_path)
+    return None
+
+
+class BoundsFile(pytest.File):
+    """The bounds file: one child per recording that some bound applies to."""
+
+    def collect(self):
+        from analyze.bounds import check, load_bounds
+        from analyze.recordings import load_each
+
+        checks = check(load_each(self.config.getoption("driftlab_recordings")), load_bounds(self.path))
+        per_recording = defaultdict(list)
+        for one in checks:
+            per_recording[one.path].append(one)
+        names = [path.name for path in per_recording]
+        for path, its_checks in per_recording.items():
+            name = path.name if names.count(path.name) == 1 else str(path)  # two folders may hold the same name
+            yield RecordingChecks.from_parent(self, name=name, checks=its_checks)
+
+    def repr_failure(self, excinfo):
+        from analyze.bounds import BoundsError
+        from analyze.recordings import RecordingError
+
+        if excinfo.errisinstance((BoundsError, RecordingError)):  # bad input: its one line says it all
+            return str(excinfo.value)
+        return super().repr_failure(excinfo)
+
+
+class RecordingChecks(pytest.Collector):
+    """One recording: one item per bound that applies to it."""
+
+    def __init__(self, *, checks, **kwargs):
+        super().__init__(**kwargs)
+        self.checks = checks
+
+    def collect(self):
+        per_bound = defaultdict(list)
+        for one in self.checks:
+            per_bound[one.bound].append(one)
+        for bound, its_checks in per_bound.items():
+            number = bound.where.rpartition("bound[")[2].rstrip("]")
+            yield BoundItem.from_parent(self, name=f"bound{number}-{bound.label}", checks=its_checks)
+
+
+class BoundExceeded(AssertionError):
+    """A run that did not keep its bound; the message lists each limit exceeded."""
+
+
+class BoundItem(pytest.Item):
+    """One bound on one recording: it passes when every limit of the bound holds."""
+
+    def __init__(self, *, checks, **kwargs):
+        super().__init__(**kwargs)
+        self.checks = checks
+
+    def runtest(self) -> None:
+        exceeded = [one.describe() for one in self.checks if not one.holds]
+        if exceeded:
+            raise BoundExceeded("\n".join(exceeded))
+
+    def repr_failure(self, excinfo, style=None):
+        if excinfo.errisinstance(BoundExceeded):
+            return str(excinfo.value)
+        return super().repr_failure(excinfo, style)
+
+    def reportinfo(self):
+        return self.path, None, f"{self.parent.name}: {self.checks[0].bound.where}"
