@@ -10,10 +10,12 @@ topics) and measures how well each run kept its constraints.
     >>> analyze.tension_error(run)["relative"]      # against the exact pendulum (analyze.exact)
     >>> analyze.run_summary(run)                    # every metric: one entry of summary.json
     >>> analyze.write_report(analyze.load_each(["recordings/"]), "report/")   # one run in memory at a time
+    >>> analyze.assert_bounds(run, {"position_residual": "50 * rtol"})          # a bound, as a test
 
 One module per job: recordings (MCAP -> Recording), residuals (the constraint formulas),
 exact (the closed-form pendulum), drift (the per-run metrics), summary (one entry per run),
-figures, report (HTML, Markdown, summary.json), cli.
+figures, report (HTML, Markdown, summary.json), bounds (bounds files, ``analyze check``),
+pytest_plugin, cli.
 """
 
 from analyze.recordings import Recording, RecordingError, load, load_all, load_each
@@ -23,8 +25,10 @@ from analyze.drift import (Drift, GrowthLaw, cost, envelope, exact_tension, grow
 from analyze.exact import exact_pendulum
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, run_summary, summarize
+from analyze.bounds import Bound, BoundsError, Check, assert_bounds, check, load_bounds
 
 __all__ = ["Recording", "RecordingError", "load", "load_all", "load_each", "measure", "Drift", "recomputed_residuals",
            "pendulum_residuals", "wheel_axle_residuals", "summarize", "run_summary", "run_summaries", "residuals", "residual_stats",
            "growth_law", "GrowthLaw", "envelope", "tension_error", "exact_tension", "exact_pendulum",
-           "residual_check", "cost", "write_report", "OutputError"]
+           "residual_check", "cost", "write_report", "OutputError", "load_bounds", "check", "assert_bounds", "Bound",
+           "Check", "BoundsError"]

@@ -31,21 +31,46 @@ from collections.abc import Iterable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
 import pandas as pd
 
-from analyze.drift import Drift, measure
+from analyze.drift import Drift, measure, residuals
 from analyze.expressions import Expression, ExpressionError, parse
 from analyze.recordings import Recording, load
 from analyze.report import OutputError, _write_atomic
 
 SELECTORS = ("model", "formulation", "method", "backend")  # each: a value of the run record, or "*"
-SIZE_LIMITS = ("max", "final", "reaches")  # numbers, or expressions of EXPRESSION_NAMES
-EXPONENT_LIMITS = ("growth_max", "growth_min")  # numbers: the growth law's exponent p
-KEYS = (*SELECTORS, "rtol", "residual", *SIZE_LIMITS, *EXPONENT_LIMITS, "expect", "why")
+# also "options", a table: the formulation's options (the run record's "option.<name>" entries)
 EXPRESSION_NAMES = {"rtol": "rtol", "atol": "atol", "T": "duration"}  # name -> the run record's entry
 REACTION_ERROR = "reaction_error"  # max / final |reaction - reference|, where a reference applies
 ANY = "*"
-STATUS = "status"  # the residual name of the check that a run finished as expected
+STATUS = "status"  # the residual and quantity of the check that a run finished as expected
+
+
+@dataclass(frozen=True)
+class Quantity:
+    """What a limit key bounds."""
+
+    measured: str  # what is measured, for messages
+    upper: bool  # the limit is an upper bound (else a lower one)
+    scaled: bool  # the limit is an expression of EXPRESSION_NAMES (else a plain number)
+    ratio: bool  # the margin is limit / measured (or its inverse for a lower bound), else their difference
+
+
+# max |r| over the run's quarters: where the growth exponent over the whole run is misled by a
+# start-up transient (a residual that rises, then stays bounded), they still tell bounded from growing
+QUARTERS = ("quarter_growth_max", "quarter_growth_min", "last_quarter_min")
+QUANTITIES = {
+    "max": Quantity("max |r|", upper=True, scaled=True, ratio=True),
+    "final": Quantity("|r| at the end", upper=True, scaled=True, ratio=True),
+    "growth_max": Quantity("growth exponent p", upper=True, scaled=False, ratio=False),
+    "growth_min": Quantity("growth exponent p", upper=False, scaled=False, ratio=False),
+    "quarter_growth_max": Quantity("max |r| in a later quarter / in the first", upper=True, scaled=False, ratio=True),
+    "quarter_growth_min": Quantity("max |r| in the last quarter / in the first", upper=False, scaled=False, ratio=True),
+    "last_quarter_min": Quantity("max |r| in the last quarter", upper=False, scaled=True, ratio=True),
+}
+REACTION_QUANTITIES = ("max", "final")  # the reaction error has no growth law and no quarters
+KEYS = (*SELECTORS, "options", "rtol", "residual", *QUANTITIES, "expect", "why")
 
 
 class BoundsError(ValueError):
@@ -57,17 +82,20 @@ class Bound:
     """One ``[[bound]]`` table: which runs (the selectors), which residual, which limits."""
 
     where: str  # "tests/bounds.toml: bound[3]", for messages
+    number: int  # its place in the file (3), from 1
     select: tuple[tuple[str, str], ...]  # (selector, required value); absent selectors match any run
+    options: tuple[tuple[str, str | float], ...]  # (formulation option, required value)
     rtols: tuple[float, ...] | None  # only runs at these tolerances; None: any
     residual: str  # a residual's name, ANY, or REACTION_ERROR
-    sizes: tuple[tuple[str, Expression], ...]  # (one of SIZE_LIMITS, its expression)
-    exponents: tuple[tuple[str, float], ...]  # (one of EXPONENT_LIMITS, its value)
+    limits: tuple[tuple[str, Expression | float], ...]  # (a key of QUANTITIES, its expression or number)
     expect: str  # "ok"; or "failed" for a run that must fail (nothing measured then)
     why: str
 
     def applies_to(self, recording: Recording) -> bool:
         described = _described(recording)
         if any(described[key] != value for key, value in self.select):
+            return False
+        if not all(_same(recording.metadata.get(f"option.{name}"), value) for name, value in self.options):
             return False
         if self.rtols is None:
             return True
@@ -78,12 +106,18 @@ class Bound:
     def label(self) -> str:
         """The selectors and the residual, as a test name's words: pendulum-acceleration-position_residual."""
         return "-".join([*(value for _, value in self.select),
+                         *(f"{name}-{value if isinstance(value, str) else f'{value:g}'}" for name, value in self.options),
                          "expect-failed" if self.expect == "failed" else self.residual.replace(ANY, "all-residuals")])
 
 
 def _described(recording: Recording) -> dict[str, str]:
     return {"model": recording.model, "formulation": recording.formulation,
             "method": recording.metadata.get("method", ""), "backend": recording.metadata.get("backend", "")}
+
+
+def _same(recorded: str | None, wanted: str | float) -> bool:
+    """A recorded option (always text) is the wanted one: as numbers if the wanted one is a number."""
+    return recorded == wanted if isinstance(wanted, str) else _number(recorded) == wanted
 
 
 def _number(text) -> float | None:
@@ -110,11 +144,12 @@ def load_bounds(path: str | Path) -> list[Bound]:
     rows = table.get("bound")
     if not isinstance(rows, list) or not rows:
         raise BoundsError(f"{path}: no [[bound]] tables")
-    return [parse_bound(row, f"{path}: bound[{number}]") for number, row in enumerate(rows, start=1)]
+    return [parse_bound(row, str(path), number) for number, row in enumerate(rows, start=1)]
 
 
-def parse_bound(row: Mapping, where: str) -> Bound:
-    """One bound from its table (as TOML gives it); ``where`` names it in error messages."""
+def parse_bound(row: Mapping, source: str, number: int) -> Bound:
+    """The ``number``-th bound of ``source`` (a file's name) from its table, as TOML gives it."""
+    where = f"{source}: bound[{number}]"
     if not isinstance(row, Mapping):
         raise BoundsError(f"{where}: is not a table")
     unknown = sorted(set(row) - set(KEYS))
@@ -128,35 +163,42 @@ def parse_bound(row: Mapping, where: str) -> Bound:
     expect = row.get("expect", "ok")
     if expect not in ("ok", "failed"):
         raise BoundsError(f"{where}.expect: must be \"ok\" or \"failed\", got {expect!r}")
-    sizes = tuple((key, _size_limit(row[key], f"{where}.{key}")) for key in SIZE_LIMITS if key in row)
-    exponents = tuple((key, _exponent(row[key], f"{where}.{key}")) for key in EXPONENT_LIMITS if key in row)
+    limits = tuple((key, _limit(key, row[key], f"{where}.{key}")) for key in QUANTITIES if key in row)
     residual = row.get("residual")
-    _check_limits(where, expect, residual, sizes, exponents)
-    return Bound(where=where, select=tuple((key, row[key]) for key in SELECTORS if row.get(key, ANY) != ANY),
+    _check_limits(where, expect, residual, [key for key, _ in limits])
+    return Bound(where=where, number=number, select=tuple((key, row[key]) for key in SELECTORS if row.get(key, ANY) != ANY),
+                 options=_options(row.get("options", {}), f"{where}.options"),
                  rtols=_rtols(row["rtol"], f"{where}.rtol") if "rtol" in row else None,
-                 residual=residual or ANY, sizes=sizes, exponents=exponents, expect=expect, why=row.get("why", ""))
+                 residual=residual or ANY, limits=limits, expect=expect, why=row.get("why", ""))
 
 
-def _check_limits(where: str, expect: str, residual: str | None, sizes: tuple, exponents: tuple) -> None:
+def _check_limits(where: str, expect: str, residual: str | None, keys: list[str]) -> None:
     """A bound says something, and only what can be measured."""
     if expect == "failed":
-        if residual or sizes or exponents:
+        if residual or keys:
             raise BoundsError(f"{where}: expect = \"failed\" takes no residual or limit (a failed run is not measured)")
         return
     if residual is None:
         raise BoundsError(f"{where}: no 'residual' (a residual's name, \"*\", or {REACTION_ERROR!r})")
-    if not sizes and not exponents:
-        raise BoundsError(f"{where}: no limit (one of {', '.join(SIZE_LIMITS + EXPONENT_LIMITS)})")
-    if residual == REACTION_ERROR and exponents:
-        raise BoundsError(f"{where}.{exponents[0][0]}: the reaction error has no growth law (only max and final)")
+    if not keys:
+        raise BoundsError(f"{where}: no limit (one of {', '.join(QUANTITIES)})")
+    if residual == REACTION_ERROR and not set(keys) <= set(REACTION_QUANTITIES):
+        wrong = next(key for key in keys if key not in REACTION_QUANTITIES)
+        raise BoundsError(f"{where}.{wrong}: the reaction error is bounded by max and final only")
 
 
-def _size_limit(value, where: str) -> Expression:
-    """A number, or an expression of ``EXPRESSION_NAMES``; a constant one is checked now."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise BoundsError(f"{where}: must be a number or an expression string, got {value!r}")
+def _limit(key: str, value, where: str) -> Expression | float:
+    """A scaled limit: a number or an expression of ``EXPRESSION_NAMES`` (a constant one is
+    checked now); any other: a finite number (a factor must be > 0)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str) if QUANTITIES[key].scaled else (int, float)):
+        kind = "a number or an expression string" if QUANTITIES[key].scaled else "a number"
+        raise BoundsError(f"{where}: must be {kind}, got {value!r}")
+    if not QUANTITIES[key].scaled:
+        if not math.isfinite(value) or (QUANTITIES[key].ratio and value <= 0):
+            raise BoundsError(f"{where}: must be a finite number{' > 0' if QUANTITIES[key].ratio else ''}, got {value!r}")
+        return float(value)
     try:
-        expression = parse(repr(float(value)) if not isinstance(value, str) else value, names=EXPRESSION_NAMES)
+        expression = parse(value if isinstance(value, str) else repr(float(value)), names=EXPRESSION_NAMES)
     except ExpressionError as error:
         raise BoundsError(f"{where}: {error}") from None
     if not expression.names:
@@ -173,10 +215,13 @@ def _limit_value(expression: Expression, values: Mapping[str, float], where: str
     return value
 
 
-def _exponent(value, where: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
-        raise BoundsError(f"{where}: must be a finite number (an exponent of t), got {value!r}")
-    return float(value)
+def _options(table, where: str) -> tuple[tuple[str, str | float], ...]:
+    if not isinstance(table, Mapping):
+        raise BoundsError(f"{where}: must be a table of option = value, got {table!r}")
+    for name, value in table.items():
+        if isinstance(value, bool) or not isinstance(value, (str, int, float)):
+            raise BoundsError(f"{where}.{name}: must be a string or a number, got {value!r}")
+    return tuple((name, value if isinstance(value, str) else float(value)) for name, value in sorted(table.items()))
 
 
 def _rtols(value, where: str) -> tuple[float, ...]:
@@ -195,7 +240,7 @@ class Check:
     path: Path  # the recording
     bound: Bound
     residual: str  # the residual, REACTION_ERROR, or STATUS
-    quantity: str  # one of SIZE_LIMITS or EXPONENT_LIMITS, or STATUS
+    quantity: str  # a key of QUANTITIES, or STATUS
     expression: str  # the limit as written ("50 * rtol"; "ok" / "failed" for the status)
     limit: float | str  # its value for this run
     measured: float | str | None  # None: not measurable (no samples, no growth law fitted)
@@ -203,16 +248,17 @@ class Check:
 
     @property
     def margin(self) -> float | None:
-        """How far inside its limit the run stayed: for max and final the factor
-        limit / measured (2: half the bound used), for reaches measured / limit, for
-        the growth exponents the difference in p (>= 0 holds). Below 1 (factors) or 0
-        (exponents) the limit is exceeded; None for the status and what was not measured."""
+        """How far inside its limit the run stayed: for sizes and factors the ratio
+        limit / measured (measured / limit for a lower bound; 2: half the bound used), for
+        the growth exponent the difference in p. Below 1 (ratios) or 0 (differences) the
+        limit is exceeded; None for the status and what was not measured."""
         if self.quantity == STATUS or self.measured is None:
             return None
-        if self.quantity in EXPONENT_LIMITS:
-            return self.limit - self.measured if self.quantity == "growth_max" else self.measured - self.limit
-        small, large = (self.measured, self.limit) if self.quantity != "reaches" else (self.limit, self.measured)
-        return math.inf if small == 0 else large / small
+        quantity = QUANTITIES[self.quantity]
+        inside, outside = (self.limit, self.measured) if quantity.upper else (self.measured, self.limit)
+        if not quantity.ratio:
+            return inside - outside
+        return math.inf if outside == 0 else inside / outside
 
     def describe(self) -> str:
         """One line: what was measured against what, and whether it holds."""
@@ -220,15 +266,15 @@ class Check:
         if self.quantity == STATUS:
             return (f"{name}: status {self.measured!r}, expected {self.limit!r} ({self.bound.where})"
                     if not self.holds else f"{name}: status {self.measured!r} as expected ({self.bound.where})")
+        quantity = QUANTITIES[self.quantity]
         if self.measured is None:
-            return f"{name}: {self.residual} {self.quantity}: not measurable ({self.bound.where})"
-        relation = {"max": "|max|", "final": "|final|", "reaches": "max", "growth_max": "growth p",
-                    "growth_min": "growth p"}[self.quantity]
-        below = self.quantity in ("max", "final", "growth_max")
-        sign = ("<=" if self.holds else ">") if below else (">=" if self.holds else "<")
-        plain = self.quantity in EXPONENT_LIMITS or _number(self.expression) is not None
+            return f"{name}: {self.residual}: {quantity.measured} not measurable ({self.bound.where}.{self.quantity})"
+        sign = {(True, True): "<=", (True, False): ">", (False, True): ">=", (False, False): "<"}[quantity.upper,
+                                                                                                  self.holds]
+        plain = _number(self.expression) is not None
         limit = f"{self.limit:.3g}" if plain else f"{self.expression} = {self.limit:.3g}"
-        return f"{name}: {self.residual} {relation} {self.measured:.3g} {sign} {limit} ({self.bound.where})"
+        return (f"{name}: {self.residual}: {quantity.measured} {self.measured:.3g} {sign} {limit}"
+                f" ({self.bound.where}.{self.quantity})")
 
     def as_dict(self) -> dict:
         margin = self.margin
@@ -268,38 +314,73 @@ def check_run(recording: Recording, bounds: list[Bound], drift: Drift | None = N
     if not applicable:
         return []
     drift = drift or measure(recording)
-    return [check for bound in applicable for check in _bound_checks(recording, bound, drift)]
+    quarters = _Quarters(recording)
+    return [check for bound in applicable for check in _bound_checks(recording, bound, drift, quarters)]
 
 
 def _measured_names(drift: Drift) -> set[str]:
     return set(drift.residuals) | ({REACTION_ERROR} if drift.tension_error is not None else set())
 
 
-def _bound_checks(recording: Recording, bound: Bound, drift: Drift) -> list[Check]:
+def _bound_checks(recording: Recording, bound: Bound, drift: Drift, quarters: _Quarters) -> list[Check]:
     if bound.expect == "failed" or recording.status != "ok":  # a run that did not finish has nothing to measure
         status = recording.status or "unknown"
-        return [Check(recording.path, bound, STATUS, STATUS, bound.expect, bound.expect,
-                      status if status == "ok" or not recording.reason else f"{status}: {recording.reason}",
-                      holds=status == bound.expect)]
-    names = list(drift.residuals) if bound.residual == ANY else [bound.residual]
+        holds = status == bound.expect
+        shown = status if holds or not recording.reason else f"{status}: {recording.reason}"  # why, where it matters
+        return [Check(recording.path, bound, STATUS, STATUS, bound.expect, bound.expect, shown, holds)]
     checks = []
-    for name in names:
-        measured = drift.tension_error if name == REACTION_ERROR else drift.residuals.get(name)
-        if measured is None:  # not this run's (another run the bound applies to has it)
+    for name in list(drift.residuals) if bound.residual == ANY else [bound.residual]:
+        stats = drift.tension_error if name == REACTION_ERROR else drift.residuals.get(name)
+        if stats is None:  # not this run's (another run the bound applies to has it)
             continue
-        for quantity, expression in bound.sizes:
-            limit = _limit_value(expression, _expression_values(recording, expression, f"{bound.where}.{quantity}"),
-                                 f"{recording.path}: {bound.where}.{quantity}")
-            value = measured["final" if quantity == "final" else "max"]
-            value = None if value is None or not math.isfinite(value) else abs(value)
-            holds = value is not None and (value >= limit if quantity == "reaches" else value <= limit)
-            checks.append(Check(recording.path, bound, name, quantity, expression.text, limit, value, holds))
-        for quantity, limit in bound.exponents:
-            law = measured["growth"]
-            p = law.p if law is not None and math.isfinite(law.p) else None
-            holds = p is not None and (p <= limit if quantity == "growth_max" else p >= limit)
-            checks.append(Check(recording.path, bound, name, quantity, repr(limit), limit, p, holds))
+        for key, limit in bound.limits:
+            where = f"{recording.path}: {bound.where}.{key}"
+            value = limit if not isinstance(limit, Expression) else \
+                _limit_value(limit, _expression_values(recording, limit, where), where)
+            measured = _measured(key, stats, lambda: quarters.of(name))
+            holds = measured is not None and (measured <= value if QUANTITIES[key].upper else measured >= value)
+            text = limit.text if isinstance(limit, Expression) else repr(limit)
+            checks.append(Check(recording.path, bound, name, key, text, value, measured, holds))
     return checks
+
+
+def _measured(key: str, stats: dict, quarters) -> float | None:
+    """The value that limit ``key`` bounds, from a residual's (or the reaction error's) stats;
+    ``quarters()``: max |r| over each quarter of the run. None where it cannot be measured."""
+    if key in ("max", "final"):
+        value = stats[key]
+        return None if value is None or not math.isfinite(value) else abs(value)
+    if key in ("growth_max", "growth_min"):
+        law = stats["growth"]
+        return law.p if law is not None and math.isfinite(law.p) else None
+    peaks = quarters()
+    if peaks is None:
+        return None
+    first, *later = peaks
+    if key == "last_quarter_min":
+        return later[-1]
+    grown = max(later) if key == "quarter_growth_max" else later[-1]
+    return grown / first if first > 0 else (math.inf if grown > 0 else 1.0)  # a residual that stays 0 does not grow
+
+
+class _Quarters:
+    """max |r| over each quarter [iT/4, (i+1)T/4] of a run, per residual; the columns are
+    recomputed (``analyze.residuals``) only if a bound asks, once per run."""
+
+    def __init__(self, recording: Recording):
+        self.recording, self.frame = recording, None
+
+    def of(self, name: str) -> list[float] | None:
+        if self.frame is None:
+            self.frame = residuals(self.recording)
+        if name not in self.frame or len(self.frame) < 2:
+            return None
+        t, r = self.frame["t"].to_numpy(), np.abs(self.frame[name].to_numpy())
+        span = t[-1]
+        inside = [(t >= i * span / 4) & (t <= (i + 1) * span / 4) for i in range(4)]
+        if not all(rows.any() for rows in inside) or not np.isfinite(r).all():
+            return None
+        return [float(np.max(r[rows])) for rows in inside]
 
 
 def _expression_values(recording: Recording, expression: Expression, where: str) -> dict[str, float]:
@@ -308,8 +389,7 @@ def _expression_values(recording: Recording, expression: Expression, where: str)
     for name in sorted(expression.names):
         value = _number(recording.metadata.get(EXPRESSION_NAMES[name]))
         if value is None:
-            raise BoundsError(f"{recording.path}: {where} uses {name}, and the recording gives no"
-                              f" {EXPRESSION_NAMES[name]!r}")
+            raise BoundsError(f"{where} uses {name}, and the recording gives no {EXPRESSION_NAMES[name]!r}")
         values[name] = value
     return values
 
@@ -326,14 +406,14 @@ def _shown_margin(check: Check) -> str:
     margin = check.margin
     if margin is None:
         return "-"
-    return f"{margin:+.2f}" if check.quantity in EXPONENT_LIMITS else f"x{margin:.3g}"
+    return f"x{margin:.3g}" if QUANTITIES[check.quantity].ratio else f"{margin:+.2f}"
 
 
 def checks_table(checks: list[Check]) -> str:
     """One row per check: file, bound, residual, limit, measured, margin, and whether it holds."""
     if not checks:
         return "no bound applies to any of the recordings"
-    rows = [{"file": check.path.name, "bound": check.bound.where.rpartition(": ")[2], "residual": check.residual,
+    rows = [{"file": check.path.name, "bound": f"bound[{check.bound.number}]", "residual": check.residual,
              "quantity": check.quantity, "limit": _shown(check.limit),
              "expression": check.expression if _number(check.expression) is None else "",
              "measured": _shown(check.measured), "margin": _shown_margin(check),
@@ -348,7 +428,7 @@ def write_junit_xml(checks: list[Check], path: str | Path) -> None:
                        failures=str(sum(not check.holds for check in checks)), errors="0", skipped="0")
     for check in checks:
         case = ET.SubElement(suite, "testcase", classname=check.path.name,
-                             name=f"{check.bound.where.rpartition(': ')[2]} {check.residual} {check.quantity}")
+                             name=f"bound[{check.bound.number}] {check.residual} {check.quantity}")
         if not check.holds:
             ET.SubElement(case, "failure", message=check.describe()).text = check.describe()
     document = ET.Element("testsuites")
@@ -370,7 +450,7 @@ def assert_bounds(recording: Recording | str | Path, bounds: Mapping[str, object
         recording = load(recording)
     rows = [{"model": ANY, "residual": residual, **(limits if isinstance(limits, Mapping) else {"max": limits})}
             for residual, limits in bounds.items()]
-    checks = check([recording], [parse_bound(row, f"assert_bounds[{row['residual']!r}]") for row in rows])
+    checks = check([recording], [parse_bound(row, "assert_bounds", number) for number, row in enumerate(rows, 1)])
     exceeded = [check.describe() for check in checks if not check.holds]
     if exceeded:
         raise AssertionError("\n".join(exceeded))

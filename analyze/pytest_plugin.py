@@ -56,7 +56,8 @@ class BoundsFile(pytest.File):
         from analyze.bounds import check, load_bounds
         from analyze.recordings import load_each
 
-        checks = check(load_each(self.config.getoption("driftlab_recordings")), load_bounds(self.path))
+        bounds = load_bounds(self.config.getoption("driftlab_bounds"))  # as given: messages name it so
+        checks = check(load_each(self.config.getoption("driftlab_recordings")), bounds)
         per_recording = defaultdict(list)
         for one in checks:
             per_recording[one.path].append(one)
@@ -86,8 +87,7 @@ class RecordingChecks(pytest.Collector):
         for one in self.checks:
             per_bound[one.bound].append(one)
         for bound, its_checks in per_bound.items():
-            number = bound.where.rpartition("bound[")[2].rstrip("]")
-            yield BoundItem.from_parent(self, name=f"bound{number}-{bound.label}", checks=its_checks)
+            yield BoundItem.from_parent(self, name=f"bound{bound.number}-{bound.label}", checks=its_checks)
 
 
 class BoundExceeded(AssertionError):

@@ -28,3 +28,22 @@ def rerun_cli() -> str:
     found = shutil.which("rerun", path=f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}")
     assert found, "the rerun CLI (from rerun-sdk) is not installed"
     return found
+
+
+@pytest.fixture(scope="session")
+def study_recording(tmp_path_factory):
+    """``study_recording(run)``: the path of ``run`` recorded (once per test session, into one
+    temporary folder, under its default file name): the study's runs, shared by the tests of
+    bounds that need a few of them."""
+    from simulate import record
+
+    folder = tmp_path_factory.mktemp("study")
+    recorded = {}
+
+    def path_of(run) -> Path:
+        name = run.default_filename()  # unique among the study's runs (a Run holding dicts is not hashable)
+        if name not in recorded:
+            recorded[name] = record(run, folder / name).path
+        return recorded[name]
+
+    return path_of

@@ -53,8 +53,8 @@ def test_velocity_naive_lstsq_is_recorded_with_its_diagnosis(tmp_path):
     assert np.max(np.abs(recording.data["rear_axle_residual"])) > 1e-2  # the wheels skid
 
 
-# -- which constraint each formulation keeps: the bounds table, tests/residual_bounds.py,
-# asserted by tests/test_residual_bounds.py ------------------------------------------------
+# -- which constraint each formulation keeps: the bounds file, tests/bounds.toml, run by
+# tests/test_residual_bounds.py through the pytest plugin ------------------------------
 
 def test_projection_on_a_sampling_grid_projects_every_sample():
     run = simulate(Run(model="pendulum", formulation="projection", sample_dt=0.01, duration=10.0))

@@ -1,61 +1,102 @@
-"""Every formulation against the documented bounds on its residuals (tests/residual_bounds.py,
-the one table that the README shows too)."""
+"""driftlab's own residual bounds, tests/bounds.toml, run as a user's project runs theirs: the
+runs recorded into a folder, then ``pytest --driftlab-bounds ... --driftlab-recordings ...``
+(the plugin, analyze/pytest_plugin.py) in a fresh process. docs/bounds.md shows the table."""
 
-import functools
+import os
+import subprocess
+import sys
+import tomllib
+import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import numpy as np
 import pytest
-from residual_bounds import BOUNDS, HORIZON, markdown_table
 
-from simulate import Run, simulate
+from simulate.formulations import get_formulation
+from simulate.study import study_runs
 
-README = Path(__file__).resolve().parents[1] / "README.md"
-
-
-@functools.lru_cache(maxsize=None)
-def long_run(model, formulation, rtol):
-    return simulate(Run(model=model, formulation=formulation, rtol=rtol, atol=rtol * 1e-3, duration=HORIZON[model]))
+BOUNDS = Path(__file__).resolve().with_name("bounds.toml")
+DOCS = Path(__file__).resolve().parents[1] / "docs" / "bounds.md"
+ROWS = tomllib.loads(BOUNDS.read_text())["bound"]
 
 
-def residual(run, name):
-    if name == "energy_drift":
-        energy = run.column("energy")
-        return energy - energy[0]
-    return run.column(name)
+def option(run, name: str):
+    """A formulation option of the run: as given, else the formulation's default."""
+    defaults = {opt.name: opt.default for opt in get_formulation(run.formulation).options}
+    return run.formulation_options.get(name, defaults.get(name))
 
 
-def quarter_maxima(t, r):
-    T = t[-1]
-    return [np.max(np.abs(r[(t >= i * T / 4) & (t <= (i + 1) * T / 4)])) for i in range(4)]
+def applies(row: dict, run) -> bool:
+    """The bounds file's selectors, read here on their own (not through analyze.bounds)."""
+    return (row["model"] in ("*", run.model) and row.get("formulation", run.formulation) == run.formulation
+            and (not row.get("rtol") or run.rtol in row["rtol"])
+            and all(option(run, name) == value for name, value in row.get("options", {}).items()))
 
 
-CASES = sorted({(b.model, b.formulation, rtol) for b in BOUNDS for rtol in b.rtols})
+# the study's runs that some bound applies to (all of those at the bounds' tolerances)
+BOUNDED = [(run, [number for number, row in enumerate(ROWS, 1) if applies(row, run)]) for run, _ in study_runs()]
+BOUNDED = [(run, numbers) for run, numbers in BOUNDED if numbers]
 
 
-@pytest.mark.parametrize("model, formulation, rtol", CASES, ids=[f"{m}-{f}-{r:g}" for m, f, r in CASES])
-def test_residuals_within_their_documented_bounds(model, formulation, rtol):
-    run = long_run(model, formulation, rtol)
-    assert run.status == "ok"
-    t = run.column("t")
-    assert t[-1] == HORIZON[model]
-    for bound in (b for b in BOUNDS if (b.model, b.formulation) == (model, formulation) and rtol in b.rtols):
-        r = residual(run, bound.residual)
-        assert np.max(np.abs(r)) < bound.limit(rtol), (bound.residual, np.max(np.abs(r)), bound.below)
-        first, *later = quarter_maxima(t, r)
-        if bound.growth == "grows":
-            assert later[-1] > 1.5 * first, (bound.residual, first, later)
-            assert later[-1] > 10 * rtol * 1e-3, bound.residual  # far above the round-off floor
-        elif bound.growth == "bounded":
-            assert max(later) <= 1.5 * first, (bound.residual, first, later)
+def run_plugin(folder: Path, *args: str) -> subprocess.CompletedProcess:
+    """pytest with the plugin in a fresh process: loaded by name, entry points off, so the
+    same command works whether or not this checkout's pytest11 entry point is installed."""
+    env = {**os.environ, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "analyze.pytest_plugin", "-p", "no:cacheprovider",
+                           "--driftlab-bounds", str(BOUNDS), "--driftlab-recordings", str(folder), *args],
+                          capture_output=True, text=True, cwd=folder, env=env, timeout=600)
 
 
-def test_readme_shows_the_bounds_table():
-    assert markdown_table() in README.read_text(), "README's bounds table differs from tests/residual_bounds.py"
+def test_every_formulation_keeps_its_documented_bounds(study_recording, tmp_path):
+    folder = tmp_path / "recordings"
+    folder.mkdir()
+    names = {}  # per recording's file name: the bounds that apply to it
+    for run, numbers in BOUNDED:
+        path = study_recording(run)
+        (folder / path.name).symlink_to(path)
+        names[path.name] = numbers
+    junit = tmp_path / "bounds.xml"
+    result = run_plugin(folder, "-q", f"--junit-xml={junit}")
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr[-2000:]
+    # an item's class name ends with its recording's name, its name starts with its bound's
+    collected = sorted((next(name for name in names if case.get("classname").endswith(f".{name}")),
+                        case.get("name").split("-")[0]) for case in ET.parse(junit).getroot().iter("testcase"))
+    # one item per (recording, bound that applies to it), every one of them passed
+    expected = sorted((name, f"bound{number}") for name, numbers in names.items() for number in numbers)
+    assert collected == expected
+    assert f"{len(expected)} passed" in result.stdout
 
 
-def test_every_bound_names_a_recorded_residual():
-    for bound in BOUNDS:
-        assert bound.residual in {"position_residual", "velocity_residual", "energy_drift", "rear_axle_residual",
-                                  "front_axle_residual"}
-        assert bound.limit(1e-6) > 0 and bound.growth in ("grows", "bounded", "")
+def markdown_table(rows: list[dict]) -> str:
+    """tests/bounds.toml as docs/bounds.md shows it."""
+    def growth(row):
+        if "quarter_growth_min" in row:
+            return f"grows (× {row['quarter_growth_min']:g}, last quarter ≥ `{row['last_quarter_min']}`)"
+        return f"bounded (× {row['quarter_growth_max']:g})" if "quarter_growth_max" in row else "–"
+
+    lines = ["| model | formulation | residual | rtol (atol = rtol × 1e-3) | max \\|r\\| below | growth | why |",
+             "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        if row.get("expect") == "failed":
+            continue
+        rtols = ", ".join(f"{r:g}" for r in row["rtol"])
+        lines.append(f"| `{row['model']}` | `{row['formulation']}` | `{row['residual']}` | {rtols} | `{row['max']}` "
+                     f"| {growth(row)} | {row['why'].replace('|', chr(92) + '|')} |")
+    return "\n".join(lines)
+
+
+def test_docs_show_the_bounds_table():
+    assert markdown_table(ROWS) in DOCS.read_text(), "docs/bounds.md's table differs from tests/bounds.toml"
+
+
+def test_every_row_is_checked_by_some_study_run():
+    assert sorted({number for _, numbers in BOUNDED for number in numbers}) == list(range(1, len(ROWS) + 1))
+
+
+@pytest.mark.slow
+def test_the_whole_study_passes_the_shipped_bounds(cli, tmp_path):
+    """``simulate study`` (90 runs), then ``analyze check`` on it."""
+    out = tmp_path / "recordings"
+    assert cli("simulate", "study", "--out", str(out)).returncode == 0
+    result = cli("analyze", "check", str(out), "--bounds", str(BOUNDS))
+    assert result.returncode == 0, result.stdout[-3000:] + result.stderr
+    assert "all hold" in result.stdout and f"of {len(study_runs())} recordings" in result.stdout
