@@ -17,8 +17,9 @@ A bounds file is TOML, a list of ``[[bound]]`` tables (docs/bounds.md)::
     >>> analyze.assert_bounds("run.mcap", {"position_residual": "50 * rtol"})
 
 What is checked is what ``analyze.measure`` finds in a run: per residual max |r|, the
-final r and the growth law of its envelope (exponent p); and the reaction error against
-a reference solution where one applies. The expressions go through the project's safe
+final r and the growth law of its envelope (exponent p); the reaction error against a
+reference solution where one applies; and, where a bound asks, max |r| over each quarter
+of the run (from ``analyze.residuals``). The expressions go through the project's safe
 evaluator (``analyze.expressions``): a bounds file is data, never code.
 """
 
@@ -57,9 +58,9 @@ class Quantity:
     ratio: bool  # the margin is limit / measured (or its inverse for a lower bound), else their difference
 
 
-# max |r| over the run's quarters: where the growth exponent over the whole run is misled by a
-# start-up transient (a residual that rises, then stays bounded), they still tell bounded from growing
-QUARTERS = ("quarter_growth_max", "quarter_growth_min", "last_quarter_min")
+# The quarter limits read max |r| over each quarter of the run: where the growth exponent over the
+# whole run is misled by a start-up transient (a residual that rises, then stays bounded), the
+# quarters still tell bounded from growing.
 QUANTITIES = {
     "max": Quantity("max |r|", upper=True, scaled=True, ratio=True),
     "final": Quantity("|r| at the end", upper=True, scaled=True, ratio=True),
@@ -105,8 +106,8 @@ class Bound:
     @property
     def label(self) -> str:
         """The selectors and the residual, as a test name's words: pendulum-acceleration-position_residual."""
-        return "-".join([*(value for _, value in self.select),
-                         *(f"{name}-{value if isinstance(value, str) else f'{value:g}'}" for name, value in self.options),
+        options = (f"{name}-{value if isinstance(value, str) else f'{value:g}'}" for name, value in self.options)
+        return "-".join([*(value for _, value in self.select), *options,
                          "expect-failed" if self.expect == "failed" else self.residual.replace(ANY, "all-residuals")])
 
 
@@ -166,7 +167,8 @@ def parse_bound(row: Mapping, source: str, number: int) -> Bound:
     limits = tuple((key, _limit(key, row[key], f"{where}.{key}")) for key in QUANTITIES if key in row)
     residual = row.get("residual")
     _check_limits(where, expect, residual, [key for key, _ in limits])
-    return Bound(where=where, number=number, select=tuple((key, row[key]) for key in SELECTORS if row.get(key, ANY) != ANY),
+    select = tuple((key, row[key]) for key in SELECTORS if row.get(key, ANY) != ANY)
+    return Bound(where=where, number=number, select=select,
                  options=_options(row.get("options", {}), f"{where}.options"),
                  rtols=_rtols(row["rtol"], f"{where}.rtol") if "rtol" in row else None,
                  residual=residual or ANY, limits=limits, expect=expect, why=row.get("why", ""))
@@ -188,15 +190,15 @@ def _check_limits(where: str, expect: str, residual: str | None, keys: list[str]
 
 
 def _limit(key: str, value, where: str) -> Expression | float:
-    """A scaled limit: a number or an expression of ``EXPRESSION_NAMES`` (a constant one is
-    checked now); any other: a finite number (a factor must be > 0)."""
-    if isinstance(value, bool) or not isinstance(value, (int, float, str) if QUANTITIES[key].scaled else (int, float)):
-        kind = "a number or an expression string" if QUANTITIES[key].scaled else "a number"
-        raise BoundsError(f"{where}: must be {kind}, got {value!r}")
-    if not QUANTITIES[key].scaled:
-        if not math.isfinite(value) or (QUANTITIES[key].ratio and value <= 0):
-            raise BoundsError(f"{where}: must be a finite number{' > 0' if QUANTITIES[key].ratio else ''}, got {value!r}")
-        return float(value)
+    """A scaled limit: a number or an expression of ``EXPRESSION_NAMES``; any other: a number."""
+    return _expression_limit(value, where) if QUANTITIES[key].scaled else _number_limit(value, where,
+                                                                                        QUANTITIES[key].ratio)
+
+
+def _expression_limit(value, where: str) -> Expression:
+    """Parsed now, evaluated per run; a constant one is checked now."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise BoundsError(f"{where}: must be a number or an expression string, got {value!r}")
     try:
         expression = parse(value if isinstance(value, str) else repr(float(value)), names=EXPRESSION_NAMES)
     except ExpressionError as error:
@@ -204,6 +206,14 @@ def _limit(key: str, value, where: str) -> Expression | float:
     if not expression.names:
         _limit_value(expression, {}, where)
     return expression
+
+
+def _number_limit(value, where: str, factor: bool) -> float:
+    """An exponent (any finite number) or a factor (> 0)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
+            or (factor and value <= 0):
+        raise BoundsError(f"{where}: must be a finite number{' > 0' if factor else ''}, got {value!r}")
+    return float(value)
 
 
 def _limit_value(expression: Expression, values: Mapping[str, float], where: str) -> float:

@@ -27,3 +27,11 @@ def read_with_plain_mcap(path):
             log_times.append(message.log_time)
         metadata = {m.name: dict(m.metadata) for m in reader.iter_metadata()}
         return summary, channel, names, np.array(rows), np.array(log_times), metadata
+
+
+def pendulum_position_residual_max(path) -> float:
+    """max |x² + y² − l²| over a pendulum recording, read with the plain reader: what a
+    check of driftlab's measured residual is compared against."""
+    _, _, names, rows, _, metadata = read_with_plain_mcap(path)
+    x, y = rows[:, names.index("x")], rows[:, names.index("y")]
+    return float(np.max(np.abs(x**2 + y**2 - float(metadata["run"]["parameter.length"]) ** 2)))

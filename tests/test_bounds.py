@@ -1,8 +1,8 @@
 """Bounds files and ``analyze check`` (analyze/bounds.py): a handful of the study's runs
 against the shipped bounds (tests/bounds.toml), bounds tightened below what a run measured,
 the JUnit XML, malformed files, ``analyze.assert_bounds``. What a run measured is computed
-here from its recorded states with the constraint formulas written out, not taken from
-``analyze.measure``. ``analyze check`` runs in this process (``analyze.cli.main``, as the
+here from its recorded states with the constraint formulas written out (read with the plain
+``mcap`` reader, tests/plain_mcap.py), not taken from ``analyze.measure``. ``analyze check`` runs in this process (``analyze.cli.main``, as the
 console script calls it) except in two tests that start it as a user would: a fresh
 interpreter costs seconds on a loaded machine."""
 
@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from plain_mcap import pendulum_position_residual_max
 
 import analyze
 from analyze.cli import main as analyze_main
@@ -33,13 +34,6 @@ def runs(study_recording) -> dict[str, Path]:
     """A few of the study's runs, both models, five formulations, by file name."""
     study = {run.default_filename(): run for run, _ in study_runs()}
     return {name: study_recording(study[name]) for name in HANDFUL}
-
-
-def position_residual_max(path: Path) -> float:
-    """max |x² + y² − l²| over the recorded states."""
-    rec = analyze.load(path)
-    x, y = rec.data["x"].to_numpy(), rec.data["y"].to_numpy()
-    return float(np.max(np.abs(x**2 + y**2 - rec.parameters["length"] ** 2)))
 
 
 @pytest.fixture
@@ -104,7 +98,7 @@ def tightened(tmp_path: Path, limit: float) -> Path:
 
 def test_a_bound_tightened_below_what_a_run_measured_fails_naming_the_residual(check_cli, check_json, runs, tmp_path):
     run = runs["pendulum_acceleration_RK45_rtol1e-04.mcap"]
-    measured = position_residual_max(run)
+    measured = pendulum_position_residual_max(run)
     bounds = tightened(tmp_path, measured / 2)
     code, out, err = check_cli(*runs.values(), "--bounds", bounds)
     assert code == 1, err
@@ -125,7 +119,7 @@ def test_a_bound_tightened_below_what_a_run_measured_fails_naming_the_residual(c
 def test_junit_xml_has_one_case_per_check_and_a_failure_for_the_exceeded_one(check_json, runs, tmp_path):
     run = runs["pendulum_acceleration_RK45_rtol1e-04.mcap"]
     out = tmp_path / "check.xml"
-    bounds = tightened(tmp_path, position_residual_max(run) / 2)
+    bounds = tightened(tmp_path, pendulum_position_residual_max(run) / 2)
     code, report = check_json(runs.values(), bounds, "--junit-xml", out)
     assert code == 1
     suite = ET.parse(out).getroot().find("testsuite")
@@ -133,19 +127,22 @@ def test_junit_xml_has_one_case_per_check_and_a_failure_for_the_exceeded_one(che
     assert int(suite.get("tests")) == len(cases) == report["checks"]
     assert int(suite.get("failures")) == 1
     failed = [case for case in cases if case.find("failure") is not None]
-    assert [(case.get("classname"), case.get("name")) for case in failed] == [(run.name, "bound[1] position_residual max")]
+    assert [(case.get("classname"), case.get("name")) for case in failed] == \
+        [(run.name, "bound[1] position_residual max")]
     assert "position_residual: max |r|" in failed[0].find("failure").get("message")
     assert not list(tmp_path.glob(".check.xml.*"))  # no temporary left behind
 
 
 MALFORMED = {
-    "unknown key": ('model = "pendulum"\nresidual = "position_residual"\nmaxx = "1e-3"', "bound[1]: unknown key 'maxx'"),
+    "unknown key": ('model = "pendulum"\nresidual = "position_residual"\nmaxx = "1e-3"',
+                    "bound[1]: unknown key 'maxx'"),
     "bad expression": ('model = "pendulum"\nresidual = "position_residual"\nmax = "50 * "', "bound[1].max"),
     "code in an expression": ('model = "pendulum"\nresidual = "position_residual"\n'
                               "max = \"__import__('os').system('touch pwned')\"", "bound[1].max"),
     "attribute access": ('model = "pendulum"\nresidual = "position_residual"\nmax = "rtol.__class__"', "bound[1].max"),
     "unknown name": ('model = "pendulum"\nresidual = "position_residual"\nmax = "50 * tol"', "bound[1].max"),
-    "a residual no recording has": ('model = "pendulum"\nresidual = "positon_residual"\nmax = "1"', "bound[1].residual"),
+    "a residual no recording has": ('model = "pendulum"\nresidual = "positon_residual"\nmax = "1"',
+                                    "bound[1].residual"),
     "a negative limit": ('model = "pendulum"\nresidual = "position_residual"\nmax = -1.0', "bound[1].max"),
     "a growth limit as text": ('model = "pendulum"\nresidual = "*"\ngrowth_max = "1.2"', "bound[1].growth_max"),
     "no model": ('residual = "position_residual"\nmax = "1"', "bound[1]: no 'model'"),
@@ -229,7 +226,8 @@ def test_selectors_pick_the_runs_by_method_rtol_and_options(check_json, runs, tm
                       '[[bound]]\nmodel = "*"\noptions = { on_singular = "lstsq" }\nresidual = "*"\nmax = "1"\n')
     code, report = check_json(runs.values(), bounds)
     picked = {(r["bound"][-8:], Path(r["file"]).name) for r in report["results"]}
-    assert picked == {("bound[1]", "pendulum_velocity_IDA_rtol1e-04.mcap"), ("bound[1]", "vehicle_velocity_IDA_rtol1e-04.mcap"),
+    assert picked == {("bound[1]", "pendulum_velocity_IDA_rtol1e-04.mcap"),
+                      ("bound[1]", "vehicle_velocity_IDA_rtol1e-04.mcap"),
                       ("bound[2]", "pendulum_projection_RK45_rtol1e-03.mcap"),
                       ("bound[2]", "pendulum_velocity-naive_RK45_rtol1e-03.mcap"),
                       ("bound[2]", "pendulum_baumgarte_RK45_rtol1e-05.mcap")}
@@ -249,7 +247,8 @@ def test_reaction_error_and_growth_limits(runs):
     holding = analyze.assert_bounds(rec, {"reaction_error": 2 * reaction_error,
                                           "position_residual": {"growth_max": p + 0.1, "growth_min": p - 0.1}})
     assert [(c.residual, c.quantity, c.holds) for c in holding] == [
-        ("reaction_error", "max", True), ("position_residual", "growth_max", True), ("position_residual", "growth_min", True)]
+        ("reaction_error", "max", True), ("position_residual", "growth_max", True),
+        ("position_residual", "growth_min", True)]
     assert holding[0].measured == pytest.approx(reaction_error, rel=1e-12)
     assert holding[1].margin == pytest.approx(0.1, abs=1e-9) and holding[2].margin == pytest.approx(0.1, abs=1e-9)
     with pytest.raises(AssertionError, match=r"position_residual: growth exponent p \S+ > "):
@@ -260,7 +259,7 @@ def test_reaction_error_and_growth_limits(runs):
 
 def test_assert_bounds_takes_expressions_of_the_run_tolerances(runs):
     path = runs["pendulum_acceleration_RK45_rtol1e-04.mcap"]
-    measured, rtol = position_residual_max(path), 1e-4
+    measured, rtol = pendulum_position_residual_max(path), 1e-4
     checks = analyze.assert_bounds(path, {"position_residual": f"{2 * measured / rtol!r} * rtol"})
     assert len(checks) == 1 and checks[0].limit == pytest.approx(2 * measured) and checks[0].holds
     with pytest.raises(AssertionError) as failure:
@@ -282,10 +281,11 @@ def test_quarter_limits_read_the_runs_quarters(runs):
     r = np.abs(rec.data["x"].to_numpy() ** 2 + rec.data["y"].to_numpy() ** 2 - rec.parameters["length"] ** 2)
     quarters = [np.max(r[(t >= i * t[-1] / 4) & (t <= (i + 1) * t[-1] / 4)]) for i in range(4)]
     growth = quarters[3] / quarters[0]
+    later = max(quarters[1:]) / quarters[0]
     checks = analyze.assert_bounds(rec, {"position_residual": {"quarter_growth_min": growth / 1.01,
-                                                               "quarter_growth_max": max(quarters[1:]) / quarters[0] * 1.01,
+                                                               "quarter_growth_max": later * 1.01,
                                                                "last_quarter_min": quarters[3] * 0.99}})
-    assert [c.measured for c in checks] == pytest.approx([max(quarters[1:]) / quarters[0], growth, quarters[3]], rel=1e-12)
+    assert [c.measured for c in checks] == pytest.approx([later, growth, quarters[3]], rel=1e-12)
     assert math.isclose(checks[0].margin, 1.01, rel_tol=1e-12)
     with pytest.raises(AssertionError, match="in the last quarter / in the first"):
         analyze.assert_bounds(rec, {"position_residual": {"quarter_growth_min": growth * 1.01}})

@@ -9,21 +9,14 @@ import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-import numpy as np
 import pytest
+from plain_mcap import pendulum_position_residual_max
 
-import analyze
 from simulate.study import study_runs
 
 RUNS = ["pendulum_acceleration_RK45_rtol1e-04.mcap", "pendulum_projection_RK45_rtol1e-03.mcap",
         "vehicle_baumgarte_RK45_rtol1e-04.mcap", "pendulum_velocity-naive_RK45_rtol1e-03.mcap"]
 PYPROJECT = Path(__file__).resolve().parents[1] / "pyproject.toml"
-
-
-def position_residual_max(path: Path) -> float:
-    rec = analyze.load(path)
-    x, y = rec.data["x"].to_numpy(), rec.data["y"].to_numpy()
-    return float(np.max(np.abs(x**2 + y**2 - rec.parameters["length"] ** 2)))
 
 
 @pytest.fixture(scope="module")
@@ -36,7 +29,7 @@ def project(study_recording, tmp_path_factory) -> Path:
     for name in RUNS:
         path = study_recording(study[name])
         (root / "recordings" / path.name).symlink_to(path)
-    below = position_residual_max(root / "recordings" / "pendulum_projection_RK45_rtol1e-03.mcap") / 2
+    below = pendulum_position_residual_max(root / "recordings" / "pendulum_projection_RK45_rtol1e-03.mcap") / 2
     (root / "bounds.toml").write_text(f'''\
 [[bound]]
 model = "pendulum"
@@ -78,7 +71,8 @@ def pytest_in(folder: Path, *args: str) -> subprocess.CompletedProcess:
 WITH_BOUNDS = ("--driftlab-bounds", "bounds.toml", "--driftlab-recordings", "recordings")
 ITEMS = ["bounds.toml::pendulum_acceleration_RK45_rtol1e-04.mcap::bound1-pendulum-acceleration-position_residual",
          "bounds.toml::pendulum_projection_RK45_rtol1e-03.mcap::bound2-pendulum-projection-position_residual",
-         "bounds.toml::pendulum_velocity-naive_RK45_rtol1e-03.mcap::bound4-velocity-naive-on_singular-stop-expect-failed",
+         "bounds.toml::pendulum_velocity-naive_RK45_rtol1e-03.mcap"
+         "::bound4-velocity-naive-on_singular-stop-expect-failed",
          "bounds.toml::vehicle_baumgarte_RK45_rtol1e-04.mcap::bound3-vehicle-all-residuals"]
 
 
@@ -87,7 +81,7 @@ def test_one_item_per_recording_and_bound_passing_and_failing_as_the_bounds_say(
     result = pytest_in(project, *WITH_BOUNDS, f"--junit-xml={junit}", "-q")
     assert result.returncode == 1, result.stdout + result.stderr
     assert "1 failed, 4 passed" in result.stdout
-    measured = position_residual_max(project / "recordings" / "pendulum_projection_RK45_rtol1e-03.mcap")
+    measured = pendulum_position_residual_max(project / "recordings" / "pendulum_projection_RK45_rtol1e-03.mcap")
     # the failure says what was measured against what
     assert (f"pendulum_projection_RK45_rtol1e-03.mcap: position_residual: max |r| {measured:.3g} > {measured / 2:.3g}"
             f" (bounds.toml: bound[2].max)") in result.stdout
