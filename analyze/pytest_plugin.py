@@ -15,10 +15,14 @@ each item then reports its bound's checks.
 
 from __future__ import annotations
 
+import os
 from collections import defaultdict
 from pathlib import Path
 
 import pytest
+
+from analyze.bounds import BoundsError, check, load_bounds
+from analyze.recordings import RecordingError, load_each
 
 BOUNDS_FILE = pytest.StashKey[Path]()
 
@@ -36,7 +40,7 @@ def pytest_configure(config: pytest.Config) -> None:
         return
     if bounds is None or recordings is None:
         raise pytest.UsageError("--driftlab-bounds and --driftlab-recordings are given together")
-    path = Path(bounds).resolve()
+    path = Path(os.path.abspath(bounds))  # as pytest spells the paths it collects (symlinks kept)
     if not path.is_file():
         raise pytest.UsageError(f"--driftlab-bounds {bounds}: no such file")
     config.stash[BOUNDS_FILE] = path
@@ -53,9 +57,6 @@ class BoundsFile(pytest.File):
     """The bounds file: one child per recording that some bound applies to."""
 
     def collect(self):
-        from analyze.bounds import check, load_bounds
-        from analyze.recordings import load_each
-
         bounds = load_bounds(self.config.getoption("driftlab_bounds"))  # as given: messages name it so
         checks = check(load_each(self.config.getoption("driftlab_recordings")), bounds)
         per_recording = defaultdict(list)
@@ -67,9 +68,6 @@ class BoundsFile(pytest.File):
             yield RecordingChecks.from_parent(self, name=name, checks=its_checks)
 
     def repr_failure(self, excinfo):
-        from analyze.bounds import BoundsError
-        from analyze.recordings import RecordingError
-
         if excinfo.errisinstance((BoundsError, RecordingError)):  # bad input: its one line says it all
             return str(excinfo.value)
         return super().repr_failure(excinfo)
