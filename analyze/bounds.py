@@ -287,11 +287,13 @@ class Check:
                 f" ({self.bound.where}.{self.quantity})")
 
     def as_dict(self) -> dict:
-        margin = self.margin
+        """JSON-ready: an infinite value (a ratio to 0) becomes None."""
+        def finite(value):
+            return None if isinstance(value, float) and not math.isfinite(value) else value
+
         return {"file": str(self.path), "bound": self.bound.where, "residual": self.residual,
                 "quantity": self.quantity, "expression": self.expression, "limit": self.limit,
-                "measured": self.measured, "margin": None if margin is None or not math.isfinite(margin) else margin,
-                "holds": self.holds}
+                "measured": finite(self.measured), "margin": finite(self.margin), "holds": self.holds}
 
 
 def check(recordings: Iterable[Recording], bounds: list[Bound]) -> list[Check]:

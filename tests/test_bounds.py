@@ -257,6 +257,17 @@ def test_reaction_error_and_growth_limits(runs):
         analyze.assert_bounds(rec, {"reaction_error": reaction_error / 2})
 
 
+def test_final_limits_read_the_last_sample(runs):
+    path = runs["pendulum_acceleration_RK45_rtol1e-04.mcap"]
+    rec = analyze.load(path)
+    last = rec.data.iloc[-1]
+    final = abs(last["x"] ** 2 + last["y"] ** 2 - rec.parameters["length"] ** 2)
+    (check,) = analyze.assert_bounds(path, {"position_residual": {"final": 1.5 * final}})
+    assert check.measured == pytest.approx(final, rel=1e-12) and check.margin == pytest.approx(1.5, rel=1e-12)
+    with pytest.raises(AssertionError, match=r"position_residual: \|r\| at the end"):
+        analyze.assert_bounds(path, {"position_residual": {"final": final / 1.5}})
+
+
 def test_assert_bounds_takes_expressions_of_the_run_tolerances(runs):
     path = runs["pendulum_acceleration_RK45_rtol1e-04.mcap"]
     measured, rtol = pendulum_position_residual_max(path), 1e-4
