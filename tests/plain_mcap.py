@@ -43,3 +43,11 @@ def decode_topic(path, topic):
         cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
         return summary, [(message.log_time, cls.FromString(message.data))
                          for _, _, message in reader.iter_messages(topics=[topic])]
+
+
+def pendulum_position_residual_max(path) -> float:
+    """max |x² + y² − l²| over a pendulum recording, read with the plain reader: what a
+    check of driftlab's measured residual is compared against."""
+    _, _, names, rows, _, metadata = read_with_plain_mcap(path)
+    x, y = rows[:, names.index("x")], rows[:, names.index("y")]
+    return float(np.max(np.abs(x**2 + y**2 - float(metadata["run"]["parameter.length"]) ** 2)))
