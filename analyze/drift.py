@@ -26,36 +26,44 @@ import numpy as np
 import pandas as pd
 from scipy import stats as scipy_stats
 
-from analyze.exact import exact_pendulum
+from analyze import exact
 from analyze.recordings import Recording
 from analyze.residuals import recomputed_residuals
 
-# the residuals of each model, in report order ("energy_drift" is E(t) - E(0))
-RESIDUALS = {"pendulum": ("position_residual", "velocity_residual", "energy_drift"),
-             "vehicle": ("rear_axle_residual", "front_axle_residual")}
 COST_KEYS = ("steps", "nfev", "njev", "nlu", "wall_time_s")
+COUNTS = ("steps", "nfev", "njev", "nlu")  # integers, whatever the recording spelled them as
 FIT_START_FRACTION = 0.01  # the growth fit ignores the first 1% of the horizon (the start-up transient)
 FIT_POINTS = 60  # log-spaced points on which the envelope is fitted (equal weight per decade of t)
+ROUND_OFF = 1e-12  # a drift measure that stays below this never left round-off: no law describes it
 AGREEMENT = 1e-12  # recorded and recomputed residuals agree to this, relative to max(1, |value|)
 
 
-def _recomputable(recording: Recording) -> bool:
-    """Samples, and the parameters the formulas need (a file cut before its run record has none)."""
-    needs = {"pendulum": ("length", "mass", "g"), "vehicle": ("wheelbase",)}.get(recording.model)
-    return not recording.data.empty and needs is not None and all(k in recording.parameters for k in needs)
+def drift_measures(recording: Recording) -> tuple[str, ...]:
+    """What ``residuals`` and ``measure`` give of a run, in report order: every described
+    residual, then ``<extra>_drift`` = value(t) - value(0) of every conserved extra."""
+    return recording.description.drift_measures
+
+
+def _with_drifts(recording: Recording, frame: pd.DataFrame, start: dict[str, float]) -> pd.DataFrame:
+    """``frame`` (recomputed channels) with each conserved extra's drift from its ``start``
+    value (taken from this frame's first row if absent)."""
+    for extra in recording.description.extras:
+        if extra.conserved:
+            values = frame[extra.name].to_numpy()
+            start.setdefault(extra.name, values[0])
+            frame[extra.drift_name] = values - start[extra.name]
+    return frame
 
 
 def residuals(recording: Recording) -> pd.DataFrame:
-    """``t`` and every residual of the run, recomputed from its states (empty for a run
-    that recorded no sample, or whose parameters are unknown)."""
-    if not _recomputable(recording):
-        return pd.DataFrame(columns=["t", *RESIDUALS.get(recording.model, ())], dtype=float)
-    frame = recomputed_residuals(recording)
-    if "energy" in frame:
-        frame["energy_drift"] = frame["energy"] - frame["energy"].iloc[0]
-        frame = frame.drop(columns="energy")
+    """``t`` and every drift measure of the run, recomputed from its states (empty for a run
+    that recorded no sample)."""
+    names = drift_measures(recording)
+    if recording.data.empty:
+        return pd.DataFrame(columns=["t", *names], dtype=float)
+    frame = _with_drifts(recording, recomputed_residuals(recording), {})
     frame.insert(0, "t", recording.data["t"].to_numpy())
-    return frame
+    return frame[["t", *names]]
 
 
 def residual_stats(values) -> dict[str, float]:
@@ -139,33 +147,21 @@ def _fit(grid: _FitGrid, at: np.ndarray) -> GrowthLaw | None:
                      points=int(keep.sum()))
 
 
-def exact_applies(recording: Recording) -> bool:
-    """The closed-form pendulum starts at the bottom: x0 = 0, y0 = l > 0, vy0 = 0."""
-    if recording.model != "pendulum" or recording.data.empty:
-        return False
-    initial = {key[len("initial."):]: float(v) for key, v in recording.metadata.items() if key.startswith("initial.")}
-    return initial.get("x") == 0.0 and initial.get("vy") == 0.0 and initial.get("y", 0.0) > 0
-
-
 def exact_tension(recording: Recording, rows: slice = slice(None)) -> np.ndarray | None:
     """The exact pendulum's tension at the recorded times (``rows`` of them), or None where
-    it does not apply."""
-    if not exact_applies(recording):
-        return None
-    prm = recording.parameters
-    v0 = float(recording.metadata["initial.vx"])
-    return exact_pendulum(recording.data["t"].to_numpy()[rows], prm["length"], prm["mass"], prm["g"], v0)["R"]
+    the closed form does not apply (``analyze.exact.applies``)."""
+    return exact.exact_tension(recording, rows)
 
 
 def tension_error(recording: Recording) -> dict[str, float] | None:
     """max |R - R_exact| and that relative to max |R_exact|; None where the exact solution
-    does not apply (another model, or a pendulum not started at the bottom)."""
+    does not apply (another model, a pendulum not started at the bottom, g <= 0...)."""
     return measure(recording).tension_error
 
 
 def residual_check(recording: Recording) -> dict[str, float]:
-    """For each residual channel the run recorded: max |recorded - recomputed|, relative to
-    max(1, |value|). Above ``AGREEMENT`` the simulator and this reader disagree."""
+    """For each residual and extra channel the run recorded: max |recorded - recomputed|,
+    relative to max(1, |value|). Above ``AGREEMENT`` the simulator and this reader disagree."""
     return measure(recording).check
 
 
@@ -247,38 +243,34 @@ class _Track:
 def measure(recording: Recording) -> Drift:
     """Every drift metric of a run, computed ``BLOCK`` samples at a time: memory holds the
     run's columns and a few blocks' temporaries, however long the run."""
-    names = RESIDUALS.get(recording.model, ())
-    if not _recomputable(recording):
+    names = drift_measures(recording)
+    if recording.data.empty:
         return Drift({name: dict(NO_SAMPLES) for name in names}, {}, {}, None, None)
     data = recording.data
     t = data["t"].to_numpy()
     grid = _fit_grid(t)
     log_buckets = np.geomspace(max(t[-1], 1e-300) * 1e-4, max(t[-1], 1e-300), PLOT_POINTS)
     tracks = {name: _Track(t, grid, log_buckets) for name in names}
-    exact = exact_applies(recording)
-    tension = _Peaks(t, np.linspace(t[0], t[-1], PLOT_POINTS)) if exact else None
+    applies = exact.applies(recording)
+    tension = _Peaks(t, np.linspace(t[0], t[-1], PLOT_POINTS)) if applies else None
     largest_error = largest_exact = 0.0
     differences: dict[str, float] = {}
     scales: dict[str, float] = {}
-    energy0 = None
+    start: dict[str, float] = {}  # each conserved extra's first value
     for first in range(0, t.size, BLOCK):
         rows = slice(first, first + BLOCK)
         frame = recomputed_residuals(recording, rows)
         for name in frame:  # the recorded channels against these
-            if name in data:
-                recorded = data[name].to_numpy()[rows]
-                difference = np.max(np.abs(recorded - frame[name].to_numpy()))
-                differences[name] = float(np.maximum(differences.get(name, 0.0), difference))  # NaN stays NaN
-                scales[name] = float(np.maximum(scales.get(name, 1.0), np.max(np.abs(recorded))))
-        if "energy" in frame:
-            energy = frame["energy"].to_numpy()
-            energy0 = energy[0] if energy0 is None else energy0
-            frame["energy_drift"] = energy - energy0
+            recorded = data[name].to_numpy()[rows]
+            difference = np.max(np.abs(recorded - frame[name].to_numpy()))
+            differences[name] = float(np.maximum(differences.get(name, 0.0), difference))  # NaN stays NaN
+            scales[name] = float(np.maximum(scales.get(name, 1.0), np.max(np.abs(recorded))))
+        frame = _with_drifts(recording, frame, start)
         for name, track in tracks.items():
             track.add(first, frame[name].to_numpy())
-        if exact:
-            exact_r = exact_tension(recording, rows)
-            error = np.abs(data["R"].to_numpy()[rows] - exact_r)
+        if applies:
+            exact_r = exact.exact_tension(recording, rows)
+            error = np.abs(data[exact.TENSION].to_numpy()[rows] - exact_r)
             tension.add(first, error)
             largest_error = float(np.maximum(largest_error, error.max()))
             largest_exact = float(np.maximum(largest_exact, np.abs(exact_r).max()))
@@ -287,10 +279,12 @@ def measure(recording: Recording) -> Drift:
         curves={name: track.peaks.curve() for name, track in tracks.items()},
         check={name: differences[name] / scales[name] for name in differences},
         tension_error={"max": largest_error, "relative": largest_error / largest_exact, "final": float(error[-1])}
-        if exact else None,
-        tension_curve=tension.curve() if exact else None)
+        if applies else None,
+        tension_curve=tension.curve() if applies else None)
 
 
 def cost(recording: Recording) -> dict[str, float | None]:
     """The solver's statistics as recorded; wall time only where the run was timed."""
-    return {key: recording.stats.get(key) for key in COST_KEYS}
+    found = {key: recording.stats.get(key) for key in COST_KEYS}
+    return {key: int(value) if key in COUNTS and value is not None and float(value).is_integer() else value
+            for key, value in found.items()}

@@ -1,6 +1,7 @@
 """MCAP -> runs: a tidy pandas DataFrame per recording, plus its run metadata.
 
-This reads any MCAP file with a protobuf topic ``/<model>/state`` of double fields and a
+This reads any MCAP file with a protobuf topic ``/<model>/state`` of double fields, a
+metadata record ``model`` (the model's description, docs/model-description.md) and a
 metadata record ``run``, whichever tool wrote it: ``analyze`` never imports ``simulate``.
 
 The file is read once, front to back, a chunk at a time; memory holds one chunk and the
@@ -28,8 +29,11 @@ from mcap.data_stream import ReadDataStream
 from mcap.opcode import Opcode
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema, Statistics
 
+from analyze.description import Description, DescriptionError, describe
+
 STATE_TOPIC_SUFFIX = "/state"
 RUN_METADATA = "run"
+MODEL_METADATA = "model"  # written first: a file cut short still describes its model
 MAGIC = b"\x89MCAP0\r\n"
 MAX_CHUNK = 2**31  # bytes, uncompressed: a larger size in a chunk record is a corrupted one
 
@@ -51,6 +55,17 @@ class Recording:
     parameters: dict[str, float] = field(default_factory=dict)
     stats: dict[str, float] = field(default_factory=dict)
     truncated: bool = False  # the file was cut short: ``data`` holds the samples it still had
+    model_description: Description | None = None  # None: the file has no ``model`` record
+
+    @property
+    def description(self) -> Description:
+        """The model's description, checked against the fields when the file was read. A
+        file without one can be read (its samples are there) but not analysed: asking for
+        it is a ``RecordingError`` naming the file."""
+        if self.model_description is None:
+            raise RecordingError(f"{self.path}: no model description (metadata record {MODEL_METADATA!r}, "
+                                 "key 'description'): the analysis needs it, see docs/model-description.md")
+        return self.model_description
 
     @property
     def formulation(self) -> str:
@@ -103,6 +118,7 @@ class _Scan:
         self.loose: dict[int, list[bytes]] = {}  # payloads of messages outside chunks, decoded in batches
         self.statistics: Statistics | None = None
         self.run: dict[str, str] | None = None
+        self.model: dict[str, str] | None = None
         self.truncated = ""  # where the file ends early, if it does
         if self.size == 0:
             self.fail("empty file")
@@ -157,6 +173,8 @@ class _Scan:
                 record = Metadata.read(_data(content))
                 if record.name == RUN_METADATA:
                     self.run = dict(record.metadata)
+                elif record.name == MODEL_METADATA:
+                    self.model = dict(record.metadata)
             elif opcode == Opcode.STATISTICS and not in_data:
                 statistics = Statistics.read(_data(content))
             elif opcode == Opcode.DATA_END and in_data:
@@ -270,9 +288,26 @@ class _Scan:
                         "reason": f"no '{RUN_METADATA}' record: {self.truncated}; {len(data)} samples recovered"}
         model = self.channels[channel_id].topic[1:-len(STATE_TOPIC_SUFFIX)]
         metadata = metadata or {}
-        return Recording(path=self.path, model=model, data=data, metadata=metadata,
-                         parameters=_numbers(metadata, "parameter."), stats=_numbers(metadata, "stats."),
-                         truncated=bool(self.truncated))
+        description = self._description(decoder.columns)
+        parameters = _numbers(self.run if self.run is not None else self.model or {}, "parameter.")
+        if description is not None:
+            for prm in description.parameters:
+                if prm.name not in parameters:
+                    self.fail(f"no value of the parameter {prm.name!r} (key 'parameter.{prm.name}' of the "
+                              f"{RUN_METADATA!r} or {MODEL_METADATA!r} record)")
+        return Recording(path=self.path, model=model, data=data, metadata=metadata, parameters=parameters,
+                         stats=_numbers(metadata, "stats."), truncated=bool(self.truncated),
+                         model_description=description)
+
+    def _description(self, fields: list[str]) -> Description | None:
+        if self.model is None:
+            return None
+        if "description" not in self.model:
+            self.fail(f"the {MODEL_METADATA!r} record has no key 'description'")
+        try:
+            return describe(self.model["description"], fields)
+        except DescriptionError as error:
+            self.fail(f"invalid model description ({MODEL_METADATA!r} record, key {error})")
 
 
 class _Columns:

@@ -14,23 +14,24 @@ import io
 import json
 import math
 import os
+import re
 import tempfile
 from collections.abc import Iterable
 from pathlib import Path
+from dataclasses import dataclass, replace
 from statistics import median
 
-import matplotlib.pyplot as plt
-
 from analyze import figures
-from analyze.drift import AGREEMENT, RESIDUALS, measure
+from analyze.drift import AGREEMENT, ROUND_OFF, measure
 from analyze.recordings import Recording
-from analyze.summary import one_at_a_time, run_summary
+from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
 
-ROUND_OFF = 1e-12  # below this a residual is kept "to round-off"
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
 GOOD_FIT = 0.8  # R^2 from which a growth exponent is read as a law
 DRIFT_P = 0.3  # an envelope growing faster than t^0.3 drifts; slower is bounded
 AT_TOLERANCE = 10  # a residual that stays below 10 x rtol is held "within the tolerance"
+BASELINE = "acceleration"  # the formulation whose cost the others are compared with
+REPRESENTATIVE_RTOL = 1e-6  # the drift-in-time figures show each row's run at the rtol closest to this
 
 
 class OutputError(ValueError):
@@ -55,65 +56,165 @@ def _g(value, digits=3) -> str:
     return "–" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}g}"
 
 
+# -- which runs go together: nothing is merged ------------------------------------------------
+
+FORMULATION_KEYS = ("formulation",)  # with every option.*: what makes a formulation variant
+
+
+@dataclass(frozen=True)
+class Grouping:
+    """One model's runs as a table: a column per rtol, a row per combination of every other
+    setting that differs among the runs (each labelled with what differs), so that each run
+    has a cell of its own. A setting that follows the rtol (the study's atol) goes with the
+    column; runs whose settings are all the same (two copies of one run) get a row each."""
+
+    model: str
+    common: dict[str, str]  # the settings every run shares
+    columns: list[tuple[float | None, str]]  # (rtol, header)
+    rows: dict[str, dict]  # label -> {"entries": [...], "key": {setting: value}}
+    label_of: dict[str, str]  # entry path -> its row's label
+
+    def cell(self, label: str, rtol) -> dict | None:
+        return next((e for e in self.rows[label]["entries"] if e["rtol"] == rtol), None)
+
+
+def group(entries: list[dict], model: str) -> Grouping:
+    ours = [e for e in entries if e["model"] == model]
+    every = [settings(e) for e in ours]
+    keys = list(dict.fromkeys(k for s in every for k in s if k != "model"))
+    differing = [k for k in keys if len({s.get(k, "") for s in every}) > 1]
+    # an option tells runs apart only among runs of its formulation (the others do not have it)
+    differing = [k for k in differing if not k.startswith("option.") or any(
+        len({s.get(k, "") for s in every if s["formulation"] == f}) > 1 for f in {s["formulation"] for s in every})]
+    follows_rtol = [k for k in differing if k != "rtol" and "rtol" in differing and all(
+        len({s.get(k, "") for s in every if s["rtol"] == r}) == 1 for r in {s["rtol"] for s in every})]
+    row_keys = [k for k in differing if k != "rtol" and k not in follows_rtol]
+    rtols = sorted({e["rtol"] for e in ours}, key=lambda r: -(r if r is not None else -1))
+    columns = []
+    for rtol in rtols:
+        with_rtol = [s for e, s in zip(ours, every) if e["rtol"] == rtol]
+        extra = ", ".join(f"{setting_label(k)} {with_rtol[0].get(k, '')}" for k in follows_rtol)
+        columns.append((rtol, f"rtol {'–' if rtol is None else f'{rtol:g}'}" + (f" ({extra})" if extra else "")))
+    keyed = [{k: s.get(k, "") for k in row_keys} for s in every]
+    seen = [(tuple(key.items()), e["rtol"]) for key, e in zip(keyed, ours)]
+    for key, place, e in zip(keyed, seen, ours):
+        if seen.count(place) > 1:  # the same settings twice: the file tells them apart
+            key["file"] = e["file"]
+    rows: dict[str, dict] = {}
+    label_of = {}
+    for key, e in zip(keyed, ours):
+        label = row_label(e, key)
+        rows.setdefault(label, {"entries": [], "key": key})["entries"].append(e)
+        label_of[e["path"]] = label
+    common = {k: every[0][k] for k in keys if all(s.get(k) == every[0].get(k) for s in every)}
+    return Grouping(model, common, columns, rows, label_of)
+
+
+def row_label(entry: dict, key: dict[str, str]) -> str:
+    """The formulation (with the options that tell its runs apart), then every other setting
+    that differs: 'baumgarte (omega=5)', 'projection, v0=4'."""
+    options = [f"{setting_label(k)}={v}" for k, v in key.items() if k.startswith("option.") and k != "option.on_singular"
+               and v != ""]
+    label = figures.variant(entry)
+    if options:
+        label = f"{label} ({', '.join(options)})" if "(" not in label else f"{label[:-1]}, {', '.join(options)})"
+    rest = [f"{setting_label(k)}={v}" for k, v in key.items()
+            if k not in FORMULATION_KEYS and not k.startswith("option.")]
+    return ", ".join([label, *rest])
+
+
+def _settings_sentence(grouping: Grouping, count: int) -> str:
+    shown = {k: v for k, v in grouping.common.items() if v != "" and k not in FORMULATION_KEYS}
+    common = ", ".join(f"{setting_label(k)} {v}" for k, v in shown.items())
+    differing = sorted({setting_label(k) for row in grouping.rows.values() for k in row["key"]})
+    plural = lambda n, what: f"{n} {what}" + ("s" if n != 1 else "")  # noqa: E731
+    return (f"{plural(count, 'run')} in {plural(len(grouping.rows), 'row')}" + (f", which differ in {', '.join(differing)}"
+            if differing else "") + (f"; all with {common}" if common else "") + ".")
+
+
 # -- what the numbers say, in words ---------------------------------------------------------
+
+def _span(values: list[float], fmt) -> str:
+    """'a to b', or one value when they read the same."""
+    low, high = fmt(min(values)), fmt(max(values))
+    return low if low == high else f"{low} to {high}"
+
 
 def _verdict(runs: list[dict], name: str) -> str:
     maxima = [e["residuals"][name]["max"] for e in runs if e["residuals"].get(name, {}).get("max") is not None]
     if not maxima:
         return f"`{name}`: no samples"
-    laws = [e["residuals"][name]["growth"] for e in runs if e["residuals"][name]["growth"]]
-    fitted = [g for g in laws if g["r2"] >= GOOD_FIT]
     if max(maxima) < ROUND_OFF:
         return f"keeps `{name}` to round-off (max {_g(max(maxima), 2)})"
     if min(maxima) > LOST:
-        return f"loses `{name}` at every tolerance (max {_g(min(maxima), 2)} to {_g(max(maxima), 2)})"
+        return f"loses `{name}` at every tolerance (max {_span(maxima, lambda v: _g(v, 2))})"
+    laws = [e["residuals"][name]["growth"] for e in runs
+            if e["residuals"][name]["growth"] and e["residuals"][name]["max"] >= ROUND_OFF]
+    fitted = [g for g in laws if g["r2"] >= GOOD_FIT]
     per_rtol = max(e["residuals"][name]["max"] / e["rtol"] for e in runs if e["rtol"])
     if fitted and median(g["p"] for g in fitted) > DRIFT_P:
-        ps = [g["p"] for g in fitted]
-        law = f"t^p, p = {min(ps):.2f} to {max(ps):.2f} (R² ≥ {min(g['r2'] for g in fitted):.2f})"
+        law = (f"t^p, p = {_span([g['p'] for g in fitted], lambda v: f'{v:.2f}')} "
+               f"(R² ≥ {min(g['r2'] for g in fitted):.2f})")
         if per_rtol <= AT_TOLERANCE:
             return f"holds `{name}` within {per_rtol:.2g} × rtol, though its envelope still grows as {law}"
         return f"lets `{name}` drift as {law}, up to {per_rtol:.3g} × rtol by the end"
     return f"keeps `{name}` bounded, at the tolerance's level (max {per_rtol:.2g} × rtol)"
 
 
+def _baseline(grouping: Grouping, label: str) -> dict[float, int]:
+    """nfev by rtol of the ``BASELINE`` formulation's row with the same other settings."""
+    rest = {k: v for k, v in grouping.rows[label]["key"].items() if k not in FORMULATION_KEYS
+            and not k.startswith("option.")}
+    for row in grouping.rows.values():
+        first = row["entries"][0]
+        same = {k: v for k, v in row["key"].items() if k not in FORMULATION_KEYS and not k.startswith("option.")}
+        if first["formulation"] == BASELINE and same == rest:
+            return {e["rtol"]: e["cost"]["nfev"] for e in row["entries"] if e["status"] == "ok" and e["cost"]["nfev"]}
+    return {}
+
+
+def _cost(ok: list[dict], baseline: dict[float, int], is_baseline: bool) -> str:
+    ratios = [e["cost"]["nfev"] / baseline[e["rtol"]] for e in ok if e["rtol"] in baseline and e["cost"]["nfev"]]
+    if ratios and not is_baseline:
+        over = f" (median over {len(ratios)} tolerances)" if len(ratios) > 1 else ""
+        return f"; it costs {median(ratios):.2g}× the function evaluations of `{BASELINE}` at the same rtol{over}"
+    counts = [e["cost"]["nfev"] for e in ok if e["cost"]["nfev"]]
+    if not counts:
+        return ""
+    over = " over the tolerances" if len(counts) > 1 else ""
+    return f"; {_span(counts, lambda v: _g(v, 3))} function evaluations{over}"
+
+
 def conclusions(entries: list[dict]) -> list[str]:
-    """One sentence per model and formulation: which constraint it keeps, at what cost."""
+    """One sentence per model and row (a formulation and what else tells its runs apart):
+    which constraint it keeps, at what cost."""
     lines = []
     for model in dict.fromkeys(e["model"] for e in entries):
-        ours = [e for e in entries if e["model"] == model]
-        baseline = {e["rtol"]: e["cost"]["nfev"] for e in ours
-                    if e["formulation"] == "acceleration" and e["status"] == "ok" and e["cost"]["nfev"]}
-        for label in dict.fromkeys(map(figures.variant, ours)):
-            runs = [e for e in ours if figures.variant(e) == label]
+        grouping = group(entries, model)
+        for label, row in grouping.rows.items():
+            runs = row["entries"]
             ok = [e for e in runs if e["status"] == "ok" and e["samples"]]
             if not ok:
                 lines.append(f"**{model}, {label}** fails at once"
-                             + (" (its diagnosis: below)." if runs[0]["reason"] else ", with no reason recorded."))
+                             + (" (its reason: below)." if runs[0]["reason"] else ", with no reason recorded."))
                 continue
-            ratios = [e["cost"]["nfev"] / baseline[e["rtol"]] for e in ok
-                      if e["rtol"] in baseline and e["cost"]["nfev"]]
-            cost = (f"; it costs {median(ratios):.2g}× the function evaluations of `acceleration` at the same rtol "
-                    f"(median over {len(ratios)} tolerances)") if ratios and label != "acceleration" else (
-                f"; {_g(min(e['cost']['nfev'] for e in ok), 3)} to {_g(max(e['cost']['nfev'] for e in ok), 3)} "
-                "function evaluations over the tolerances" if ok[0]["cost"]["nfev"] else "")
-            verdicts = "; ".join(_verdict(ok, name) for name in RESIDUALS.get(model, ()))
+            verdicts = "; ".join(_verdict(ok, name) for name in ok[0]["residuals"])
+            cost = _cost(ok, _baseline(grouping, label), runs[0]["formulation"] == BASELINE)
             lines.append(f"**{model}, {label}** {verdicts}{cost}.")
     return lines
 
 
-def velocity_failure(entries: list[dict]) -> list[str]:
-    """The failed velocity-level runs' own explanation, and what lstsq made of it."""
-    lines = []
-    for e in entries:
-        if e["formulation"] == "velocity-naive" and e["status"] == "failed":
-            lines.append(f"**{e['model']}** (`{e['file']}`) stopped: {e['reason']}")
+def failures(entries: list[dict]) -> list[str]:
+    """Every run that did not finish, in its own words; and what the runs that carried on
+    past a singularity (on_singular=lstsq) made of it."""
+    lines = [f"**{e['model']}** (`{e['file']}`, {figures.variant(e)}) stopped ({e['status']}): "
+             f"{e['reason'] or 'no reason recorded'}" for e in entries if e["status"] not in ("ok", "")]
     for model in dict.fromkeys(e["model"] for e in entries):
-        carried = [e for e in entries if e["model"] == model and e["formulation"] == "velocity-naive"
+        carried = [e for e in entries if e["model"] == model and e["options"].get("on_singular") == "lstsq"
                    and e["status"] == "ok" and e["diagnosis"]]
         if carried:
-            worst = {name: max(e["residuals"][name]["max"] or 0 for e in carried) for name in RESIDUALS[model]
-                     if name != "energy_drift"}
+            worst = {name: max(e["residuals"][name]["max"] or 0 for e in carried) for name in carried[0]["residuals"]
+                     if name not in carried[0]["invariants"]}
             stopped = {e["reason"] for e in entries if e["model"] == model and e["status"] == "failed"}
             said = ("the same diagnosis" if any(carried[0]["diagnosis"] in r for r in stopped)
                     else f"the diagnosis '{carried[0]['diagnosis']}'")
@@ -126,44 +227,46 @@ def velocity_failure(entries: list[dict]) -> list[str]:
 
 # -- tables -----------------------------------------------------------------------------------
 
-def pivot(entries: list[dict], model: str, cell) -> tuple[list[str], list[list[str]]]:
-    """Formulation x tolerance: rows are formulations, columns rtol, cells ``cell(entry)``."""
-    ours = [e for e in entries if e["model"] == model]
-    rtols = sorted({e["rtol"] for e in ours if e["rtol"] is not None}, reverse=True)
-    header = ["formulation"] + [f"rtol {r:g}" for r in rtols]
+def pivot(grouping: Grouping, cell) -> tuple[list[str], list[list[str]]]:
+    """Rows as ``grouping`` labels them, a column per rtol, cells ``cell(entry)``."""
+    header = ["run"] + [title for _, title in grouping.columns]
     rows = []
-    for label in dict.fromkeys(map(figures.variant, ours)):
-        by_rtol = {e["rtol"]: e for e in ours if figures.variant(e) == label}
-        rows.append([label] + [cell(by_rtol[r]) if r in by_rtol else "" for r in rtols])
+    for label in grouping.rows:
+        found = [grouping.cell(label, rtol) for rtol, _ in grouping.columns]
+        rows.append([label] + ["" if e is None else cell(e) for e in found])
     return header, rows
 
 
 def _residual_cell(name):
     def cell(e):
         res = e["residuals"].get(name)
-        return "failed" if e["status"] != "ok" else _g(res["max"] if res else None, 2)
+        return e["status"] if e["status"] != "ok" else _g(res["max"] if res else None, 2)
     return cell
 
 
 def _growth_cell(name):
     def cell(e):
-        g = (e["residuals"].get(name) or {}).get("growth")
-        return "–" if not g else f"{g['p']:.2f} [{g['ci'][0]:.2f}, {g['ci'][1]:.2f}] R² {g['r2']:.2f}"
+        res = e["residuals"].get(name)
+        text = growth_text(res) if res else "-"
+        return "–" if text == "-" else text
     return cell
 
 
-def model_tables(entries: list[dict], model: str) -> list[tuple[str, list[str], list[list[str]]]]:
-    tables = [(f"max |{name}|", *pivot(entries, model, _residual_cell(name))) for name in RESIDUALS[model]]
+def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, list[str], list[list[str]]]]:
+    ours = [e for e in entries if e["model"] == grouping.model]
+    names = list(dict.fromkeys(name for e in ours for name in e["residuals"]))
+    tables = [(f"max |{name}|", *pivot(grouping, _residual_cell(name))) for name in names]
     tables += [(f"growth exponent p of |{name}|'s envelope ~ t^p [95% CI], R²",
-                *pivot(entries, model, _growth_cell(name))) for name in RESIDUALS[model]]
-    tables.append(("function evaluations (steps)", *pivot(entries, model, lambda e: (
-        f"{_g(e['cost']['nfev'], 6)} ({_g(e['cost']['steps'], 6)})"))))
-    if any(e["cost"]["wall_time_s"] for e in entries if e["model"] == model):
-        tables.append(("wall time [s]", *pivot(entries, model, lambda e: _g(e["cost"]["wall_time_s"]))))
-    if any(e["tension_error"] for e in entries if e["model"] == model):
-        tables.append(("tension error max |R − R_exact| (relative to max R_exact)", *pivot(entries, model, lambda e: (
-            f"{_g(e['tension_error']['max'], 2)} ({_g(e['tension_error']['relative'], 2)})"
-            if e["tension_error"] else "–"))))
+                *pivot(grouping, _growth_cell(name))) for name in names]
+    tables.append(("function evaluations (steps)", *pivot(grouping, lambda e: (
+        f"{_g(e['cost']['nfev'], 9)} ({_g(e['cost']['steps'], 9)})"))))
+    if any(e["cost"]["wall_time_s"] for e in ours):
+        tables.append(("wall time [s]", *pivot(grouping, lambda e: _g(e["cost"]["wall_time_s"]))))
+    if any(e["tension_error"] for e in ours):
+        tables.append(("tension error max |R − R_exact| against the closed-form pendulum (relative to max R_exact)",
+                       *pivot(grouping, lambda e: (f"{_g(e['tension_error']['max'], 2)} "
+                                                   f"({_g(e['tension_error']['relative'], 2)})"
+                                                   if e["tension_error"] else "–"))))
     return tables
 
 
@@ -181,7 +284,6 @@ def _html_table(header, rows) -> str:
 
 def _md_inline(text: str) -> str:
     """The little Markdown the sentences use (**bold**, `code`), as HTML."""
-    import re
     text = html.escape(text)
     text = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", text)
     return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
@@ -189,35 +291,41 @@ def _md_inline(text: str) -> str:
 
 # -- the report ---------------------------------------------------------------------------
 
-def _representative(views: list[figures.RunView], entries: list[dict], model: str,
-                    target: float = 1e-6) -> list[figures.RunView]:
-    """The ok runs of one model at the tolerance closest to ``target`` (log scale)."""
-    ok = [(v, e) for v, e in zip(views, entries) if e["model"] == model and e["status"] == "ok" and e["samples"]
-          and e["rtol"]]
-    if not ok:
-        return []
-    best = min({e["rtol"] for _, e in ok}, key=lambda r: abs(math.log10(r / target)))
-    return [v for v, e in ok if e["rtol"] == best]
+def _representative(views: list[figures.RunView], grouping: Grouping, entries: list[dict]) -> list[figures.RunView]:
+    """Per row of the model's table, its ok run at the rtol closest to REPRESENTATIVE_RTOL
+    (log scale), labelled as its row."""
+    chosen = []
+    by_path = {e["path"]: (v, e) for v, e in zip(views, entries)}
+    for label, row in grouping.rows.items():
+        ok = [e for e in row["entries"] if e["status"] == "ok" and e["samples"] and e["rtol"]]
+        if ok:
+            best = min(ok, key=lambda e: abs(math.log10(e["rtol"] / REPRESENTATIVE_RTOL)))
+            chosen.append(replace(by_path[best["path"]][0], label=label))
+    return chosen
 
 
-def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tuple[str, str, bytes]]:
-    """(file name, caption, PNG bytes) of every figure; ``views[i]`` is the run of ``entries[i]``."""
+def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tuple[str, str, str, bytes]]:
+    """(model, file name, caption, PNG bytes) of every figure; ``views[i]`` is the run of
+    ``entries[i]``. A formulation has one colour in every figure."""
+    colors = figures.formulation_colors(map(figures.variant, entries))
     out = []
-    for model in dict.fromkeys(e["model"] for e in entries):
-        if model not in RESIDUALS:
-            continue
-        chosen = _representative(views, entries, model)
-        made = [(f"{model}_work_precision.png", f"{model}: work-precision (max residual against function "
-                 "evaluations, over the tolerance ladder)", figures.work_precision(entries, model))]
+    for number, model in enumerate(dict.fromkeys(e["model"] for e in entries)):
+        grouping = group(entries, model)
+        chosen = _representative(views, grouping, entries)
+        stem = f"{number + 1:02d}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', model)}"
+        made = [(f"{stem}_work_precision.png", f"{model}: work-precision (max drift measure against function "
+                 "evaluations, over the tolerance ladder)",
+                 figures.work_precision(entries, model, lambda e: grouping.label_of[e["path"]], colors))]
         if chosen:
-            made.append((f"{model}_residuals.png", f"{model}: residuals in time, log scales, formulations overlaid",
-                         figures.residuals_in_time(chosen, model)))
-            made.append((f"{model}_trajectories.png", f"{model}: trajectories", figures.trajectories(chosen, model)))
+            rtols = ", ".join(sorted({v.rtol for v in chosen}))
+            made.append((f"{stem}_residuals.png", f"{model}: drift in time at rtol {rtols}, log scales, one curve "
+                         "per row of the tables", figures.residuals_in_time(chosen, model, colors)))
+            made.append((f"{stem}_trajectories.png", f"{model}: trajectories at rtol {rtols}",
+                         figures.trajectories(chosen, model, colors)))
         for name, caption, fig in made:
             buffer = io.BytesIO()
-            fig.savefig(buffer, format="png", dpi=90)
-            plt.close(fig)
-            out.append((name, caption, buffer.getvalue()))
+            fig.savefig(buffer, format="png", dpi=90)  # a Figure without pyplot: rendered by Agg, no display needed
+            out.append((model, name, caption, buffer.getvalue()))
     return out
 
 
@@ -227,33 +335,35 @@ def _sections(entries: list[dict]):
     models = dict.fromkeys(e["model"] for e in entries)
     counts = ", ".join(f"{m}: {sum(e['model'] == m for e in entries)}" for m in models)
     yield "p", (f"{len(entries)} runs ({counts}). "
-                "Every residual is recomputed from the recorded states with the analysis side's own formulas; "
-                "the growth law is the envelope max_{s≤t} |r(s)| fitted as a·t^p on log-log "
-                "(t ≥ 1% of the horizon).")
+                "Every residual is recomputed from the recorded states with the formulas of the recording's own "
+                "model description, evaluated by the analysis side; a conserved quantity's drift is its value "
+                "minus its initial one. The growth law is the envelope max_{s≤t} |r(s)| fitted as a·t^p on log-log "
+                f"(t ≥ 1% of the horizon), not fitted where the residual stays below {ROUND_OFF:g} "
+                "(at round-off). Runs are never merged: each has its own cell.")
     yield "h2", "Which formulation keeps which constraint, at what cost"
     yield "ul", conclusions(entries)
-    failure = velocity_failure(entries)
-    if failure:
-        yield "h2", "Why the velocity-level formulation fails (from the runs' own diagnostics)"
-        yield "ul", failure
+    failed = failures(entries)
+    if failed:
+        yield "h2", "Runs that did not finish, and what carrying on past a singularity does (their own words)"
+        yield "ul", failed
     disagreeing = [e for e in entries if not e["recorded_residuals_agree"]]
     yield "h2", "Independent check of the recorded residual channels"
-    yield "p", (f"All {len(entries)} runs' recorded residual channels agree with the recomputed ones within "
-                f"{AGREEMENT:g} (relative to max(1, |r|))." if not disagreeing else
-                f"{len(disagreeing)} runs DISAGREE with the recomputed residuals: " + "; ".join(
-                    f"{e['file']}: " + ", ".join(f"{k} {v:.2g}" for k, v in e["recorded_disagreement"].items()
-                                                 if v > AGREEMENT) for e in disagreeing))
+    yield "p", (f"All {len(entries)} runs' recorded residual and extra channels agree with the recomputed ones "
+                f"within {AGREEMENT:g} (relative to max(1, |r|))." if not disagreeing else
+                f"{len(disagreeing)} runs DISAGREE with the recomputed channels: " + "; ".join(
+                    f"{e['file']}: " + ", ".join(f"{k} {_g(v, 2)}" for k, v in e["recorded_disagreement"].items()
+                                                 if v is None or v > AGREEMENT) for e in disagreeing))
     for model in models:
-        if model not in RESIDUALS:
-            continue
+        grouping = group(entries, model)
         yield "h2", f"{model}"
-        for title, header, rows in model_tables(entries, model):
+        yield "p", _settings_sentence(grouping, sum(e["model"] == model for e in entries))
+        for title, header, rows in model_tables(entries, grouping):
             yield "h3", title
             yield "table", (header, rows)
         yield "figures", model
 
 
-def render(entries: list[dict], images: list[tuple[str, str, bytes]]) -> tuple[str, str]:
+def render(entries: list[dict], images: list[tuple[str, str, str, bytes]]) -> tuple[str, str]:
     """(Markdown, HTML) of the report; the HTML embeds the images, the Markdown links them."""
     md, body = [], []
     for kind, payload in _sections(entries):
@@ -271,7 +381,7 @@ def render(entries: list[dict], images: list[tuple[str, str, bytes]]) -> tuple[s
             md.append(_markdown_table(*payload) + "\n")
             body.append(_html_table(*payload))
         elif kind == "figures":
-            for name, caption, png in (i for i in images if i[0].startswith(f"{payload}_")):
+            for name, caption, png in (i[1:] for i in images if i[0] == payload):
                 md.append(f"![{caption}](figures/{name})\n")
                 data = base64.b64encode(png).decode("ascii")
                 body.append(f'<figure><img alt="{html.escape(caption)}" src="data:image/png;base64,{data}">'
@@ -307,7 +417,7 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
     markdown, page = render(entries, images)
     paths = {"html": out / "report.html", "markdown": out / "report.md", "json": out / "summary.json"}
     try:
-        for name, _, png in images:
+        for _, name, _, png in images:
             _write_atomic(out / "figures" / name, png)
         _write_atomic(paths["markdown"], markdown.encode())
         _write_atomic(paths["json"], (json.dumps(entries, indent=2, allow_nan=False) + "\n").encode())

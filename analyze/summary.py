@@ -18,8 +18,10 @@ from collections.abc import Iterable, Iterator, Sized
 import pandas as pd
 from tqdm import tqdm
 
-from analyze.drift import AGREEMENT, Drift, cost, measure
+from analyze.drift import AGREEMENT, ROUND_OFF, Drift, cost, measure
 from analyze.recordings import Recording
+
+REASON_WIDTH = 80  # characters of a failed run's reason in the terminal table
 
 
 def _number(text: str | None) -> float | None:
@@ -38,14 +40,51 @@ def run_summary(rec: Recording, drift: Drift | None = None) -> dict:
     return _clean({
         "file": rec.path.name, "path": str(rec.path), "model": rec.model, "formulation": rec.formulation,
         "options": {key[len("option."):]: value for key, value in sorted(meta.items()) if key.startswith("option.")},
-        "method": meta.get("method", ""), "rtol": _number(meta.get("rtol")), "atol": _number(meta.get("atol")),
-        "duration": _number(meta.get("duration")), "status": rec.status, "reason": rec.reason,
+        "method": meta.get("method", ""), "backend": meta.get("backend", ""), "rtol": _number(meta.get("rtol")),
+        "atol": _number(meta.get("atol")), "duration": _number(meta.get("duration")),
+        "sample_dt": _number(meta.get("sample_dt")), "parameters": dict(rec.parameters),
+        "initial": {key[len("initial."):]: _number(value) for key, value in meta.items() if key.startswith("initial.")},
+        "status": rec.status, "reason": rec.reason,
         "diagnosis": meta.get("diagnosis", ""), "samples": len(rec.data), "cost": cost(rec),
         "residuals": {name: {**stats, "growth": stats["growth"] and stats["growth"].as_dict()}
                       for name, stats in drift.residuals.items()},
+        "invariants": [e.drift_name for e in rec.description.extras if e.conserved],  # which residuals are drifts
         "tension_error": drift.tension_error,
         "recorded_residuals_agree": all(d <= AGREEMENT for d in check.values()), "recorded_disagreement": check,
     })
+
+
+def settings(entry: dict) -> dict[str, str]:
+    """Everything that makes a run the run it is, as text by key (``rtol``, ``option.omega``,
+    ``parameter.v0``, ``initial.x``): the model, its parameters and initial state, the
+    formulation and its options, the method, backend, tolerances, duration and sample grid.
+    Two runs with the same settings are the same run."""
+    def number(value) -> str:
+        return "" if value is None else f"{value:g}"
+    return {"model": entry["model"], "formulation": entry["formulation"],
+            **{f"option.{key}": value for key, value in entry["options"].items()},
+            "method": entry["method"], "backend": entry["backend"], "rtol": number(entry["rtol"]),
+            "atol": number(entry["atol"]), "duration": number(entry["duration"]),
+            "sample_dt": number(entry["sample_dt"]) or "solver steps",
+            **{f"parameter.{name}": number(value) for name, value in entry["parameters"].items()},
+            **{f"initial.{name}": number(value) for name, value in entry["initial"].items()}}
+
+
+def setting_label(key: str) -> str:
+    """How a setting is named to a reader: ``omega``, ``v0``, ``x0``, ``rtol``."""
+    kind, _, name = key.partition(".")
+    return {"option": name, "parameter": name, "initial": f"{name}0"}.get(kind, key) if name else key
+
+
+def growth_text(residual: dict) -> str:
+    """A residual's growth law as text: exponent, 95% CI and R²; "at round-off" where the
+    residual never left round-off (a law fitted to it would describe the noise)."""
+    growth = residual["growth"]
+    if residual["max"] is not None and residual["max"] < ROUND_OFF:
+        return "at round-off"
+    if growth is None:
+        return "-"
+    return f"{growth['p']:.2f} [{growth['ci'][0]:.2f}, {growth['ci'][1]:.2f}] R² {growth['r2']:.2f}"
 
 
 def _clean(value):
@@ -93,7 +132,8 @@ def flatten(entries: list[dict]) -> pd.DataFrame:
         low, high = law.get("ci") or (None, None)
         return {"p": law.get("p"), "ci_low": low, "ci_high": high, "r2": law.get("r2")}
 
-    rows = [{**{k: v for k, v in e.items() if k != "recorded_disagreement"},
+    rows = [{**{k: v for k, v in e.items() if k not in ("recorded_disagreement", "parameters", "initial", "invariants")},
+             "parameters": e["parameters"], "initial": e["initial"],
              "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
              "tension_error": e["tension_error"] or {"max": None, "relative": None, "final": None},
              "residuals": {name: {**res, "growth": growth(res["growth"])} for name, res in e["residuals"].items()}}
@@ -108,26 +148,29 @@ def _g(value, digits=3) -> str:
 
 
 def terminal_table(entries: list[dict]) -> str:
-    """Per model: one row per run with its cost, then per residual max / final / RMS and
-    the growth exponent with its 95% CI and R^2."""
+    """Per model: one row per run with its file, status (and a failed run's reason), cost,
+    then per drift measure max / final / RMS and the growth exponent with its 95% CI and R²."""
     blocks = []
     for model in dict.fromkeys(e["model"] for e in entries):
+        ours = [e for e in entries if e["model"] == model]
         rows = []
-        for e in (e for e in entries if e["model"] == model):
-            row = {"formulation": e["formulation"], "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
-                   "method": e["method"], "rtol": _g(e["rtol"], 2), "status": e["status"],
-                   "steps": _g(e["cost"]["steps"], 6), "nfev": _g(e["cost"]["nfev"], 7)}
+        for e in ours:
+            row = {"file": e["file"], "formulation": e["formulation"],
+                   "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
+                   "method": e["method"], "rtol": _g(e["rtol"], 2), "status": e["status"]}
+            if any(x["status"] != "ok" for x in ours):
+                reason = e["reason"] if e["status"] != "ok" else ""
+                row["reason"] = reason if len(reason) <= REASON_WIDTH else reason[:REASON_WIDTH - 1] + "…"
+            row |= {"steps": _g(e["cost"]["steps"], 9), "nfev": _g(e["cost"]["nfev"], 9)}
             if any(x["cost"]["wall_time_s"] is not None for x in entries):
                 row["wall s"] = _g(e["cost"]["wall_time_s"])
             for name, res in e["residuals"].items():
                 short = name.replace("_residual", "").replace("_", " ")
-                growth = res["growth"]
                 row[f"{short} max"] = _g(res["max"])
                 row[f"{short} final"] = _g(res["final"])
                 row[f"{short} rms"] = _g(res["rms"])
-                row[f"{short} p [95% CI] R²"] = "-" if growth is None else (
-                    f"{growth['p']:.2f} [{growth['ci'][0]:.2f}, {growth['ci'][1]:.2f}] {growth['r2']:.2f}")
-            if model == "pendulum":
+                row[f"{short} p [95% CI] R²"] = growth_text(res).replace(" R² ", " ")
+            if any(x["tension_error"] for x in ours):
                 row["tension err"] = _g((e["tension_error"] or {}).get("max"))
             row["check"] = "ok" if e["recorded_residuals_agree"] else "DISAGREES"
             rows.append(row)

@@ -1,0 +1,312 @@
+"""A recording's model description, read and checked: what every field is, each residual
+and extra as a parsed formula, and how to draw the mechanism (docs/model-description.md).
+
+    >>> from analyze.description import describe
+    >>> model = describe(json_text_or_dict, fields=["t", "x", "y", ...])
+    >>> model.residuals[0].name, model.residuals[0].expression.text
+    ('position_residual', 'x**2 + y**2 - length**2')
+    >>> model.geometry.points["mass"]            # (Expression, Expression)
+
+This is all the analysis knows of a model: nothing in ``analyze`` is written for a model by
+name. Whatever a description gets wrong (an unknown schema, a formula outside the
+evaluator's syntax or naming what is not recorded, fields that do not match the roles) is a
+``DescriptionError`` naming the key, before anything is computed from it.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+
+from analyze.expressions import Expression, ExpressionError, parse
+
+SCHEMA = "driftlab.model/1"
+LEVELS = ("position", "velocity")
+
+
+class DescriptionError(ValueError):
+    """What is wrong with a description; ``key`` says where (``residuals[1].expression``)."""
+
+    def __init__(self, key: str, what: str):
+        super().__init__(f"{key}: {what}")
+        self.key = key
+
+
+@dataclass(frozen=True)
+class Parameter:
+    name: str
+    default: float
+    unit: str = ""
+    help: str = ""
+    positive: bool = False
+
+
+@dataclass(frozen=True)
+class Reaction:
+    name: str
+    help: str = ""
+    one_sided: str = ""  # what a negative value means, for a reaction a device applies one way only
+
+
+@dataclass(frozen=True)
+class Residual:
+    name: str
+    expression: Expression  # the exact value the channel records
+    scale: Expression  # the size it is measured against
+    level: str  # "position" (phi) or "velocity" (G v)
+
+
+@dataclass(frozen=True)
+class Extra:
+    name: str
+    expression: Expression
+    conserved: bool = False  # an exact invariant: the analysis measures its drift
+
+    @property
+    def drift_name(self) -> str:
+        return f"{self.name}_drift"
+
+
+@dataclass(frozen=True)
+class Link:
+    name: str
+    start: str  # point names
+    end: str
+
+
+@dataclass(frozen=True)
+class Arrow:
+    name: str
+    at: str  # a point name
+    vector: tuple[Expression, Expression]  # in the units of a force
+
+
+@dataclass(frozen=True)
+class Geometry:
+    points: dict[str, tuple[Expression, Expression]]
+    links: tuple[Link, ...]
+    bodies: tuple[str, ...]
+    arrows: tuple[Arrow, ...]
+    trails: tuple[str, ...]
+    size: Expression
+    y_down: bool
+
+    def fixed(self, name: str) -> bool:
+        """A point that never moves (a support, a pivot): its formulas name nothing."""
+        return not any(coordinate.names for coordinate in self.points[name])
+
+
+@dataclass(frozen=True)
+class Description:
+    name: str
+    summary: str
+    parameters: tuple[Parameter, ...]
+    coordinates: tuple[str, ...]
+    velocities: tuple[str, ...]
+    reactions: tuple[Reaction, ...]
+    residuals: tuple[Residual, ...]
+    extras: tuple[Extra, ...]
+    units: dict[str, str]
+    geometry: Geometry
+
+    @property
+    def fields(self) -> tuple[str, ...]:
+        """The state topic's fields, in the order the roles give them."""
+        return ("t", *self.coordinates, *self.velocities, *(r.name for r in self.reactions),
+                *(r.name for r in self.residuals), *(e.name for e in self.extras))
+
+    @property
+    def drift_measures(self) -> tuple[str, ...]:
+        """What the analysis measures the drift of: every residual, then ``<extra>_drift`` of
+        every conserved extra."""
+        return (*(r.name for r in self.residuals), *(e.drift_name for e in self.extras if e.conserved))
+
+    @property
+    def recomputed(self) -> dict[str, Expression]:
+        """Every recorded channel that has a formula (residuals and extras), by name."""
+        return {item.name: item.expression for item in (*self.residuals, *self.extras)}
+
+
+def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
+    """Read and check a description (JSON text or the parsed object) against the state
+    topic's ``fields``."""
+    if isinstance(source, str):
+        try:
+            source = json.loads(source)
+        except (ValueError, RecursionError) as error:
+            raise DescriptionError("description", f"not JSON ({error})") from None
+    reader = _Reader(source)
+    if reader.text("schema") != SCHEMA:
+        raise DescriptionError("description.schema", f"unknown schema {source.get('schema')!r} (known: {SCHEMA})")
+    parameters = tuple(Parameter(name=item.name("name"), default=item.number("default"), unit=item.text("unit", ""),
+                                 help=item.text("help", ""), positive=item.flag("positive"))
+                       for item in reader.items("parameters"))
+    reactions = tuple(Reaction(item.name("name"), item.text("help", ""), item.text("one_sided", ""))
+                      for item in reader.items("reactions"))
+    coordinates, velocities = reader.names("coordinates"), reader.names("velocities")
+    if len(coordinates) != len(velocities):
+        raise DescriptionError("description.velocities",
+                               f"{len(velocities)} velocities for {len(coordinates)} coordinates")
+    residuals = [(item, item.name("name")) for item in reader.items("residuals")]
+    extras = [(item, item.name("name")) for item in reader.items("extras")]
+    expected = ("t", *coordinates, *velocities, *(r.name for r in reactions), *(n for _, n in residuals),
+                *(n for _, n in extras))
+    if tuple(fields) != expected:
+        raise DescriptionError("description", f"the recorded fields ({', '.join(fields)}) are not the described "
+                                              f"roles' ({', '.join(expected)})")
+    if len(set(expected)) != len(expected):
+        raise DescriptionError("description", f"a field has two roles ({', '.join(expected)})")
+    known = (*fields, *(p.name for p in parameters))
+    if len(set(known)) != len(known):
+        raise DescriptionError("description.parameters", "a parameter has the name of a field")
+
+    def formula(item: _Reader, key: str, itself: str | None = None) -> Expression:
+        expression = item.formula(key, known)
+        if itself in expression.names:  # it would agree with its own channel whatever the simulator did
+            raise DescriptionError(item.key(key), f"the formula of {itself!r} names {itself!r} itself")
+        return expression
+
+    return Description(
+        name=reader.name("name"), summary=reader.text("summary", ""), parameters=parameters,
+        coordinates=coordinates, velocities=velocities, reactions=reactions,
+        residuals=tuple(Residual(name, formula(item, "expression", name), formula(item, "scale"),
+                                 item.choice("level", LEVELS)) for item, name in residuals),
+        extras=tuple(Extra(name, formula(item, "expression", name), item.flag("conserved")) for item, name in extras),
+        units=reader.mapping("units"),
+        geometry=_geometry(reader.child("geometry"), known),
+    )
+
+
+def _geometry(reader: _Reader, known: Sequence[str]) -> Geometry:
+    points = {}
+    for name, item in reader.child("points").entries():
+        points[name] = item.pair(known)
+    if not points:
+        raise DescriptionError(reader.key("points"), "no point to draw")
+
+    def point(item: _Reader, key: str) -> str:
+        name = item.text(key)
+        if name not in points:
+            raise DescriptionError(item.key(key), f"no point {name!r} (points: {', '.join(points)})")
+        return name
+
+    def point_list(key: str) -> tuple[str, ...]:
+        names = reader.names(key, required=False)
+        for i, name in enumerate(names):
+            if name not in points:
+                raise DescriptionError(f"{reader.key(key)}[{i}]", f"no point {name!r} (points: {', '.join(points)})")
+        return names
+
+    return Geometry(
+        points=points,
+        links=tuple(Link(item.name("name"), point(item, "from"), point(item, "to"))
+                    for item in reader.items("links", required=False)),
+        bodies=point_list("bodies"),
+        arrows=tuple(Arrow(item.name("name"), point(item, "at"), item.child("vector").pair(known))
+                     for item in reader.items("arrows", required=False)),
+        trails=point_list("trails"),
+        size=reader.formula("size", known),
+        y_down=reader.flag("y_down"),
+    )
+
+
+class _Reader:
+    """One JSON object (or list) of the description, with the key it was found at, so that
+    every complaint says where."""
+
+    def __init__(self, value, key: str = "description"):
+        self.value, self.path = value, key
+
+    def key(self, key: str | int) -> str:
+        return f"{self.path}[{key}]" if isinstance(key, int) else f"{self.path}.{key}"
+
+    def _get(self, key: str, kind, required: bool = True, default=None):
+        if not isinstance(self.value, dict):
+            raise DescriptionError(self.path, f"must be a JSON object, got {_short(self.value)}")
+        if key not in self.value:
+            if required:
+                raise DescriptionError(self.key(key), "missing")
+            return default
+        value = self.value[key]
+        if not isinstance(value, kind) or (kind is not bool and isinstance(value, bool)):
+            raise DescriptionError(self.key(key), f"must be {_KINDS[kind]}, got {_short(value)}")
+        return value
+
+    def text(self, key: str, default: str | None = None) -> str:
+        return self._get(key, str, required=default is None, default=default)
+
+    def name(self, key: str) -> str:
+        value = self.text(key)
+        if not value.isidentifier() or value.startswith("_"):
+            raise DescriptionError(self.key(key), f"{value!r} is not a name (letters, digits, '_')")
+        return value
+
+    def number(self, key: str) -> float:
+        return float(self._get(key, (int, float)))
+
+    def flag(self, key: str) -> bool:
+        return self._get(key, bool, required=False, default=False)
+
+    def choice(self, key: str, allowed: Sequence[str]) -> str:
+        value = self.text(key)
+        if value not in allowed:
+            raise DescriptionError(self.key(key), f"{value!r} is not one of {', '.join(allowed)}")
+        return value
+
+    def child(self, key: str) -> _Reader:
+        return _Reader(self._get(key, (dict, list)), self.key(key))
+
+    def items(self, key: str, required: bool = True) -> list[_Reader]:
+        values = self._get(key, list, required=required, default=[])
+        return [_Reader(value, f"{self.key(key)}[{i}]") for i, value in enumerate(values)]
+
+    def names(self, key: str, required: bool = True) -> tuple[str, ...]:
+        return tuple(item.value if isinstance(item.value, str) and item.value.isidentifier()
+                     else _raise(item.path, f"must be a name, got {_short(item.value)}")
+                     for item in self.items(key, required))
+
+    def mapping(self, key: str) -> dict[str, str]:
+        values = self._get(key, dict, required=False, default={})
+        for name, value in values.items():
+            if not isinstance(value, str):
+                raise DescriptionError(f"{self.key(key)}.{name}", f"must be a string, got {_short(value)}")
+        return dict(values)
+
+    def entries(self) -> list[tuple[str, _Reader]]:
+        if not isinstance(self.value, dict):
+            raise DescriptionError(self.path, f"must be a JSON object, got {_short(self.value)}")
+        return [(name if name.isidentifier() else _raise(self.path, f"{name!r} is not a name"),
+                 _Reader(value, f"{self.path}.{name}")) for name, value in self.value.items()]
+
+    def formula(self, key: str, known: Sequence[str]) -> Expression:
+        return _parse(self.text(key), known, self.key(key))
+
+    def pair(self, known: Sequence[str]) -> tuple[Expression, Expression]:
+        if not (isinstance(self.value, list) and len(self.value) == 2):
+            raise DescriptionError(self.path, f"must be [x, y], two formulas; got {_short(self.value)}")
+        return tuple(_parse(text, known, f"{self.path}[{i}]") for i, text in enumerate(self.value))
+
+
+def _parse(text, known: Sequence[str], key: str) -> Expression:
+    try:
+        return parse(text, [*known])
+    except ExpressionError as error:
+        raise DescriptionError(key, str(error)) from None
+
+
+def _raise(key: str, what: str):
+    raise DescriptionError(key, what)
+
+
+def _short(value) -> str:
+    text = json.dumps(value) if not isinstance(value, str) else repr(value)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+_KINDS = {str: "a string", bool: "true or false", list: "a list", dict: "an object", (int, float): "a number",
+          (dict, list): "an object or a list"}
+
+
+__all__ = ["Description", "DescriptionError", "describe", "Geometry", "Residual", "Extra", "Reaction", "Parameter",
+           "Link", "Arrow", "SCHEMA"]
