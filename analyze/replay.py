@@ -3,12 +3,16 @@ metadata, with a default blueprint, so that several runs overlay and drift shows
 
     analyze replay recordings/pendulum_*.mcap --rrd pendulum.rrd     then: rerun pendulum.rrd
 
-Entity tree (``<run>`` is a short unique name per run, e.g. the formulation)::
+What is drawn comes from each recording's model description (its ``geometry``): no model is
+known here by name. Entity tree (``<run>`` is a short unique name per run, e.g. the
+formulation; ``<name>`` the geometry's names)::
 
-    /scene/<run>/pivot, cable, mass, trail, forces/tension                     pendulum
-    /scene/<run>/chassis, rear_wheel, front_wheel, path,
-                 forces/rear_reaction, forces/front_reaction, forces/drive     vehicle
-    /plots/<quantity>/<run>       one time-series view per quantity, one series per run
+    /scene/<run>/points/<name>    the fixed points (supports, pivots): static
+    /scene/<run>/links/<name>     segments between two points
+    /scene/<run>/bodies/<name>    points drawn as masses
+    /scene/<run>/arrows/<name>    reactions and forces, at a point, scaled by the mechanism's size
+    /scene/<run>/trails/<name>    the path of a point up to the time cursor
+    /plots/<quantity>/<run>       one time-series view per residual, reaction and extra, one series per run
     /metadata/<run>               the run's metadata record, as a markdown table
 
 Everything that changes with time is sent with ``send_columns`` on the ``sim_time``
@@ -16,7 +20,8 @@ duration timeline, a block of samples per call (never one ``log`` per row); styl
 radii, series names) is logged once, statically. The same functions serve the live stream of
 ``simulate ... --rerun`` (``simulate/live.py``), block by block as the run is computed.
 
-Coordinates are the recorded ones: the 2D view's y axis points down, like the pendulum's.
+Rerun's 2D view draws y downwards: a model whose y axis points up (``y_down`` false) is
+drawn with y negated, so that its picture is not mirrored.
 """
 
 from __future__ import annotations
@@ -32,7 +37,9 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from analyze.description import Description
 from analyze.recordings import Recording
+from analyze.residuals import evaluate_columns
 
 APPLICATION_ID = "driftlab"
 TIMELINE = "sim_time"
@@ -43,27 +50,13 @@ BLOCK_ROWS = 1024
 # A fixed palette (Tableau 10): run i of a replay gets colour i, whatever the runs are.
 PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
            (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
-PLOTS = {
-    "pendulum": ("position_residual", "velocity_residual", "R", "energy"),
-    "vehicle": ("rear_axle_residual", "front_axle_residual", "R_R", "R_F", "speed"),
-}
-COLUMNS = {"pendulum": ("t", "x", "y", "R"), "vehicle": ("t", "x", "y", "theta", "alpha", "R_R", "R_F", "P")}  # the scene's
-# The entities that accumulate: each sample adds the segment from the previous sample, and
-# the blueprint shows them over (-inf, cursor], so the viewer draws the path up to now from
-# O(n) data. (A line strip of the whole path up to each sample would be O(n^2).)
-TRAILS = {"pendulum": "trail", "vehicle": "path"}
-SCENE = {
-    "pendulum": ("pivot", "cable", "mass", "trail", "forces/tension"),
-    "vehicle": ("chassis", "rear_wheel", "front_wheel", "path", "forces/rear_reaction",
-                "forces/front_reaction", "forces/drive"),
-}
-ARROW_LENGTH = {"pendulum": ("length", 0.5), "vehicle": ("wheelbase", 1.0)}  # a typical force's arrow
-WHEEL = 0.35  # wheel length / wheelbase
+ARROW_FRACTION = 0.5  # a typical force's arrow is this fraction of the mechanism's size long
+MARGIN_FRACTION = 0.6  # the scene's margin around every drawn point, in mechanism sizes (room for arrows)
 UI = rr.Radius.ui_points
 
 
 class ReplayError(ValueError):
-    """Bad replay input (an unusable output path, an unknown model); the message says which."""
+    """Bad replay input (an unusable output path); the message says which."""
 
 
 def run_names(recordings: Sequence[Recording]) -> list[str]:
@@ -82,94 +75,120 @@ def color(index: int) -> tuple[int, int, int]:
     return PALETTE[index % len(PALETTE)]
 
 
-def arrow_scale(model: str, parameters: Mapping[str, float], typical: float) -> float:
-    """Metres of arrow per newton: a ``typical`` force (``typical_force``; the largest of a
-    model's runs, so that their arrows compare) is drawn ARROW_LENGTH long."""
-    name, fraction = ARROW_LENGTH[model]
-    return fraction * parameters.get(name, 1.0) / (typical if np.isfinite(typical) and typical > 0 else 1.0)
+def plotted(description: Description) -> tuple[str, ...]:
+    """The time series of a model: its residuals, reactions and extras."""
+    return (*(r.name for r in description.residuals), *(r.name for r in description.reactions),
+            *(e.name for e in description.extras))
 
 
-def typical_force(model: str, data) -> float:
-    """The 95th percentile of a run's force magnitudes (0 without samples)."""
-    columns = {"pendulum": ("R",), "vehicle": ("R_R", "R_F", "P")}[model]
-    forces = np.concatenate([np.abs(np.asarray(data[c], dtype=float)) for c in columns])
+def scene_entities(description: Description) -> dict[str, bool]:
+    """The scene's entities under ``/scene/<run>/``, each with whether it moves (False: a
+    fixed point, logged once)."""
+    geometry = description.geometry
+    return {**{f"points/{p}": False for p in geometry.points if geometry.fixed(p)},
+            **{f"links/{link.name}": True for link in geometry.links},
+            **{f"bodies/{b}": True for b in geometry.bodies},
+            **{f"arrows/{arrow.name}": True for arrow in geometry.arrows},
+            **{f"trails/{t}": True for t in geometry.trails}}
+
+
+def _xy(description: Description, pair, columns: Mapping[str, np.ndarray], parameters: Mapping[str, float],
+        size: int) -> np.ndarray:
+    """A point's (or a vector's) formulas over the columns, as drawn: (size, 2), y flipped
+    for a y-up model."""
+    x, y = (evaluate_columns(e, columns, parameters, size) for e in pair)
+    return np.column_stack([x, y if description.geometry.y_down else -y])
+
+
+def mechanism_size(description: Description, parameters: Mapping[str, float], data: Mapping[str, np.ndarray]) -> float:
+    """The geometry's ``size`` (its median over ``data``), 1 where it is not a positive number."""
+    formula, n = description.geometry.size, len(data["t"])
+    if n == 0 and formula.names - parameters.keys():
+        return 1.0
+    size = float(np.median(np.abs(evaluate_columns(formula, data, parameters, max(n, 1)))))
+    return size if np.isfinite(size) and size > 0 else 1.0
+
+
+def typical_force(description: Description, parameters: Mapping[str, float], data: Mapping[str, np.ndarray]) -> float:
+    """The 95th percentile of a run's arrow lengths in force units (0 without samples)."""
+    n = len(data["t"])
+    forces = [np.hypot(*_xy(description, arrow.vector, data, parameters, n).T) for arrow in description.geometry.arrows]
+    forces = np.concatenate(forces) if forces else np.empty(0)
+    forces = forces[np.isfinite(forces)]
     return float(np.percentile(forces, 95)) if forces.size else 0.0
 
 
-def log_run_style(rec: rr.RecordingStream, model: str, name: str, rgb, parameters: Mapping[str, float],
-                  scale: float, metadata: Mapping[str, str], title: str) -> None:
-    """The static part of a run: colours, radii, draw order, series names, the pivot, the
-    metadata document."""
-    _check_model(model)
-    scene = f"scene/{name}"
-    strip = lambda path, radius, order, c=rgb: rec.log(  # noqa: E731
-        f"{scene}/{path}", rr.LineStrips2D.from_fields(colors=[c], radii=UI(radius), draw_order=order), static=True)
-    arrow = lambda path, c: rec.log(  # noqa: E731
-        f"{scene}/{path}", rr.Arrows2D.from_fields(colors=[c], radii=UI(1.5), draw_order=30), static=True)
+def arrow_scale(size: float, typical: float) -> float:
+    """Length of arrow per unit of force: a ``typical`` force (``typical_force``; the largest
+    of a model's runs, so that their arrows compare) is drawn ARROW_FRACTION of the
+    mechanism's ``size`` long."""
+    return ARROW_FRACTION * size / (typical if np.isfinite(typical) and typical > 0 else 1.0)
+
+
+def log_run_style(rec: rr.RecordingStream, description: Description, name: str, rgb,
+                  parameters: Mapping[str, float], scale: float, metadata: Mapping[str, str], title: str) -> None:
+    """The static part of a run: colours, radii, draw order, series names, the fixed points,
+    the metadata document."""
+    scene, geometry = f"scene/{name}", description.geometry
     faint = tuple(int(0.55 * c + 0.45 * 255) for c in rgb)
-    if model == "pendulum":
-        rec.log(f"{scene}/pivot", rr.Points2D([[0.0, 0.0]], colors=[(200, 200, 200)], radii=UI(4.0), draw_order=20),
+    for point in geometry.points:
+        if geometry.fixed(point):
+            rec.log(f"{scene}/points/{point}", rr.Points2D(_xy(description, geometry.points[point], {}, parameters, 1),
+                                                          colors=[(200, 200, 200)], radii=UI(4.0), draw_order=20),
+                    static=True)
+    for link in geometry.links:
+        rec.log(f"{scene}/links/{link.name}", rr.LineStrips2D.from_fields(colors=[rgb], radii=UI(2.0), draw_order=10),
                 static=True)
-        strip("cable", 1.5, 10)
-        rec.log(f"{scene}/mass", rr.Points2D.from_fields(colors=[rgb], radii=UI(7.0), draw_order=25), static=True)
-        strip("trail", 1.0, 5, faint)
-        arrow("forces/tension", (230, 60, 60))
-    else:
-        strip("chassis", 2.5, 10)
-        strip("rear_wheel", 4.0, 15, (60, 60, 60))
-        strip("front_wheel", 4.0, 15, (60, 60, 60))
-        strip("path", 1.0, 5, faint)
-        arrow("forces/rear_reaction", (230, 60, 60))
-        arrow("forces/front_reaction", (230, 60, 60))
-        arrow("forces/drive", (40, 170, 60))
-    for quantity in PLOTS[model]:
+    for body in geometry.bodies:
+        rec.log(f"{scene}/bodies/{body}", rr.Points2D.from_fields(colors=[rgb], radii=UI(7.0), draw_order=25),
+                static=True)
+    for arrow in geometry.arrows:
+        rec.log(f"{scene}/arrows/{arrow.name}", rr.Arrows2D.from_fields(colors=[(230, 60, 60)], radii=UI(1.5),
+                                                                       draw_order=30), static=True)
+    for trail in geometry.trails:
+        rec.log(f"{scene}/trails/{trail}", rr.LineStrips2D.from_fields(colors=[faint], radii=UI(1.0), draw_order=5),
+                static=True)
+    for quantity in plotted(description):
         rec.log(f"plots/{quantity}/{name}", rr.SeriesLines(colors=[rgb], names=name, widths=1.5), static=True)
     rows = "\n".join(f"| `{key}` | {value} |" for key, value in metadata.items())
     rec.log(f"metadata/{name}", rr.TextDocument(
-        f"# {name}\n\n{title}\n\nArrows: 1 N is drawn {scale:.3g} m long.\n\n| key | value |\n|---|---|\n{rows}\n",
+        f"# {name}\n\n{title}\n\n{description.name}: {description.summary}\n\n"
+        f"Arrows: a force of 1 is drawn {scale:.3g} long.\n\n| key | value |\n|---|---|\n{rows}\n",
         media_type=rr.MediaType.MARKDOWN), static=True)
 
 
-def send_block(rec: rr.RecordingStream, model: str, name: str, data: Mapping[str, np.ndarray],
-               parameters: Mapping[str, float], scale: float, previous: np.ndarray | None = None) -> np.ndarray:
+def send_block(rec: rr.RecordingStream, description: Description, name: str, data: Mapping[str, np.ndarray],
+               parameters: Mapping[str, float], scale: float,
+               previous: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
     """Send one block of samples of a run (``data``: column -> array, ``t`` included) with one
-    ``send_columns`` per entity. ``previous`` is the last position of the block before (the
-    trail's first segment starts there); returns this block's last position."""
+    ``send_columns`` per entity. ``previous`` holds each trail's last position in the block
+    before (its first segment starts there); returns this block's."""
     col = {key: np.asarray(value, dtype=float) for key, value in data.items()}
     t = col["t"]
     if len(t) == 0:
-        return previous
+        return dict(previous or {})
+    n, geometry = len(t), description.geometry
     index = [rr.TimeColumn(TIMELINE, duration=t)]
-    xy = np.column_stack([col["x"], col["y"]])
-    start = np.vstack([xy[:1] if previous is None else previous[None], xy[:-1]])
-    scene = {TRAILS[model]: segments(start, xy)}
-    if model == "pendulum":
-        pivot = np.zeros_like(xy)
-        r = np.hypot(xy[:, 0], xy[:, 1])
-        pull = -(col["R"] / np.where(r > 0, r, 1.0))[:, None] * xy  # the tension pulls the mass to the pivot
-        scene |= {"cable": segments(pivot, xy),
-                  "mass": rr.Points2D.columns(positions=xy),
-                  "forces/tension": rr.Arrows2D.columns(origins=xy, vectors=scale * pull)}
-    else:
-        theta, alpha = col["theta"], col["alpha"]
-        half = 0.5 * parameters.get("wheelbase", 1.0)
-        e = np.column_stack([np.cos(theta), -np.sin(theta)])  # chassis direction (the model's sign convention)
-        f = np.column_stack([np.cos(theta + alpha), -np.sin(theta + alpha)])  # front wheel's rolling direction
-        n_r = np.column_stack([np.sin(theta), np.cos(theta)])  # rear axle
-        n_f = np.column_stack([np.sin(theta + alpha), np.cos(theta + alpha)])  # front axle
-        rear, front = xy - half * e, xy + half * e
-        wheel = WHEEL * half
-        scene |= {"chassis": segments(rear, front),
-                  "rear_wheel": segments(rear - wheel * e, rear + wheel * e),
-                  "front_wheel": segments(front - wheel * f, front + wheel * f),
-                  "forces/rear_reaction": rr.Arrows2D.columns(origins=rear, vectors=scale * col["R_R"][:, None] * n_r),
-                  "forces/front_reaction": rr.Arrows2D.columns(origins=front, vectors=scale * col["R_F"][:, None] * n_f),
-                  "forces/drive": rr.Arrows2D.columns(origins=rear, vectors=scale * col["P"][:, None] * e)}
+    at = {point: _xy(description, geometry.points[point], col, parameters, n) for point in geometry.points
+          if not geometry.fixed(point)}
+    at |= {point: np.broadcast_to(_xy(description, geometry.points[point], {}, parameters, 1), (n, 2))
+           for point in geometry.points if geometry.fixed(point)}
+    scene = {f"links/{link.name}": segments(at[link.start], at[link.end]) for link in geometry.links}
+    scene |= {f"bodies/{body}": rr.Points2D.columns(positions=at[body]) for body in geometry.bodies}
+    scene |= {f"arrows/{arrow.name}": rr.Arrows2D.columns(
+        origins=at[arrow.at], vectors=scale * _xy(description, arrow.vector, col, parameters, n))
+        for arrow in geometry.arrows}
+    last = {}
+    for trail in geometry.trails:
+        xy = at[trail]
+        start = np.vstack([xy[:1] if not previous or trail not in previous else previous[trail][None], xy[:-1]])
+        scene[f"trails/{trail}"] = segments(start, xy)
+        last[trail] = xy[-1]
     for path, columns in scene.items():
         rec.send_columns(f"scene/{name}/{path}", indexes=index, columns=columns)
-    for quantity in PLOTS[model]:
+    for quantity in plotted(description):
         rec.send_columns(f"plots/{quantity}/{name}", indexes=index, columns=rr.Scalars.columns(scalars=col[quantity]))
-    return xy[-1]
+    return last
 
 
 def segments(start: np.ndarray, end: np.ndarray) -> list[rr.ComponentColumn]:
@@ -183,23 +202,27 @@ def segments(start: np.ndarray, end: np.ndarray) -> list[rr.ComponentColumn]:
     return [rr.ComponentColumn(rr.LineStrips2D.descriptor_strips(), rr.components.LineStrip2DBatch(strips))]
 
 
-def blueprint(runs: Sequence[tuple[str, str]], bounds: Mapping[str, tuple[float, float, float, float]] | None = None,
+def blueprint(runs: Sequence[tuple[Description, str]],
+              bounds: Mapping[str, tuple[float, float, float, float]] | None = None,
               *, play_state: str | None = None) -> rrb.Blueprint:
-    """The default layout for ``runs`` ((model, name) pairs): per model a 2D scene with every
-    run overlaid (framing ``bounds[model]`` = (xmin, xmax, ymin, ymax) if given), the metadata
-    as tabs below; on the right one time-series view per quantity."""
-    models = list(dict.fromkeys(model for model, _ in runs))
+    """The default layout for ``runs`` ((description, name) pairs): per model a 2D scene with
+    every run overlaid (framing ``bounds[model]`` = (xmin, xmax, ymin, ymax) if given), the
+    metadata as tabs below; on the right one time-series view per quantity."""
+    models = {description.name: description for description, _ in runs}
     bounds = bounds or {}
     to_cursor = rrb.VisibleTimeRanges(timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                       end=rrb.TimeRangeBoundary.cursor_relative())
     scenes = [rrb.Spatial2DView(
-        origin="/scene", name=f"{model} scene", contents=[f"/scene/{name}/**" for m, name in runs if m == model],
-        overrides={f"/scene/{name}/{TRAILS[model]}": [to_cursor] for m, name in runs if m == model},
+        origin="/scene", name=f"{model} scene",
+        contents=[f"/scene/{name}/**" for d, name in runs if d.name == model],
+        overrides={f"/scene/{name}/trails/{trail}": [to_cursor] for d, name in runs if d.name == model
+                   for trail in d.geometry.trails},
         visual_bounds=rrb.VisualBounds2D(x_range=bounds[model][:2], y_range=bounds[model][2:]) if model in bounds else None)
         for model in models]
+    quantities = dict.fromkeys(q for description in models.values() for q in plotted(description))
     plots = [rrb.TimeSeriesView(origin=f"/plots/{quantity}", name=quantity,
                                 plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True))
-             for model in models for quantity in PLOTS[model]]
+             for quantity in quantities]
     documents = rrb.Tabs(*[rrb.TextDocumentView(origin=f"/metadata/{name}", name=name) for _, name in runs])
     return rrb.Blueprint(
         rrb.Horizontal(rrb.Vertical(*scenes, documents, row_shares=[3] * len(scenes) + [1]),
@@ -208,17 +231,21 @@ def blueprint(runs: Sequence[tuple[str, str]], bounds: Mapping[str, tuple[float,
         rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state=play_state))
 
 
-def extent(data) -> tuple[float, float, float, float]:
-    """(xmin, xmax, ymin, ymax) of a run's finite positions and the origin (the pendulum's
-    pivot, the vehicle's start)."""
-    x, y = (np.append(data[c].to_numpy(dtype=float), 0.0) for c in ("x", "y"))
-    x, y = x[np.isfinite(x)], y[np.isfinite(y)]
-    return (x.min(), x.max(), y.min(), y.max())
+def extent(description: Description, parameters: Mapping[str, float],
+           data: Mapping[str, np.ndarray]) -> tuple[float, float, float, float]:
+    """(xmin, xmax, ymin, ymax) of every drawn point's finite positions over a run."""
+    n = len(data["t"])
+    points = [_xy(description, pair, data, parameters, n if pair[0].names or pair[1].names else 1)
+              for pair in description.geometry.points.values()]
+    xy = np.concatenate(points)
+    x, y = xy[np.isfinite(xy[:, 0]), 0], xy[np.isfinite(xy[:, 1]), 1]
+    return (x.min(initial=0.0), x.max(initial=0.0), y.min(initial=0.0), y.max(initial=0.0))
 
 
-def scene_bounds(model: str, parameters: Mapping[str, float], extents) -> tuple[float, float, float, float]:
-    """What the 2D scene frames: every run's ``extent``, with a margin."""
-    margin = {"pendulum": 0.2 * parameters.get("length", 1.0), "vehicle": parameters.get("wheelbase", 1.0)}[model]
+def scene_bounds(size: float, extents) -> tuple[float, float, float, float]:
+    """What the 2D scene frames: every run's ``extent``, with a margin of MARGIN_FRACTION of
+    the mechanism's ``size``."""
+    margin = MARGIN_FRACTION * size
     low_x, high_x, low_y, high_y = zip(*extents)
     return (min(low_x) - margin, max(high_x) + margin, min(low_y) - margin, max(high_y) + margin)
 
@@ -232,44 +259,46 @@ def send_recordings(rec: rr.RecordingStream, recordings: Iterable[Recording]) ->
     rec.send_blueprint(blueprint(runs, bounds))
     samples, i = 0, 0
     for recording in recordings:  # (zip and enumerate would keep the run before alive while the next is read)
-        samples += _send_run(rec, recording, names[i], color(i), scales[recording.model])
+        samples += _send_run(rec, recording, names[i], color(i), scales[recording.description.name])
         i += 1
         del recording
     return samples
 
 
+def _columns(recording: Recording) -> dict[str, np.ndarray]:
+    return {key: recording.data[key].to_numpy(dtype=float) for key in recording.data.columns}
+
+
 def _send_run(rec: rr.RecordingStream, recording: Recording, name: str, rgb, scale: float) -> int:
-    log_run_style(rec, recording.model, name, rgb, recording.parameters, scale, recording.metadata,
+    description = recording.description
+    log_run_style(rec, description, name, rgb, recording.parameters, scale, recording.metadata,
                   f"`{recording.path}`: {recording.label}, status {recording.status or '?'}")
-    data = recording.data
-    columns = {key: data[key].to_numpy(dtype=float) for key in data.columns}
+    columns = _columns(recording)
     previous = None
-    for start in range(0, len(data), BLOCK_ROWS):
-        previous = send_block(rec, recording.model, name, {k: v[start:start + BLOCK_ROWS] for k, v in columns.items()},
+    for start in range(0, len(recording.data), BLOCK_ROWS):
+        previous = send_block(rec, description, name, {k: v[start:start + BLOCK_ROWS] for k, v in columns.items()},
                               recording.parameters, scale, previous)
-    return len(data)
+    return len(recording.data)
 
 
 def _overview(recordings: Iterable[Recording]):
-    """Names, arrow scales and scene bounds (per model) and (model, name) pairs of the runs,
-    from one pass that keeps none of their samples."""
-    seen = []  # per run: the recording without its samples, its typical force, its extent
+    """Names, arrow scales and scene bounds (per model) and (description, name) pairs of the
+    runs, from one pass that keeps none of their samples."""
+    seen = []  # per run: the recording without its samples, its size, its typical force, its extent
     for recording in recordings:
-        _check_model(recording.model)
-        missing = [c for c in COLUMNS[recording.model] + PLOTS[recording.model] if c not in recording.data.columns]
-        if missing:
-            raise ReplayError(f"{recording.path}: no column {', '.join(missing)} to replay")
-        seen.append((replace(recording, data=recording.data.iloc[:0]), typical_force(recording.model, recording.data),
-                     extent(recording.data)))
-        del recording  # before the next file is read
-    names = run_names([r for r, _, _ in seen])
-    models = dict.fromkeys(r.model for r, _, _ in seen)
-    first = {model: next(r for r, _, _ in seen if r.model == model) for model in models}
-    scales = {model: arrow_scale(model, first[model].parameters, max(f for r, f, _ in seen if r.model == model))
-              for model in models}
-    bounds = {model: scene_bounds(model, first[model].parameters, [e for r, _, e in seen if r.model == model])
-              for model in models}
-    return names, scales, bounds, [(r.model, name) for (r, _, _), name in zip(seen, names)]
+        description, columns = recording.description, _columns(recording)
+        seen.append((replace(recording, data=recording.data.iloc[:0]),
+                     mechanism_size(description, recording.parameters, columns),
+                     typical_force(description, recording.parameters, columns),
+                     extent(description, recording.parameters, columns)))
+        del recording, columns  # before the next file is read
+    names = run_names([r for r, *_ in seen])
+    models = dict.fromkeys(r.description.name for r, *_ in seen)
+    ours = {model: [run for run in seen if run[0].description.name == model] for model in models}
+    size = {model: max(s for _, s, _, _ in runs) for model, runs in ours.items()}
+    scales = {model: arrow_scale(size[model], max(f for _, _, f, _ in runs)) for model, runs in ours.items()}
+    bounds = {model: scene_bounds(size[model], [e for *_, e in runs]) for model, runs in ours.items()}
+    return names, scales, bounds, [(r.description, name) for (r, *_), name in zip(seen, names)]
 
 
 def write_rrd(recordings: Iterable[Recording], path: str | Path) -> int:
@@ -304,11 +333,6 @@ def check_rrd_path(path: Path) -> None:
         raise ReplayError(f"output folder {str(path.parent)!r} is not writable")
 
 
-def _check_model(model: str) -> None:
-    if model not in PLOTS:
-        raise ReplayError(f"cannot replay model {model!r} (known: {', '.join(PLOTS)})")
-
-
 def _rtol(recording: Recording) -> str:
     try:
         return f"{float(recording.metadata.get('rtol', '')):.0e}"
@@ -320,5 +344,5 @@ def safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "run"
 
 
-__all__ = ["write_rrd", "send_recordings", "send_block", "log_run_style", "blueprint", "run_names",
-           "safe_name", "ReplayError", "TIMELINE", "COLUMNS", "PLOTS", "SCENE"]
+__all__ = ["write_rrd", "send_recordings", "send_block", "log_run_style", "blueprint", "run_names", "plotted",
+           "scene_entities", "mechanism_size", "typical_force", "arrow_scale", "safe_name", "ReplayError", "TIMELINE"]

@@ -5,6 +5,8 @@ evaluator (``analyze.expressions``): a check of the simulator's channels, not a 
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 import numpy as np
 import pandas as pd
 
@@ -15,10 +17,16 @@ from analyze.recordings import Recording
 def evaluate(recording: Recording, expression: Expression, rows: slice = slice(None)) -> np.ndarray:
     """``expression`` over the recording's ``rows``: a float array, one value per sample."""
     data = recording.data.iloc[rows]
-    values = {name: data[name].to_numpy() for name in expression.names if name in data}
-    values |= {name: recording.parameters[name] for name in expression.names - values.keys()
-               if name in recording.parameters}
-    return expression.evaluate(values, size=len(data))
+    columns = {name: data[name].to_numpy() for name in expression.names if name in data}
+    return evaluate_columns(expression, columns, recording.parameters, len(data))
+
+
+def evaluate_columns(expression: Expression, columns: Mapping[str, np.ndarray], parameters: Mapping[str, float],
+                     size: int) -> np.ndarray:
+    """``expression`` over ``columns`` (name -> array of ``size`` samples) and ``parameters``."""
+    values = {name: columns[name] for name in expression.names if name in columns}
+    values |= {name: parameters[name] for name in expression.names - values.keys() if name in parameters}
+    return expression.evaluate(values, size=size)
 
 
 def recomputed_residuals(recording: Recording, rows: slice = slice(None)) -> pd.DataFrame:

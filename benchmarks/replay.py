@@ -15,8 +15,12 @@ import numpy as np
 import pandas as pd
 import rerun as rr
 
+from analyze.description import describe
 from analyze.recordings import Recording
-from analyze.replay import APPLICATION_ID, PLOTS, TIMELINE, write_rrd
+from analyze.replay import APPLICATION_ID, TIMELINE, plotted, write_rrd
+from simulate.models import MODELS
+
+PENDULUM = MODELS["pendulum"]
 
 
 def swing(samples: int, duration: float = 100.0) -> Recording:
@@ -29,7 +33,9 @@ def swing(samples: int, duration: float = 100.0) -> Recording:
                          "R": 9.81 * y + rate ** 2, "position_residual": np.zeros(samples),
                          "velocity_residual": np.zeros(samples), "energy": 0.5 * rate ** 2 - 9.81 * y})
     return Recording(path=Path("swing.mcap"), model="pendulum", data=data,
-                     metadata={"model": "pendulum", "formulation": "synthetic"}, parameters={"length": 1.0})
+                     metadata={"model": "pendulum", "formulation": "synthetic"},
+                     parameters={prm.name: prm.default for prm in PENDULUM.parameters},
+                     model_description=describe(PENDULUM.description, PENDULUM.fields))
 
 
 def _per_row(recording: Recording, path: Path) -> None:
@@ -42,11 +48,11 @@ def _per_row(recording: Recording, path: Path) -> None:
         xy = np.array([columns["x"][i], columns["y"][i]])
         previous = xy if i == 0 else np.array([columns["x"][i - 1], columns["y"][i - 1]])
         rec.set_time(TIMELINE, duration=columns["t"][i])
-        rec.log("scene/run/cable", rr.LineStrips2D([[[0.0, 0.0], xy]]))
-        rec.log("scene/run/mass", rr.Points2D([xy]))
-        rec.log("scene/run/trail", rr.LineStrips2D([[previous, xy]]))
-        rec.log("scene/run/forces/tension", rr.Arrows2D(origins=[xy], vectors=[-0.05 * columns["R"][i] * xy]))
-        for quantity in PLOTS["pendulum"]:
+        rec.log("scene/run/links/cable", rr.LineStrips2D([[[0.0, 0.0], xy]]))
+        rec.log("scene/run/bodies/mass", rr.Points2D([xy]))
+        rec.log("scene/run/trails/mass", rr.LineStrips2D([[previous, xy]]))
+        rec.log("scene/run/arrows/tension", rr.Arrows2D(origins=[xy], vectors=[-0.05 * columns["R"][i] * xy]))
+        for quantity in plotted(recording.description):
             rec.log(f"plots/{quantity}/run", rr.Scalars(columns[quantity][i]))
     rec.flush()
     rec.disconnect()

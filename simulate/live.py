@@ -26,6 +26,7 @@ import numpy as np
 import rerun as rr
 
 from analyze import replay
+from analyze.description import describe
 
 FLUSH_TIMEOUT_S = 10.0
 
@@ -35,17 +36,16 @@ class LiveRerun:
 
     def __init__(self, model_name: str, fields: Sequence[str], run_label: str, *,
                  parameters: Mapping[str, float] | None = None, metadata: Mapping[str, str] | None = None,
-                 spawn: bool = True, rrd_path: str | Path | None = None):
-        missing = [name for name in _needed(model_name) if name not in fields]
-        if missing:
-            raise ValueError(f"{model_name} rows lack the columns {', '.join(missing)}")
+                 description: Mapping | None = None, spawn: bool = True, rrd_path: str | Path | None = None):
+        # what is drawn comes from the model's description (docs/model-description.md), as in a replay
+        self.description = describe(description if description is not None else _built_in(model_name), fields)
         self.model, self.fields, self.label = model_name, tuple(fields), run_label
         self.name = replay.safe_name(run_label)
-        self.parameters = dict(parameters or {})
+        self.parameters = {prm.name: prm.default for prm in self.description.parameters} | dict(parameters or {})
         self.metadata = dict(metadata or {})
         self.samples = 0
         self._scale: float | None = None
-        self._previous: np.ndarray | None = None
+        self._previous: dict[str, np.ndarray] | None = None
         self._path = None if rrd_path is None else Path(rrd_path)
         self._temporary = None if self._path is None else self._path.with_name(f".{self._path.name}.{os.getpid()}.tmp")
         if self._path is not None:
@@ -60,7 +60,7 @@ class LiveRerun:
         else:
             raise ValueError("LiveRerun needs spawn=True or an rrd_path")
         # "following": the viewer's time cursor stays on the newest sample as the run goes on
-        self.recording.send_blueprint(replay.blueprint([(model_name, self.name)], play_state="following"))
+        self.recording.send_blueprint(replay.blueprint([(self.description, self.name)], play_state="following"))
 
     def write(self, rows: np.ndarray) -> None:
         """Send a block of recorded rows (shape (n, len(fields)), column order ``fields``)."""
@@ -71,11 +71,12 @@ class LiveRerun:
             return
         data = {name: rows[:, i] for i, name in enumerate(self.fields)}
         if self._scale is None:  # arrows are scaled by the first block's forces, then kept
-            self._scale = replay.arrow_scale(self.model, self.parameters, replay.typical_force(self.model, data))
-            replay.log_run_style(self.recording, self.model, self.name, replay.color(0), self.parameters, self._scale,
-                                 self.metadata, f"{self.label} (live)")
+            self._scale = replay.arrow_scale(replay.mechanism_size(self.description, self.parameters, data),
+                                             replay.typical_force(self.description, self.parameters, data))
+            replay.log_run_style(self.recording, self.description, self.name, replay.color(0), self.parameters,
+                                 self._scale, self.metadata, f"{self.label} (live)")
         for start in range(0, len(rows), replay.BLOCK_ROWS):
-            self._previous = replay.send_block(self.recording, self.model, self.name,
+            self._previous = replay.send_block(self.recording, self.description, self.name,
                                                {k: v[start:start + replay.BLOCK_ROWS] for k, v in data.items()},
                                                self.parameters, self._scale, self._previous)
         self.samples += len(rows)
@@ -103,10 +104,13 @@ class LiveRerun:
         self.close(complete=exc_type is None)
 
 
-def _needed(model_name: str) -> tuple[str, ...]:
-    if model_name not in replay.COLUMNS:
-        raise ValueError(f"cannot stream model {model_name!r} to Rerun (known: {', '.join(replay.COLUMNS)})")
-    return replay.COLUMNS[model_name] + replay.PLOTS[model_name]
+def _built_in(model_name: str) -> Mapping:
+    """A built-in model's description (a caller streaming a model of its own passes its description)."""
+    from simulate.models import MODELS
+
+    if model_name not in MODELS or MODELS[model_name].description is None:
+        raise ValueError(f"no description of model {model_name!r} to draw it from: pass description=")
+    return MODELS[model_name].description
 
 
 __all__ = ["LiveRerun"]

@@ -12,7 +12,8 @@ from rerun.chunk import RrdReader
 
 import analyze
 from analyze.cli import main
-from analyze.replay import PLOTS, SCENE, write_rrd
+from analyze.description import describe
+from analyze.replay import plotted, scene_entities, write_rrd
 from simulate import Run, record, simulate
 from simulate.live import LiveRerun
 from simulate.models import MODELS
@@ -49,11 +50,18 @@ def verify(rerun_cli, path) -> None:
 
 
 def check_run(entities: dict, model: str, name: str, samples: int) -> None:
-    for path in SCENE[model]:
+    """Every entity the model's geometry describes, with a row per sample (a fixed point: none)."""
+    definition = MODELS[model]
+    description = describe(definition.description, definition.fields)
+    expected = {"pendulum": {"points/pivot", "links/cable", "bodies/mass", "arrows/tension", "trails/mass"},
+                "vehicle": {"links/chassis", "links/rear_wheel", "links/front_wheel", "bodies/centre",
+                            "arrows/rear_reaction", "arrows/front_reaction", "arrows/drive", "trails/centre"}}[model]
+    assert set(scene_entities(description)) == expected
+    for path, moves in scene_entities(description).items():
         entity = entities[f"/scene/{name}/{path}"]
         assert entity["static"] >= 1, path  # its style (colour, radius)
-        assert entity["rows"] == (0 if path == "pivot" else samples), path
-    for quantity in PLOTS[model]:
+        assert entity["rows"] == (samples if moves else 0), path
+    for quantity in plotted(description):
         assert entities[f"/plots/{quantity}/{name}"]["rows"] == samples, quantity
     assert entities[f"/metadata/{name}"]["static"] == 1
 
@@ -69,20 +77,30 @@ def test_a_replay_verifies_and_reads_back_every_entity_and_sample(tmp_path, reru
     assert len(reader.recordings()) == 1 and len(reader.blueprints()) == 1
     entities = contents(tmp_path / "replay.rrd")
     check_run(entities, model, "acceleration", samples)
-    for quantity in PLOTS[model]:  # the series are the recorded columns
+    for quantity in plotted(recording.description):  # the series are the recorded columns
         np.testing.assert_allclose(column(entities[f"/plots/{quantity}/acceleration"], "Scalars:scalars"),
                                    recording.data[quantity])
     assert [p for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []  # written under a temporary name
-    if model == "pendulum":
+    if model == "pendulum":  # the mass where the run was (y down, as Rerun draws it)
         positions = np.array([row[0] for row in pa.concat_arrays(
-            entities["/scene/acceleration/mass"]["columns"]["Points2D:positions"]).to_pylist()])
+            entities["/scene/acceleration/bodies/mass"]["columns"]["Points2D:positions"]).to_pylist()])
         np.testing.assert_allclose(positions, recording.data[["x", "y"]], rtol=1e-6, atol=1e-6)  # float32
-    else:  # the chassis runs from the rear wheel to the front wheel, a wheelbase apart
+        tension = np.array([row[0] for row in pa.concat_arrays(  # towards the pivot, as long as R is large
+            entities["/scene/acceleration/arrows/tension"]["columns"]["Arrows2D:vectors"]).to_pylist()])
+        xy = recording.data[["x", "y"]].to_numpy()
+        pull = -xy * (recording.data["R"].to_numpy() / np.hypot(xy[:, 0], xy[:, 1]))[:, None]
+        ratio = np.linalg.norm(tension, axis=1) / np.linalg.norm(pull, axis=1)
+        np.testing.assert_allclose(tension, pull * ratio[0], rtol=1e-4, atol=1e-6)
+    else:  # the chassis runs from the rear wheel to the front wheel, a wheelbase apart, the y axis up
         strips = np.array([row[0] for row in pa.concat_arrays(
-            entities["/scene/acceleration/chassis"]["columns"]["LineStrips2D:strips"]).to_pylist()])
+            entities["/scene/acceleration/links/chassis"]["columns"]["LineStrips2D:strips"]).to_pylist()])
         np.testing.assert_allclose(np.linalg.norm(strips[:, 1] - strips[:, 0], axis=1), recording.parameters["wheelbase"],
                                    rtol=1e-5)
-        np.testing.assert_allclose(strips.mean(axis=1), recording.data[["x", "y"]], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(strips.mean(axis=1), recording.data[["x", "y"]] * [1, -1], rtol=1e-5, atol=1e-5)
+        heading = strips[:, 1] - strips[:, 0]  # along (cos theta, sin theta) once y is drawn up
+        theta = recording.data["theta"].to_numpy()
+        np.testing.assert_allclose(heading / recording.parameters["wheelbase"],
+                                   np.column_stack([np.cos(theta), np.sin(theta)]), atol=1e-5)
 
 
 def test_the_formulations_of_a_model_overlay_in_one_replay(tmp_path, rerun_cli, capsys):
@@ -98,7 +116,7 @@ def test_the_formulations_of_a_model_overlay_in_one_replay(tmp_path, rerun_cli, 
     for formulation in formulations:
         check_run(entities, "pendulum", formulation, 101)
     # each run its own colour, in its scene and its series alike
-    colours = {f: pa.concat_arrays(entities[f"/scene/{f}/mass"]["columns"]["Points2D:colors"]).to_pylist()[0][0]
+    colours = {f: pa.concat_arrays(entities[f"/scene/{f}/bodies/mass"]["columns"]["Points2D:colors"]).to_pylist()[0][0]
                for f in formulations}
     series = {f: pa.concat_arrays(entities[f"/plots/energy/{f}"]["columns"]["SeriesLines:colors"]).to_pylist()[0][0]
               for f in formulations}
@@ -144,10 +162,10 @@ def test_the_live_stream_sends_every_block(tmp_path, rerun_cli, model):
     entities = contents(tmp_path / "live.rrd")
     samples = len(trajectory.rows)
     check_run(entities, model, "acceleration_RK45", samples)
-    trail = "trail" if model == "pendulum" else "path"
+    trail = "trails/mass" if model == "pendulum" else "trails/centre"
     strips = np.array([row[0] for row in pa.concat_arrays(
         entities[f"/scene/acceleration_RK45/{trail}"]["columns"]["LineStrips2D:strips"]).to_pylist()])
-    xy = trajectory.rows[:, 1:3]
+    xy = trajectory.rows[:, 1:3] * ([1, 1] if model == "pendulum" else [1, -1])  # the vehicle's y axis points up
     np.testing.assert_allclose(strips[1:, 0], xy[:-1], rtol=1e-5, atol=1e-5)  # each segment from the previous sample,
     np.testing.assert_allclose(strips[:, 1], xy, rtol=1e-5, atol=1e-5)  # across the blocks' seams too
 
