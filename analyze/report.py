@@ -73,6 +73,7 @@ class Grouping:
     columns: list[tuple[float | None, str]]  # (rtol, header)
     rows: dict[str, dict]  # label -> {"entries": [...], "key": {setting: value}}
     label_of: dict[str, str]  # entry path -> its row's label
+    implied: list[str]  # settings that differ, but only with the others (ggl's method, v0's initial speed)
 
     def cell(self, label: str, rtol) -> dict | None:
         return next((e for e in self.rows[label]["entries"] if e["rtol"] == rtol), None)
@@ -89,6 +90,7 @@ def group(entries: list[dict], model: str) -> Grouping:
     follows_rtol = [k for k in differing if k != "rtol" and "rtol" in differing and all(
         len({s.get(k, "") for s in every if s["rtol"] == r}) == 1 for r in {s["rtol"] for s in every})]
     row_keys = [k for k in differing if k != "rtol" and k not in follows_rtol]
+    row_keys, implied = _drop_implied(row_keys, every)
     rtols = sorted({e["rtol"] for e in ours}, key=lambda r: -(r if r is not None else -1))
     columns = []
     for rtol in rtols:
@@ -107,7 +109,30 @@ def group(entries: list[dict], model: str) -> Grouping:
         rows.setdefault(label, {"entries": [], "key": key})["entries"].append(e)
         label_of[e["path"]] = label
     common = {k: every[0][k] for k in keys if all(s.get(k) == every[0].get(k) for s in every)}
-    return Grouping(model, common, columns, rows, label_of)
+    return Grouping(model, common, columns, rows, label_of, implied)
+
+
+def _drop_implied(keys: list[str], every: list[dict[str, str]]) -> tuple[list[str], list[str]]:
+    """``keys`` without those the others decide (ggl's method is IDA; the initial speed is the
+    parameter v0): they tell no two runs apart that the others do not. The formulation
+    stays; an initial state goes before a parameter, a parameter before the rest."""
+    order = sorted(keys, key=lambda k: (not _formulation_key(k), k.startswith("initial."), not k.startswith("parameter.")))
+    kept, implied = list(order), []
+    for key in reversed(order):
+        others = [k for k in kept if k != key]
+        if _formulation_key(key):
+            continue
+        groups: dict[tuple, set] = {}
+        for s in every:
+            groups.setdefault(tuple(s.get(k, "") for k in others), set()).add(s.get(key, ""))
+        if all(len(values) == 1 for values in groups.values()):
+            kept.remove(key)
+            implied.append(key)
+    return [k for k in keys if k in kept], [k for k in keys if k in implied]
+
+
+def _formulation_key(key: str) -> bool:
+    return key in FORMULATION_KEYS or key.startswith("option.")
 
 
 def row_label(entry: dict, key: dict[str, str]) -> str:
@@ -118,8 +143,7 @@ def row_label(entry: dict, key: dict[str, str]) -> str:
     label = figures.variant(entry)
     if options:
         label = f"{label} ({', '.join(options)})" if "(" not in label else f"{label[:-1]}, {', '.join(options)})"
-    rest = [f"{setting_label(k)}={v}" for k, v in key.items()
-            if k not in FORMULATION_KEYS and not k.startswith("option.")]
+    rest = [f"{setting_label(k)}={v}" for k, v in key.items() if not _formulation_key(k)]
     return ", ".join([label, *rest])
 
 
@@ -127,9 +151,11 @@ def _settings_sentence(grouping: Grouping, count: int) -> str:
     shown = {k: v for k, v in grouping.common.items() if v != "" and k not in FORMULATION_KEYS}
     common = ", ".join(f"{setting_label(k)} {v}" for k, v in shown.items())
     differing = sorted({setting_label(k) for row in grouping.rows.values() for k in row["key"]})
+    implied = f" (which decide {', '.join(map(setting_label, grouping.implied))})" if grouping.implied else ""
     plural = lambda n, what: f"{n} {what}" + ("s" if n != 1 else "")  # noqa: E731
-    return (f"{plural(count, 'run')} in {plural(len(grouping.rows), 'row')}" + (f", which differ in {', '.join(differing)}"
-            if differing else "") + (f"; all with {common}" if common else "") + ".")
+    return (f"{plural(count, 'run')} in {plural(len(grouping.rows), 'row')}"
+            + (f", which differ in {', '.join(differing)}{implied}" if differing else "")
+            + (f"; all with {common}" if common else "") + ".")
 
 
 # -- what the numbers say, in words ---------------------------------------------------------
@@ -163,11 +189,10 @@ def _verdict(runs: list[dict], name: str) -> str:
 
 def _baseline(grouping: Grouping, label: str) -> dict[float, int]:
     """nfev by rtol of the ``BASELINE`` formulation's row with the same other settings."""
-    rest = {k: v for k, v in grouping.rows[label]["key"].items() if k not in FORMULATION_KEYS
-            and not k.startswith("option.")}
+    rest = {k: v for k, v in grouping.rows[label]["key"].items() if not _formulation_key(k)}
     for row in grouping.rows.values():
         first = row["entries"][0]
-        same = {k: v for k, v in row["key"].items() if k not in FORMULATION_KEYS and not k.startswith("option.")}
+        same = {k: v for k, v in row["key"].items() if not _formulation_key(k)}
         if first["formulation"] == BASELINE and same == rest:
             return {e["rtol"]: e["cost"]["nfev"] for e in row["entries"] if e["status"] == "ok" and e["cost"]["nfev"]}
     return {}

@@ -11,6 +11,9 @@ import pytest
 
 import analyze
 from analyze import drift
+from simulate.models import MODELS
+
+PENDULUM = MODELS["pendulum"]  # the description a pendulum recording carries
 
 LENGTH, MASS, G, V0 = 1.0, 1.0, 9.81, 1.0
 
@@ -29,7 +32,8 @@ def pendulum_run(samples: int, duration: float = 50.0) -> analyze.Recording:
     metadata = {"model": "pendulum", "status": "ok", "rtol": "1e-06", "initial.x": "0.0", "initial.y": "1.0",
                 "initial.vx": repr(V0), "initial.vy": "0.0"}
     return analyze.Recording(path=Path("made.mcap"), model="pendulum", data=data, metadata=metadata,
-                             parameters={"length": LENGTH, "mass": MASS, "g": G})
+                             parameters={"length": LENGTH, "mass": MASS, "g": G, "v0": V0},
+                             model_description=analyze.describe(PENDULUM.description, PENDULUM.fields))
 
 
 def test_blocks_give_the_numbers_of_whole_columns(monkeypatch):

@@ -2,6 +2,7 @@
 browser with every figure, summary.json agrees with a reader that shares no code with the
 simulator or the analysis, and the report says which formulation keeps which constraint."""
 
+import io
 import json
 import math
 import re
@@ -177,7 +178,7 @@ def test_report_says_which_formulation_keeps_which_constraint_at_what_cost(study
     _, out = study
     markdown = (out / "report.md").read_text()
     said = dict(re.findall(r"^- \*\*(\w+, [^*]+)\*\* (.*)$", markdown, flags=re.M))
-    assert re.search(r"lets `position_residual` drift as t\^p, p = [\d.]+ to [\d.]+ \(R² ≥ 0\.9\d\)",
+    assert re.search(r"lets `position_residual` drift as t\^p, p = [\d.]+( to [\d.]+)? \(R² ≥ 0\.9\d\)",
                      said["pendulum, acceleration"])
     assert "keeps `position_residual` to round-off" in said["pendulum, projection"]
     assert "keeps `rear_axle_residual` to round-off" in said["vehicle, projection"]
@@ -198,6 +199,8 @@ def test_summary_json_is_the_reports_summary(study, capsys):
     table = capsys.readouterr().out
     assert table.startswith("pendulum:") and "\nvehicle:" in table
     assert "position p [95% CI] R²" in table and "rear axle max" in table
+    assert "file" in table.splitlines()[1] and "reason" in table.splitlines()[1]
+    assert "is singular (rank 4 of 5" in table  # a failed run's reason, in the table
 
 
 def test_python_api_flattens_the_same_entries(study):
@@ -248,7 +251,7 @@ def test_a_recorded_residual_that_disagrees_is_reported(study):
     entry = analyze.run_summary(run)
     assert entry["recorded_residuals_agree"] is False
     assert entry["recorded_disagreement"]["position_residual"] == pytest.approx(1e-6, rel=1e-3)
-    assert analyze.report.velocity_failure([entry]) == []
+    assert analyze.report.failures([entry]) == []
 
 
 def test_exact_tension_only_for_a_pendulum_started_at_the_bottom(study, tmp_path):
@@ -261,3 +264,117 @@ def test_exact_tension_only_for_a_pendulum_started_at_the_bottom(study, tmp_path
     bottom = analyze.load(next(recordings.glob("pendulum_ggl_*1e-07.mcap")))
     error = analyze.tension_error(bottom)
     assert error["relative"] < 1e-4
+
+
+# -- the report never merges runs ------------------------------------------------------------
+
+def markdown_table(markdown: str, model: str, title: str) -> tuple[list[str], dict[str, list[str]]]:
+    """The header and the rows (label -> cells) of the table ``title`` in ``model``'s section."""
+    section = markdown.split(f"\n## {model}\n", 1)[1].split("\n## ", 1)[0]
+    lines = section.split(f"\n### {title}\n", 1)[1].strip().split("\n\n", 1)[0].splitlines()
+    cells = [[c.strip() for c in line.strip("|").split(" | ")] for line in lines]
+    return cells[0], {row[0]: row[1:] for row in cells[2:]}
+
+
+def test_the_example_sweep_has_one_row_per_v0_and_formulation_and_a_cell_per_run(tmp_path):
+    from simulate import cli as simulate_cli
+
+    example = Path(__file__).resolve().parents[1] / "examples" / "sweep.toml"
+    assert simulate_cli.main(["sweep", str(example), "--out", str(tmp_path / "sweep")]) == 0
+    assert analyze_cli.main(["report", str(tmp_path / "sweep"), "--out", str(tmp_path / "report")]) == 0
+    markdown = (tmp_path / "report" / "report.md").read_text()
+    entries = json.loads((tmp_path / "report" / "summary.json").read_text())
+    assert len(entries) == 12
+    header, rows = markdown_table(markdown, "pendulum", "max |position_residual|")
+    assert header == ["run", "rtol 0.0001", "rtol 1e-06", "rtol 1e-08"]
+    assert set(rows) == {"acceleration, v0=1", "acceleration, v0=4", "projection, v0=1", "projection, v0=4"}
+    for entry in entries:  # each run in its own cell, with its own number
+        row = f"{entry['formulation']}, v0={entry['parameters']['v0']:g}"
+        cell = rows[row][header.index(f"rtol {entry['rtol']:g}") - 1]
+        assert cell == f"{entry['residuals']['position_residual']['max']:.2g}", (entry["file"], cell)
+    assert "12 runs in 4 rows, which differ in formulation, v0" in markdown
+    said = dict(re.findall(r"^- \*\*(\w+, [^*]+)\*\* (.*)$", markdown, flags=re.M))
+    assert {"pendulum, acceleration, v0=1", "pendulum, acceleration, v0=4", "pendulum, projection, v0=1",
+            "pendulum, projection, v0=4"} == set(said)
+
+
+def test_runs_that_differ_only_in_omega_are_two_rows_and_a_copy_a_third(tmp_path):
+    from simulate import Run, record
+
+    for omega in (5.0, 20.0):
+        record(Run(model="pendulum", formulation="baumgarte", formulation_options={"omega": omega}, duration=2.0),
+               tmp_path / "runs" / f"omega{omega:g}.mcap")
+    (tmp_path / "runs" / "copy.mcap").write_bytes((tmp_path / "runs" / "omega5.mcap").read_bytes())
+    analyze.write_report(analyze.load_each([tmp_path / "runs"]), tmp_path / "report")
+    markdown = (tmp_path / "report" / "report.md").read_text()
+    header, rows = markdown_table(markdown, "pendulum", "max |position_residual|")
+    assert header == ["run", "rtol 0.001"]
+    assert set(rows) == {"baumgarte (omega=20.0)", "baumgarte (omega=5.0), file=copy.mcap",
+                         "baumgarte (omega=5.0), file=omega5.mcap"}
+    assert rows["baumgarte (omega=20.0)"] != rows["baumgarte (omega=5.0), file=omega5.mcap"]
+    assert rows["baumgarte (omega=5.0), file=copy.mcap"] == rows["baumgarte (omega=5.0), file=omega5.mcap"]
+
+
+def test_one_value_reads_as_one_value_and_round_off_gets_no_growth_law(study):
+    _, out = study
+    entries = json.loads((out / "summary.json").read_text())
+    one_rtol = [e for e in entries if e["model"] == "pendulum" and e["rtol"] == 1e-7
+                and e["formulation"] in ("acceleration", "baumgarte", "projection")]
+    said = analyze.report.conclusions(one_rtol)
+    assert len(said) == 3
+    assert not any("median over" in line or re.search(r"p = ([\d.]+) to \1\b", line) for line in said), said
+    assert any("the function evaluations of `acceleration` at the same rtol." in line for line in said)
+    markdown = (out / "report.md").read_text()
+    _, rows = markdown_table(markdown, "pendulum", "growth exponent p of |position_residual|'s envelope ~ t^p "
+                                                   "[95% CI], R²")
+    assert rows["projection"] == ["at round-off", "at round-off"]
+    assert re.fullmatch(r"[\d.]+ \[[\d.]+, [\d.]+\] R² [\d.]+", rows["acceleration"][0])
+
+
+def test_counts_are_integers_in_summary_json(study):
+    _, out = study
+    entries = json.loads((out / "summary.json").read_text())
+    for entry in entries:
+        counts = [entry["cost"][key] for key in ("steps", "nfev", "njev", "nlu")]
+        assert all(count is None or isinstance(count, int) for count in counts), entry["cost"]  # None: not counted
+        assert isinstance(entry["cost"]["steps"], int) and isinstance(entry["cost"]["nfev"], int)
+
+
+def test_a_formulation_has_one_colour_in_every_figure_and_legends_cover_no_curve(study):
+    from analyze import figures, report
+
+    recordings, _ = study
+    runs = [analyze.load(path) for path in sorted(recordings.glob("pendulum_*1e-07.mcap"))]
+    runs = [run for run in runs if run.status == "ok"]
+    drifts = [analyze.measure(run) for run in runs]
+    entries = [analyze.run_summary(run, drift) for run, drift in zip(runs, drifts)]
+    views = [figures.view(run, drift) for run, drift in zip(runs, drifts)]
+    colors = figures.formulation_colors(map(figures.variant, entries))
+    assert len(set(colors.values())) == len(colors) == len(runs)
+    made = [figures.work_precision(entries, "pendulum", colors=colors), figures.residuals_in_time(views, "pendulum", colors),
+            figures.trajectories(views, "pendulum", colors)]
+    seen = {}
+    for fig in made:
+        fig.savefig(io.BytesIO(), format="png")  # lays it out
+        for ax in fig.axes:
+            for line in ax.get_lines():
+                if not line.get_label().startswith("_"):
+                    seen.setdefault(line.get_label(), set()).add(line.get_color())
+            legend_box = fig.legends[0].get_window_extent()
+            assert not legend_box.overlaps(ax.get_window_extent()), (fig.get_suptitle(), ax.get_title())
+    assert seen and all(len(found) == 1 and found == {colors[label]} for label, found in seen.items()), seen
+    assert report.build_figures(views, entries)  # the report draws the same figures
+
+
+def test_a_pendulum_whose_premises_fail_is_analysed_without_the_closed_form(tmp_path):
+    """The closed form needs g > 0 (issue 13 item 10: g <= 0 crashed summary and report)."""
+    from simulate import Run, record
+
+    for g in (0.0, -9.81):
+        record(Run(model="pendulum", parameters={"g": g}, duration=1.0), tmp_path / "runs" / f"g{g:g}.mcap")
+    for run in analyze.load_all([tmp_path / "runs"]):
+        assert analyze.tension_error(run) is None and analyze.exact_tension(run) is None
+        assert analyze.run_summary(run)["residuals"]["position_residual"]["max"] < 1e-2
+    assert analyze_cli.main(["summary", str(tmp_path / "runs")]) == 0
+    assert analyze_cli.main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "report")]) == 0
+    assert "tension error" not in (tmp_path / "report" / "report.md").read_text()
