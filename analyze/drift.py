@@ -1,12 +1,12 @@
 """The metrics of one run's drift, each a small function of a recording.
 
     >>> import analyze
-    >>> run = analyze.load("recordings/pendulum_acceleration_RK45_rtol1e-06.mcap")
+    >>> run = analyze.load("recordings/study/run.mcap")
     >>> r = analyze.residuals(run)                      # DataFrame: t and every residual
     >>> analyze.residual_stats(r["position_residual"])  # {'max': ..., 'final': ..., 'rms': ...}
     >>> law = analyze.growth_law(r["t"], r["position_residual"])
     >>> law.p, law.ci, law.r2                           # |r| envelope ~ a t^p, 95% CI of p, R^2
-    >>> analyze.tension_error(run)                      # against the exact pendulum, or None
+    >>> analyze.tension_error(run)                      # against the closed form (analyze.exact), or None
     >>> analyze.residual_check(run)                     # recorded channels vs recomputed
     >>> analyze.cost(run)                               # steps, nfev, ... (wall time if recorded)
     >>> analyze.measure(run)                            # all of them at once (what the report uses)
@@ -148,14 +148,14 @@ def _fit(grid: _FitGrid, at: np.ndarray) -> GrowthLaw | None:
 
 
 def exact_tension(recording: Recording, rows: slice = slice(None)) -> np.ndarray | None:
-    """The exact pendulum's tension at the recorded times (``rows`` of them), or None where
+    """The closed form's tension at the recorded times (``rows`` of them), or None where
     the closed form does not apply (``analyze.exact.applies``)."""
     return exact.exact_tension(recording, rows)
 
 
 def tension_error(recording: Recording) -> dict[str, float] | None:
     """max |R - R_exact| and that relative to max |R_exact|; None where the exact solution
-    does not apply (another model, a pendulum not started at the bottom, g <= 0...)."""
+    does not apply (``analyze.exact.applies``: another model, another start, g <= 0...)."""
     return measure(recording).tension_error
 
 

@@ -1,10 +1,10 @@
 """The report's figures (matplotlib): each function returns a ``matplotlib.figure.Figure``.
 
     >>> import analyze, analyze.figures as figures
-    >>> run = analyze.load("recordings/pendulum_acceleration_RK45_rtol1e-06.mcap")
+    >>> run = analyze.load("recordings/study/run.mcap")
     >>> view = figures.view(run, analyze.measure(run))   # what is drawn of it: a few thousand points
-    >>> figures.residuals_in_time([view], "pendulum").savefig("residuals.png")
-    >>> figures.work_precision(entries, "pendulum")      # from summary entries alone
+    >>> figures.residuals_in_time([view], run.model).savefig("residuals.png")
+    >>> figures.work_precision(entries, run.model)      # from summary entries alone
 
 The figures are made without pyplot, so importing this module chooses no backend: in a
 notebook a returned figure shows inline, and ``savefig`` renders a file with Agg wherever
@@ -164,7 +164,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
 
 def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None = None) -> Figure:
     """The motion: the paths of the model's described trail points (left, to scale), each
-    coordinate against time (right) and, where the exact pendulum applies, the reaction's
+    coordinate against time (right) and, where the closed form applies (``analyze.exact``), the reaction's
     error against it."""
     coordinates = [c for c in views[0].coordinates if c != "t"]
     tension = any(v.tension_error is not None for v in views)

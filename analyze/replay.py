@@ -1,7 +1,7 @@
 """Recordings -> one Rerun recording (``.rrd``): the scene, the time series and each run's
 metadata, with a default blueprint, so that several runs overlay and drift shows side by side.
 
-    analyze replay recordings/pendulum_*.mcap --rrd pendulum.rrd     then: rerun pendulum.rrd
+    analyze replay recordings/study/*.mcap --rrd study.rrd     then: rerun study.rrd
 
 What is drawn comes from each recording's model description (its ``geometry``): no model is
 known here by name. Entity tree (``<run>`` is a short unique name per run, e.g. the

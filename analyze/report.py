@@ -288,7 +288,7 @@ def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, lis
     if any(e["cost"]["wall_time_s"] for e in ours):
         tables.append(("wall time [s]", *pivot(grouping, lambda e: _g(e["cost"]["wall_time_s"]))))
     if any(e["tension_error"] for e in ours):
-        tables.append(("tension error max |R − R_exact| against the closed-form pendulum (relative to max R_exact)",
+        tables.append(("tension error max |R − R_exact| against the closed form (relative to max R_exact)",
                        *pivot(grouping, lambda e: (f"{_g(e['tension_error']['max'], 2)} "
                                                    f"({_g(e['tension_error']['relative'], 2)})"
                                                    if e["tension_error"] else "–"))))
@@ -426,6 +426,7 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
     The runs are measured one after the other and only their summaries and ``RunView``s are
     kept: given ``load_each(...)`` (as ``analyze report`` gives it), memory holds one run at a time."""
     out = Path(out)
+    made = [folder for folder in (out / "figures", *(out / "figures").parents) if not folder.exists()]
     try:
         (out / "figures").mkdir(parents=True, exist_ok=True)
         probe = tempfile.TemporaryFile(dir=out)
@@ -433,11 +434,16 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
     except OSError as error:
         raise OutputError(f"{out}: cannot write the report there: {error.strerror or error}") from None
     entries, views = [], []
-    for recording in one_at_a_time(recordings, progress):
-        drift = measure(recording)
-        entries.append(run_summary(recording, drift))
-        views.append(figures.view(recording, drift))
-        del recording  # before the next file is read
+    try:
+        for recording in one_at_a_time(recordings, progress):
+            drift = measure(recording)
+            entries.append(run_summary(recording, drift))
+            views.append(figures.view(recording, drift))
+            del recording  # before the next file is read
+    except BaseException:  # a bad recording: leave no empty report folder behind
+        for folder in made:  # innermost first
+            folder.rmdir()
+        raise
     images = build_figures(views, entries)
     markdown, page = render(entries, images)
     paths = {"html": out / "report.html", "markdown": out / "report.md", "json": out / "summary.json"}

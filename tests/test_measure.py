@@ -11,6 +11,7 @@ import pytest
 
 import analyze
 from analyze import drift
+from analyze.exact import exact_pendulum
 from simulate.models import MODELS
 
 PENDULUM = MODELS["pendulum"]  # the description a pendulum recording carries
@@ -22,7 +23,7 @@ def pendulum_run(samples: int, duration: float = 50.0) -> analyze.Recording:
     """A pendulum "recording" made here, not simulated: the exact motion, pushed off the circle
     by a growing, oscillating error, the tension off the exact one by a known amount."""
     t = np.linspace(0.0, duration, samples)
-    exact = analyze.exact_pendulum(t, LENGTH, MASS, G, V0)
+    exact = exact_pendulum(t, LENGTH, MASS, G, V0)
     error = 1e-6 * t**1.5 * np.cos(7 * t) ** 2
     x, y = exact["x"] * (1 + error), exact["y"] * (1 + error)
     vx, vy = exact["vx"] + 3e-7 * np.sin(t), exact["vy"]
@@ -53,7 +54,7 @@ def test_blocks_give_the_numbers_of_whole_columns(monkeypatch):
         assert np.array_equal(curve.peak, np.maximum.reduceat(np.abs(r), np.concatenate([[0], starts])))
         assert curve.peak.max() == np.max(np.abs(r)) and 1000 < curve.t.size <= drift.PLOT_POINTS + 1
     assert found.residuals["position_residual"]["growth"].p == pytest.approx(1.5, abs=0.1)
-    error = np.abs(d["R"].to_numpy() - analyze.exact_pendulum(d["t"], LENGTH, MASS, G, V0)["R"])
+    error = np.abs(d["R"].to_numpy() - exact_pendulum(d["t"], LENGTH, MASS, G, V0)["R"])
     assert found.tension_error["max"] == pytest.approx(1e-3, rel=1e-6) and found.tension_error["max"] == error.max()
     assert found.tension_curve.peak.max() == error.max()
     assert all(value < 1e-12 for value in found.check.values()) and set(found.check) == {
