@@ -228,3 +228,10 @@ def test_analyze_knows_no_built_in_model_by_name():
     folder = Path(analyze.__file__).parent
     found = {path.name: names.findall(path.read_text()) for path in folder.glob("*.py") if path.name != "exact.py"}
     assert len(found) >= 10 and not any(found.values()), {k: v for k, v in found.items() if v}
+
+
+def test_a_described_parameter_without_a_value_is_an_error_naming_the_key(tmp_path):
+    description = crafted(lambda d: d["parameters"].append({"name": "k", "default": 1.0}))
+    path = write(tmp_path / "nok.mcap", dumbbell(np.linspace(0, 1, 11), 0.0), description=description, run=RUN)
+    with pytest.raises(analyze.RecordingError, match=r"nok\.mcap: no value of the parameter 'k' \(key 'parameter\.k'"):
+        analyze.load(path)
