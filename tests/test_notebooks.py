@@ -32,4 +32,12 @@ def test_notebook_executes(path, tmp_path):
     errors = [output for cell in notebook.cells if cell.cell_type == "code" for output in cell.outputs
               if output.output_type == "error"]
     assert not errors
+    # every cell that draws shows its figure (importing analyze must not replace the inline backend)
+    plotting = [cell for cell in notebook.cells if cell.cell_type == "code" and ("plt." in cell.source
+                                                                              or "figures." in cell.source)]
+    assert plotting
+    for cell in plotting:
+        images = [output for output in cell.outputs if output.output_type in ("display_data", "execute_result")
+                  and "image/png" in output.get("data", {})]
+        assert images, f"{path.name}: no figure shown by the cell starting {cell.source.splitlines()[0]!r}"
     assert elapsed < 60, f"{path.name} took {elapsed:.0f} s; keep a notebook under ~30 s"
