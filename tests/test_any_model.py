@@ -235,3 +235,14 @@ def test_a_described_parameter_without_a_value_is_an_error_naming_the_key(tmp_pa
     path = write(tmp_path / "nok.mcap", dumbbell(np.linspace(0, 1, 11), 0.0), description=description, run=RUN)
     with pytest.raises(analyze.RecordingError, match=r"nok\.mcap: no value of the parameter 'k' \(key 'parameter\.k'"):
         analyze.load(path)
+
+
+def test_a_report_over_several_models_has_a_section_per_model(recorded, tmp_path):
+    from simulate import Run, record
+
+    folder, _ = recorded
+    record(Run(model="pendulum", duration=1.0), tmp_path / "pendulum.mcap")
+    analyze.write_report(analyze.load_each([folder, tmp_path / "pendulum.mcap"]), tmp_path / "report")
+    markdown = (tmp_path / "report" / "report.md").read_text()
+    assert re.findall(r"^## (\w+)$", markdown, flags=re.M) == ["dumbbell", "pendulum"]
+    assert len(re.findall(r"!\[[^]]*\]\(figures/", markdown)) == 6
