@@ -291,6 +291,9 @@ class _Scan:
         description = self._description(decoder.columns)
         parameters = _numbers(self.run if self.run is not None else self.model or {}, "parameter.")
         if description is not None:
+            if description.name != model:
+                self.fail(f"invalid model description ({MODEL_METADATA!r} record, key description.name: "
+                          f"{description.name!r}, but the state topic is {self.channels[channel_id].topic!r})")
             for prm in description.parameters:
                 if prm.name not in parameters:
                     self.fail(f"no value of the parameter {prm.name!r} (key 'parameter.{prm.name}' of the "

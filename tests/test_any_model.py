@@ -90,7 +90,7 @@ def write(path: Path, columns: dict[str, np.ndarray], description=DESCRIPTION, f
         writer.start(profile="", library="another tool")
         schema = writer.register_schema("other.State", "protobuf",
                                         descriptor_pb2.FileDescriptorSet(file=[file]).SerializeToString())
-        channel = writer.register_channel(f"/{description['name']}/state", "protobuf", schema)
+        channel = writer.register_channel(f"/{DESCRIPTION['name']}/state", "protobuf", schema)
         parameters = {"parameter.L": repr(L), "parameter.m": repr(M)}
         if model_record:
             text = description if isinstance(description, str) else json.dumps(description)
@@ -186,6 +186,7 @@ ATTACKS = {
                     "description.geometry.points.one[0]"),
     "lambda": (lambda d: d["geometry"].update(size="(lambda: 1)()"), "description.geometry.size"),
     "unknown name": (lambda d: d["residuals"][1].update(scale="length"), "description.residuals[1].scale"),
+    "another model's": (lambda d: d.update(name="barbell"), "description.name"),
 }
 
 
