@@ -52,6 +52,7 @@ PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 1
            (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
 ARROW_FRACTION = 0.5  # a typical force's arrow is this fraction of the mechanism's size long
 MARGIN_FRACTION = 0.6  # the scene's margin around every drawn point, in mechanism sizes (room for arrows)
+OVERVIEW_SAMPLES = 100_000  # samples at a time for a run's extent and typical force
 UI = rr.Radius.ui_points
 
 
@@ -110,7 +111,10 @@ def mechanism_size(description: Description, parameters: Mapping[str, float], da
 
 
 def typical_force(description: Description, parameters: Mapping[str, float], data: Mapping[str, np.ndarray]) -> float:
-    """The 95th percentile of a run's arrow lengths in force units (0 without samples)."""
+    """The 95th percentile of a run's arrow lengths in force units (0 without samples), over
+    at most OVERVIEW_SAMPLES evenly spread samples: it sets a drawing scale, not a result."""
+    every = max(1, len(data["t"]) // OVERVIEW_SAMPLES)
+    data = {name: np.asarray(values)[::every] for name, values in data.items()}
     n = len(data["t"])
     forces = [np.hypot(*_xy(description, arrow.vector, data, parameters, n).T) for arrow in description.geometry.arrows]
     forces = np.concatenate(forces) if forces else np.empty(0)
@@ -233,13 +237,19 @@ def blueprint(runs: Sequence[tuple[Description, str]],
 
 def extent(description: Description, parameters: Mapping[str, float],
            data: Mapping[str, np.ndarray]) -> tuple[float, float, float, float]:
-    """(xmin, xmax, ymin, ymax) of every drawn point's finite positions over a run."""
-    n = len(data["t"])
-    points = [_xy(description, pair, data, parameters, n if pair[0].names or pair[1].names else 1)
-              for pair in description.geometry.points.values()]
-    xy = np.concatenate(points)
-    x, y = xy[np.isfinite(xy[:, 0]), 0], xy[np.isfinite(xy[:, 1]), 1]
-    return (x.min(initial=0.0), x.max(initial=0.0), y.min(initial=0.0), y.max(initial=0.0))
+    """(xmin, xmax, ymin, ymax) of every drawn point's finite positions over a run (and the
+    origin), a block of samples at a time: what it allocates stays a block's size."""
+    low, high = np.zeros(2), np.zeros(2)
+    total = len(data["t"])
+    for start in range(0, max(total, 1), OVERVIEW_SAMPLES):
+        block = {name: np.asarray(values)[start:start + OVERVIEW_SAMPLES] for name, values in data.items()}
+        n = len(block["t"])
+        for pair in description.geometry.points.values():
+            xy = _xy(description, pair, block, parameters, n if pair[0].names or pair[1].names else 1)
+            with np.errstate(invalid="ignore"):
+                low = np.fmin(low, np.nanmin(np.where(np.isfinite(xy), xy, np.nan), axis=0, initial=np.inf))
+                high = np.fmax(high, np.nanmax(np.where(np.isfinite(xy), xy, np.nan), axis=0, initial=-np.inf))
+    return (float(low[0]), float(high[0]), float(low[1]), float(high[1]))
 
 
 def scene_bounds(size: float, extents) -> tuple[float, float, float, float]:
