@@ -5,10 +5,10 @@ and the key; so is one without a description. ``analyze`` knows no model by name
 
 import json
 import re
-import subprocess
 from pathlib import Path
 
 import numpy as np
+import pyarrow as pa
 import pytest
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.writer import CompressionType, Writer
@@ -158,7 +158,6 @@ def test_replay_draws_an_unseen_model_from_its_geometry(recorded, tmp_path, reru
     assert entities["/scene/exact/points/origin"]["rows"] == 0 and entities["/scene/exact/points/origin"]["static"] == 1
     for quantity in ("rod_residual", "spin_residual", "T", "kinetic"):
         assert entities[f"/plots/{quantity}/exact"]["rows"] == len(t)
-    import pyarrow as pa
     strips = np.array([row[0] for row in pa.concat_arrays(
         entities["/scene/exact/links/rod"]["columns"]["LineStrips2D:strips"]).to_pylist()])
     np.testing.assert_allclose(np.linalg.norm(strips[:, 1] - strips[:, 0], axis=1), L, rtol=1e-6)  # the rod's length
