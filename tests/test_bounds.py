@@ -17,6 +17,7 @@ import pytest
 from plain_mcap import pendulum_position_residual_max
 
 import analyze
+from analyze.exact import exact_pendulum
 from analyze.cli import main as analyze_main
 from simulate.study import study_runs
 
@@ -240,7 +241,7 @@ def test_reaction_error_and_growth_limits(runs):
     path = runs["pendulum_acceleration_RK45_rtol1e-04.mcap"]
     rec = analyze.load(path)
     prm, data = rec.parameters, rec.data
-    exact = analyze.exact_pendulum(data["t"].to_numpy(), prm["length"], prm["mass"], prm["g"], prm["v0"])["R"]
+    exact = exact_pendulum(data["t"].to_numpy(), prm["length"], prm["mass"], prm["g"], prm["v0"])["R"]
     reaction_error = float(np.max(np.abs(data["R"].to_numpy() - exact)))
     x, y = data["x"].to_numpy(), data["y"].to_numpy()
     p = analyze.growth_law(data["t"], x**2 + y**2 - prm["length"] ** 2).p
