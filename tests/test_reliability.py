@@ -18,8 +18,9 @@ import analyze
 from simulate import Run, UsageError, record
 from simulate import cli as simulate_cli
 from simulate.models import MODELS
-from simulate.models.pendulum import PENDULUM
 from simulate.run import _Prepared
+
+PENDULUM = MODELS["pendulum"]
 
 # -- input validation, property-based ---------------------------------------------------------
 

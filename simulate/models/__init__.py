@@ -1,18 +1,39 @@
-"""The models driftlab simulates. Adding one means adding a module and a line here."""
+"""The models driftlab simulates: the built-in ones, declared one file each beside this one
+(``simulate.models.builder``), the user's own (a declaration file, named by its path) and
+those installed packages provide (entry point group ``driftlab.models``). Adding a built-in
+model means adding its file and a line to ``BUILT_IN``."""
+
+from pathlib import Path
 
 from simulate.errors import UsageError
+from simulate.models import loader
 from simulate.models.base import Model, Parameter
-from simulate.models.pendulum import PENDULUM
-from simulate.models.vehicle import VEHICLE
 
-MODELS: dict[str, Model] = {model.name: model for model in (PENDULUM, VEHICLE)}
+BUILT_IN = [
+    "pendulum.py",
+    "vehicle.py",
+]
+MODELS: dict[str, Model] = {model.name: model for model in
+                            (loader.load(Path(__file__).with_name(file)) for file in BUILT_IN)}
+
+
+def is_model_file(name: str) -> bool:
+    """A model named by the path of its declaration file rather than by name."""
+    return name.endswith(".py")
 
 
 def get_model(name: str) -> Model:
-    try:
+    """A built-in model, the model of a declaration file (``path/to/model.py``), or one an
+    installed package provides."""
+    if name in MODELS:
         return MODELS[name]
-    except KeyError:
-        raise UsageError(f"unknown model {name!r} (known: {', '.join(MODELS)})") from None
+    if is_model_file(name):
+        return loader.load(name)
+    points = loader.entry_points()
+    if name in points:
+        return loader.load_entry_point(points[name])
+    known = [*MODELS, *points]
+    raise UsageError(f"unknown model {name!r} (known: {', '.join(known)}; or the path of a model file, *.py)")
 
 
-__all__ = ["MODELS", "Model", "Parameter", "get_model"]
+__all__ = ["MODELS", "Model", "Parameter", "get_model", "is_model_file"]

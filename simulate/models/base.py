@@ -1,7 +1,8 @@
 """The model contract: a constrained mechanical system as plain data and plain functions.
 
-Every model is written in the same form (see ``docs/models.md`` of the shared design):
-coordinates ``q``, velocities ``v = dq/dt``, constraint multipliers ``lam`` and
+Every model is written in the same form (``docs/models.md``; models are declared with
+``simulate.models.builder``, which generates these functions): coordinates ``q``,
+velocities ``v = dq/dt``, constraint multipliers ``lam`` and
 
     M(q) dv/dt = f(t, q, v) + G(t, q)^T lam        (Newton)
     G(t, q) v = 0                                   (velocity constraint)
@@ -42,6 +43,20 @@ class Parameter:
 
 
 @dataclass(frozen=True)
+class BatchFunctions:
+    """A model's functions evaluated over N samples at once: ``t`` has shape (N,), ``Q``,
+    ``V`` (N, n), ``LAM`` (N, k); ``p`` is the parameter vector, as for the scalar ones."""
+
+    mass_matrix: Callable  # (Q, p) -> (N, n, n)
+    forces: Callable  # (t, Q, V, p) -> (N, n)
+    constraint_matrix: Callable  # (t, Q, p) -> (N, k, n)
+    gamma: Callable  # (t, Q, V, p) -> (N, k)
+    physical_reactions: Callable  # (t, Q, V, LAM, p) -> (N, k)
+    residual_values: Callable  # (t, Q, V, p) -> (N, r)
+    extra_values: Callable  # (t, Q, V, p) -> (N, e)
+
+
+@dataclass(frozen=True)
 class Model:
     name: str
     summary: str
@@ -71,6 +86,7 @@ class Model:
     # what a recording says of the model (docs/model-description.md): the fields' roles, the
     # residuals and extras as formulas, the geometry to draw; JSON-ready
     description: Mapping | None = None
+    batch: BatchFunctions | None = None  # the same functions over N samples at once (numpy)
 
     @property
     def state_names(self) -> tuple[str, ...]:

@@ -1,0 +1,638 @@
+"""Declare a constrained mechanism with sympy; the builder derives the rest.
+
+A declaration file (``docs/models.md``) builds a ``Mechanism`` and names it ``MODEL``::
+
+    m = Mechanism("pendulum", "mass on a cable")
+    length = m.parameter("length", 1.0, "cable length", unit="m", positive=True)
+    x, vx = m.coordinate("x", "vx", unit="m")
+    ...
+    lam = m.holonomic("cable", (x**2 + y**2 - length**2) / 2, reaction="R")
+    MODEL = m
+
+From it the builder derives ``G = dphi/dq`` (holonomic rows first, then the velocity
+constraints' rows) and ``gamma = -(dG/dt) v``, where ``dG/dt = sum_j dG/dq_j v_j + dG/dt``
+includes the explicit time dependence (the car's steering), and prints the source of a
+Python module: the scalar functions of the ``Model`` contract (``simulate/models/base.py``:
+``math`` and nested-tuple arrays, so numba compiles them unchanged), their batch variants
+(numpy over N samples) and the model description (``docs/model-description.md``). That
+module is what ``simulate.models.loader`` caches and imports: sympy runs once per version
+of a declaration file, never in the hot path.
+
+Mistakes in a declaration raise ``UsageError`` with a one-line message; the loader prefixes
+the file and line.
+"""
+
+from __future__ import annotations
+
+import builtins
+import keyword
+import pprint
+import re
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import sympy as sp
+from sympy.printing.numpy import NumPyPrinter
+from sympy.printing.pycode import PythonCodePrinter
+
+from simulate.errors import UsageError
+
+DESCRIPTION_SCHEMA = "driftlab.model/1"
+MODEL_NAME = re.compile(r"[A-Za-z][A-Za-z0-9_-]*\Z")
+# names a declaration may not use: the generated code's modules, the builtins it calls, and the
+# functions and constants of the description's formulas (analyze/expressions.py)
+FORMULA_NAMES = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "exp", "log",
+                 "sqrt", "abs", "Abs", "hypot", "sign", "min", "max", "pi", "E"}
+RESERVED = frozenset({"t", "math", "numpy", "functools"} | FORMULA_NAMES | set(dir(builtins)))
+LEVELS = ("position", "velocity")
+SCALAR_PRINTER = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})  # math.sin(x)
+BATCH_PRINTER = NumPyPrinter()  # numpy.sin(x)
+
+
+@dataclass
+class _Constraint:
+    name: str
+    kind: str  # "holonomic" (phi) or "nonholonomic" (a row of G)
+    expression: sp.Expr | list  # phi, or the row
+    multiplier: sp.Symbol
+    reaction: str
+
+
+@dataclass
+class _Reaction:
+    name: str
+    symbol: sp.Symbol
+    expression: sp.Expr
+    help: str = ""
+    unit: str | None = None
+    one_sided: str | None = None
+
+
+@dataclass
+class _Channel:  # a recorded residual or extra
+    name: str
+    expression: sp.Expr
+    unit: str | None = None
+    scale: sp.Expr = sp.Integer(1)  # residuals only
+    level: str = ""  # residuals only
+    conserved: bool = False  # extras only
+
+
+@dataclass
+class _Parameter:
+    name: str
+    default: float
+    help: str
+    unit: str | None
+    positive: bool
+    limit: float
+
+
+@dataclass
+class _Drawing:
+    points: dict[str, tuple]
+    links: list[tuple[str, str, str]]
+    bodies: list[str]
+    arrows: dict[str, tuple]
+    trails: list[str]
+    size: sp.Expr
+    y_down: bool
+
+
+class Mechanism:
+    """The declaration of a model: coordinates, parameters, dynamics, constraints, what is
+    recorded and how it is drawn. Every method checks what it is given at once, so that a
+    mistake is reported at the line that makes it."""
+
+    def __init__(self, name: str, summary: str):
+        if not isinstance(name, str) or not MODEL_NAME.match(name):
+            raise UsageError(f"model name {name!r}: must be letters, digits, '-' or '_', starting with a letter")
+        self.name, self.summary = name, str(summary)
+        self.t = sp.Symbol("t", real=True)
+        self.parameters: list[_Parameter] = []
+        self.coordinates: list[sp.Symbol] = []
+        self.velocities: list[sp.Symbol] = []
+        self.units: dict[str, str] = {}
+        self.constraints: list[_Constraint] = []
+        self.reactions: dict[str, _Reaction] = {}
+        self.residuals: list[_Channel] = []
+        self.extras: list[_Channel] = []
+        self.drawing: _Drawing | None = None
+        self.rtol, self.atol, self.duration = 1e-6, 1e-9, 10.0
+        self._mass_matrix: sp.Matrix | None = None
+        self._forces: sp.Matrix | None = None
+        self._initial: dict[str, sp.Expr] = {}
+        self._names: set[str] = set()
+        self._symbols: dict[str, sp.Symbol] = {}  # parameters and state, by name
+        self._extra_definitions: dict[sp.Symbol, sp.Expr] = {}
+
+    # ------------------------------------------------------------ declarations
+
+    def parameter(self, name: str, default: float | None = None, help: str = "", *, unit: str | None = None,
+                  positive: bool = False, limit: float = 1e6) -> sp.Symbol:
+        """A parameter of the model (a ``--<name>`` option); returns its symbol."""
+        self._claim(name, "parameter")
+        if default is None:
+            raise UsageError(f"parameter {name!r} has no default")
+        try:
+            default = float(default)
+        except (TypeError, ValueError):
+            raise UsageError(f"parameter {name!r}: default must be a number, got {default!r}") from None
+        if positive and not default > 0:
+            raise UsageError(f"parameter {name!r} is positive, but its default is {default!r}")
+        self.parameters.append(_Parameter(name, default, str(help), unit, bool(positive), float(limit)))
+        symbol = sp.Symbol(name, positive=True) if positive else sp.Symbol(name, real=True)
+        self._symbols[name] = symbol
+        return symbol
+
+    def coordinate(self, name: str, velocity: str, *, unit: str | None = None,
+                   velocity_unit: str | None = None) -> tuple[sp.Symbol, sp.Symbol]:
+        """A coordinate and the name of its velocity; returns both symbols. The velocity's
+        unit is the coordinate's per second unless given."""
+        self._claim(name, "coordinate")
+        self._claim(velocity, "velocity")
+        q, v = sp.Symbol(name, real=True), sp.Symbol(velocity, real=True)
+        self.coordinates.append(q)
+        self.velocities.append(v)
+        self._symbols |= {name: q, velocity: v}
+        if unit:
+            self.units[name] = unit
+        if velocity_unit or unit:
+            self.units[velocity] = velocity_unit or f"{unit}/s"
+        return q, v
+
+    def mass_matrix(self, matrix) -> None:
+        """``M(q)``, n x n and symmetric; may be singular (massless parts)."""
+        matrix = sp.Matrix(matrix)
+        self._check_symbols("mass matrix", list(matrix), self._parameter_symbols() | set(self.coordinates))
+        if (matrix - matrix.T).applyfunc(sp.expand) != sp.zeros(*matrix.shape):
+            raise UsageError("mass matrix: not symmetric")
+        self._mass_matrix = matrix
+
+    def forces(self, vector) -> None:
+        """The applied forces ``f(t, q, v)``, one per coordinate."""
+        vector = sp.Matrix(self._expand_extras(list(vector)))
+        self._check_symbols("forces", list(vector), self._state_symbols(time=True))
+        self._forces = vector
+
+    def holonomic(self, name: str, phi, *, reaction: str | None = None, scale=1, unit: str | None = None,
+                  residuals: bool = True) -> sp.Symbol:
+        """A position constraint ``phi(q) = 0``; returns its multiplier. Unless ``residuals``
+        is False, records ``<name>_residual`` = phi (measured against ``scale``, in
+        ``unit``) and ``<name>_velocity_residual`` = G v."""
+        phi = sp.sympify(phi)
+        self._check_symbols(f"constraint {name!r}", [phi], self._parameter_symbols() | set(self.coordinates))
+        multiplier = self._constraint(name, "holonomic", phi, reaction)
+        if residuals:
+            row = [sp.diff(phi, q) for q in self.coordinates]
+            self.residual(f"{name}_residual", phi, scale=scale, level="position", unit=unit)
+            self.residual(f"{name}_velocity_residual", self._dot(row), scale=self._bound(row), level="velocity",
+                          unit=f"{unit}/s" if unit else None)
+        return multiplier
+
+    def nonholonomic(self, name: str, row, *, reaction: str | None = None, scale=None, unit: str | None = None,
+                     residuals: bool = True) -> sp.Symbol:
+        """A velocity constraint ``row(t, q) . v = 0``; returns its multiplier. Unless
+        ``residuals`` is False, records ``<name>_residual`` = row . v, measured against
+        ``scale`` (default ``|row| |v|``, the largest it can be)."""
+        row = self._expand_extras(list(row))
+        if len(row) != len(self.coordinates):
+            raise UsageError(f"constraint {name!r}: {len(row)} entries, one per coordinate ({len(self.coordinates)})")
+        self._check_symbols(f"constraint {name!r}", row, self._parameter_symbols() | set(self.coordinates) | {self.t})
+        multiplier = self._constraint(name, "nonholonomic", [sp.sympify(entry) for entry in row], reaction)
+        if residuals:
+            self.residual(f"{name}_residual", self._dot(row), scale=self._bound(row) if scale is None else scale,
+                          level="velocity", unit=unit)
+        return multiplier
+
+    def reaction(self, name: str, expression=None, *, help: str = "", unit: str | None = None,
+                 one_sided: str | None = None) -> sp.Symbol:
+        """The physical reaction of a constraint as a formula of its multiplier (default:
+        the multiplier itself); ``one_sided`` says what a negative value means for a device
+        that can only pull (or push). Returns the reaction's symbol (for arrows)."""
+        if name not in self.reactions:
+            raise UsageError(f"reaction {name!r}: no constraint has it (reactions: {', '.join(self.reactions) or 'none'})")
+        reaction = self.reactions[name]
+        if expression is not None:
+            expression = sp.sympify(self._expand_extras([expression])[0])
+            self._check_symbols(f"reaction {name!r}", [expression],
+                                self._state_symbols(time=True) | {c.multiplier for c in self.constraints})
+            reaction.expression = expression
+        reaction.help, reaction.unit, reaction.one_sided = str(help), unit, one_sided
+        if unit:
+            self.units[name] = unit
+        return reaction.symbol
+
+    def residual(self, name: str, expression, *, scale=1, level: str, unit: str | None = None) -> None:
+        """A recorded residual: ``expression`` of (t, q, v) that is 0 on the exact solution,
+        ``scale`` (of q and v) the size it is measured against, ``level`` position or velocity."""
+        self._claim(name, "residual")
+        if "residual" not in name:
+            raise UsageError(f"residual {name!r}: its name must contain 'residual'")
+        if level not in LEVELS:
+            raise UsageError(f"residual {name!r}: level must be one of {', '.join(LEVELS)}, got {level!r}")
+        expression, scale = (sp.sympify(e) for e in self._expand_extras([expression, scale]))
+        self._check_symbols(f"residual {name!r}", [expression], self._state_symbols(time=True))
+        self._check_symbols(f"residual {name!r} scale", [scale], self._state_symbols(time=False))
+        self.residuals.append(_Channel(name, expression, unit, scale=scale, level=level))
+        if unit:
+            self.units[name] = unit
+
+    def extra(self, name: str, expression, *, unit: str | None = None, conserved: bool = False) -> sp.Symbol:
+        """Another recorded quantity (an energy, a driver input); ``conserved`` if it is an
+        exact invariant of the model. Returns its symbol: later formulas may use it."""
+        self._claim(name, "extra")
+        expression = sp.sympify(self._expand_extras([expression])[0])
+        self._check_symbols(f"extra {name!r}", [expression], self._state_symbols(time=True))
+        self.extras.append(_Channel(name, expression, unit, conserved=bool(conserved)))
+        if unit:
+            self.units[name] = unit
+        symbol = sp.Symbol(name, real=True)
+        self._extra_definitions[symbol] = expression
+        return symbol
+
+    def initial_state(self, **values) -> None:
+        """The default initial state: numbers or formulas of the parameters, by coordinate
+        and velocity name; what is not given is 0. It must satisfy every constraint."""
+        known = {s.name for s in self.coordinates + self.velocities}
+        for name, value in values.items():
+            if name not in known:
+                raise UsageError(f"initial state: {name!r} is not a coordinate or velocity (known: {', '.join(sorted(known))})")
+            value = sp.sympify(value)
+            self._check_symbols(f"initial state {name!r}", [value], self._parameter_symbols())
+            self._initial[name] = value
+
+    def run_defaults(self, *, duration: float, rtol: float, atol: float) -> None:
+        self.duration, self.rtol, self.atol = float(duration), float(rtol), float(atol)
+
+    def draw(self, *, points: Mapping[str, Sequence], links: Sequence[Sequence[str]] = (),
+             bodies: Sequence[str] = (), arrows: Mapping[str, tuple] | None = None, trails: Sequence[str] = (),
+             size=1, y_down: bool = False) -> None:
+        """The drawing, in the plane: ``points`` name -> (x, y) formulas; ``links``
+        (name, from, to); ``bodies`` and ``trails`` point names; ``arrows`` name -> (point,
+        (x, y) force formulas); ``size`` the mechanism's size. Formulas may use every
+        recorded field and the multipliers."""
+        allowed = self._state_symbols(time=True) | {c.multiplier for c in self.constraints} \
+            | {r.symbol for r in self.reactions.values()} | set(self._extra_definitions)
+        points = {name: self._pair(f"point {name!r}", xy, allowed) for name, xy in points.items()}
+        arrows = {name: (at, self._pair(f"arrow {name!r}", vector, allowed)) for name, (at, vector) in (arrows or {}).items()}
+        links = [tuple(link) for link in links]
+        named = [(f"link {link[0]!r}", p) for link in links for p in link[1:]] + [("bodies", p) for p in bodies] \
+            + [("trails", p) for p in trails] + [(f"arrow {name!r}", at) for name, (at, _) in arrows.items()]
+        for where, point in named:
+            if point not in points:
+                raise UsageError(f"draw: {where} names the point {point!r}, which is not among the points")
+        size = sp.sympify(size)
+        self._check_symbols("draw size", [size], allowed)
+        self.drawing = _Drawing(points, links, list(bodies), arrows, list(trails), size, bool(y_down))
+
+    # ------------------------------------------------------------ checks
+
+    def _claim(self, name: str, what: str) -> None:
+        if not isinstance(name, str) or not name.isidentifier() or keyword.iskeyword(name) or name.startswith("_"):
+            raise UsageError(f"{what} name {name!r}: must be a Python identifier not starting with '_'")
+        if name in RESERVED:
+            raise UsageError(f"{what} name {name!r} is reserved (time, a module or a function of the formulas)")
+        if name in self._names:
+            raise UsageError(f"{what} name {name!r} is used twice")
+        self._names.add(name)
+
+    def _constraint(self, name: str, kind: str, expression, reaction: str | None) -> sp.Symbol:
+        if any(c.name == name for c in self.constraints):
+            raise UsageError(f"constraint name {name!r} is used twice")
+        reaction = reaction or f"{name}_reaction"
+        self._claim(reaction, "reaction")
+        multiplier = sp.Symbol(f"lambda_{name}", real=True)
+        self._claim(multiplier.name, "multiplier")
+        self.constraints.append(_Constraint(name, kind, expression, multiplier, reaction))
+        self.reactions[reaction] = _Reaction(reaction, sp.Symbol(reaction, real=True), multiplier)
+        return multiplier
+
+    def _check_symbols(self, where: str, expressions, allowed: set) -> None:
+        for expression in expressions:
+            try:
+                unknown = sp.sympify(expression).free_symbols - allowed
+            except (sp.SympifyError, TypeError) as error:
+                raise UsageError(f"{where}: not a formula: {error}") from None
+            if unknown:
+                names = ", ".join(sorted(s.name for s in unknown))
+                raise UsageError(f"{where}: uses {names}, which it may not (declared later, or not a "
+                                 f"{'parameter' if allowed <= self._parameter_symbols() else 'name it may use'})")
+
+    def _parameter_symbols(self) -> set:
+        return {self._symbols[p.name] for p in self.parameters}
+
+    def _state_symbols(self, time: bool) -> set:
+        return self._parameter_symbols() | set(self.coordinates) | set(self.velocities) | ({self.t} if time else set())
+
+    def _expand_extras(self, expressions: list) -> list:
+        """Extras used in a formula stand for their definitions."""
+        return [sp.sympify(e).xreplace(self._extra_definitions) for e in expressions]
+
+    def _pair(self, where: str, xy, allowed: set) -> tuple:
+        if len(xy) != 2:
+            raise UsageError(f"draw: {where} needs two formulas (x, y), got {len(xy)}")
+        xy = tuple(sp.sympify(e) for e in xy)
+        self._check_symbols(f"draw: {where}", xy, allowed)
+        return xy
+
+    def _dot(self, row) -> sp.Expr:
+        return sum((sp.sympify(a) * v for a, v in zip(row, self.velocities)), sp.Integer(0))
+
+    def _bound(self, row) -> sp.Expr:
+        """``|row| |v|``: the largest ``row . v`` can be (Cauchy-Schwarz)."""
+        return sp.sqrt(sum(sp.sympify(a) ** 2 for a in row)) * sp.sqrt(sum(v ** 2 for v in self.velocities))
+
+
+# ---------------------------------------------------------------- derivation
+
+
+@dataclass
+class Equations:
+    """Everything the Model's functions compute, as sympy expressions."""
+
+    mass_matrix: sp.Matrix
+    forces: sp.Matrix
+    constraint_matrix: sp.Matrix  # G: holonomic rows, then velocity constraints
+    gamma: sp.Matrix
+    phi: sp.Matrix | None
+    reactions: list
+    initial_q: list
+    initial_v: list
+    residual_scales: list = field(default_factory=list)
+
+
+def derive(m: Mechanism) -> Equations:
+    """G, gamma and the rest of a complete declaration."""
+    n = len(m.coordinates)
+    if not n:
+        raise UsageError("no coordinate declared")
+    if m._mass_matrix is None or m._forces is None:
+        raise UsageError(f"{'mass_matrix' if m._mass_matrix is None else 'forces'}(...) is not declared")
+    if m._mass_matrix.shape != (n, n):
+        raise UsageError(f"mass matrix: {m._mass_matrix.shape[0]}x{m._mass_matrix.shape[1]}, must be {n}x{n} "
+                         f"(one row and column per coordinate)")
+    if m._forces.shape != (n, 1):
+        raise UsageError(f"forces: {len(m._forces)} entries, must be {n} (one per coordinate)")
+    if not m.constraints:
+        raise UsageError("no constraint declared (holonomic(...) or nonholonomic(...))")
+    holonomic = [c for c in m.constraints if c.kind == "holonomic"]
+    rows = [[sp.diff(c.expression, q) for q in m.coordinates] for c in holonomic] \
+        + [c.expression for c in m.constraints if c.kind == "nonholonomic"]
+    G = sp.Matrix(rows)
+    v = sp.Matrix(m.velocities)
+    # dG/dt along the motion: through q (dG/dq_j v_j) and through t itself (a steering input)
+    G_rate = sum((G.diff(q) * vj for q, vj in zip(m.coordinates, m.velocities)), sp.zeros(*G.shape)) + G.diff(m.t)
+    gamma = -(G_rate * v)
+    reaction_order = [c.reaction for c in holonomic] + [c.reaction for c in m.constraints if c.kind == "nonholonomic"]
+    return Equations(
+        mass_matrix=m._mass_matrix, forces=m._forces, constraint_matrix=G, gamma=gamma,
+        phi=sp.Matrix([c.expression for c in holonomic]) if holonomic else None,
+        reactions=[m.reactions[name].expression for name in reaction_order],
+        initial_q=[m._initial.get(q.name, sp.Integer(0)) for q in m.coordinates],
+        initial_v=[m._initial.get(v.name, sp.Integer(0)) for v in m.velocities],
+        residual_scales=[r.scale for r in m.residuals],
+    )
+
+
+def check_initial_state(m: Mechanism, eq: Equations, tolerance: float = 1e-9) -> None:
+    """Refuse a default initial state (at the default parameters) that violates a constraint,
+    in position (phi) or in velocity (G v)."""
+    defaults = {m._symbols[p.name]: p.default for p in m.parameters}
+    state = dict(zip(m.coordinates, (sp.sympify(e).xreplace(defaults) for e in eq.initial_q)))
+    state |= dict(zip(m.velocities, (sp.sympify(e).xreplace(defaults) for e in eq.initial_v)))
+    size = max([1.0, *(abs(float(value)) for value in state.values())])
+    at_start = defaults | state | {m.t: 0}
+    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
+    checks = [(c.name, "phi", c.expression) for c in ordered if c.kind == "holonomic"]
+    checks += [(c.name, "G v", expression) for c, expression in zip(ordered, eq.constraint_matrix * sp.Matrix(m.velocities))]
+    for name, level, expression in checks:
+        value = float(sp.sympify(expression).xreplace(at_start).evalf())
+        if abs(value) > tolerance * size:
+            raise UsageError(f"the default initial state violates the constraint {name!r}: {level} = {value:.3g}, must be 0")
+
+
+def multipliers_in_order(m: Mechanism) -> list[sp.Symbol]:
+    """The multipliers in the order of G's rows (holonomic first)."""
+    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
+    return [c.multiplier for c in ordered]
+
+
+def reactions_in_order(m: Mechanism) -> list[_Reaction]:
+    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
+    return [m.reactions[c.reaction] for c in ordered]
+
+
+# ---------------------------------------------------------------- the description
+
+
+def description(m: Mechanism) -> dict:
+    """The model description a recording carries (docs/model-description.md)."""
+    reactions = reactions_in_order(m)
+    return {
+        "schema": DESCRIPTION_SCHEMA,
+        "name": m.name,
+        "summary": m.summary,
+        "parameters": [{"name": p.name, "default": p.default, "help": p.help}
+                       | ({"unit": p.unit} if p.unit else {}) | ({"positive": True} if p.positive else {})
+                       for p in m.parameters],
+        "coordinates": [q.name for q in m.coordinates],
+        "velocities": [v.name for v in m.velocities],
+        "units": dict(m.units),
+        "reactions": [{"name": r.name} | ({"help": r.help} if r.help else {})
+                      | ({"one_sided": r.one_sided} if r.one_sided else {}) for r in reactions],
+        "residuals": [{"name": r.name, "expression": str(r.expression), "scale": str(r.scale), "level": r.level}
+                      for r in m.residuals],
+        "extras": [{"name": e.name, "expression": str(e.expression)} | ({"conserved": True} if e.conserved else {})
+                   for e in m.extras],
+        "geometry": _geometry(m),
+    }
+
+
+def _geometry(m: Mechanism) -> dict:
+    if m.drawing is None:
+        raise UsageError("draw(...) is not declared: the replay needs to know how to draw the mechanism")
+    drawing, in_fields = m.drawing, _multipliers_as_reactions(m)
+
+    def formula(expression) -> str:
+        return str(expression.xreplace(in_fields))
+
+    return {
+        "y_down": drawing.y_down,
+        "size": formula(drawing.size),
+        "points": {name: [formula(x), formula(y)] for name, (x, y) in drawing.points.items()},
+        "links": [{"name": name, "from": a, "to": b} for name, a, b in drawing.links],
+        "bodies": drawing.bodies,
+        "arrows": [{"name": name, "at": at, "vector": [formula(x), formula(y)]} for name, (at, (x, y)) in drawing.arrows.items()],
+        "trails": drawing.trails,
+    }
+
+
+def _multipliers_as_reactions(m: Mechanism) -> dict:
+    """Each multiplier as a formula of its recorded reaction: a recording has no multipliers."""
+    drawn = set().union(*(e.free_symbols for _, xy in m.drawing.arrows.values() for e in xy),
+                        *(e.free_symbols for xy in m.drawing.points.values() for e in xy), m.drawing.size.free_symbols)
+    replacements = {}
+    for constraint in m.constraints:
+        if constraint.multiplier not in drawn:
+            continue
+        reaction = m.reactions[constraint.reaction]
+        solutions = sp.solve(sp.Eq(reaction.symbol, reaction.expression), constraint.multiplier)
+        if len(solutions) != 1:
+            raise UsageError(f"draw: uses the multiplier of {constraint.name!r}, whose reaction {reaction.name!r} "
+                             f"cannot be solved for it: draw with {reaction.name!r} instead")
+        replacements[constraint.multiplier] = solutions[0]
+    return replacements
+
+
+# ---------------------------------------------------------------- code generation
+
+
+@dataclass
+class _Function:
+    name: str
+    args: tuple[str, ...]
+    outputs: list  # sympy expressions, flattened row by row
+    shape: tuple[int, ...]  # per sample
+
+
+def _functions(m: Mechanism, eq: Equations) -> list[_Function]:
+    n, k = len(m.coordinates), len(eq.reactions)
+    functions = [
+        _Function("mass_matrix", ("_q", "_p"), list(eq.mass_matrix), (n, n)),
+        _Function("forces", ("t", "_q", "_v", "_p"), list(eq.forces), (n,)),
+        _Function("constraint_matrix", ("t", "_q", "_p"), list(eq.constraint_matrix), (k, n)),
+        _Function("gamma", ("t", "_q", "_v", "_p"), list(eq.gamma), (k,)),
+        _Function("physical_reactions", ("t", "_q", "_v", "_lam", "_p"), list(eq.reactions), (k,)),
+        _Function("residual_values", ("t", "_q", "_v", "_p"), [r.expression for r in m.residuals], (len(m.residuals),)),
+        _Function("extra_values", ("t", "_q", "_v", "_p"), [e.expression for e in m.extras], (len(m.extras),)),
+    ]
+    return functions
+
+
+def _unpacking(m: Mechanism, args: tuple[str, ...], batch: bool) -> list[tuple[sp.Symbol, str]]:
+    """(symbol, how the generated code reads it from the arguments) for every name an argument holds."""
+    column = "[:, {}]" if batch else "[{}]"
+    reads = []
+    if "_q" in args:
+        reads += [(q, "_q" + column.format(i)) for i, q in enumerate(m.coordinates)]
+    if "_v" in args:
+        reads += [(v, "_v" + column.format(i)) for i, v in enumerate(m.velocities)]
+    if "_lam" in args:
+        reads += [(lam, "_lam" + column.format(i)) for i, lam in enumerate(multipliers_in_order(m))]
+    reads += [(m._symbols[p.name], f"_p[{i}]") for i, p in enumerate(m.parameters)]
+    return reads
+
+
+def _body(m: Mechanism, function: _Function, printer, batch: bool) -> tuple[list[str], list[str]]:
+    """The lines that read the arguments and compute common subexpressions, and each output."""
+    replacements, reduced = sp.cse(function.outputs, symbols=sp.numbered_symbols("_c"))
+    used = set().union(set(), *(e.free_symbols for e in reduced), *(e.free_symbols for _, e in replacements))
+    lines = [f"    {symbol.name} = {read}" for symbol, read in _unpacking(m, function.args, batch) if symbol in used]
+    lines += [f"    {symbol.name} = {printer.doprint(expression)}" for symbol, expression in replacements]
+    # a constant output as a float: numba builds an array from a tuple of one type only
+    return lines, [repr(float(e)) if e.is_Number else printer.doprint(e) for e in reduced]
+
+
+def _scalar(m: Mechanism, function: _Function) -> str:
+    lines, outputs = _body(m, function, SCALAR_PRINTER, batch=False)
+    if not outputs:
+        value = "numpy.zeros(0)"
+    elif len(function.shape) == 1:
+        value = f"numpy.array(({', '.join(outputs)},))"
+    else:
+        columns = function.shape[1]
+        rows = [f"({', '.join(outputs[i:i + columns])},)" for i in range(0, len(outputs), columns)]
+        value = f"numpy.array(({', '.join(rows)},))"
+    return "\n".join([f"def {function.name}({', '.join(function.args)}):", *lines, f"    return {value}"])
+
+
+def _batch(m: Mechanism, function: _Function) -> str:
+    lines, outputs = _body(m, function, BATCH_PRINTER, batch=True)
+    count = "len(_q)"
+    arrays = [f"    {arg} = numpy.asarray({arg}, dtype=float)" for arg in function.args if arg != "_p"]
+    shape = ", ".join([count, *map(str, function.shape)])
+    body = [*arrays, *lines, f"    _out = numpy.zeros(({shape}))"]
+    for index, (expression, output) in enumerate(zip(function.outputs, outputs)):
+        if expression != 0:
+            position = divmod(index, function.shape[1]) if len(function.shape) == 2 else (index,)
+            body.append(f"    _out[:, {', '.join(map(str, position))}] = {output}")
+    return "\n".join([f"def batch_{function.name}({', '.join(function.args)}):", *body, "    return _out"])
+
+
+def _plain(m: Mechanism, name: str, args: tuple[str, ...], outputs: list) -> str:
+    return _scalar(m, _Function(name, args, outputs, (len(outputs),)))
+
+
+def _initial_state(m: Mechanism, eq: Equations) -> str:
+    q0 = _plain(m, "_initial_q", ("_p",), eq.initial_q)
+    v0 = _plain(m, "_initial_v", ("_p",), eq.initial_v)
+    return f"{q0}\n\n\n{v0}\n\n\ndef initial_state(_p):\n    return _initial_q(_p), _initial_v(_p)"
+
+
+def module_source(m: Mechanism, origin: str) -> str:
+    """The Python module that defines ``MODEL``, the ``Model`` of declaration ``m``."""
+    eq = derive(m)
+    check_initial_state(m, eq)
+    describe = description(m)  # before anything is printed: the drawing is checked here
+    functions = _functions(m, eq)
+    parts = [f'"""The model {m.name!r}, generated by simulate.models.builder from {origin}. Do not edit:\n'
+             f'the builder writes it again whenever that file or the builder changes."""',
+             "import functools  # noqa: F401 (the batch printer may call functools.reduce)\n"
+             "import math  # noqa: F401\n\nimport numpy\n\n"
+             "from simulate.models.base import BatchFunctions, Model, Parameter",
+             _initial_state(m, eq)]
+    parts += [_scalar(m, function) for function in functions]
+    if eq.phi is not None:
+        parts.append(_plain(m, "phi", ("_q", "_p"), list(eq.phi)))
+    parts.append(_plain(m, "residual_scales", ("_q", "_v", "_p"), eq.residual_scales))
+    parts += [_batch(m, function) for function in functions]
+    parts.append(_model(m, functions, eq, describe))
+    return "\n\n\n".join(parts) + "\n"
+
+
+def _model(m: Mechanism, functions: list[_Function], eq: Equations, describe: dict) -> str:
+    def cli_help(p: _Parameter) -> str:
+        return f"{p.help} [{p.unit}]" if p.unit else p.help
+
+    parameters = "".join(f"\n        Parameter({p.name!r}, {p.default!r}, {cli_help(p)!r}, positive={p.positive}, "
+                         f"limit={p.limit!r})," for p in m.parameters)
+    reactions = reactions_in_order(m)
+    one_sided = {r.name: r.one_sided for r in reactions if r.one_sided}
+    names = [f.name for f in functions]
+    return "\n".join([
+        "MODEL = Model(",
+        f"    name={m.name!r},",
+        f"    summary={m.summary!r},",
+        f"    parameters=({parameters}\n    ),",
+        f"    coordinates={tuple(q.name for q in m.coordinates)!r},",
+        f"    velocities={tuple(v.name for v in m.velocities)!r},",
+        f"    reactions={tuple(r.name for r in reactions)!r},",
+        f"    residuals={tuple(r.name for r in m.residuals)!r},",
+        f"    extras={tuple(e.name for e in m.extras)!r},",
+        f"    default_rtol={m.rtol!r},",
+        f"    default_atol={m.atol!r},",
+        f"    default_duration={m.duration!r},",
+        "    initial_state=initial_state,",
+        *[f"    {name}={name}," for name in names],
+        "    residual_scales=residual_scales,",
+        f"    phi={'phi' if eq.phi is not None else 'None'},",
+        f"    one_sided_reactions={one_sided!r},",
+        f"    description={pprint.pformat(describe, indent=4, width=100, sort_dicts=False)},",
+        f"    batch=BatchFunctions({', '.join(f'{name}=batch_{name}' for name in names)}),",
+        ")",
+    ])
+
+
+def declared_mechanism(path: Path, namespace: Mapping) -> Mechanism:
+    """The ``MODEL`` a declaration file defined."""
+    model = namespace.get("MODEL")
+    if model is None:
+        raise UsageError("defines no MODEL (the file must end with MODEL = Mechanism(...))")
+    if not isinstance(model, Mechanism):
+        raise UsageError(f"MODEL must be a simulate.models.builder.Mechanism, got {type(model).__name__}")
+    return model
+
+
+__all__ = ["Mechanism", "derive", "description", "module_source"]

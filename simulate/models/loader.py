@@ -1,0 +1,150 @@
+"""Models from declaration files: generated once by the builder, then imported from a cache.
+
+A declaration file (``MODEL = Mechanism(...)``, see ``simulate.models.builder``) is turned
+into a plain Python module once per version of that file and of the builder: the module
+is written into the cache folder under a name that carries a hash of both, and imported
+from there. A valid cache entry is imported without running the declaration, so sympy is
+not even imported; numba's ``cache=True`` works on the generated functions since they
+live in a file of their own.
+
+The cache folder is ``$DRIFTLAB_CACHE``, else the user's cache folder
+(``$XDG_CACHE_HOME/driftlab`` or ``~/.cache/driftlab``), else (when neither can be written)
+a folder in the system's temporary directory. Entries are written under a temporary
+name and renamed, so concurrent processes never see half a module.
+
+Installed packages provide models through the entry point group ``driftlab.models``: each
+entry point names a module whose ``MODEL`` is a ``Mechanism`` (``pkg.models.hoop``), or
+the path of a declaration file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import importlib.metadata
+import importlib.util
+import os
+import re
+import sys
+import tempfile
+import traceback
+from functools import cache
+from pathlib import Path
+
+from simulate.errors import UsageError
+from simulate.models.base import Model
+
+ENTRY_POINT_GROUP = "driftlab.models"
+CACHE_ENV = "DRIFTLAB_CACHE"
+# the builder's own source is part of every key: a change to the code generation regenerates
+BUILDER_SOURCE = Path(__file__).with_name("builder.py")
+
+_loaded: dict[Path, Model] = {}  # one Model per generated module and process
+
+
+def load(path: str | Path) -> Model:
+    """The model declared in the file ``path``; ``UsageError`` naming the file if it has a mistake."""
+    path = Path(path)
+    try:
+        declaration = path.read_bytes()
+    except OSError as error:
+        raise UsageError(f"{path}: cannot read the model file: {error.strerror}") from None
+    key = hashlib.sha256(declaration + b"\0" + BUILDER_SOURCE.read_bytes()).hexdigest()[:24]
+    module_name = f"{re.sub(r'[^0-9a-zA-Z_]', '_', path.stem)}_{key}"
+    generated = cache_dir() / f"{module_name}.py"
+    if generated not in _loaded:
+        if not generated.exists():
+            _write_atomically(generated, generate(path, declaration))
+        _loaded[generated] = _import(f"driftlab_model_{module_name}", generated).MODEL
+    return _loaded[generated]
+
+
+def generate(path: Path, declaration: bytes) -> str:
+    """Run the declaration file and return the source of its generated module, checked:
+    it compiles, and its default initial state makes every recorded residual vanish."""
+    from simulate.models import builder  # sympy: only when a declaration is new or has changed
+
+    namespace = {"__name__": "__driftlab_model__", "__file__": str(path)}
+    try:
+        exec(compile(declaration, str(path), "exec"), namespace)
+        source = builder.module_source(builder.declared_mechanism(path, namespace), origin=str(path))
+    except SyntaxError as error:
+        raise UsageError(f"{path}:{error.lineno}: syntax error: {error.msg}") from None
+    except UsageError as error:
+        raise UsageError(f"{path}{_line_in(path, error)}: {error}") from None
+    except Exception as error:  # the user's file raised: say where and what, in one line
+        raise UsageError(f"{path}{_line_in(path, error)}: {type(error).__name__}: {error}") from None
+    generated: dict = {}
+    exec(compile(source, str(path), "exec"), generated)
+    model = generated["MODEL"]
+    try:  # the recorded residuals too must vanish at the default initial state
+        model.consistent_initial_state(model.parameter_vector({}), {})
+    except UsageError as error:
+        raise UsageError(f"{path}: default {error}") from None
+    return source
+
+
+def _line_in(path: Path, error: BaseException) -> str:
+    """``:<line>`` of the declaration file where ``error`` was raised, if it was."""
+    lines = [frame.lineno for frame in traceback.extract_tb(error.__traceback__) if frame.filename == str(path)]
+    return f":{lines[-1]}" if lines else ""
+
+
+@cache
+def cache_dir() -> Path:
+    """The first of the cache folders that can be written."""
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "driftlab"
+    candidates = [Path(os.environ[CACHE_ENV])] if os.environ.get(CACHE_ENV) else [home]
+    candidates.append(Path(tempfile.gettempdir()) / f"driftlab-{os.getuid()}")
+    for folder in candidates:
+        folder = folder / "models"
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+        except OSError:
+            continue
+        if os.access(folder, os.W_OK | os.X_OK):
+            return folder
+    raise UsageError(f"no writable cache folder for generated models (tried {', '.join(map(str, candidates))})")
+
+
+def _write_atomically(path: Path, text: str) -> None:
+    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        temporary.write_text(text)
+        os.replace(temporary, path)
+    finally:
+        temporary.unlink(missing_ok=True)
+
+
+def _import(name: str, path: Path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[name] = module  # numba's cache and pickling look modules up by name
+    spec.loader.exec_module(module)
+    return module
+
+
+# ---------------------------------------------------------------- entry points
+
+
+def entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+    """The models installed packages provide, by entry point name."""
+    return {point.name: point for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
+
+
+def load_entry_point(point: importlib.metadata.EntryPoint) -> Model:
+    """The model of an entry point: a module's declaration file, or a declaration's path."""
+    if point.value.endswith(".py"):
+        return load(point.value)
+    try:
+        spec = importlib.util.find_spec(point.module)  # finds the file; the module itself is not run
+    except (ImportError, ValueError) as error:
+        spec, reason = None, str(error)
+    else:
+        reason = "no such module"
+    if spec is None or not spec.origin or not spec.origin.endswith(".py"):
+        raise UsageError(f"entry point {point.name!r} ({ENTRY_POINT_GROUP}): cannot find the module "
+                         f"{point.value!r}: {reason}")
+    return load(spec.origin)
+
+
+__all__ = ["ENTRY_POINT_GROUP", "cache_dir", "entry_points", "load", "load_entry_point"]
