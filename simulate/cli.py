@@ -2,8 +2,10 @@
 
     simulate pendulum --v0 2 --rtol 1e-8 --out recordings/swing.mcap
     simulate vehicle --formulation acceleration
-    simulate study
+    simulate study --models pendulum,vehicle
     simulate sweep examples/sweep.toml --out recordings/sweep
+    simulate model examples/spherical_pendulum.py --length 2 --out swing.mcap
+    simulate models
 
 Exit codes: 0 done; 2 bad input (nothing written); 3 the numerics failed (the recording
 is written, with status ``failed`` and the reason); 130 interrupted by SIGINT or SIGTERM
@@ -22,7 +24,7 @@ from tqdm import tqdm
 from simulate.backends.scipy_ivp import METHODS
 from simulate.errors import Interrupted, UsageError
 from simulate.formulations import FORMULATIONS
-from simulate.models import MODELS
+from simulate.models import MODELS, get_model, loader
 from simulate.run import Run, check, record
 from simulate.study import STUDY_DIR, study_runs
 
@@ -47,16 +49,18 @@ def build_parser() -> argparse.ArgumentParser:
     for model in MODELS.values():
         sub = commands.add_parser(model.name, help=model.summary, description=_model_description(model),
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
-        physics = sub.add_argument_group("model parameters")
-        for prm in model.parameters:
-            physics.add_argument(f"--{prm.name.replace('_', '-')}", dest=f"parameter.{prm.name}", type=float, metavar="VALUE",
-                                 help=f"{prm.help} (default {prm.default:g})")
-        initial = sub.add_argument_group("initial state (default: the source's; must satisfy the constraints)")
-        for name in model.state_names:
-            initial.add_argument(f"--{name}0", dest=f"initial.{name}", type=float, metavar="VALUE")
-        _add_run_options(sub, model)
+        _add_model_options(sub, model)
+    user = commands.add_parser("model", help="run the model declared in a file (or provided by a package)",
+                               description="Run the model a file declares (MODEL = Mechanism(...), see "
+                               "docs/models.md), or one an installed package provides; then its parameters, "
+                               "initial state and run options as for a built-in model (simulate model PATH.py -h).")
+    user.add_argument("model", metavar="PATH.py|NAME", help="the declaration file, or an installed model's name")
+    user.add_argument("options", nargs=argparse.REMAINDER, help="--<parameter> VALUE ..., run options")
+    commands.add_parser("models", help="list every model: built-in and installed (entry points driftlab.models)")
     study = commands.add_parser("study", help="every model x formulation x a tolerance ladder, into recordings/")
     study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR})")
+    study.add_argument("--models", type=_model_list, default=list(MODELS), metavar="NAME,...",
+                       help=f"the models to study: names or model files (default every built-in: {','.join(MODELS)})")
     sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)",
                                 description="Run a grid of runs (lists in the TOML file are axes) into DIR, one "
                                 "recording per point plus the index sweep.json. Exit codes: 0 every point ok, 2 bad "
@@ -73,6 +77,25 @@ def _model_description(model) -> str:
             f"atol {model.default_atol:g}, {model.default_duration:g} s." +
             ("\nThe vehicle's atol is the source's with its misprinted heading tolerance 10^(8) "
              "corrected to 1e-8." if model.name == "vehicle" else ""))
+
+
+def _add_model_options(sub, model) -> None:
+    """A model's parameters, initial state and the run options, as options of ``sub``."""
+    physics = sub.add_argument_group("model parameters")
+    for prm in model.parameters:
+        physics.add_argument(f"--{prm.name.replace('_', '-')}", dest=f"parameter.{prm.name}", type=float, metavar="VALUE",
+                             help=f"{prm.help} (default {prm.default:g})")
+    initial = sub.add_argument_group("initial state (default: the source's; must satisfy the constraints)")
+    for name in model.state_names:
+        initial.add_argument(f"--{name}0", dest=f"initial.{name}", type=float, metavar="VALUE")
+    _add_run_options(sub, model)
+
+
+def _model_list(text: str) -> list[str]:
+    names = [name.strip() for name in text.split(",") if name.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(f"no model named in {text!r}")
+    return names
 
 
 def _add_run_options(sub, model) -> None:
@@ -146,7 +169,7 @@ STOP = _StopRequest()
 
 
 def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None):
-    duration = run.duration or MODELS[run.model].default_duration
+    duration = run.duration or get_model(run.model).default_duration
     with tqdm(total=duration, unit="s", desc=path.name, leave=False, disable=None,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.3g}/{total:g} s [{elapsed}]") as bar:
         def on_progress(t):
@@ -159,7 +182,7 @@ def _live_viewer(run: Run):
     """A spawned Rerun viewer fed with the run's rows as they come (--rerun)."""
     from simulate.live import LiveRerun  # imports rerun: only when asked for
 
-    model = MODELS[run.model]
+    model = get_model(run.model)
     parameters = {prm.name: float(run.parameters.get(prm.name, prm.default)) for prm in model.parameters}
     return LiveRerun(model.name, model.fields, f"{run.formulation} rtol={run.rtol or model.default_rtol:g}",
                      parameters=parameters)
@@ -190,8 +213,37 @@ def _run_one(args) -> int:
     return 0
 
 
+def _run_model_file(args) -> int:
+    """``simulate model PATH.py [options]``: the options are those of the model the file declares."""
+    model = get_model(args.model)
+    parser = _Parser(prog=f"simulate model {args.model}", description=f"{model.summary}.")
+    try:
+        _add_model_options(parser, model)
+    except argparse.ArgumentError as error:  # a parameter named like a run option (--duration, --omega)
+        raise UsageError(f"{args.model}: model {model.name!r}: {error}; rename the parameter") from None
+    options = parser.parse_args(args.options)
+    options.command = args.model  # the model, as Run names it
+    return _run_one(options)
+
+
+def _list_models() -> int:
+    """``simulate models``: every model with its summary and where it comes from."""
+    rows = [(model.name, model.summary, "built-in") for model in MODELS.values()]
+    broken = 0
+    for name, point in loader.entry_points().items():
+        try:
+            rows.append((name, loader.load_entry_point(point).summary, f"entry point {point.value}"))
+        except UsageError as error:
+            print(f"simulate: error: {one_line(str(error))}", file=sys.stderr)
+            broken += 1
+    width = max(len(name) for name, _, _ in rows)
+    for name, summary, origin in rows:
+        print(f"{name:<{width}}  {summary} ({origin})")
+    return EXIT_USAGE if broken else 0
+
+
 def _run_study(args) -> int:
-    runs = study_runs()
+    runs = study_runs(args.models)
     failed = 0
     for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
         outcome = record(run, args.out / filename, on_progress=STOP.check)
@@ -211,7 +263,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "sweep":
             from simulate import sweep  # (and Dask) imported only for a sweep
             return sweep.command(args.config, args.out, args.workers, args.scheduler)
+        if args.command == "models":
+            return _list_models()
         with STOP:
+            if args.command == "model":
+                return _run_model_file(args)
             return _run_study(args) if args.command == "study" else _run_one(args)
     except UsageError as error:
         print(f"simulate: error: {one_line(str(error))}", file=sys.stderr)

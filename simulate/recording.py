@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 import struct
 import zlib
 from pathlib import Path
@@ -44,10 +45,12 @@ def topic(model_name: str) -> str:
 
 
 def message_class(model_name: str, fields: tuple[str, ...]):
-    """A protobuf message class with one double field per column, numbered from 1."""
+    """A protobuf message class with one double field per column, numbered from 1, named
+    after the model as an identifier: ``slider-crank`` -> ``SliderCrankState``."""
     file = descriptor_pb2.FileDescriptorProto(
         name=f"{SCHEMA_PACKAGE}/{model_name}.proto", package=SCHEMA_PACKAGE, syntax="proto3")
-    message = file.message_type.add(name=f"{model_name.capitalize()}State")
+    words = re.split(r"[^0-9A-Za-z]+", model_name)
+    message = file.message_type.add(name="".join(word.capitalize() for word in words) + "State")
     for number, name in enumerate(fields, start=1):
         message.field.add(name=name, number=number, type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
                           label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)

@@ -46,12 +46,13 @@ class Run:
     backend: str | None = None  # None: the one for the formulation's kind (scipy or ida)
 
     def default_filename(self) -> str:
-        rtol = self.rtol if self.rtol is not None else get_model(self.model).default_rtol
+        model = get_model(self.model)  # self.model may be a model file's path: the name is the model's
+        rtol = self.rtol if self.rtol is not None else model.default_rtol
         options = "".join(f"-{name}{value:g}" if isinstance(value, float) else f"-{value}"
                           for name, value in sorted(self.formulation_options.items()))
         kind = get_formulation(self.formulation).kind
         method = self.method or BACKENDS[self.backend or DEFAULT_BACKEND[kind]].DEFAULT_METHOD
-        return f"{self.model}_{self.formulation}{options}_{method}_rtol{rtol:.0e}.mcap"
+        return f"{model.name}_{self.formulation}{options}_{method}_rtol{rtol:.0e}.mcap"
 
 
 @dataclass

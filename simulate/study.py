@@ -1,16 +1,20 @@
-"""The default study: every model under every formulation over a tolerance ladder, on long
-horizons, so that drift has time to show."""
+"""The default study: every model (every built-in one unless told) under every formulation
+over a tolerance ladder, on long horizons, so that drift has time to show."""
 
 from __future__ import annotations
 
 from simulate.formulations import FORMULATIONS
-from simulate.models import get_model
+from simulate.models import MODELS, get_model
 from simulate.run import Run
 
 STUDY_DIR = "recordings"
 RTOL_LADDER = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
 ATOL_PER_RTOL = 1e-3  # the source's own ratio (ode45 defaults 1e-3/1e-6; the vehicle 1e-5/1e-8)
-HORIZONS = {"pendulum": 100.0, "vehicle": 120.0}  # about 50 pendulum periods; the source's drive
+# simulated time per model (default: the model's own default duration)
+HORIZONS = {
+    "pendulum": 100.0,  # about 50 periods
+    "vehicle": 120.0,  # the source's drive
+}
 
 
 # every formulation with its defaults, and the source's failed attempt carried on as MATLAB does
@@ -18,10 +22,12 @@ VARIANTS = [(name, {}) for name in FORMULATIONS] + [("velocity-naive", {"on_sing
 DIAGNOSED_ONLY = ("velocity-naive", {})  # stops at its first evaluation: one run shows the diagnosis
 
 
-def study_runs() -> list[tuple[Run, str]]:
+def study_runs(models: list[str] | None = None) -> list[tuple[Run, str]]:
+    """The study's runs over ``models`` (names or model files; default every built-in)."""
     runs = []
-    for model_name, duration in HORIZONS.items():
+    for model_name in models or list(MODELS):
         model = get_model(model_name)
+        duration = HORIZONS.get(model.name, model.default_duration)
         for formulation, options in VARIANTS:
             if FORMULATIONS[formulation].needs_position_constraint and model.phi is None:
                 continue

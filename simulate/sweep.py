@@ -10,7 +10,9 @@ file, run in parallel on the local cores or on a Dask cluster, one recording per
     v0 = [1.0, 4.0]
     duration = 20
 
-A list is a grid axis, a scalar is fixed. The whole file, and every point of the grid as
+A list is a grid axis, a scalar is fixed. ``models`` names built-in or installed models, or
+model files (``"models/hoop.py"``, relative to the sweep's file); each model's own section
+is named after the model (``[hoop]``, the name its file declares). The whole file, and every point of the grid as
 a ``Run``, is validated before any work starts. The recordings go to one folder with an
 index, ``sweep.json``. A point that fails numerically is recorded as failed; a point
 whose worker process dies is retried once, then marked failed ("worker lost twice").
@@ -43,7 +45,7 @@ from tqdm import tqdm
 
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
-from simulate.models import MODELS
+from simulate.models import MODELS, get_model, is_model_file
 from simulate.run import Run, _Prepared, record
 
 INDEX = "sweep.json"
@@ -78,12 +80,12 @@ def load(path: str | Path) -> list[Point]:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise UsageError(f"{path.name}: invalid TOML: {error}") from None
     try:
-        return _points(config)
+        return _points(config, path.parent)
     except UsageError as error:
         raise UsageError(f"{path.name}: {error}") from None
 
 
-def _points(config: dict) -> list[Point]:
+def _points(config: dict, folder: Path) -> list[Point]:
     sweep = config.get("sweep")
     if not isinstance(sweep, dict):
         raise UsageError("missing the [sweep] section")
@@ -91,11 +93,10 @@ def _points(config: dict) -> list[Point]:
     axes = _section("sweep", sweep, shared)
     if "models" not in axes:
         raise UsageError("[sweep] models: missing (a list of: " + ", ".join(MODELS) + ")")
-    for key, known in (("models", MODELS), ("formulations", FORMULATIONS)):
-        for value in axes.get(key, ()):
-            if value not in known:
-                raise UsageError(f"[sweep] {key}: unknown {key[:-1]} {value!r} (known: {', '.join(known)})")
-    models = axes.pop("models")
+    for value in axes.get("formulations", ()):
+        if value not in FORMULATIONS:
+            raise UsageError(f"[sweep] formulations: unknown formulation {value!r} (known: {', '.join(FORMULATIONS)})")
+    models = {get_model(model).name: model for model in (_model(name, folder) for name in axes.pop("models"))}
     formulations = axes.pop("formulations", ["acceleration"])
     for name in config:
         if name != "sweep" and name not in models:
@@ -104,11 +105,23 @@ def _points(config: dict) -> list[Point]:
     for option in OPTIONS:
         if option in axes and not any(option in _option_names(f) for f in formulations):
             raise UsageError(f"[sweep] {option}: none of the formulations {formulations} takes it")
-    points = [point for model in models
-              for point in _model_points(model, formulations, axes, config.get(model, {}))]
+    points = [point for name, model in models.items()
+              for point in _model_points(model, formulations, axes, config.get(name, {}))]
     if not points:
         raise UsageError(f"[sweep]: no point: none of the formulations {formulations} applies to {models}")
     return _unique(points)
+
+
+def _model(name: str, folder: Path) -> str:
+    """A model of ``[sweep] models``: a built-in or installed model's name, or a model file,
+    its path relative to the sweep's file (made absolute: workers may run elsewhere)."""
+    if is_model_file(name):
+        name = str((folder / name).resolve())
+    try:
+        get_model(name)
+    except UsageError as error:
+        raise UsageError(f"[sweep] models: {error}") from None
+    return name
 
 
 def _option_types() -> dict:
@@ -147,10 +160,10 @@ def _typed(where: str, value, kind: type):
 
 
 def _model_points(model_name: str, formulations: list[str], shared: dict, section) -> list[Point]:
-    model = MODELS[model_name]
+    model = get_model(model_name)
     parameters = {prm.name: float for prm in model.parameters}
     initial = {f"{name}0": float for name in model.state_names}  # x0 = ... like the CLI's --x0
-    axes = shared | _section(model_name, section, parameters | initial | RUN_SETTINGS | _option_types())
+    axes = shared | _section(model.name, section, parameters | initial | RUN_SETTINGS | _option_types())
     varied = [key for key, values in axes.items() if len(values) > 1]
     points = []
     for formulation in formulations:
