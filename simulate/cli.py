@@ -184,8 +184,11 @@ def _live_viewer(run: Run):
 
     model = get_model(run.model)
     parameters = {prm.name: float(run.parameters.get(prm.name, prm.default)) for prm in model.parameters}
-    return LiveRerun(model.name, model.fields, f"{run.formulation} rtol={run.rtol or model.default_rtol:g}",
-                     parameters=parameters)
+    try:
+        return LiveRerun(model.name, model.fields, f"{run.formulation} rtol={run.rtol or model.default_rtol:g}",
+                         parameters=parameters)
+    except ValueError as error:  # a model the replay cannot draw: refused before anything is written
+        raise UsageError(f"--rerun: {error}") from None
 
 
 def _run_one(args) -> int:
@@ -213,8 +216,8 @@ def _run_one(args) -> int:
     return 0
 
 
-def _run_model_file(args) -> int:
-    """``simulate model PATH.py [options]``: the options are those of the model the file declares."""
+def _run_user_model(args) -> int:
+    """``simulate model PATH.py|NAME [options]``: the options are those of the model it names."""
     model = get_model(args.model)
     parser = _Parser(prog=f"simulate model {args.model}", description=f"{model.summary}.")
     try:
@@ -267,7 +270,7 @@ def main(argv: list[str] | None = None) -> int:
             return _list_models()
         with STOP:
             if args.command == "model":
-                return _run_model_file(args)
+                return _run_user_model(args)
             return _run_study(args) if args.command == "study" else _run_one(args)
     except UsageError as error:
         print(f"simulate: error: {one_line(str(error))}", file=sys.stderr)

@@ -13,7 +13,7 @@ import pytest
 
 from analyze import expressions
 from simulate.errors import UsageError
-from simulate.models import MODELS, loader
+from simulate.models import BUILT_IN, MODELS, loader
 from tests.reference.handwritten import PENDULUM_DESCRIPTION, VEHICLE_DESCRIPTION, Pendulum, Vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,6 +22,7 @@ DESCRIPTIONS = {"pendulum": PENDULUM_DESCRIPTION, "vehicle": VEHICLE_DESCRIPTION
 CONTRACT = ("mass_matrix", "forces", "constraint_matrix", "gamma", "physical_reactions", "residual_values",
             "residual_scales", "extra_values")
 SAMPLES = 50
+EXAMPLE_TEXT = (ROOT / "examples/spherical_pendulum.py").read_text()
 
 
 def random_samples(model, seed: int):
@@ -194,8 +195,8 @@ def test_a_cached_model_loads_without_sympy(tmp_path):
     code = "import sys; import simulate.models; print('sympy' in sys.modules)"
     first = run_python(code, tmp_path)
     assert first.returncode == 0, first.stderr
-    generated = sorted(p.name for p in (tmp_path / "models").glob("*.py"))
-    assert [name.split("_")[0] for name in generated] == ["pendulum", "vehicle"]
+    generated = sorted(p.stem.rsplit("_", 1)[0] for p in (tmp_path / "models").glob("*.py"))
+    assert generated == sorted(Path(file).stem for file in BUILT_IN)  # one module per built-in model
     assert not list((tmp_path / "models").glob(".*.tmp"))  # written under a temporary name, then renamed
     second = run_python(code, tmp_path)
     assert second.returncode == 0 and second.stdout.strip() == "False", second.stderr
@@ -216,6 +217,24 @@ def test_a_changed_declaration_is_generated_anew(tmp_path, monkeypatch):
         loader.cache_dir.cache_clear()
 
 
+def test_the_generated_module_is_named_after_its_code(tmp_path, monkeypatch):
+    """numba's cache refers to a compiled function's module by name: the same code must get
+    the same name wherever it was written and whatever its cache key (which changes with the
+    builder's source even when the printed code does not), else a cached kernel would name
+    a module that no process defines any more."""
+    declaration = tmp_path / "model.py"
+    declaration.write_text(EXAMPLE_TEXT)
+    modules = []
+    try:
+        for cache in ("one", "two"):
+            monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / cache))
+            loader.cache_dir.cache_clear()
+            modules.append(loader.load(declaration).mass_matrix.__module__)
+    finally:
+        loader.cache_dir.cache_clear()
+    assert modules[0] == modules[1] and modules[0].startswith("driftlab_model_model_")
+
+
 def test_an_unwritable_cache_falls_back_to_a_temporary_folder(tmp_path):
     blocked = tmp_path / "a-file"
     blocked.write_text("not a folder")
@@ -227,7 +246,7 @@ def test_an_unwritable_cache_falls_back_to_a_temporary_folder(tmp_path):
 # -- declaration mistakes ------------------------------------------------------------------------
 
 
-SPHERE = (ROOT / "examples/spherical_pendulum.py").read_text()
+SPHERE = EXAMPLE_TEXT
 MISTAKES = {
     "a parameter without default": (('"mass", 1.0, "mass"', '"mass", help="mass"'), "parameter 'mass' has no default"),
     "an inconsistent initial state": (("x=l, y=0", "x=l, y=l"), "violates the constraint 'rod': phi = "),

@@ -29,8 +29,7 @@ import keyword
 import pprint
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
@@ -298,6 +297,10 @@ class Mechanism:
             raise UsageError(f"{what} name {name!r} is used twice")
         self._names.add(name)
 
+    def in_row_order(self) -> list[_Constraint]:
+        """The constraints in the order of G's rows: the holonomic ones first."""
+        return sorted(self.constraints, key=lambda c: c.kind != "holonomic")
+
     def _constraint(self, name: str, kind: str, expression, reaction: str | None) -> sp.Symbol:
         if any(c.name == name for c in self.constraints):
             raise UsageError(f"constraint name {name!r} is used twice")
@@ -317,8 +320,14 @@ class Mechanism:
                 raise UsageError(f"{where}: not a formula: {error}") from None
             if unknown:
                 names = ", ".join(sorted(s.name for s in unknown))
-                raise UsageError(f"{where}: uses {names}, which it may not (declared later, or not a "
-                                 f"{'parameter' if allowed <= self._parameter_symbols() else 'name it may use'})")
+                raise UsageError(f"{where}: uses {names}, which it may not (it may use: {self._kinds(allowed)})")
+
+    def _kinds(self, allowed: set) -> str:
+        """What the symbols ``allowed`` are, in words."""
+        kinds = {"t": {self.t}, "parameters": self._parameter_symbols(), "coordinates": set(self.coordinates),
+                 "velocities": set(self.velocities), "multipliers": {c.multiplier for c in self.constraints},
+                 "reactions": {r.symbol for r in self.reactions.values()}, "extras": set(self._extra_definitions)}
+        return ", ".join(kind for kind, symbols in kinds.items() if symbols and symbols <= allowed)
 
     def _parameter_symbols(self) -> set:
         return {self._symbols[p.name] for p in self.parameters}
@@ -360,7 +369,7 @@ class Equations:
     reactions: list
     initial_q: list
     initial_v: list
-    residual_scales: list = field(default_factory=list)
+    residual_scales: list
 
 
 def derive(m: Mechanism) -> Equations:
@@ -377,19 +386,18 @@ def derive(m: Mechanism) -> Equations:
         raise UsageError(f"forces: {len(m._forces)} entries, must be {n} (one per coordinate)")
     if not m.constraints:
         raise UsageError("no constraint declared (holonomic(...) or nonholonomic(...))")
-    holonomic = [c for c in m.constraints if c.kind == "holonomic"]
-    rows = [[sp.diff(c.expression, q) for q in m.coordinates] for c in holonomic] \
-        + [c.expression for c in m.constraints if c.kind == "nonholonomic"]
-    G = sp.Matrix(rows)
+    constraints = m.in_row_order()
+    holonomic = [c for c in constraints if c.kind == "holonomic"]
+    G = sp.Matrix([[sp.diff(c.expression, q) for q in m.coordinates] if c.kind == "holonomic" else c.expression
+                   for c in constraints])
     v = sp.Matrix(m.velocities)
     # dG/dt along the motion: through q (dG/dq_j v_j) and through t itself (a steering input)
     G_rate = sum((G.diff(q) * vj for q, vj in zip(m.coordinates, m.velocities)), sp.zeros(*G.shape)) + G.diff(m.t)
     gamma = -(G_rate * v)
-    reaction_order = [c.reaction for c in holonomic] + [c.reaction for c in m.constraints if c.kind == "nonholonomic"]
     return Equations(
         mass_matrix=m._mass_matrix, forces=m._forces, constraint_matrix=G, gamma=gamma,
         phi=sp.Matrix([c.expression for c in holonomic]) if holonomic else None,
-        reactions=[m.reactions[name].expression for name in reaction_order],
+        reactions=[m.reactions[c.reaction].expression for c in constraints],
         initial_q=[m._initial.get(q.name, sp.Integer(0)) for q in m.coordinates],
         initial_v=[m._initial.get(v.name, sp.Integer(0)) for v in m.velocities],
         residual_scales=[r.scale for r in m.residuals],
@@ -404,7 +412,7 @@ def check_initial_state(m: Mechanism, eq: Equations, tolerance: float = 1e-9) ->
     state |= dict(zip(m.velocities, (sp.sympify(e).xreplace(defaults) for e in eq.initial_v)))
     size = max([1.0, *(abs(float(value)) for value in state.values())])
     at_start = defaults | state | {m.t: 0}
-    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
+    ordered = m.in_row_order()
     checks = [(c.name, "phi", c.expression) for c in ordered if c.kind == "holonomic"]
     checks += [(c.name, "G v", expression) for c, expression in zip(ordered, eq.constraint_matrix * sp.Matrix(m.velocities))]
     for name, level, expression in checks:
@@ -413,23 +421,12 @@ def check_initial_state(m: Mechanism, eq: Equations, tolerance: float = 1e-9) ->
             raise UsageError(f"the default initial state violates the constraint {name!r}: {level} = {value:.3g}, must be 0")
 
 
-def multipliers_in_order(m: Mechanism) -> list[sp.Symbol]:
-    """The multipliers in the order of G's rows (holonomic first)."""
-    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
-    return [c.multiplier for c in ordered]
-
-
-def reactions_in_order(m: Mechanism) -> list[_Reaction]:
-    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
-    return [m.reactions[c.reaction] for c in ordered]
-
-
 # ---------------------------------------------------------------- the description
 
 
 def description(m: Mechanism) -> dict:
     """The model description a recording carries (docs/model-description.md)."""
-    reactions = reactions_in_order(m)
+    reactions = [m.reactions[c.reaction] for c in m.in_row_order()]
     return {
         "schema": DESCRIPTION_SCHEMA,
         "name": m.name,
@@ -499,7 +496,7 @@ class _Function:
 
 def _functions(m: Mechanism, eq: Equations) -> list[_Function]:
     n, k = len(m.coordinates), len(eq.reactions)
-    functions = [
+    return [
         _Function("mass_matrix", ("_q", "_p"), list(eq.mass_matrix), (n, n)),
         _Function("forces", ("t", "_q", "_v", "_p"), list(eq.forces), (n,)),
         _Function("constraint_matrix", ("t", "_q", "_p"), list(eq.constraint_matrix), (k, n)),
@@ -508,7 +505,6 @@ def _functions(m: Mechanism, eq: Equations) -> list[_Function]:
         _Function("residual_values", ("t", "_q", "_v", "_p"), [r.expression for r in m.residuals], (len(m.residuals),)),
         _Function("extra_values", ("t", "_q", "_v", "_p"), [e.expression for e in m.extras], (len(m.extras),)),
     ]
-    return functions
 
 
 def _unpacking(m: Mechanism, args: tuple[str, ...], batch: bool) -> list[tuple[sp.Symbol, str]]:
@@ -520,7 +516,7 @@ def _unpacking(m: Mechanism, args: tuple[str, ...], batch: bool) -> list[tuple[s
     if "_v" in args:
         reads += [(v, "_v" + column.format(i)) for i, v in enumerate(m.velocities)]
     if "_lam" in args:
-        reads += [(lam, "_lam" + column.format(i)) for i, lam in enumerate(multipliers_in_order(m))]
+        reads += [(c.multiplier, "_lam" + column.format(i)) for i, c in enumerate(m.in_row_order())]
     reads += [(m._symbols[p.name], f"_p[{i}]") for i, p in enumerate(m.parameters)]
     return reads
 
@@ -598,7 +594,7 @@ def _model(m: Mechanism, functions: list[_Function], eq: Equations, describe: di
 
     parameters = "".join(f"\n        Parameter({p.name!r}, {p.default!r}, {cli_help(p)!r}, positive={p.positive}, "
                          f"limit={p.limit!r})," for p in m.parameters)
-    reactions = reactions_in_order(m)
+    reactions = [m.reactions[c.reaction] for c in m.in_row_order()]
     one_sided = {r.name: r.one_sided for r in reactions if r.one_sided}
     names = [f.name for f in functions]
     return "\n".join([
@@ -625,7 +621,7 @@ def _model(m: Mechanism, functions: list[_Function], eq: Equations, describe: di
     ])
 
 
-def declared_mechanism(path: Path, namespace: Mapping) -> Mechanism:
+def declared_mechanism(namespace: Mapping) -> Mechanism:
     """The ``MODEL`` a declaration file defined."""
     model = namespace.get("MODEL")
     if model is None:

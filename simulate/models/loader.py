@@ -49,12 +49,12 @@ def load(path: str | Path) -> Model:
     except OSError as error:
         raise UsageError(f"{path}: cannot read the model file: {error.strerror}") from None
     key = hashlib.sha256(declaration + b"\0" + BUILDER_SOURCE.read_bytes()).hexdigest()[:24]
-    module_name = f"{re.sub(r'[^0-9a-zA-Z_]', '_', path.stem)}_{key}"
-    generated = cache_dir() / f"{module_name}.py"
+    stem = re.sub(r"[^0-9a-zA-Z_]", "_", path.stem)
+    generated = cache_dir() / f"{stem}_{key}.py"
     if generated not in _loaded:
         if not generated.exists():
             _write_atomically(generated, generate(path, declaration))
-        _loaded[generated] = _import(f"driftlab_model_{module_name}", generated).MODEL
+        _loaded[generated] = _import(stem, generated).MODEL
     return _loaded[generated]
 
 
@@ -66,7 +66,7 @@ def generate(path: Path, declaration: bytes) -> str:
     namespace = {"__name__": "__driftlab_model__", "__file__": str(path)}
     try:
         exec(compile(declaration, str(path), "exec"), namespace)
-        source = builder.module_source(builder.declared_mechanism(path, namespace), origin=str(path))
+        source = builder.module_source(builder.declared_mechanism(namespace), origin=str(path))
     except SyntaxError as error:
         raise UsageError(f"{path}:{error.lineno}: syntax error: {error.msg}") from None
     except UsageError as error:
@@ -115,12 +115,18 @@ def _write_atomically(path: Path, text: str) -> None:
         temporary.unlink(missing_ok=True)
 
 
-def _import(name: str, path: Path):
-    spec = importlib.util.spec_from_file_location(name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[name] = module  # numba's cache and pickling look modules up by name
-    spec.loader.exec_module(module)
-    return module
+def _import(stem: str, path: Path):
+    """The generated module at ``path``, named after its content: numba's cache refers to a
+    compiled function's module by name, and a name that follows the content (not the key,
+    which changes with the builder's source even when the code it prints does not) stays
+    valid for every cache entry that was compiled from that same code."""
+    name = f"driftlab_model_{stem}_{hashlib.sha256(path.read_bytes()).hexdigest()[:24]}"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module
+        spec.loader.exec_module(module)
+    return sys.modules[name]
 
 
 # ---------------------------------------------------------------- entry points

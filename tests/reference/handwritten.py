@@ -1,5 +1,5 @@
 """The pendulum's and the vehicle's model functions and descriptions as they were written by
-hand from the equations (``/work/shared/docs/models.md``), before the builder generated them:
+hand from the equations (docs/models.md), before the builder generated them:
 the independent truth the generated ones are tested against (tests/test_builder.py)."""
 
 import math
