@@ -274,3 +274,52 @@ def test_a_declaration_mistake_is_one_line_naming_the_file(tmp_path, monkeypatch
     text = str(error.value)
     assert text.startswith(str(path)) and message in text and "\n" not in text, text
     assert not list((tmp_path / "cache/models").glob("broken_*.py"))  # nothing cached
+
+
+MIXED = '''
+import sympy as sp
+from simulate.models.builder import Mechanism
+
+m = Mechanism("ring-skate", "a skate on a ring that turns with time, free to rise")
+l = m.parameter("length", 1.5, "ring radius", positive=True)
+w = m.parameter("w", 0.7, "turning rate")
+x, vx = m.coordinate("x", "vx")
+y, vy = m.coordinate("y", "vy")
+z, vz = m.coordinate("z", "vz")
+m.mass_matrix(sp.eye(3))
+m.forces([0, 0, -1])
+m.nonholonomic("blade", [sp.sin(w * m.t) * z, -sp.cos(w * m.t), y], reaction="side")
+m.holonomic("ring", (x**2 + y**2 - l**2) / 2, reaction="hoop")
+m.initial_state(x=l, vz=1)
+m.draw(points={"o": (0, 0), "skate": (x, y)})
+MODEL = m
+'''
+
+
+def test_a_model_with_both_kinds_of_constraint(tmp_path, monkeypatch):
+    """Holonomic rows come first in G (and the reactions in that order) whatever the order of
+    declaration, phi has only those rows, and gamma includes the blade's explicit time
+    dependence."""
+    monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
+    loader.cache_dir.cache_clear()
+    declaration = tmp_path / "mixed.py"
+    declaration.write_text(MIXED)
+    try:
+        model = loader.load(declaration)
+    finally:
+        loader.cache_dir.cache_clear()
+    assert model.reactions == ("hoop", "side")
+    assert model.residuals == ("blade_residual", "ring_residual", "ring_velocity_residual")  # as declared
+    rng = np.random.default_rng(6)
+    p = model.parameter_vector({})
+    for _ in range(SAMPLES):
+        t, q, v = rng.uniform(0, 10), rng.normal(size=3), rng.normal(size=3)
+        x, y, z = q
+        np.testing.assert_allclose(model.phi(q, p), [(x * x + y * y - p[0] ** 2) / 2], atol=1e-14)
+        expected_G = [[x, y, 0.0], [np.sin(p[1] * t) * z, -np.cos(p[1] * t), y]]
+        np.testing.assert_allclose(model.constraint_matrix(t, q, p), expected_G, atol=1e-14)
+        h = 1e-5
+        G_rate = (model.constraint_matrix(t + h, q + h * v, p) - model.constraint_matrix(t - h, q - h * v, p)) / (2 * h)
+        np.testing.assert_allclose(model.gamma(t, q, v, p), -G_rate @ v, rtol=1e-6, atol=1e-6)
+        blade, _, ring_velocity = model.residual_values(t, q, v, p)
+        np.testing.assert_allclose([ring_velocity, blade], model.constraint_matrix(t, q, p) @ v, atol=1e-14)

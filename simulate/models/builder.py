@@ -194,15 +194,16 @@ class Mechanism:
                      residuals: bool = True) -> sp.Symbol:
         """A velocity constraint ``row(t, q) . v = 0``; returns its multiplier. Unless
         ``residuals`` is False, records ``<name>_residual`` = row . v, measured against
-        ``scale`` (default ``|row| |v|``, the largest it can be)."""
+        ``scale`` (default ``|row| |v|``, the largest it can be; 1 if that depends on t)."""
         row = self._expand_extras(list(row))
         if len(row) != len(self.coordinates):
             raise UsageError(f"constraint {name!r}: {len(row)} entries, one per coordinate ({len(self.coordinates)})")
         self._check_symbols(f"constraint {name!r}", row, self._parameter_symbols() | set(self.coordinates) | {self.t})
         multiplier = self._constraint(name, "nonholonomic", [sp.sympify(entry) for entry in row], reaction)
         if residuals:
-            self.residual(f"{name}_residual", self._dot(row), scale=self._bound(row) if scale is None else scale,
-                          level="velocity", unit=unit)
+            if scale is None:  # a scale is of (q, v) only: a row that turns with time gets none
+                scale = self._bound(row) if self.t not in self._bound(row).free_symbols else sp.Integer(1)
+            self.residual(f"{name}_residual", self._dot(row), scale=scale, level="velocity", unit=unit)
         return multiplier
 
     def reaction(self, name: str, expression=None, *, help: str = "", unit: str | None = None,
