@@ -323,3 +323,25 @@ def test_a_model_with_both_kinds_of_constraint(tmp_path, monkeypatch):
         np.testing.assert_allclose(model.gamma(t, q, v, p), -G_rate @ v, rtol=1e-6, atol=1e-6)
         blade, _, ring_velocity = model.residual_values(t, q, v, p)
         np.testing.assert_allclose([ring_velocity, blade], model.constraint_matrix(t, q, p) @ v, atol=1e-14)
+
+
+def test_the_formulations_use_only_the_holonomic_rows_for_phi(tmp_path, monkeypatch):
+    """projection and baumgarte correct phi on its own rows of G; ggl, whose mu needs a phi
+    row per constraint, refuses a model with velocity constraints."""
+    from simulate.run import Run, simulate
+
+    monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
+    loader.cache_dir.cache_clear()
+    declaration = tmp_path / "mixed.py"
+    declaration.write_text(MIXED)
+    try:
+        for formulation in ("projection", "baumgarte"):
+            run = simulate(Run(model=str(declaration), formulation=formulation, rtol=1e-9, atol=1e-12, duration=3.0))
+            assert run.status == "ok", run.reason
+            bound = 1e-10 if formulation == "projection" else 1e-6
+            for name in ("blade_residual", "ring_residual", "ring_velocity_residual"):
+                assert np.max(np.abs(run.column(name))) < bound, (formulation, name)
+        with pytest.raises(UsageError, match="'ggl' needs every constraint holonomic"):
+            simulate(Run(model=str(declaration), formulation="ggl"))
+    finally:
+        loader.cache_dir.cache_clear()

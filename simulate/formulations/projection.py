@@ -42,7 +42,8 @@ class Projection(Acceleration):
         q, v = y[:n].copy(), y[n:].copy()
         if model.phi is not None:
             for _ in range(MAX_ITERATIONS):
-                step = self._least_change(t, q, -model.phi(q, p))
+                position = model.phi(q, p)  # the holonomic rows of G; the velocity constraints' rows stay put
+                step = self._least_change(t, q, np.concatenate((-position, np.zeros(self.k - len(position)))))
                 q += step
                 if np.max(np.abs(step)) <= 4 * np.finfo(float).eps * max(1.0, np.max(np.abs(q))):
                     break
