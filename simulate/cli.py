@@ -194,7 +194,7 @@ def _live_viewer(run: Run):
     parameters = {prm.name: float(run.parameters.get(prm.name, prm.default)) for prm in model.parameters}
     try:
         return LiveRerun(model.name, model.fields, f"{run.formulation} rtol={run.rtol or model.default_rtol:g}",
-                         parameters=parameters)
+                         parameters=parameters, description=model.description)
     except ValueError as error:  # a model the replay cannot draw: refused before anything is written
         raise UsageError(f"--rerun: {error}") from None
 

@@ -5,7 +5,8 @@ sent block by block with ``send_columns`` as the run hands its recorded rows on:
 
     from simulate.live import LiveRerun      # imports rerun: only when --rerun is given
     parameters = {prm.name: value for prm, value in zip(prepared.model.parameters, prepared.p)}
-    with LiveRerun(prepared.model.name, prepared.model.fields, run_label, parameters=parameters) as live:
+    with LiveRerun(prepared.model.name, prepared.model.fields, run_label, parameters=parameters,
+                   description=prepared.model.description) as live:
         outcome = execute(prepared, live.write)   # blocks of rows, shape (n, len(fields)), t first
 
 (or ``live.write(rows)`` from any ``on_rows`` callback, then ``live.close()``). By default a
@@ -36,9 +37,9 @@ class LiveRerun:
 
     def __init__(self, model_name: str, fields: Sequence[str], run_label: str, *,
                  parameters: Mapping[str, float] | None = None, metadata: Mapping[str, str] | None = None,
-                 description: Mapping | None = None, spawn: bool = True, rrd_path: str | Path | None = None):
+                 description: Mapping, spawn: bool = True, rrd_path: str | Path | None = None):
         # what is drawn comes from the model's description (docs/model-description.md), as in a replay
-        self.description = describe(description if description is not None else _built_in(model_name), fields)
+        self.description = describe(description, fields)
         self.model, self.fields, self.label = model_name, tuple(fields), run_label
         self.name = replay.safe_name(run_label)
         self.parameters = {prm.name: prm.default for prm in self.description.parameters} | dict(parameters or {})
@@ -103,14 +104,6 @@ class LiveRerun:
     def __exit__(self, exc_type, *_) -> None:
         self.close(complete=exc_type is None)
 
-
-def _built_in(model_name: str) -> Mapping:
-    """A built-in model's description (a caller streaming a model of its own passes its description)."""
-    from simulate.models import MODELS
-
-    if model_name not in MODELS or MODELS[model_name].description is None:
-        raise ValueError(f"no description of model {model_name!r} to draw it from: pass description=")
-    return MODELS[model_name].description
 
 
 __all__ = ["LiveRerun"]

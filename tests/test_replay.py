@@ -153,7 +153,7 @@ def test_the_live_stream_sends_every_block(tmp_path, rerun_cli, model):
     definition = MODELS[model]
     parameters = {p.name: p.default for p in definition.parameters}
     live = LiveRerun(model, definition.fields, "acceleration RK45", parameters=parameters, spawn=False,
-                     rrd_path=tmp_path / "live.rrd")
+                     rrd_path=tmp_path / "live.rrd", description=definition.description)
     for block in np.array_split(trajectory.rows, 3):  # as the run hands them on
         live.write(block)
     assert not (tmp_path / "live.rrd").exists()  # not before it is complete
@@ -173,7 +173,8 @@ def test_the_live_stream_sends_every_block(tmp_path, rerun_cli, model):
 def test_an_interrupted_live_stream_leaves_no_file(tmp_path):
     definition = MODELS["pendulum"]
     with pytest.raises(KeyboardInterrupt):
-        with LiveRerun("pendulum", definition.fields, "run", spawn=False, rrd_path=tmp_path / "live.rrd") as live:
+        with LiveRerun("pendulum", definition.fields, "run", spawn=False, rrd_path=tmp_path / "live.rrd",
+                       description=definition.description) as live:
             live.write(simulate(RUNS["pendulum"]).rows[:10])
             raise KeyboardInterrupt
     assert list(tmp_path.iterdir()) == []

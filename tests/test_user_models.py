@@ -67,7 +67,6 @@ def test_a_user_model_runs_and_keeps_its_invariants(tmp_path):
     np.testing.assert_allclose(col["tension"], expected_tension, rtol=1e-6, atol=1e-6)
 
 
-@pytest.mark.xfail(reason="needs analyze-generic", strict=False)
 def test_the_docs_example_end_to_end(tmp_path, rerun_cli):
     """Exactly the commands docs/models.md shows: simulate the example, then summary, report, replay."""
     out = tmp_path / "sphere.mcap"
