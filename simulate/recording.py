@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import glob
 import os
+import re
 import struct
 import zlib
 from pathlib import Path
@@ -43,11 +44,17 @@ def topic(model_name: str) -> str:
     return f"/{model_name}/state"
 
 
+def message_name(model_name: str) -> str:
+    """The schema's protobuf message name, which must be an identifier: ``PendulumState``,
+    ``SliderCrankState`` for ``slider-crank`` (the topic keeps the hyphen)."""
+    return "".join(part.capitalize() for part in re.split(r"[^0-9A-Za-z]+", model_name)) + "State"
+
+
 def message_class(model_name: str, fields: tuple[str, ...]):
     """A protobuf message class with one double field per column, numbered from 1."""
     file = descriptor_pb2.FileDescriptorProto(
         name=f"{SCHEMA_PACKAGE}/{model_name}.proto", package=SCHEMA_PACKAGE, syntax="proto3")
-    message = file.message_type.add(name=f"{model_name.capitalize()}State")
+    message = file.message_type.add(name=message_name(model_name))
     for number, name in enumerate(fields, start=1):
         message.field.add(name=name, number=number, type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
                           label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
