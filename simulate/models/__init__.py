@@ -12,6 +12,9 @@ from simulate.models.base import Model, Parameter
 BUILT_IN = [
     "pendulum.py",
     "vehicle.py",
+    "slider_crank.py",
+    "double_pendulum.py",
+    "knife_edge.py",
 ]
 MODELS: dict[str, Model] = {model.name: model for model in
                             (loader.load(Path(__file__).with_name(file)) for file in BUILT_IN)}
