@@ -30,7 +30,7 @@ with ``ey = (0, 1)`` and the accelerations ``a`` of the masses from the angles.
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from reference import tight_solution
 
 __all__ = ["double_pendulum_reference"]
 
@@ -64,19 +64,8 @@ def double_pendulum_reference(
         det = a11 * a22 - a12 * a21
         return (b1 * a22 - a12 * b2) / det, (a11 * b2 - a21 * b1) / det
 
-    t_eval = np.asarray(t_eval, dtype=float)
-    if t_eval.size and t_eval.min() < 0:
-        raise ValueError("t_eval must be >= 0 (the motion starts at t = 0)")
-    times, order = np.unique(t_eval, return_inverse=True)
-    start = [th1_0, th2_0, rate1_0, rate2_0]
-    if times[-1] == 0.0:
-        th1, th2, w1, w2 = (np.full(times.shape, float(value)) for value in start)
-    else:
-        solution = solve_ivp(lambda _, s: [s[2], s[3], *angular_accelerations(*s)], (0.0, times[-1]), start,
-                             method="DOP853", t_eval=times, rtol=rtol, atol=atol)
-        if not solution.success:
-            raise RuntimeError(f"solve_ivp failed: {solution.message}")
-        th1, th2, w1, w2 = solution.y
+    th1, th2, w1, w2 = tight_solution(lambda _, s: [s[2], s[3], *angular_accelerations(*s)],
+                                      [th1_0, th2_0, rate1_0, rate2_0], t_eval, rtol, atol)
     e1, e2 = np.array([np.sin(th1), np.cos(th1)]), np.array([np.sin(th2), np.cos(th2)])  # = u1, u2
     n1, n2 = np.array([np.cos(th1), -np.sin(th1)]), np.array([np.cos(th2), -np.sin(th2)])  # d(u)/d(th)
     alpha1, alpha2 = angular_accelerations(th1, th2, w1, w2)
@@ -88,6 +77,5 @@ def double_pendulum_reference(
     R2 = -m2 * np.sum((acc2 - g * down) * e2, axis=0)
     R1 = np.sum((R2 * e2 - m1 * (acc1 - g * down)) * e1, axis=0)
     energy = m1 * np.sum(v1**2, axis=0) / 2 + m2 * np.sum(v2**2, axis=0) / 2 - g * (m1 * p1[1] + m2 * p2[1])
-    out = dict(x1=p1[0], y1=p1[1], x2=p2[0], y2=p2[1], vx1=v1[0], vy1=v1[1], vx2=v2[0], vy2=v2[1],
-               R1=R1, R2=R2, energy=energy, th1=th1, th2=th2)
-    return {name: np.asarray(values)[order].reshape(t_eval.shape) for name, values in out.items()}
+    return dict(x1=p1[0], y1=p1[1], x2=p2[0], y2=p2[1], vx1=v1[0], vy1=v1[1], vx2=v2[0], vy2=v2[1],
+                R1=R1, R2=R2, energy=energy, th1=th1, th2=th2)

@@ -48,7 +48,7 @@ checked in the tests (it holds only if the reduced equation is right).
 from __future__ import annotations
 
 import numpy as np
-from scipy.integrate import solve_ivp
+from reference import tight_solution
 
 __all__ = ["SUNDIALS_TABLE", "crank_kinematics", "slider_crank_reference"]
 
@@ -133,18 +133,7 @@ def slider_crank_reference(
         inertia = J1 + m2 * kin["x1"] ** 2 + J2 * kin["r1"] ** 2
         return (generalized_force - (m2 * kin["x1"] * kin["x2"] + J2 * kin["r1"] * kin["r2"]) * rate**2) / inertia
 
-    t_eval = np.asarray(t_eval, dtype=float)
-    if t_eval.size and t_eval.min() < 0:
-        raise ValueError("t_eval must be >= 0 (the motion starts at t = 0)")
-    times, order = np.unique(t_eval, return_inverse=True)
-    if times[-1] == 0.0:
-        qc, rate = np.full(times.shape, float(qc0)), np.full(times.shape, float(rate0))
-    else:
-        solution = solve_ivp(lambda _, s: [s[1], acceleration(s[0], s[1])], (0.0, times[-1]), [qc0, rate0],
-                             method="DOP853", t_eval=times, rtol=rtol, atol=atol)
-        if not solution.success:
-            raise RuntimeError(f"solve_ivp failed: {solution.message}")
-        qc, rate = solution.y
+    qc, rate = tight_solution(lambda _, s: [s[1], acceleration(s[0], s[1])], [qc0, rate0], t_eval, rtol, atol)
 
     kin = crank_kinematics(qc, a)
     qc_tt = acceleration(qc, rate)
@@ -156,8 +145,7 @@ def slider_crank_reference(
     f_qr = -s * kin["sin_qr"] / 2 - F * kin["sin_qr"]
     R_x = m2 * x_tt - f_x
     R_y = (f_qr + kin["sin_qr"] * R_x - J2 * qr_tt) / kin["cos_qr"]
-    out = dict(crank_angle=qc, slider_x=kin["x"], rod_angle=kin["qr"], crank_rate=rate, slider_vx=x_t,
-               rod_rate=qr_t, R_x=R_x, R_y=R_y, spring_length=kin["x"] / 2,
-               kinetic_energy=(J1 * rate**2 + m2 * x_t**2 + J2 * qr_t**2) / 2,
-               qc_tt=qc_tt, x_tt=x_tt, qr_tt=qr_tt)
-    return {name: np.asarray(values)[order].reshape(t_eval.shape) for name, values in out.items()}
+    return dict(crank_angle=qc, slider_x=kin["x"], rod_angle=kin["qr"], crank_rate=rate, slider_vx=x_t,
+                rod_rate=qr_t, R_x=R_x, R_y=R_y, spring_length=kin["x"] / 2,
+                kinetic_energy=(J1 * rate**2 + m2 * x_t**2 + J2 * qr_t**2) / 2,
+                qc_tt=qc_tt, x_tt=x_tt, qr_tt=qr_tt)
