@@ -44,17 +44,13 @@ def topic(model_name: str) -> str:
     return f"/{model_name}/state"
 
 
-def message_name(model_name: str) -> str:
-    """The schema's protobuf message name, which must be an identifier: ``PendulumState``,
-    ``SliderCrankState`` for ``slider-crank`` (the topic keeps the hyphen)."""
-    return "".join(part.capitalize() for part in re.split(r"[^0-9A-Za-z]+", model_name)) + "State"
-
-
 def message_class(model_name: str, fields: tuple[str, ...]):
-    """A protobuf message class with one double field per column, numbered from 1."""
+    """A protobuf message class with one double field per column, numbered from 1, named
+    after the model as an identifier: ``slider-crank`` -> ``SliderCrankState``."""
     file = descriptor_pb2.FileDescriptorProto(
         name=f"{SCHEMA_PACKAGE}/{model_name}.proto", package=SCHEMA_PACKAGE, syntax="proto3")
-    message = file.message_type.add(name=message_name(model_name))
+    words = re.split(r"[^0-9A-Za-z]+", model_name)
+    message = file.message_type.add(name="".join(word.capitalize() for word in words) + "State")
     for number, name in enumerate(fields, start=1):
         message.field.add(name=name, number=number, type=descriptor_pb2.FieldDescriptorProto.TYPE_DOUBLE,
                           label=descriptor_pb2.FieldDescriptorProto.LABEL_OPTIONAL)
