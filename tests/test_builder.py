@@ -13,7 +13,7 @@ import pytest
 
 from analyze import expressions
 from simulate.errors import UsageError
-from simulate.models import MODELS, loader
+from simulate.models import BUILT_IN, MODELS, loader
 from tests.reference.handwritten import PENDULUM_DESCRIPTION, VEHICLE_DESCRIPTION, Pendulum, Vehicle
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -195,7 +195,7 @@ def test_a_cached_model_loads_without_sympy(tmp_path):
     first = run_python(code, tmp_path)
     assert first.returncode == 0, first.stderr
     generated = sorted(p.name for p in (tmp_path / "models").glob("*.py"))
-    assert [name.split("_")[0] for name in generated] == ["pendulum", "vehicle"]
+    assert [name.rsplit("_", 1)[0] for name in generated] == sorted(Path(file).stem for file in BUILT_IN)
     assert not list((tmp_path / "models").glob(".*.tmp"))  # written under a temporary name, then renamed
     second = run_python(code, tmp_path)
     assert second.returncode == 0 and second.stdout.strip() == "False", second.stderr

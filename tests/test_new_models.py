@@ -377,3 +377,35 @@ def test_slider_crank_spring_force_is_minus_tension_times_the_gradient_of_its_le
         tension = prm["stiffness"] * (length(q) - prm["free_length"]) + prm["damping"] * gradient @ v
         spring = np.asarray(model.forces(0.0, list(q), list(v), p)) - [0.0, prm["force"], -prm["force"] * np.sin(q[2])]
         np.testing.assert_allclose(spring, -tension * gradient, rtol=1e-7, atol=1e-8)
+
+
+# -- the command line ------------------------------------------------------------------------------
+
+def test_slider_crank_refuses_a_crank_that_cannot_turn_fully(cli, tmp_path):
+    model = get_model("slider-crank")
+    for value in (1.5, 0.0, -0.2):
+        with pytest.raises(UsageError, match="crank_length"):
+            model.parameter_vector({"crank_length": value})
+    out = tmp_path / "run.mcap"
+    result = cli("simulate", "slider-crank", "--crank-length", "1", "--out", str(out))
+    assert result.returncode == 2 and "crank_length must be < 1" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1 and not out.exists()
+
+
+def test_an_initial_state_off_the_loop_closure_is_refused(cli, tmp_path):
+    result = cli("simulate", "slider-crank", "--crank_angle0", "0.3", "--out", str(tmp_path / "run.mcap"))
+    assert result.returncode == 2 and "loop_x_residual" in result.stderr
+    result = cli("simulate", "knife-edge", "--vy0", "1", "--out", str(tmp_path / "run.mcap"))
+    assert result.returncode == 2 and "blade_residual" in result.stderr
+
+
+def test_knife_edge_without_spin_slides_straight_down_from_the_command_line(cli, tmp_path):
+    """--omega0 is the option of the state omega (no parameter may collide with it)."""
+    out = tmp_path / "run.mcap"
+    result = cli("simulate", "knife-edge", "--omega0", "0", "--theta0", "0.4", "--rtol", "1e-10", "--atol", "1e-12",
+                 "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    data = analyze.load(out).data
+    reference = knife_edge_reference(data["t"].to_numpy(), theta0=0.4, omega0=0.0)
+    for name in KNIFE_STATES + ("R",):
+        assert np.max(np.abs(data[name].to_numpy() - reference[name])) < 1e-6 * max(1.0, np.max(np.abs(reference[name])))

@@ -40,6 +40,7 @@ class Parameter:
     # magnitudes beyond this are refused: far outside any mechanism, they only drive the
     # integrator into denormal step sizes or overflow
     limit: float = 1e6
+    below: float = math.inf  # an exclusive upper bound of its own (a crank shorter than its rod)
 
 
 @dataclass(frozen=True)
@@ -111,6 +112,8 @@ class Model:
             if abs(value) > prm.limit or (prm.positive and value < 1 / prm.limit):
                 allowed = f"within [{1 / prm.limit:g}, {prm.limit:g}]" if prm.positive else f"at most {prm.limit:g} in size"
                 raise UsageError(f"{prm.name} must be {allowed}, got {value!r}")
+            if not value < prm.below:
+                raise UsageError(f"{prm.name} must be < {prm.below:g}, got {value!r}")
             vector.append(value)
         return tuple(vector)
 

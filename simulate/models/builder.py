@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import builtins
 import keyword
+import math
 import pprint
 import re
 from collections.abc import Mapping, Sequence
@@ -87,6 +88,7 @@ class _Parameter:
     unit: str | None
     positive: bool
     limit: float
+    below: float
 
 
 @dataclass
@@ -130,8 +132,9 @@ class Mechanism:
     # ------------------------------------------------------------ declarations
 
     def parameter(self, name: str, default: float | None = None, help: str = "", *, unit: str | None = None,
-                  positive: bool = False, limit: float = 1e6) -> sp.Symbol:
-        """A parameter of the model (a ``--<name>`` option); returns its symbol."""
+                  positive: bool = False, limit: float = 1e6, below: float = math.inf) -> sp.Symbol:
+        """A parameter of the model (a ``--<name>`` option); returns its symbol. Values must be
+        finite, > 0 if ``positive``, at most ``limit`` in size and below ``below``."""
         self._claim(name, "parameter")
         if default is None:
             raise UsageError(f"parameter {name!r} has no default")
@@ -141,7 +144,9 @@ class Mechanism:
             raise UsageError(f"parameter {name!r}: default must be a number, got {default!r}") from None
         if positive and not default > 0:
             raise UsageError(f"parameter {name!r} is positive, but its default is {default!r}")
-        self.parameters.append(_Parameter(name, default, str(help), unit, bool(positive), float(limit)))
+        if not default < below:
+            raise UsageError(f"parameter {name!r} must be below {below!r}, but its default is {default!r}")
+        self.parameters.append(_Parameter(name, default, str(help), unit, bool(positive), float(limit), float(below)))
         symbol = sp.Symbol(name, positive=True) if positive else sp.Symbol(name, real=True)
         self._symbols[name] = symbol
         return symbol
@@ -597,7 +602,7 @@ def _model(m: Mechanism, functions: list[_Function], eq: Equations, describe: di
         return f"{p.help} [{p.unit}]" if p.unit else p.help
 
     parameters = "".join(f"\n        Parameter({p.name!r}, {p.default!r}, {cli_help(p)!r}, positive={p.positive}, "
-                         f"limit={p.limit!r})," for p in m.parameters)
+                         f"limit={p.limit!r}{f', below={p.below!r}' if math.isfinite(p.below) else ''})," for p in m.parameters)
     reactions = reactions_in_order(m)
     one_sided = {r.name: r.one_sided for r in reactions if r.one_sided}
     names = [f.name for f in functions]

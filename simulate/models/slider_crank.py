@@ -14,7 +14,7 @@ from simulate.models.builder import Mechanism
 m = Mechanism("slider-crank", "the slider-crank of SUNDIALS idasSlCrank_dns: crank, rod of length 1, slider "
                               "on the x axis, a spring-damper and a constant force")
 a = m.parameter("crank_length", 0.5, "distance from O to the crank pin A, in (0, 1) so that the crank turns "
-                "fully", unit="m", positive=True)
+                "fully", unit="m", positive=True, below=1)  # 1: the rod's length
 J1 = m.parameter("crank_inertia", 1.0, "crank moment of inertia", unit="kg m^2", positive=True)
 m2 = m.parameter("rod_mass", 1.0, "the mass the example attaches to the slider coordinate", unit="kg",
                  positive=True)
