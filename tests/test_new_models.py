@@ -288,36 +288,43 @@ def test_ggl_is_refused_on_the_knife_edge(cli, tmp_path):
     assert not out.exists()
 
 
-# -- the recorded residuals are the page's formulas -------------------------------------------------
+# -- the recorded residuals and extras are the page's formulas -------------------------------------
 
-def slider_crank_residuals(c, a):
-    return {"loop_x_residual": c["slider_x"] - np.cos(c["rod_angle"]) - a * np.cos(c["crank_angle"]),
-            "loop_y_residual": -np.sin(c["rod_angle"]) - a * np.sin(c["crank_angle"]),
-            "loop_vx_residual": a * np.sin(c["crank_angle"]) * c["crank_rate"] + c["slider_vx"]
-            + np.sin(c["rod_angle"]) * c["rod_rate"],
-            "loop_vy_residual": -a * np.cos(c["crank_angle"]) * c["crank_rate"] - np.cos(c["rod_angle"]) * c["rod_rate"]}
+def slider_crank_fields(c, a=0.35, J1=1.0, m2=1.0, J2=2.0):
+    qc, x, qr, wc, vx, wr = (c[name] for name in SLIDER_STATES)
+    spring = (x - np.cos(qr) / 2 - a / 2 * np.cos(qc), -np.sin(qr) / 2 - a / 2 * np.sin(qc))  # D - C
+    return {"loop_x_residual": x - np.cos(qr) - a * np.cos(qc),
+            "loop_y_residual": -np.sin(qr) - a * np.sin(qc),
+            "loop_vx_residual": a * np.sin(qc) * wc + vx + np.sin(qr) * wr,
+            "loop_vy_residual": -a * np.cos(qc) * wc - np.cos(qr) * wr,
+            "kinetic_energy": (J1 * wc**2 + m2 * vx**2 + J2 * wr**2) / 2,
+            "spring_length": np.hypot(*spring)}
 
 
-def double_pendulum_residuals(c, l1, l2):
+def double_pendulum_fields(c, l1=1.2, l2=0.8, m1=1.0, m2=1.0, g=9.81):
     dx, dy, dvx, dvy = c["x2"] - c["x1"], c["y2"] - c["y1"], c["vx2"] - c["vx1"], c["vy2"] - c["vy1"]
     return {"link1_residual": c["x1"] ** 2 + c["y1"] ** 2 - l1**2, "link2_residual": dx**2 + dy**2 - l2**2,
             "link1_velocity_residual": c["x1"] * c["vx1"] + c["y1"] * c["vy1"],
-            "link2_velocity_residual": dx * dvx + dy * dvy}
+            "link2_velocity_residual": dx * dvx + dy * dvy,
+            "energy": m1 * (c["vx1"] ** 2 + c["vy1"] ** 2) / 2 + m2 * (c["vx2"] ** 2 + c["vy2"] ** 2) / 2
+            - g * (m1 * c["y1"] + m2 * c["y2"])}
 
 
-def knife_edge_residuals(c):
-    return {"blade_residual": -np.sin(c["theta"]) * c["vx"] + np.cos(c["theta"]) * c["vy"]}
+def knife_edge_fields(c, m=1.0, J=1.0, g=9.81, incline=0.3):
+    return {"blade_residual": -np.sin(c["theta"]) * c["vx"] + np.cos(c["theta"]) * c["vy"],
+            "energy": m * (c["vx"] ** 2 + c["vy"] ** 2) / 2 + J * c["omega"] ** 2 / 2 - m * g * np.sin(incline) * c["x"],
+            "speed": np.hypot(c["vx"], c["vy"])}
 
 
-HAND_WRITTEN = {
-    "slider-crank": (lambda c: slider_crank_residuals(c, 0.35), {"crank_length": 0.35}),
-    "double-pendulum": (lambda c: double_pendulum_residuals(c, 1.2, 0.8), {"length1": 1.2, "length2": 0.8}),
-    "knife-edge": (knife_edge_residuals, {"incline": 0.3}),
+HAND_WRITTEN = {  # the formulas, and the parameters (the others at their defaults) they are written for
+    "slider-crank": (slider_crank_fields, {"crank_length": 0.35}),
+    "double-pendulum": (double_pendulum_fields, {"length1": 1.2, "length2": 0.8}),
+    "knife-edge": (knife_edge_fields, {"incline": 0.3}),
 }
 
 
 @pytest.mark.parametrize("model", NEW_MODELS)
-def test_recorded_residuals_are_the_pages_formulas(model, tmp_path):
+def test_recorded_residuals_and_extras_are_the_pages_formulas(model, tmp_path):
     """The recording, read by the plain mcap reader, against formulas written here from
     models-more.md, and against its own described formulas evaluated by analyze's evaluator.
     rtol 1e-3 so that the residuals are far from zero and the comparison means something."""
@@ -331,11 +338,13 @@ def test_recorded_residuals_are_the_pages_formulas(model, tmp_path):
     recorded_parameters = {name[len("parameter."):]: float(value) for name, value in metadata["model"].items()
                            if name.startswith("parameter.")}
     assert {name: recorded_parameters[name] for name in parameters} == parameters
-    described = {entry["name"]: entry["expression"] for entry in description["residuals"]}
+    described = {entry["name"]: entry["expression"] for entry in description["residuals"] + description["extras"]}
     expected = formulas(columns)
-    assert list(described) == list(expected) == [name for name in names if "residual" in name]
+    model_fields = get_model(model)
+    assert list(described) == list(expected) == list(model_fields.residuals + model_fields.extras) == names[-len(expected):]
     for name, values in expected.items():
-        assert np.max(np.abs(values)) > 1e-9, name  # drifted: the check compares something
+        if name in model_fields.residuals:
+            assert np.max(np.abs(values)) > 1e-9, name  # drifted: the check compares something
         np.testing.assert_allclose(columns[name], values, rtol=1e-12, atol=1e-14, err_msg=name)
         evaluated = evaluate(described[name], columns | recorded_parameters)
         np.testing.assert_allclose(columns[name], evaluated, rtol=1e-12, atol=1e-14, err_msg=name)
