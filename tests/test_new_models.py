@@ -350,6 +350,58 @@ def test_recorded_residuals_and_extras_are_the_pages_formulas(model, tmp_path):
         np.testing.assert_allclose(columns[name], evaluated, rtol=1e-12, atol=1e-14, err_msg=name)
 
 
+# -- the drawings ----------------------------------------------------------------------------------
+
+def drawn(model, run):
+    """The described points and arrows, evaluated over a run's samples by analyze's evaluator
+    (the runs are projections: on the constraints to round-off, so that lengths are exact)."""
+    columns = dict(zip(run.fields, run.rows.T)) | {p.name: p.default for p in get_model(model).parameters}
+    geometry = get_model(model).description["geometry"]
+    size = len(run.rows)
+    points = {name: np.array([evaluate(xy, columns, size) for xy in formula])
+              for name, formula in geometry["points"].items()}
+    arrows = {arrow["name"]: (arrow["at"], np.array([evaluate(xy, columns, size) for xy in arrow["vector"]]))
+              for arrow in geometry["arrows"]}
+    return columns, points, arrows
+
+
+def test_slider_crank_is_drawn_as_the_page_says():
+    run = simulate(Run(model="slider-crank", formulation="projection", duration=3.0))
+    c, points, arrows = drawn("slider-crank", run)
+    crank_pin = 0.5 * np.array([np.cos(c["crank_angle"]), np.sin(c["crank_angle"])])
+    np.testing.assert_allclose(points["A"], crank_pin, atol=1e-15)
+    np.testing.assert_allclose(points["B"], [c["slider_x"], 0 * c["slider_x"]], atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(points["B"] - points["A"], axis=0), 1.0, atol=1e-12)  # the rod
+    np.testing.assert_allclose(points["C"], crank_pin / 2, atol=1e-15)
+    np.testing.assert_allclose(np.linalg.norm(points["D"] - points["C"], axis=0), c["spring_length"], atol=1e-14)
+    assert arrows["reaction"][0] == "B"
+    np.testing.assert_allclose(arrows["reaction"][1], [c["R_x"], c["R_y"]], atol=1e-14)
+
+
+def test_double_pendulum_is_drawn_as_the_page_says():
+    run = simulate(Run(model="double-pendulum", formulation="projection", duration=3.0))
+    c, points, arrows = drawn("double-pendulum", run)
+    link1, link2 = points["mass1"] - points["pivot"], points["mass2"] - points["mass1"]
+    np.testing.assert_allclose(np.linalg.norm(link1, axis=0), 1.0, atol=1e-12)
+    np.testing.assert_allclose(np.linalg.norm(link2, axis=0), 1.0, atol=1e-12)
+    for name, at, link, tension in (("tension1", "mass1", link1, c["R1"]), ("tension2", "mass2", link2, c["R2"])):
+        assert arrows[name][0] == at
+        direction = link / np.linalg.norm(link, axis=0)
+        np.testing.assert_allclose(arrows[name][1], -tension * direction, atol=1e-12)  # a tension pulls inwards
+
+
+def test_knife_edge_is_drawn_as_the_page_says():
+    run = simulate(Run(model="knife-edge", formulation="projection", duration=3.0))
+    c, points, arrows = drawn("knife-edge", run)
+    blade = points["toe"] - points["heel"]
+    np.testing.assert_allclose(blade, 0.5 * np.array([np.cos(c["theta"]), np.sin(c["theta"])]), atol=1e-15)
+    np.testing.assert_allclose((points["toe"] + points["heel"]) / 2, points["contact"], atol=1e-15)
+    np.testing.assert_allclose(points["contact"], [c["x"], c["y"]], atol=1e-15)
+    assert arrows["reaction"][0] == "contact"
+    np.testing.assert_allclose(arrows["reaction"][1], c["R"] * np.array([-np.sin(c["theta"]), np.cos(c["theta"])]),
+                               atol=1e-14)
+
+
 # -- the slider-crank's spring ------------------------------------------------------------------------
 
 def slider_crank_states(count, seed, on_manifold):

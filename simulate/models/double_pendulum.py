@@ -29,8 +29,8 @@ m.forces([0, m1 * g, 0, m2 * g])
 
 lam1 = m.holonomic("link1", (x1**2 + y1**2 - l1**2) / 2, reaction="R1", residuals=False)
 lam2 = m.holonomic("link2", (dx**2 + dy**2 - l2**2) / 2, reaction="R2", residuals=False)
-R1 = m.reaction("R1", -lam1 * sp.sqrt(x1**2 + y1**2), help="tension of link 1", unit="N")
-R2 = m.reaction("R2", -lam2 * sp.sqrt(dx**2 + dy**2), help="tension of link 2", unit="N")
+m.reaction("R1", -lam1 * sp.sqrt(x1**2 + y1**2), help="tension of link 1", unit="N")
+m.reaction("R2", -lam2 * sp.sqrt(dx**2 + dy**2), help="tension of link 2", unit="N")
 m.residual("link1_residual", x1**2 + y1**2 - l1**2, scale=l1**2, level="position")
 m.residual("link2_residual", dx**2 + dy**2 - l2**2, scale=l2**2, level="position")
 m.residual("link1_velocity_residual", x1 * vx1 + y1 * vy1, scale=l1 * sp.sqrt(vx1**2 + vy1**2), level="velocity")
@@ -43,10 +43,9 @@ m.extra("energy", m1 * (vx1**2 + vy1**2) / 2 + m2 * (vx2**2 + vy2**2) / 2 - g * 
 m.initial_state(x1=l1, y1=0, x2=l1, y2=l2, vx1=0, vy1=0, vx2=0, vy2=0)
 m.run_defaults(duration=10.0, rtol=1e-6, atol=1e-9)
 
-# each tension drawn on the mass at the link's outer end, pulling it along the link inwards
+# each link's pull on the mass at its outer end, lam (link vector), the tension along the link
 m.draw(points={"pivot": (0, 0), "mass1": (x1, y1), "mass2": (x2, y2)},
        links=[("link1", "pivot", "mass1"), ("link2", "mass1", "mass2")], bodies=["mass1", "mass2"],
-       arrows={"tension1": ("mass1", (-R1 * x1 / sp.sqrt(x1**2 + y1**2), -R1 * y1 / sp.sqrt(x1**2 + y1**2))),
-               "tension2": ("mass2", (-R2 * dx / sp.sqrt(dx**2 + dy**2), -R2 * dy / sp.sqrt(dx**2 + dy**2)))},
+       arrows={"tension1": ("mass1", (lam1 * x1, lam1 * y1)), "tension2": ("mass2", (lam2 * dx, lam2 * dy))},
        trails=["mass2"], size=l1 + l2, y_down=True)
 MODEL = m

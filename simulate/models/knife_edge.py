@@ -29,8 +29,8 @@ theta, omega = m.coordinate("theta", "omega", unit="rad")
 m.mass_matrix(sp.diag(mass, mass, J))
 m.forces([mass * g * sp.sin(incline), 0, 0])
 
-lam = m.nonholonomic("blade", [-sp.sin(theta), sp.cos(theta), 0], reaction="R", residuals=False)
-m.reaction("R", lam, help="the plane's lateral force on the blade, along n = (-sin theta, cos theta)", unit="N")
+m.nonholonomic("blade", [-sp.sin(theta), sp.cos(theta), 0], reaction="R", residuals=False)
+R = m.reaction("R", help="the plane's lateral force on the blade, along n = (-sin theta, cos theta)", unit="N")
 m.residual("blade_residual", -sp.sin(theta) * vx + sp.cos(theta) * vy, scale=sp.sqrt(vx**2 + vy**2),
            level="velocity")
 
@@ -47,6 +47,6 @@ half_blade = (BLADE / 2 * sp.cos(theta), BLADE / 2 * sp.sin(theta))
 m.draw(points={"contact": (x, y), "heel": (x - half_blade[0], y - half_blade[1]),
                "toe": (x + half_blade[0], y + half_blade[1])},
        links=[("blade", "heel", "toe")], bodies=["contact"],
-       arrows={"reaction": ("contact", (-lam * sp.sin(theta), lam * sp.cos(theta)))}, trails=["contact"],
+       arrows={"reaction": ("contact", (-R * sp.sin(theta), R * sp.cos(theta)))}, trails=["contact"],
        size=BLADE, y_down=False)
 MODEL = m

@@ -41,16 +41,18 @@ gradient = sp.Matrix([a / 2 * (x * sp.sin(qc) + sp.sin(qr - qc) / 2) / length,
 tension = k * (length - l0) + c * gradient.dot(sp.Matrix(v))  # positive when stretched
 m.forces(-tension * gradient + sp.Matrix([0, F, -F * sp.sin(qr)]))  # the last: the example's force term
 
-# loop closure: B is the end of the chain O -> A -> A + (cos qr, sin qr)
-lam_x = m.holonomic("loop_x", x - sp.cos(qr) - a * sp.cos(qc), reaction="R_x", residuals=False)
-lam_y = m.holonomic("loop_y", -sp.sin(qr) - a * sp.sin(qc), reaction="R_y", residuals=False)
-m.reaction("R_x", lam_x, help="horizontal force of the rod end on the slider through the pin B", unit="N")
-m.reaction("R_y", lam_y, help="vertical force of the rod end on the slider (carried by the rail)", unit="N")
-m.residual("loop_x_residual", x - sp.cos(qr) - a * sp.cos(qc), scale=1 + a, level="position")
-m.residual("loop_y_residual", -sp.sin(qr) - a * sp.sin(qc), scale=1 + a, level="position")
+# loop closure: B is the end of the chain O -> A -> A + (cos qr, sin qr); each closure is
+# recorded as its residual phi and its rate G v, against the sizes they can have
+loop = {"x": x - sp.cos(qr) - a * sp.cos(qc), "y": -sp.sin(qr) - a * sp.sin(qc)}
 velocity_scale = a * sp.Abs(wc) + sp.Abs(vx) + sp.Abs(wr)
-m.residual("loop_vx_residual", a * sp.sin(qc) * wc + vx + sp.sin(qr) * wr, scale=velocity_scale, level="velocity")
-m.residual("loop_vy_residual", -a * sp.cos(qc) * wc - sp.cos(qr) * wr, scale=velocity_scale, level="velocity")
+for axis, phi in loop.items():
+    m.holonomic(f"loop_{axis}", phi, reaction=f"R_{axis}", residuals=False)
+    m.residual(f"loop_{axis}_residual", phi, scale=1 + a, level="position")
+for axis, phi in loop.items():
+    m.residual(f"loop_v{axis}_residual", sum(sp.diff(phi, qj) * vj for qj, vj in zip(q, v)), scale=velocity_scale,
+               level="velocity")
+R_x = m.reaction("R_x", help="horizontal force of the rod end on the slider through the pin B", unit="N")
+R_y = m.reaction("R_y", help="vertical force of the rod end on the slider (carried by the rail)", unit="N")
 
 m.extra("kinetic_energy", (J1 * wc**2 + m2 * vx**2 + J2 * wr**2) / 2, unit="J")
 m.extra("spring_length", length, unit="m")
@@ -65,5 +67,5 @@ crank_pin = (a * sp.cos(qc), a * sp.sin(qc))
 m.draw(points={"O": (0, 0), "A": crank_pin, "B": (x, 0), "C": (crank_pin[0] / 2, crank_pin[1] / 2),
                "D": (x - sp.cos(qr) / 2, -sp.sin(qr) / 2)},
        links=[("crank", "O", "A"), ("rod", "A", "B"), ("spring", "C", "D")], bodies=["B"],
-       arrows={"reaction": ("B", (lam_x, lam_y))}, trails=["A"], size=1 + a, y_down=False)
+       arrows={"reaction": ("B", (R_x, R_y))}, trails=["A"], size=1 + a, y_down=False)
 MODEL = m
