@@ -239,7 +239,7 @@ def skate_start(skate):
 
 
 @pytest.mark.parametrize("formulation", NON_HOLONOMIC)
-@pytest.mark.parametrize("skate", SKATES[:3], ids=["default", "moving", "no-spin"])
+@pytest.mark.parametrize("skate", SKATES[:2], ids=["default", "moving"])  # no spin: the command-line test
 def test_knife_edge_matches_its_closed_form(formulation, skate):
     parameters = {name: skate[name] for name in ("mass", "g", "incline") if name in skate}
     run = simulate(Run(model="knife-edge", formulation=formulation, parameters=parameters,
@@ -267,15 +267,20 @@ def test_projection_keeps_every_residual_below_1e_10(model):
 
 @pytest.mark.parametrize("model, size, rank", [("slider-crank", 8, 6), ("double-pendulum", 10, 8),
                                                ("knife-edge", 7, 6)])
-def test_velocity_naive_is_diagnosed_as_singular(model, size, rank, cli, tmp_path):
+def test_velocity_naive_is_diagnosed_as_singular(model, size, rank):
+    run = simulate(Run(model=model, formulation="velocity-naive"))
+    assert run.status == "failed"
+    assert f"{size}x{size}" in run.reason and f"rank {rank} of {size}" in run.reason
+    assert "nothing determines" in run.reason
+
+
+def test_velocity_naive_fails_with_exit_3_and_is_recorded_as_failed(cli, tmp_path):
     out = tmp_path / "naive.mcap"
-    result = cli("simulate", model, "--formulation", "velocity-naive", "--out", str(out))
+    result = cli("simulate", "slider-crank", "--formulation", "velocity-naive", "--out", str(out))
     assert result.returncode == 3, result.stderr
     assert "Traceback" not in result.stderr
     recording = analyze.load(out)  # the failed run is recorded, with its reason
-    assert recording.status == "failed"
-    assert f"{size}x{size}" in recording.reason and f"rank {rank} of {size}" in recording.reason
-    assert "nothing determines" in recording.reason and recording.reason in result.stderr
+    assert recording.status == "failed" and "rank 6 of 8" in recording.reason and recording.reason in result.stderr
 
 
 def test_ggl_is_refused_on_the_knife_edge(cli, tmp_path):
@@ -453,11 +458,12 @@ def test_slider_crank_refuses_a_crank_that_cannot_turn_fully(cli, tmp_path):
     assert len(result.stderr.strip().splitlines()) == 1 and not out.exists()
 
 
-def test_an_initial_state_off_the_loop_closure_is_refused(cli, tmp_path):
+def test_an_initial_state_off_the_constraints_is_refused(cli, tmp_path):
+    with pytest.raises(UsageError, match="blade_residual"):
+        simulate(Run(model="knife-edge", initial_state={"vy": 1.0}))  # sideways, across the blade
     result = cli("simulate", "slider-crank", "--crank_angle0", "0.3", "--out", str(tmp_path / "run.mcap"))
     assert result.returncode == 2 and "loop_x_residual" in result.stderr
-    result = cli("simulate", "knife-edge", "--vy0", "1", "--out", str(tmp_path / "run.mcap"))
-    assert result.returncode == 2 and "blade_residual" in result.stderr
+    assert len(result.stderr.strip().splitlines()) == 1
 
 
 def test_knife_edge_without_spin_slides_straight_down_from_the_command_line(cli, tmp_path):
