@@ -16,6 +16,7 @@ import analyze
 from analyze.expressions import evaluate
 from simulate import Run, UsageError, record, simulate
 from simulate.models import get_model
+from simulate.models.builder import Mechanism
 
 
 def central_difference(function, t, h=1e-4):
@@ -452,6 +453,8 @@ def test_slider_crank_refuses_a_crank_that_cannot_turn_fully(cli, tmp_path):
     for value in (1.5, 0.0, -0.2):
         with pytest.raises(UsageError, match="crank_length"):
             model.parameter_vector({"crank_length": value})
+    with pytest.raises(UsageError, match="below 1"):  # a declaration whose default is out of its range
+        Mechanism("crank", "").parameter("crank_length", 1.0, below=1)
     out = tmp_path / "run.mcap"
     result = cli("simulate", "slider-crank", "--crank-length", "1", "--out", str(out))
     assert result.returncode == 2 and "crank_length must be < 1" in result.stderr
