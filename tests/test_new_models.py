@@ -149,10 +149,11 @@ def test_knife_edge_closed_form_obeys_newton_and_keeps_its_energy(skate):
 HOLONOMIC = ("acceleration", "baumgarte", "projection", "velocity", "ggl")
 NON_HOLONOMIC = ("acceleration", "baumgarte", "projection", "velocity")
 TIGHT = dict(rtol=1e-10, atol=1e-12)
-# IDA's variable-order BDF is looser than Runge-Kutta at the same rtol (test_formulations.py
-# bounds its global error by 500 rtol T |y|max, against 50 for scipy's methods): at rtol 1e-10 its
-# states are good to a few 1e-7, so they are held to 1e-6 as the explicit ones are, and the
-# reactions, recomputed from those states, to the same bound relative to their size.
+# States are held to 1e-6 absolute, reactions to 1e-6 of their largest size. IDA's
+# variable-order BDF is looser than Runge-Kutta at the same rtol (test_formulations.py bounds
+# its global error by 500 rtol T |y|max, against 50 for scipy's methods): at rtol 1e-10 its
+# states come within a few 1e-7 (measured 3.3e-7 on the double pendulum), the explicit
+# formulations' within a few 1e-9, so the same bound holds both honestly.
 
 
 def max_error(run, reference, names):
@@ -183,7 +184,7 @@ def test_slider_crank_with_other_parameters_and_a_spinning_start(formulation):
     run = simulate(Run(model="slider-crank", formulation=formulation, parameters=SLIDER_CHANGED, initial_state=start,
                        duration=8.0, **TIGHT))
     reference = slider_crank_reference(run.column("t"), qc0=qc0, rate0=rate0, **SLIDER_CHANGED)
-    assert max_error(run, reference, SLIDER_STATES) < 1e-6 * max(1.0, np.max(np.abs(reference["crank_rate"])))
+    assert max_error(run, reference, SLIDER_STATES) < 1e-6
     assert max_error(run, reference, ("R_x", "R_y")) < 1e-6 * np.max(np.abs(reference["R_x"]))
 
 
@@ -226,7 +227,7 @@ def test_double_pendulum_with_other_parameters_and_a_swung_start(formulation):
     run = simulate(Run(model="double-pendulum", formulation=formulation, parameters=parameters,
                        initial_state=swung_start(SWUNG), duration=DOUBLE_SECONDS, **TIGHT))
     reference = double_pendulum_reference(run.column("t"), **SWUNG)
-    assert max_error(run, reference, DOUBLE_STATES) < 1e-6 * max(1.0, np.max(np.abs(reference["vx2"])))
+    assert max_error(run, reference, DOUBLE_STATES) < 1e-6
     assert max_error(run, reference, ("R1", "R2")) < 1e-6 * np.max(np.abs(reference["R1"]))
 
 
@@ -247,8 +248,7 @@ def test_knife_edge_matches_its_closed_form(formulation, skate):
                        initial_state=skate_start(skate), duration=10.0, **TIGHT))
     assert run.status == "ok", run.reason
     reference = knife_edge_reference(run.column("t"), **skate)
-    scale = max(1.0, max(np.max(np.abs(reference[name])) for name in KNIFE_STATES))
-    assert max_error(run, reference, KNIFE_STATES) < 1e-6 * scale
+    assert max_error(run, reference, KNIFE_STATES) < 1e-6
     assert max_error(run, reference, ("R",)) < 1e-6 * max(1.0, np.max(np.abs(reference["R"])))
 
 
