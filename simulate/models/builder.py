@@ -30,8 +30,7 @@ import math
 import pprint
 import re
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
@@ -200,15 +199,16 @@ class Mechanism:
                      residuals: bool = True) -> sp.Symbol:
         """A velocity constraint ``row(t, q) . v = 0``; returns its multiplier. Unless
         ``residuals`` is False, records ``<name>_residual`` = row . v, measured against
-        ``scale`` (default ``|row| |v|``, the largest it can be)."""
+        ``scale`` (default ``|row| |v|``, the largest it can be; 1 if that depends on t)."""
         row = self._expand_extras(list(row))
         if len(row) != len(self.coordinates):
             raise UsageError(f"constraint {name!r}: {len(row)} entries, one per coordinate ({len(self.coordinates)})")
         self._check_symbols(f"constraint {name!r}", row, self._parameter_symbols() | set(self.coordinates) | {self.t})
         multiplier = self._constraint(name, "nonholonomic", [sp.sympify(entry) for entry in row], reaction)
         if residuals:
-            self.residual(f"{name}_residual", self._dot(row), scale=self._bound(row) if scale is None else scale,
-                          level="velocity", unit=unit)
+            if scale is None:  # a scale is of (q, v) only: a row that turns with time gets none
+                scale = self._bound(row) if self.t not in self._bound(row).free_symbols else sp.Integer(1)
+            self.residual(f"{name}_residual", self._dot(row), scale=scale, level="velocity", unit=unit)
         return multiplier
 
     def reaction(self, name: str, expression=None, *, help: str = "", unit: str | None = None,
@@ -303,6 +303,10 @@ class Mechanism:
             raise UsageError(f"{what} name {name!r} is used twice")
         self._names.add(name)
 
+    def in_row_order(self) -> list[_Constraint]:
+        """The constraints in the order of G's rows: the holonomic ones first."""
+        return sorted(self.constraints, key=lambda c: c.kind != "holonomic")
+
     def _constraint(self, name: str, kind: str, expression, reaction: str | None) -> sp.Symbol:
         if any(c.name == name for c in self.constraints):
             raise UsageError(f"constraint name {name!r} is used twice")
@@ -322,8 +326,14 @@ class Mechanism:
                 raise UsageError(f"{where}: not a formula: {error}") from None
             if unknown:
                 names = ", ".join(sorted(s.name for s in unknown))
-                raise UsageError(f"{where}: uses {names}, which it may not (declared later, or not a "
-                                 f"{'parameter' if allowed <= self._parameter_symbols() else 'name it may use'})")
+                raise UsageError(f"{where}: uses {names}, which it may not (it may use: {self._kinds(allowed)})")
+
+    def _kinds(self, allowed: set) -> str:
+        """What the symbols ``allowed`` are, in words."""
+        kinds = {"t": {self.t}, "parameters": self._parameter_symbols(), "coordinates": set(self.coordinates),
+                 "velocities": set(self.velocities), "multipliers": {c.multiplier for c in self.constraints},
+                 "reactions": {r.symbol for r in self.reactions.values()}, "extras": set(self._extra_definitions)}
+        return ", ".join(kind for kind, symbols in kinds.items() if symbols and symbols <= allowed)
 
     def _parameter_symbols(self) -> set:
         return {self._symbols[p.name] for p in self.parameters}
@@ -365,7 +375,7 @@ class Equations:
     reactions: list
     initial_q: list
     initial_v: list
-    residual_scales: list = field(default_factory=list)
+    residual_scales: list
 
 
 def derive(m: Mechanism) -> Equations:
@@ -382,19 +392,18 @@ def derive(m: Mechanism) -> Equations:
         raise UsageError(f"forces: {len(m._forces)} entries, must be {n} (one per coordinate)")
     if not m.constraints:
         raise UsageError("no constraint declared (holonomic(...) or nonholonomic(...))")
-    holonomic = [c for c in m.constraints if c.kind == "holonomic"]
-    rows = [[sp.diff(c.expression, q) for q in m.coordinates] for c in holonomic] \
-        + [c.expression for c in m.constraints if c.kind == "nonholonomic"]
-    G = sp.Matrix(rows)
+    constraints = m.in_row_order()
+    holonomic = [c for c in constraints if c.kind == "holonomic"]
+    G = sp.Matrix([[sp.diff(c.expression, q) for q in m.coordinates] if c.kind == "holonomic" else c.expression
+                   for c in constraints])
     v = sp.Matrix(m.velocities)
     # dG/dt along the motion: through q (dG/dq_j v_j) and through t itself (a steering input)
     G_rate = sum((G.diff(q) * vj for q, vj in zip(m.coordinates, m.velocities)), sp.zeros(*G.shape)) + G.diff(m.t)
     gamma = -(G_rate * v)
-    reaction_order = [c.reaction for c in holonomic] + [c.reaction for c in m.constraints if c.kind == "nonholonomic"]
     return Equations(
         mass_matrix=m._mass_matrix, forces=m._forces, constraint_matrix=G, gamma=gamma,
         phi=sp.Matrix([c.expression for c in holonomic]) if holonomic else None,
-        reactions=[m.reactions[name].expression for name in reaction_order],
+        reactions=[m.reactions[c.reaction].expression for c in constraints],
         initial_q=[m._initial.get(q.name, sp.Integer(0)) for q in m.coordinates],
         initial_v=[m._initial.get(v.name, sp.Integer(0)) for v in m.velocities],
         residual_scales=[r.scale for r in m.residuals],
@@ -409,7 +418,7 @@ def check_initial_state(m: Mechanism, eq: Equations, tolerance: float = 1e-9) ->
     state |= dict(zip(m.velocities, (sp.sympify(e).xreplace(defaults) for e in eq.initial_v)))
     size = max([1.0, *(abs(float(value)) for value in state.values())])
     at_start = defaults | state | {m.t: 0}
-    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
+    ordered = m.in_row_order()
     checks = [(c.name, "phi", c.expression) for c in ordered if c.kind == "holonomic"]
     checks += [(c.name, "G v", expression) for c, expression in zip(ordered, eq.constraint_matrix * sp.Matrix(m.velocities))]
     for name, level, expression in checks:
@@ -418,23 +427,12 @@ def check_initial_state(m: Mechanism, eq: Equations, tolerance: float = 1e-9) ->
             raise UsageError(f"the default initial state violates the constraint {name!r}: {level} = {value:.3g}, must be 0")
 
 
-def multipliers_in_order(m: Mechanism) -> list[sp.Symbol]:
-    """The multipliers in the order of G's rows (holonomic first)."""
-    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
-    return [c.multiplier for c in ordered]
-
-
-def reactions_in_order(m: Mechanism) -> list[_Reaction]:
-    ordered = [c for c in m.constraints if c.kind == "holonomic"] + [c for c in m.constraints if c.kind != "holonomic"]
-    return [m.reactions[c.reaction] for c in ordered]
-
-
 # ---------------------------------------------------------------- the description
 
 
 def description(m: Mechanism) -> dict:
     """The model description a recording carries (docs/model-description.md)."""
-    reactions = reactions_in_order(m)
+    reactions = [m.reactions[c.reaction] for c in m.in_row_order()]
     return {
         "schema": DESCRIPTION_SCHEMA,
         "name": m.name,
@@ -504,7 +502,7 @@ class _Function:
 
 def _functions(m: Mechanism, eq: Equations) -> list[_Function]:
     n, k = len(m.coordinates), len(eq.reactions)
-    functions = [
+    return [
         _Function("mass_matrix", ("_q", "_p"), list(eq.mass_matrix), (n, n)),
         _Function("forces", ("t", "_q", "_v", "_p"), list(eq.forces), (n,)),
         _Function("constraint_matrix", ("t", "_q", "_p"), list(eq.constraint_matrix), (k, n)),
@@ -513,7 +511,6 @@ def _functions(m: Mechanism, eq: Equations) -> list[_Function]:
         _Function("residual_values", ("t", "_q", "_v", "_p"), [r.expression for r in m.residuals], (len(m.residuals),)),
         _Function("extra_values", ("t", "_q", "_v", "_p"), [e.expression for e in m.extras], (len(m.extras),)),
     ]
-    return functions
 
 
 def _unpacking(m: Mechanism, args: tuple[str, ...], batch: bool) -> list[tuple[sp.Symbol, str]]:
@@ -525,7 +522,7 @@ def _unpacking(m: Mechanism, args: tuple[str, ...], batch: bool) -> list[tuple[s
     if "_v" in args:
         reads += [(v, "_v" + column.format(i)) for i, v in enumerate(m.velocities)]
     if "_lam" in args:
-        reads += [(lam, "_lam" + column.format(i)) for i, lam in enumerate(multipliers_in_order(m))]
+        reads += [(c.multiplier, "_lam" + column.format(i)) for i, c in enumerate(m.in_row_order())]
     reads += [(m._symbols[p.name], f"_p[{i}]") for i, p in enumerate(m.parameters)]
     return reads
 
@@ -603,7 +600,7 @@ def _model(m: Mechanism, functions: list[_Function], eq: Equations, describe: di
 
     parameters = "".join(f"\n        Parameter({p.name!r}, {p.default!r}, {cli_help(p)!r}, positive={p.positive}, "
                          f"limit={p.limit!r}{f', below={p.below!r}' if math.isfinite(p.below) else ''})," for p in m.parameters)
-    reactions = reactions_in_order(m)
+    reactions = [m.reactions[c.reaction] for c in m.in_row_order()]
     one_sided = {r.name: r.one_sided for r in reactions if r.one_sided}
     names = [f.name for f in functions]
     return "\n".join([
@@ -630,7 +627,7 @@ def _model(m: Mechanism, functions: list[_Function], eq: Equations, describe: di
     ])
 
 
-def declared_mechanism(path: Path, namespace: Mapping) -> Mechanism:
+def declared_mechanism(namespace: Mapping) -> Mechanism:
     """The ``MODEL`` a declaration file defined."""
     model = namespace.get("MODEL")
     if model is None:
