@@ -172,8 +172,8 @@ def _augmented_rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compil
             for j in range(N):  # noqa: F821
                 c[i] -= 2.0 * zeta * omega * G[i, j] * v[j]
         if HOLONOMIC:  # noqa: F821
-            position = phi(q, p)  # noqa: F821
-            for i in range(K):  # noqa: F821
+            position = phi(q, p)  # noqa: F821 -- G's first rows: a model may have velocity constraints too
+            for i in range(len(position)):
                 c[i] -= omega * omega * position[i]
     A = np.zeros((N + K, N + K))  # [M -G^T; G 0] [dv/dt; lam] = [f; c]  # noqa: F821
     b = np.empty(N + K)  # noqa: F821

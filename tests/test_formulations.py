@@ -10,6 +10,7 @@ import analyze
 from analyze.exact import exact_pendulum
 from simulate import Run, UsageError, record, simulate
 from simulate.formulations import get_formulation
+from simulate.models import get_model
 
 EXPLICIT = ("acceleration", "baumgarte", "projection")
 DAE = ("velocity", "ggl")
@@ -189,3 +190,51 @@ def test_any_initial_state_and_gravity(formulation):
     x, y = theta_reference(run.column("t"), theta0, rate0, g, length)
     error = np.max(np.hypot(run.column("x") - x, run.column("y") - y))
     assert error < error_bound(1e-9, 15.0, {"x": x, "y": y, "v": run.column("vx")}, ("x", "y", "v"), formulation)
+
+
+# -- a model with both kinds of constraint ------------------------------------------------------
+
+HOOP_WHEEL = '''
+import sympy as sp
+from simulate.models.builder import Mechanism
+
+m = Mechanism("hoop-wheel", "a mass on a circle (holonomic) whose heading follows its angle (a velocity constraint)")
+x, vx = m.coordinate("x", "vx", unit="m")
+y, vy = m.coordinate("y", "vy", unit="m")
+theta, omega = m.coordinate("theta", "omega", unit="rad")
+m.mass_matrix(sp.eye(3))
+m.forces([0, 0, 0])
+m.holonomic("hoop", (x**2 + y**2 - 1) / 2, reaction="N")
+m.nonholonomic("heading", [y, -x, 1], reaction="Q")
+m.initial_state(x=1, vy=2, omega=2)
+m.run_defaults(duration=5.0, rtol=1e-10, atol=1e-12)
+m.draw(points={"o": (0, 0), "mass": (x, y)}, links=[("spoke", "o", "mass")])
+MODEL = m
+'''
+
+
+@pytest.mark.parametrize("formulation, backend", [*((f, None) for f in EXPLICIT + DAE), ("baumgarte", "cyrk")])
+def test_a_model_with_both_kinds_of_constraint(formulation, backend, tmp_path):
+    """phi has fewer rows than G (the holonomic rows come first): baumgarte's feedback,
+    the projection onto phi = 0 and ggl's position multipliers use those rows only. Without
+    forces the mass goes round the unit circle at 2 rad/s, and its heading with it."""
+    model_file = tmp_path / "hoop_wheel.py"
+    model_file.write_text(HOOP_WHEEL)
+    run = simulate(Run(model=str(model_file), formulation=formulation, backend=backend))
+    assert run.status == "ok", run.reason
+    t = run.column("t")
+    for name, exact in (("x", np.cos(2 * t)), ("y", np.sin(2 * t)), ("theta", 2 * t)):
+        assert np.max(np.abs(run.column(name) - exact)) < error_bound(1e-10, 5.0, {"x": 2 * t}, ("x",), formulation)
+
+
+def test_baumgarte_feeds_the_position_error_back_into_the_holonomic_rows_only(tmp_path):
+    model_file = tmp_path / "hoop_wheel.py"
+    model_file.write_text(HOOP_WHEEL)
+    model = get_model(str(model_file))
+    p = model.parameter_vector({})
+    q, v = [1.1, 0.2, 0.3], [0.1, 0.5, 0.7]  # off both constraints
+    baumgarte = get_formulation("baumgarte")(model, p)  # omega 2, zeta 1
+    rate_error = model.constraint_matrix(0.0, q, p) @ np.array(v)
+    position_error = np.concatenate((model.phi(q, p), [0.0]))  # the velocity constraint has no phi
+    expected = model.gamma(0.0, q, v, p) - 2 * 2.0 * rate_error - 4.0 * position_error
+    np.testing.assert_allclose(baumgarte.constraint_rhs(0.0, q, v), expected, rtol=1e-14)

@@ -33,6 +33,7 @@ class Baumgarte(AugmentedFormulation):
         model, p = self.model, self.p
         omega, zeta = self.settings["omega"], self.settings["zeta"]
         feedback = 2.0 * zeta * omega * (model.constraint_matrix(t, q, p) @ np.asarray(v))
-        if model.phi is not None:
-            feedback += omega * omega * model.phi(q, p)
+        if model.phi is not None:  # the holonomic constraints are G's first rows
+            position_error = model.phi(q, p)
+            feedback[:len(position_error)] += omega * omega * position_error
         return model.gamma(t, q, v, p) - feedback

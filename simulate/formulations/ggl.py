@@ -22,4 +22,6 @@ class GGL(DaeFormulation):
         G = self.newton_residual(t, Y, Yp, res)
         res[:n] -= G.T @ Y[2 * n + k:]
         res[2 * n:2 * n + k] = G @ Y[n:2 * n]
-        res[2 * n + k:] = self.model.phi(Y[:n].tolist(), self.p)
+        phi = self.model.phi(Y[:n].tolist(), self.p)  # the holonomic constraints are G's first rows
+        res[2 * n + k:2 * n + k + len(phi)] = phi
+        res[2 * n + k + len(phi):] = Y[2 * n + k + len(phi):]  # no position constraint: mu = 0

@@ -28,10 +28,11 @@ class Projection(Acceleration):
     corrects_state = True
 
     def _least_change(self, t, q, rhs):
-        """The correction ``d`` of least ``d^T M d`` with ``G d = rhs``."""
-        model, p, n = self.model, self.p, self.n
-        G = model.constraint_matrix(t, q, p)
-        A = np.zeros((n + self.k, n + self.k))
+        """The correction ``d`` of least ``d^T M d`` with ``G d = rhs``, on the first
+        ``len(rhs)`` rows of ``G`` (the holonomic ones, for a correction of ``phi``)."""
+        model, p, n, k = self.model, self.p, self.n, len(rhs)
+        G = model.constraint_matrix(t, q, p)[:k]
+        A = np.zeros((n + k, n + k))
         A[:n, :n] = model.mass_matrix(q, p)
         A[:n, n:] = G.T
         A[n:, :n] = G
