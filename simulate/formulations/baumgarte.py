@@ -43,6 +43,7 @@ class Baumgarte(AugmentedFormulation):
         model, p = self.model, self.p
         omega, zeta = self.settings["omega"], self.settings["zeta"]
         feedback = 2.0 * zeta * omega * np.einsum("skn,sn->sk", batch.constraint_matrix(t, Q, p), V)
-        if model.phi is not None:
-            feedback += omega * omega * np.array([model.phi(q, p) for q in Q.tolist()])
+        if model.phi is not None:  # the holonomic rows come first in G; phi has only those
+            position = np.array([model.phi(q, p) for q in Q.tolist()])
+            feedback[:, :position.shape[1]] += omega * omega * position
         return batch.gamma(t, Q, V, p) - feedback
