@@ -16,14 +16,15 @@ from pathlib import Path
 
 import numpy as np
 
-from simulate.backends import cyrk_backend, ida, scipy_ivp
+from simulate.backends import cyrk_backend, fixed_step, fixed_step_numba, ida, scipy_ivp
 from simulate.errors import UsageError, positive_number
 from simulate.formulations import get_formulation
 from simulate.models import Model, get_model
 from simulate.recording import McapRecorder, check_writable
 
-BACKENDS = {"scipy": scipy_ivp, "ida": ida, "cyrk": cyrk_backend}  # cyrk imports numba only when it runs
-DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida"}  # by the formulation's kind
+BACKENDS = {"scipy": scipy_ivp, "ida": ida, "cyrk": cyrk_backend,  # cyrk imports numba only when it runs
+            "python": fixed_step, "numba": fixed_step_numba}
+DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida", "step": "python"}  # by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
 RTOL_RANGE = (1e-13, 0.1)  # below ~100 machine epsilons no integrator can deliver; above, nothing is controlled
 ATOL_RANGE = (1e-300, 1e3)
@@ -51,6 +52,8 @@ class Run:
                           for name, value in sorted(self.formulation_options.items()))
         kind = get_formulation(self.formulation).kind
         method = self.method or BACKENDS[self.backend or DEFAULT_BACKEND[kind]].DEFAULT_METHOD
+        if kind == "step":  # no tolerance: the step is among the options
+            return f"{self.model}_{self.formulation}{options}_{method}.mcap"
         return f"{self.model}_{self.formulation}{options}_{method}_rtol{rtol:.0e}.mcap"
 
 
@@ -91,14 +94,23 @@ class _Prepared:
                              f"(known: {', '.join(self.backend.METHODS)})")
         if hasattr(self.backend, "refuse"):  # combinations of its kind that a backend cannot integrate
             self.backend.refuse(formulation_class, self.method)
-        self.rtol = _positive("rtol", run.rtol, self.model.default_rtol, RTOL_RANGE)
-        self.atol = _positive("atol", run.atol, self.model.default_atol, ATOL_RANGE)
+        if kind == "step":  # a fixed step (the formulation's option), no error control
+            for name in ("rtol", "atol"):
+                if getattr(run, name) is not None:
+                    raise UsageError(f"formulation {run.formulation!r} takes a fixed --step, not --{name} "
+                                     "(tolerances are for the adaptive formulations)")
+            self.rtol = self.atol = None
+        else:
+            self.rtol = _positive("rtol", run.rtol, self.model.default_rtol, RTOL_RANGE)
+            self.atol = _positive("atol", run.atol, self.model.default_atol, ATOL_RANGE)
         self.duration = _positive("duration", run.duration, self.model.default_duration, DURATION_RANGE)
         self.sample_dt = None if run.sample_dt is None else _positive("sample_dt", run.sample_dt, None,
                                                                      (self.duration / MAX_SAMPLES, self.duration))
         self.p = self.model.parameter_vector(run.parameters)
         self.y0 = self.model.consistent_initial_state(self.p, run.initial_state)
         self.formulation = formulation_class(self.model, self.p, **run.formulation_options)
+        if kind == "step":
+            fixed_step.step_plan(self.duration, self.formulation.step_size, self.sample_dt)
 
     def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The recorded columns for states ``y`` at times ``t``."""
@@ -128,8 +140,8 @@ class _Prepared:
             "formulation": self.run.formulation,
             "backend": self.backend_name,
             "method": self.method,
-            "rtol": repr(self.rtol),
-            "atol": repr(self.atol),
+            "rtol": "" if self.rtol is None else repr(self.rtol),
+            "atol": "" if self.atol is None else repr(self.atol),
             "duration": repr(self.duration),
             "sample_dt": "" if self.sample_dt is None else repr(self.sample_dt),
             "status": status,

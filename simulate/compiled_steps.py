@@ -1,0 +1,140 @@
+"""numba kernels of the fixed-step formulations (``backends.fixed_step_numba`` runs them).
+
+Each kernel is a template copied once per model with the model's compiled functions and
+sizes as its globals (as ``simulate.compiled`` does for the right-hand sides), named after
+the model and a hash of its source, and cached on disk.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import inspect
+import types
+from pathlib import Path
+
+import numpy as np
+from numba import njit
+
+from simulate.compiled import compiled, solve_in_place
+
+_kernels: dict = {}
+
+
+def rattle_kernel(model):
+    """The compiled block loop of RATTLE for ``model`` (built once per process, cached on disk)."""
+    if model.name not in _kernels:
+        source = Path(inspect.getsourcefile(model.mass_matrix)).read_bytes()
+        namespace = globals() | {
+            "N": len(model.coordinates), "K": len(model.reactions),
+            "mass_matrix": compiled(model.mass_matrix), "forces": compiled(model.forces),
+            "constraint_matrix": compiled(model.constraint_matrix), "phi": compiled(model.phi),
+        }
+        kernel = types.FunctionType(_rattle_blocks.__code__, namespace, _rattle_blocks.__name__)
+        kernel.__qualname__ = f"{model.name}_rattle_{hashlib.sha256(source).hexdigest()[:16]}".replace("-", "_")
+        _kernels[model.name] = njit(cache=True)(kernel)
+    return _kernels[model.name]
+
+
+@njit(cache=True)
+def solve(A, B):
+    """``A^-1 B`` for a matrix ``B`` of right-hand sides (copies: solve_in_place overwrites);
+    an empty result if ``A`` is singular."""
+    X = np.empty_like(B)
+    for j in range(B.shape[1]):
+        a, b = A.copy(), B[:, j].copy()
+        if not solve_in_place(a, b):
+            return np.empty((0, 0))
+        X[:, j] = b
+    return X
+
+
+@njit(cache=True)
+def small_enough(change, size) -> bool:
+    """As ``formulations.one_step.converged``."""
+    largest_change, largest = 0.0, 1.0
+    for i in range(change.shape[0]):
+        largest_change = max(largest_change, abs(change[i]))
+        largest = max(largest, abs(size[i]))
+    return largest_change <= 4 * np.finfo(np.float64).eps * largest
+
+
+# N, K and the model functions are the globals rattle_kernel gives each copy. The step is
+# formulations.rattle.Rattle.step, line by line; see there for the method.
+def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations, out_t, out_y,
+                   counts, carry):  # pragma: no cover (runs compiled)
+    q, v = state[:N].copy(), state[N:].copy()  # noqa: F821
+    carried = carry[1:].copy() if carry[0] else np.empty(0)  # the last force of a step, the first of the next
+    recorded = 0
+    t_next = first * h
+    for index in range(first, last):
+        t, t_next = index * h, (duration if index == steps - 1 else (index + 1) * h)
+        step = t_next - t
+        if carried.size == 0:
+            carried = forces(t, q, v, p)  # noqa: F821
+            counts[0] += 1
+        M, G = mass_matrix(q, p), constraint_matrix(t, q, p)  # noqa: F821
+        rhs = np.empty((N, K + 1))  # noqa: F821
+        rhs[:, 0] = carried
+        rhs[:, 1:] = G.T
+        accelerations = solve(M, rhs)
+        if accelerations.size == 0:
+            return recorded, 3, t
+        free, per_lam = accelerations[:, 0].copy(), accelerations[:, 1:].copy()
+        lam = np.zeros(K)  # noqa: F821
+        done = False
+        for _ in range(iterations):
+            q_new = q + step * (v + 0.5 * step * (free + per_lam @ lam))
+            jacobian = constraint_matrix(t_next, q_new, p) @ (0.5 * step * step * per_lam)  # noqa: F821
+            change = solve(jacobian, -phi(q_new, p).reshape(K, 1))  # noqa: F821
+            if change.size == 0:
+                return recorded, 3, t
+            lam += change[:, 0]
+            if small_enough(0.5 * step * step * per_lam @ change[:, 0].copy(), q_new):
+                done = True
+                break
+        if not done:
+            return recorded, 1, t
+        v_half = v + 0.5 * step * (free + per_lam @ lam)
+        q = q + step * v_half
+        M, G = mass_matrix(q, p), constraint_matrix(t_next, q, p)  # noqa: F821
+        per_mu = solve(M, G.T.copy())
+        if per_mu.size == 0:
+            return recorded, 3, t
+        schur = G @ per_mu
+        guess = v_half
+        done = False
+        for _ in range(iterations):
+            f = forces(t_next, q, guess, p)  # noqa: F821
+            counts[0] += 1
+            kick = solve(M, f.reshape(N, 1))  # noqa: F821
+            if kick.size == 0:
+                return recorded, 3, t
+            kicked = v_half + 0.5 * step * kick[:, 0]
+            mu = solve(schur, -(G @ kicked).reshape(K, 1))  # noqa: F821
+            if mu.size == 0:
+                return recorded, 3, t
+            v_new = kicked + per_mu @ mu[:, 0].copy()
+            converged = small_enough(v_new - guess, v_new)
+            guess = v_new
+            if converged:
+                carried = f
+                done = True
+                break
+        if not done:
+            return recorded, 2, t
+        v = guess
+        counts[1] += 1
+        for i in range(N):  # noqa: F821
+            if not (np.isfinite(q[i]) and np.isfinite(v[i])):
+                return recorded, 4, t_next
+        if (index + 1) % every == 0 or index == steps - 1:
+            out_t[recorded] = t_next
+            out_y[recorded, :N] = q  # noqa: F821
+            out_y[recorded, N:] = v  # noqa: F821
+            recorded += 1
+    state[:N], state[N:] = q, v  # noqa: F821
+    carry[0], carry[1:] = 1.0, carried
+    return recorded, 0, t_next
+
+
+__all__ = ["rattle_kernel"]

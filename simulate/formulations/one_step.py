@@ -1,0 +1,48 @@
+"""The contract of the fixed-step formulations (``backends.fixed_step``): a one-step map
+``(t, q, v) -> (t + h, q', v')`` that is itself the integrator, as structure-preserving
+methods are (RATTLE keeps the constraints and the symplectic structure exactly, which no
+general-purpose integrator wrapped around a formulation can).
+
+The step ``h`` is the formulation's option ``step`` (``--step``); tolerances do not apply.
+The recorded reactions are the index-1 system's at each recorded state, as for the DAE
+formulations: the multipliers of the step itself belong to its half steps.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from simulate.errors import NumericalFailure
+from simulate.formulations.base import Formulation, Option
+
+STEP = Option("step", 0.01, "fixed step h [s] of a fixed-step formulation (rattle)")
+NEWTON_ITERATIONS = 50  # a step that needs more has left the region where the constraint is solvable
+
+
+class OneStepFormulation(Formulation):
+    kind = "step"
+    options = (STEP,)
+
+    @property
+    def step_size(self) -> float:
+        return self.settings["step"]
+
+    def step(self, t: float, t_next: float, q: np.ndarray, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The state at ``t_next`` from the state at ``t`` (the times are given, not the step,
+        so that the end of one step is the start of the next to the bit)."""
+        raise NotImplementedError
+
+    def multipliers(self, t, y):
+        q, v = self.split(y)
+        return self.solve_augmented(t, q, v, self.model.gamma(t, q, v, self.p))[self.n:]
+
+    def solve(self, A: np.ndarray, b: np.ndarray, what: str, t: float) -> np.ndarray:
+        try:
+            return np.linalg.solve(A, b)
+        except np.linalg.LinAlgError:
+            raise NumericalFailure(f"{what} is singular at t={t!r}") from None
+
+
+def converged(change: np.ndarray, size: np.ndarray) -> bool:
+    """A Newton correction at the level of round-off of the quantity it corrects."""
+    return bool(np.max(np.abs(change), initial=0.0) <= 4 * np.finfo(float).eps * max(1.0, np.max(np.abs(size))))
