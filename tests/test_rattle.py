@@ -95,7 +95,7 @@ def test_reactions_recorded_like_the_others():
 
 def test_last_step_ends_at_the_duration():
     run = simulate(pendulum_run(0.3, duration=1.0, backend="python", sample_dt=None))
-    assert run.column("t").tolist() == pytest.approx([0.0, 0.3, 0.6, 0.9, 1.0], abs=0)
+    assert run.column("t").tolist() == [0.0, 0.3, 2 * 0.3, 3 * 0.3, 1.0]  # k h, not a running sum
     assert run.stats["steps"] == 4
 
 
