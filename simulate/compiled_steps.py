@@ -20,19 +20,28 @@ from simulate.compiled import compiled, solve_in_place
 _kernels: dict = {}
 
 
-def rattle_kernel(model):
-    """The compiled block loop of RATTLE for ``model`` (built once per process, cached on disk)."""
-    if model.name not in _kernels:
+def kernel(model, formulation: str):
+    """The compiled block loop of ``formulation`` for ``model`` (built once per process,
+    cached on disk)."""
+    key = (model.name, formulation)
+    if key not in _kernels:
         source = Path(inspect.getsourcefile(model.mass_matrix)).read_bytes()
         namespace = globals() | {
             "N": len(model.coordinates), "K": len(model.reactions),
             "mass_matrix": compiled(model.mass_matrix), "forces": compiled(model.forces),
-            "constraint_matrix": compiled(model.constraint_matrix), "phi": compiled(model.phi),
+            "constraint_matrix": compiled(model.constraint_matrix),
+            "phi": compiled(model.phi) if model.phi is not None else _no_phi,
         }
-        kernel = types.FunctionType(_rattle_blocks.__code__, namespace, _rattle_blocks.__name__)
-        kernel.__qualname__ = f"{model.name}_rattle_{hashlib.sha256(source).hexdigest()[:16]}".replace("-", "_")
-        _kernels[model.name] = njit(cache=True)(kernel)
-    return _kernels[model.name]
+        template = TEMPLATES[formulation]
+        copy = types.FunctionType(template.__code__, namespace, template.__name__)
+        copy.__qualname__ = f"{model.name}_{formulation}_{hashlib.sha256(source).hexdigest()[:16]}".replace("-", "_")
+        _kernels[key] = njit(cache=True)(copy)
+    return _kernels[key]
+
+
+@njit(cache=True)
+def _no_phi(q, p):  # stands in for a non-holonomic model's phi, which its kernel never calls
+    return np.zeros(0)
 
 
 @njit(cache=True)
@@ -58,7 +67,7 @@ def small_enough(change, size) -> bool:
     return largest_change <= 4 * np.finfo(np.float64).eps * largest
 
 
-# N, K and the model functions are the globals rattle_kernel gives each copy. The step is
+# N, K and the model functions are the globals ``kernel`` gives each copy. The step is
 # formulations.rattle.Rattle.step, line by line; see there for the method.
 def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations, out_t, out_y,
                    counts, carry):  # pragma: no cover (runs compiled)
@@ -137,4 +146,94 @@ def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations,
     return recorded, 0, t_next
 
 
-__all__ = ["rattle_kernel"]
+@njit(cache=True)
+def kick(M, A_force, A_held, momentum, f, h):
+    """``formulations.lagrange_dalembert``'s kick: ``v`` with ``M v = momentum + h/2 (f +
+    A_force^T lam)`` and ``A_held v = 0``; an empty array if the system is singular."""
+    n, k = M.shape[0], A_held.shape[0]
+    system, rhs = np.zeros((n + k, n + k)), np.zeros(n + k)
+    for i in range(n):
+        for j in range(n):
+            system[i, j] = M[i, j]
+        rhs[i] = momentum[i] + 0.5 * h * f[i]
+        for j in range(k):
+            system[i, n + j] = -0.5 * h * A_force[j, i]
+            system[n + j, i] = A_held[j, i]
+    if not solve_in_place(system, rhs):
+        return np.empty(0)
+    return rhs[:n].copy()
+
+
+@njit(cache=True)
+def fixed_point_done(change, size, previous) -> tuple[bool, float]:
+    """As ``formulations.one_step.FixedPoint.done``: (done, the change to pass next time)."""
+    largest, scale = 0.0, 1.0
+    for i in range(change.shape[0]):
+        largest = max(largest, abs(change[i]))
+        scale = max(scale, abs(size[i]))
+    floor = 4 * np.finfo(np.float64).eps * scale
+    return largest <= floor or (largest >= previous and largest <= 1e3 * floor), largest
+
+
+# The step is formulations.lagrange_dalembert.LagrangeDAlembert.step, line by line.
+def _lagrange_dalembert_blocks(state, p, h, duration, first, last, steps, every, iterations, out_t, out_y,
+                               counts, carry):  # pragma: no cover (runs compiled)
+    q, v = state[:N].copy(), state[N:].copy()  # noqa: F821
+    carried = carry[1:].copy() if carry[0] else np.empty(0)
+    recorded = 0
+    t_next = first * h
+    for index in range(first, last):
+        t, t_next = index * h, (duration if index == steps - 1 else (index + 1) * h)
+        step = t_next - t
+        if carried.size == 0:
+            carried = forces(t, q, v, p)  # noqa: F821
+            counts[0] += 1
+        M, A = mass_matrix(q, p), constraint_matrix(t, q, p)  # noqa: F821
+        momentum = M @ v
+        v_half, previous, done = v.copy(), np.inf, False
+        for _ in range(iterations):
+            A_middle = constraint_matrix(t + 0.5 * step, q + 0.5 * step * v_half, p)  # noqa: F821
+            updated = kick(M, A, A_middle, momentum, carried, step)
+            if updated.size == 0:
+                return recorded, 3, t
+            done, previous = fixed_point_done(updated - v_half, updated, previous)
+            v_half = updated
+            if done:
+                break
+        if not done:
+            return recorded, 1, t
+        q = q + step * v_half
+        M, A = mass_matrix(q, p), constraint_matrix(t_next, q, p)  # noqa: F821
+        momentum = M @ v_half
+        guess, previous, done = v_half.copy(), np.inf, False
+        for _ in range(iterations):
+            f = forces(t_next, q, guess, p)  # noqa: F821
+            counts[0] += 1
+            updated = kick(M, A, A, momentum, f, step)
+            if updated.size == 0:
+                return recorded, 3, t
+            done, previous = fixed_point_done(updated - guess, updated, previous)
+            guess = updated
+            if done:
+                carried = f
+                break
+        if not done:
+            return recorded, 2, t
+        v = guess
+        counts[1] += 1
+        for i in range(N):  # noqa: F821
+            if not (np.isfinite(q[i]) and np.isfinite(v[i])):
+                return recorded, 4, t_next
+        if (index + 1) % every == 0 or index == steps - 1:
+            out_t[recorded] = t_next
+            out_y[recorded, :N] = q  # noqa: F821
+            out_y[recorded, N:] = v  # noqa: F821
+            recorded += 1
+    state[:N], state[N:] = q, v  # noqa: F821
+    carry[0], carry[1:] = 1.0, carried
+    return recorded, 0, t_next
+
+
+TEMPLATES = {"rattle": _rattle_blocks, "lagrange-dalembert": _lagrange_dalembert_blocks}
+
+__all__ = ["kernel"]

@@ -21,18 +21,19 @@ from simulate.errors import Interrupted, NumericalFailure
 from simulate.formulations.one_step import NEWTON_ITERATIONS, OneStepFormulation
 
 BLOCK_STEPS = 20_000  # steps per kernel call: a few ms, so that a stop is honoured at once
-FAILURES = {1: "RATTLE's position stage did not converge", 2: "RATTLE's velocity stage did not converge",
-            3: "a linear system of the step is singular", 4: "the state is not finite"}
+FAILURES = {"rattle": {1: "RATTLE's position stage did not converge", 2: "RATTLE's velocity stage did not converge"},
+            "lagrange-dalembert": {1: "the first kick did not converge", 2: "the second kick did not converge"}}
+FAILED = {3: "a linear system of the step is singular", 4: "the state is not finite"}
 
 
 def integrate(formulation: OneStepFormulation, y0: np.ndarray, duration: float, *, method: str, rtol, atol,
               on_samples: Callable[[np.ndarray, np.ndarray], None], sample_dt: float | None = None,
               on_progress: Callable[[float], None] | None = None) -> Outcome:
-    from simulate.compiled_steps import rattle_kernel  # numba only when this backend runs
+    from simulate.compiled_steps import kernel  # numba only when this backend runs
 
     h = formulation.step_size
     steps, every = step_plan(duration, h, sample_dt)
-    kernel = rattle_kernel(formulation.model)
+    run_blocks = kernel(formulation.model, formulation.name)
     n = formulation.n
     state = y0.astype(float).copy()
     p = np.array(formulation.p, dtype=float)
@@ -45,12 +46,13 @@ def integrate(formulation: OneStepFormulation, y0: np.ndarray, duration: float, 
         on_samples(np.array([0.0]), y0[None, :])
         for first in range(0, steps, BLOCK_STEPS):
             last = min(first + BLOCK_STEPS, steps)
-            recorded, failure, t = kernel(state, p, h, duration, first, last, steps, every, NEWTON_ITERATIONS,
+            recorded, failure, t = run_blocks(state, p, h, duration, first, last, steps, every, NEWTON_ITERATIONS,
                                           out_t, out_y, counts, carry)
             if recorded:
                 on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
             if failure:
-                raise NumericalFailure(f"{FAILURES[failure]} at t={t!r}"
+                what = FAILURES[formulation.name].get(failure) or FAILED[failure]
+                raise NumericalFailure(f"{what} at t={t!r}"
                                        + (f" (step {h!r} too large?)" if failure < 3 else ""))
             if on_progress is not None:
                 on_progress(t)

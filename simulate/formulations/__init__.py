@@ -5,13 +5,14 @@ from simulate.formulations.acceleration import Acceleration
 from simulate.formulations.base import Formulation, Option
 from simulate.formulations.baumgarte import Baumgarte
 from simulate.formulations.ggl import GGL
+from simulate.formulations.lagrange_dalembert import LagrangeDAlembert
 from simulate.formulations.projection import Projection
 from simulate.formulations.rattle import Rattle
 from simulate.formulations.velocity import Velocity
 from simulate.formulations.velocity_naive import VelocityNaive
 
 FORMULATIONS: dict[str, type[Formulation]] = {cls.name: cls for cls in (Acceleration, VelocityNaive, Velocity, Baumgarte, Projection, GGL,
-                                                                     Rattle)}
+                                                                     Rattle, LagrangeDAlembert)}
 
 
 def get_formulation(name: str) -> type[Formulation]:

@@ -43,6 +43,25 @@ class OneStepFormulation(Formulation):
             raise NumericalFailure(f"{what} is singular at t={t!r}") from None
 
 
+EPS = np.finfo(float).eps
+
+
 def converged(change: np.ndarray, size: np.ndarray) -> bool:
     """A Newton correction at the level of round-off of the quantity it corrects."""
-    return bool(np.max(np.abs(change), initial=0.0) <= 4 * np.finfo(float).eps * max(1.0, np.max(np.abs(size))))
+    return bool(np.max(np.abs(change), initial=0.0) <= 4 * EPS * max(1.0, np.max(np.abs(size))))
+
+
+class FixedPoint:
+    """The end of a fixed-point iteration: a change at round-off, or one that stopped
+    shrinking within a thousand round-offs of it (the iteration has reached the floor that
+    the round-off of its own linear solves sets, where it can only wander)."""
+
+    def __init__(self):
+        self.previous = np.inf
+
+    def done(self, change: np.ndarray, size: np.ndarray) -> bool:
+        largest = float(np.max(np.abs(change), initial=0.0))
+        floor = 4 * EPS * max(1.0, float(np.max(np.abs(size))))
+        stalled = largest >= self.previous and largest <= 1e3 * floor
+        self.previous = largest
+        return largest <= floor or stalled
