@@ -13,8 +13,11 @@ ATOL_PER_RTOL = 1e-3  # the source's own ratio (ode45 defaults 1e-3/1e-6; the ve
 HORIZONS = {"pendulum": 100.0, "vehicle": 120.0}  # about 50 pendulum periods; the source's drive
 
 
-# every formulation with its defaults, and the source's failed attempt carried on as MATLAB does
-VARIANTS = [(name, {}) for name in FORMULATIONS] + [("velocity-naive", {"on_singular": "lstsq"})]
+# every adaptive formulation with its defaults, and the source's failed attempt carried on as
+# MATLAB does; the fixed-step ones (no tolerance to ladder) once each, at their default step
+VARIANTS = [(name, {}) for name, cls in FORMULATIONS.items() if cls.kind != "step"] + [
+    ("velocity-naive", {"on_singular": "lstsq"})]
+FIXED_STEP = [name for name, cls in FORMULATIONS.items() if cls.kind == "step"]
 DIAGNOSED_ONLY = ("velocity-naive", {})  # stops at its first evaluation: one run shows the diagnosis
 
 
@@ -23,10 +26,14 @@ def study_runs() -> list[tuple[Run, str]]:
     for model_name, duration in HORIZONS.items():
         model = get_model(model_name)
         for formulation, options in VARIANTS:
-            if FORMULATIONS[formulation].needs_position_constraint and model.phi is None:
+            if FORMULATIONS[formulation].refusal(model):
                 continue
             for rtol in RTOL_LADDER[:1] if (formulation, options) == DIAGNOSED_ONLY else RTOL_LADDER:
                 run = Run(model=model_name, formulation=formulation, formulation_options=options, rtol=rtol,
                           atol=rtol * ATOL_PER_RTOL, duration=duration)
+                runs.append((run, run.default_filename()))
+        for formulation in FIXED_STEP:
+            if not FORMULATIONS[formulation].refusal(model):
+                run = Run(model=model_name, formulation=formulation, duration=duration)
                 runs.append((run, run.default_filename()))
     return runs

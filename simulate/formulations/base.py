@@ -43,10 +43,18 @@ class Formulation:
     needs_position_constraint: ClassVar[bool] = False
     corrects_state: ClassVar[bool] = False  # True where ``project`` changes the state
 
+    @classmethod
+    def refusal(cls, model: Model) -> str | None:
+        """Why this formulation cannot take ``model``, or None if it can."""
+        if cls.needs_position_constraint and model.phi is None:
+            return (f"formulation {cls.name!r} needs a position constraint phi(q) = 0, "
+                    f"which the {model.name} (non-holonomic) does not have")
+        return None
+
     def __init__(self, model: Model, p: tuple[float, ...], **options):
-        if self.needs_position_constraint and model.phi is None:
-            raise UsageError(f"formulation {self.name!r} needs a position constraint phi(q) = 0, "
-                             f"which the {model.name} (non-holonomic) does not have")
+        refused = self.refusal(model)
+        if refused:
+            raise UsageError(refused)
         known = {opt.name: opt for opt in self.options}
         for name in options:
             if name not in known:

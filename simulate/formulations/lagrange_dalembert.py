@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simulate.errors import NumericalFailure, UsageError
+from simulate.errors import NumericalFailure
 from simulate.formulations.one_step import NEWTON_ITERATIONS, FixedPoint, OneStepFormulation
 
 
@@ -36,11 +36,15 @@ class LagrangeDAlembert(OneStepFormulation):
     name = "lagrange-dalembert"
     summary = "discrete Lagrange-d'Alembert: fixed-step, second order, A v = 0 held at every step (--step H)"
 
+    @classmethod
+    def refusal(cls, model):
+        if model.phi is not None:
+            return (f"formulation 'lagrange-dalembert' is for velocity constraints; the {model.name}'s "
+                    "are position constraints phi(q) = 0 (use rattle)")
+        return None
+
     def __init__(self, model, p, **options):
         super().__init__(model, p, **options)
-        if model.phi is not None:
-            raise UsageError(f"formulation 'lagrange-dalembert' is for velocity constraints; the {model.name}'s "
-                             "are position constraints phi(q) = 0 (use rattle)")
         self.force_evaluations = 0
         self._carried = None  # (t, q, v, f): the last force of a step, the first of the next
 

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from simulate.errors import NumericalFailure, UsageError
+from simulate.errors import NumericalFailure
 from simulate.formulations.one_step import NEWTON_ITERATIONS, OneStepFormulation, converged
 
 
@@ -31,12 +31,16 @@ class Rattle(OneStepFormulation):
     summary = "RATTLE: symplectic fixed-step velocity Verlet on phi = 0 and G v = 0 (--step H)"
     needs_position_constraint = True
 
+    @classmethod
+    def refusal(cls, model):
+        refused = super().refusal(model)
+        if refused is None and _position_rows(model) != len(model.reactions):
+            return (f"formulation 'rattle' needs every constraint of the {model.name} to be a position "
+                    "constraint phi(q) = 0 (its velocity constraints are not integrable)")
+        return refused
+
     def __init__(self, model, p, **options):
         super().__init__(model, p, **options)
-        q0, _ = model.initial_state(p)
-        if len(model.phi(list(q0), p)) != self.k:
-            raise UsageError(f"formulation 'rattle' needs every constraint of the {model.name} to be a position "
-                             "constraint phi(q) = 0 (its velocity constraints are not integrable)")
         self.force_evaluations = 0
         self._carried = None  # (t, q, v, f): the last force of a step, the first of the next (as Verlet reuses it)
 
@@ -89,3 +93,11 @@ class Rattle(OneStepFormulation):
                 return v_new
             v = v_new
         raise NumericalFailure(f"RATTLE's velocity stage did not converge at t={t!r} (step {h!r} too large?)")
+
+
+def _position_rows(model) -> int:
+    """How many of the model's constraints are position constraints (phi's rows; the rest of
+    G's rows are velocity constraints)."""
+    p = model.parameter_vector({})
+    q0, _ = model.initial_state(p)
+    return len(model.phi(list(q0), p))
