@@ -111,10 +111,11 @@ def test_study_records_every_formulation_and_goes_on_after_failures(cli, tmp_pat
     table = analyze.summarize(analyze.load_all([tmp_path]))
     pendulum = table[table.model == "pendulum"]
     assert set(pendulum.formulation) == {"acceleration", "velocity-naive", "velocity", "baumgarte", "projection",
-                                         "ggl"}
+                                         "ggl", "rattle"}
     assert set(table[table.model == "vehicle"].formulation) == {"acceleration", "velocity-naive", "velocity",
-                                                                "baumgarte", "projection"}
+                                                                "baumgarte", "projection", "lagrange-dalembert"}
     failed = table[table.status == "failed"]
     assert set(failed.formulation) == {"velocity-naive"} and len(failed) == 2  # one diagnosis per model
-    # per model: each formulation and the lstsq variant at both tolerances, the diagnosis once
-    assert len(pendulum) == 6 * 2 + 1 and len(table) - len(pendulum) == 5 * 2 + 1
+    # per model: each adaptive formulation and the lstsq variant at both tolerances, the diagnosis
+    # once, the fixed-step formulation once
+    assert len(pendulum) == 6 * 2 + 1 + 1 and len(table) - len(pendulum) == 5 * 2 + 1 + 1
