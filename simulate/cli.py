@@ -20,7 +20,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from simulate.backends.scipy_ivp import METHODS
-from simulate.errors import Interrupted, UsageError
+from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS
 from simulate.run import Run, check, record
@@ -57,6 +57,9 @@ def build_parser() -> argparse.ArgumentParser:
         _add_run_options(sub, model)
     study = commands.add_parser("study", help="every model x formulation x a tolerance ladder, into recordings/")
     study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR})")
+    study.add_argument("--long", action="store_true", help="instead: the conservative models over 10^4 s under every "
+                       "formulation at matched cost (docs/structure-preserving.md)")
+    study.add_argument("--duration", type=float, metavar="SECONDS", help="with --long: the horizon (default 1e4)")
     sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)",
                                 description="Run a grid of runs (lists in the TOML file are axes) into DIR, one "
                                 "recording per point plus the index sweep.json. Exit codes: 0 every point ok, 2 bad "
@@ -191,7 +194,16 @@ def _run_one(args) -> int:
 
 
 def _run_study(args) -> int:
-    runs = study_runs()
+    if args.duration is not None and not args.long:
+        raise UsageError("--duration goes with --long (the default study's horizons are fixed)")
+    if args.long:
+        from simulate.long_study import LONG_DURATION, long_study_runs
+
+        duration = LONG_DURATION if args.duration is None else positive_number("duration", args.duration, (1.0, 1e7))
+        print("study: matching the cost of every formulation (short probe runs)...", file=sys.stderr)
+        runs = long_study_runs(duration)
+    else:
+        runs = study_runs()
     failed = 0
     for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
         outcome = record(run, args.out / filename, on_progress=STOP.check)

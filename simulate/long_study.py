@@ -4,9 +4,7 @@ at matched cost, to see which one wins at which horizon.
 "Matched cost" is the same number of force evaluations per simulated second for every
 formulation: RATTLE's and Lagrange-d'Alembert's at their default step (2 per step of 0.01 s)
 sets the budget; a fixed-step formulation gets the step that spends it, an adaptive one
-the tolerance that does, found from short probe runs (the evaluations of an adaptive run
-grow as a power of 1/rtol, so two probes and a power law between them land close, and a
-third corrects). atol follows rtol as in the study. The fast backends are used where they
+the tolerance that does, found by bisection over short probe runs. atol follows rtol as in the study. The fast backends are used where they
 exist (cyrk for the explicit formulations, numba for the fixed-step ones).
 """
 
@@ -23,7 +21,8 @@ LONG_MODELS = ("pendulum", "double-pendulum", "knife-edge")  # conservative: an 
 LONG_DURATION = 1e4
 EVALUATIONS_PER_SECOND = 200.0  # 2 force evaluations per 0.01 s step
 PROBE_FRACTION = 0.01  # probe runs cover 1% of the horizon
-PROBE_RTOLS = (1e-6, 1e-9)
+PROBE_RANGE = (1e-12, 1e-3)  # the tolerances searched
+PROBES = 7  # bisection steps: the rtol found to within a factor of 10^(9/2^7) = 1.2
 LEFT_OUT = ("velocity-naive",)  # fails at its first evaluation: nothing to compare over time
 
 
@@ -42,23 +41,28 @@ def _have(module: str) -> bool:
 
 
 def matched_rtol(model: str, formulation: str, rate: float, probe_duration: float) -> float:
-    """The rtol at which ``formulation`` spends about ``rate`` force evaluations per second."""
+    """The rtol at which ``formulation`` spends about ``rate`` force evaluations per second:
+    bisection on log(rtol) over short probe runs (an adaptive run's evaluations fall as its
+    tolerance grows), the probe closest to the target kept."""
     target = rate * probe_duration
 
     def evaluations(rtol):
         run = Run(model=model, formulation=formulation, rtol=rtol, atol=rtol * ATOL_PER_RTOL,
                   duration=probe_duration, sample_dt=probe_duration, backend=_backend(formulation))
-        return max(simulate(run).stats.get("nfev", 0), 1)
+        outcome = simulate(run)
+        return outcome.stats.get("nfev", 0) if outcome.status == "ok" else math.inf
 
-    (r1, r2) = PROBE_RTOLS
-    n1, n2 = evaluations(r1), evaluations(r2)
-    for _ in range(2):  # nfev = c rtol^-e through the two latest probes, solved for the target
-        exponent = math.log(n2 / n1) / math.log(r1 / r2) if n1 != n2 else 0.2
-        exponent = min(max(exponent, 0.05), 2.0)
-        guess = r2 * (n2 / target) ** (1 / exponent)
-        guess = min(max(guess, RTOL_RANGE[0]), RTOL_RANGE[1])
-        r1, n1, r2, n2 = r2, n2, guess, evaluations(guess)
-    return float(f"{r2:.3g}")
+    low, high = math.log10(PROBE_RANGE[0]), math.log10(PROBE_RANGE[1])  # spends too much, too little
+    probes = {}
+    for _ in range(PROBES):
+        middle = (low + high) / 2
+        probes[middle] = evaluations(10.0**middle)
+        if probes[middle] > target:
+            low = middle
+        else:
+            high = middle
+    best = min(probes, key=lambda e: abs(math.log(max(probes[e], 1) / target)))
+    return float(f"{10.0**best:.3g}")
 
 
 def long_study_runs(duration: float = LONG_DURATION, rate: float = EVALUATIONS_PER_SECOND,
