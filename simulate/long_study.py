@@ -20,7 +20,7 @@ from simulate.study import ATOL_PER_RTOL
 LONG_MODELS = ("pendulum", "double-pendulum", "knife-edge")  # conservative: an energy to keep
 LONG_DURATION = 1e4
 EVALUATIONS_PER_SECOND = 200.0  # 2 force evaluations per 0.01 s step
-PROBE_FRACTION = 0.01  # probe runs cover 1% of the horizon
+PROBE_FRACTION, PROBE_MIN = 0.01, 20.0  # probe runs cover 1% of the horizon, at least 20 s
 PROBE_RANGE = (1e-12, 1e-3)  # the tolerances searched
 PROBES = 7  # bisection steps: the rtol found to within a factor of 10^(9/2^7) = 1.2
 LEFT_OUT = ("velocity-naive",)  # fails at its first evaluation: nothing to compare over time
@@ -79,7 +79,7 @@ def long_study_runs(duration: float = LONG_DURATION, rate: float = EVALUATIONS_P
                 run = Run(model=name, formulation=formulation, formulation_options={"step": 2.0 / rate},
                           duration=duration, sample_dt=sample_dt, backend=_backend(formulation))
             else:
-                rtol = matched_rtol(name, formulation, rate, duration * PROBE_FRACTION)
+                rtol = matched_rtol(name, formulation, rate, min(duration, max(PROBE_MIN, duration * PROBE_FRACTION)))
                 run = Run(model=name, formulation=formulation, rtol=rtol, atol=rtol * ATOL_PER_RTOL,
                           duration=duration, sample_dt=sample_dt, backend=_backend(formulation))
             runs.append((run, f"long_{run.default_filename()}"))
