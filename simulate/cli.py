@@ -20,7 +20,7 @@ import sys
 from pathlib import Path
 
 from simulate.backends import SCIPY_METHODS as METHODS
-from simulate.errors import Interrupted, UsageError
+from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS, get_model, loader
 from simulate.run import Run, check, record  # light: the integrators load when a run starts
@@ -59,6 +59,9 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR})")
     study.add_argument("--models", type=_model_list, default=list(MODELS), metavar="NAME,...",
                        help=f"the models to study: names or model files (default every built-in: {','.join(MODELS)})")
+    study.add_argument("--long", action="store_true", help="instead: the conservative models over 10^4 s under every "
+                       "formulation at matched cost (docs/structure-preserving.md)")
+    study.add_argument("--duration", type=float, metavar="SECONDS", help="with --long: the horizon (default 1e4)")
     sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)",
                                 description="Run a grid of runs (lists in the TOML file are axes) into DIR, one "
                                 "recording per point plus the index sweep.json. Exit codes: 0 every point ok, 2 bad "
@@ -99,7 +102,7 @@ def _model_list(text: str) -> list[str]:
 def _add_run_options(sub, model) -> None:
     """The run options of ``model``: only the formulations that apply to it (no ggl without a
     ``phi``) and only their options, so that the help offers nothing the run would refuse."""
-    formulations = {name: cls for name, cls in FORMULATIONS.items() if cls.applies_to(model)}
+    formulations = {name: cls for name, cls in FORMULATIONS.items() if not cls.refusal(model)}
     run = sub.add_argument_group("formulation and solver")
     run.add_argument("--formulation", default="acceleration", metavar="NAME",
                      help="; ".join(f"{name}: {cls.summary}" for name, cls in formulations.items()))
@@ -256,7 +259,16 @@ def _list_models() -> int:
 def _run_study(args) -> int:
     from tqdm import tqdm
 
-    runs = study_runs(args.models)
+    if args.duration is not None and not args.long:
+        raise UsageError("--duration goes with --long (the default study's horizons are fixed)")
+    if args.long:
+        from simulate.long_study import LONG_DURATION, long_study_runs
+
+        duration = LONG_DURATION if args.duration is None else positive_number("duration", args.duration, (1.0, 1e7))
+        print("study: matching the cost of every formulation (short probe runs)...", file=sys.stderr)
+        runs = long_study_runs(duration)
+    else:
+        runs = study_runs(args.models)
     failed = 0
     for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
         outcome = record(run, args.out / filename, on_progress=STOP.check)
