@@ -33,6 +33,7 @@ def run(*args: str, cwd=ROOT, env_extra: dict | None = None) -> subprocess.Compl
 
 def test_the_docs_include_the_example_verbatim():
     assert EXAMPLE.read_text().strip() in DOCS.read_text()
+    assert EXAMPLE.read_text().strip() in (ROOT / "README.md").read_text()
     assert len(EXAMPLE.read_text().splitlines()) < 30
 
 
