@@ -32,6 +32,7 @@ import pyarrow as pa
 import rerun as rr
 import rerun.blueprint as rrb
 
+from driftlab_files import LockedTemporary, remove_stale_temporaries
 from analyze.recordings import Recording
 
 APPLICATION_ID = "driftlab"
@@ -278,17 +279,18 @@ def write_rrd(recordings: Iterable[Recording], path: str | Path) -> int:
     when complete; returns the number of samples."""
     path = Path(path)
     check_rrd_path(path)
-    temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    remove_stale_temporaries(path)  # what killed replays to this path left
+    temporary = LockedTemporary(path)  # rerun's file sink truncates it in place: the lock stays
     rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
     try:
-        rec.save(temporary)
+        rec.save(temporary.path)
         samples = send_recordings(rec, recordings)
         rec.flush()
         rec.disconnect()
-        os.replace(temporary, path)
+        temporary.commit()
     except BaseException:
         rec.disconnect()
-        temporary.unlink(missing_ok=True)
+        temporary.discard()
         raise
     return samples
 

@@ -8,13 +8,13 @@ little-endian floats (every field written, zeros too, which is valid protobuf an
 each message the same size). ``log_time`` is the simulation time in ns, and nothing else in
 the file depends on the clock, so the same run gives the same bytes.
 
-The file is written under a temporary name beside the target and renamed when complete:
-the output path holds either the previous file or a finished recording, never a torso.
+The file is written under a temporary name beside the target, locked while it is written,
+and renamed when complete (``driftlab_files``): the output path holds either the previous
+file or a finished recording, never a torso.
 """
 
 from __future__ import annotations
 
-import glob
 import os
 import struct
 import zlib
@@ -29,6 +29,8 @@ from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Metadata,
                           SummaryOffset)
 from mcap.writer import MCAP0_MAGIC as MCAP_MAGIC
 from mcap_protobuf.schema import register_schema
+
+from driftlab_files import LockedTemporary, remove_stale_temporaries
 
 from simulate.errors import UsageError
 
@@ -110,28 +112,6 @@ def _varint(value: int) -> bytes:
         out.append(byte | (0x80 if value else 0))
         if not value:
             return bytes(out)
-
-
-def temporary_path(path: Path, pid: int | None = None) -> Path:
-    return path.with_name(f".{path.name}.{os.getpid() if pid is None else pid}.tmp")
-
-
-def remove_stale_temporaries(path: Path) -> None:
-    """Delete what a killed writer of ``path`` left behind (its process no longer runs)."""
-    for leftover in path.parent.glob(f".{glob.escape(path.name)}.*.tmp"):
-        pid = leftover.name[len(path.name) + 2:-len(".tmp")]
-        if pid.isdigit() and int(pid) != os.getpid() and not _running(int(pid)):
-            leftover.unlink(missing_ok=True)
-
-
-def _running(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:  # someone else's live process
-        return True
-    return True
 
 
 def check_writable(path: Path) -> None:
@@ -303,12 +283,11 @@ class McapRecorder:
     def __init__(self, path: Path, model_name: str, fields: tuple[str, ...]):
         self.path = Path(path)
         remove_stale_temporaries(self.path)
-        self._temporary = temporary_path(self.path)
         try:
-            self._stream = open(self._temporary, "wb")
+            self._temporary = LockedTemporary(self.path)
         except OSError as error:
             raise UsageError(f"cannot write {str(self.path)!r}: {error.strerror}") from None
-        self._writer = ChunkWriter(self._stream, len(fields))
+        self._writer = ChunkWriter(self._temporary.file, len(fields))
         self._writer.start(profile="", library="driftlab")
         schema_id = register_schema(self._writer, message_class(model_name, fields))
         self._writer.register_channel(topic(model_name), "protobuf", schema_id)
@@ -320,9 +299,7 @@ class McapRecorder:
         """Complete the file and move it to ``path`` (default: the path it was opened for)."""
         self._writer.add_metadata(RUN_METADATA, metadata)
         self._writer.finish()
-        self._stream.close()
-        os.replace(self._temporary, path or self.path)
+        self._temporary.commit(path or self.path)
 
     def abort(self) -> None:
-        self._stream.close()
-        self._temporary.unlink(missing_ok=True)
+        self._temporary.discard()
