@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import logging
 import math
 import multiprocessing
 import os
@@ -36,11 +37,13 @@ from collections import Counter, deque
 from collections.abc import Callable
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import asdict, dataclass
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, fields
 from pathlib import Path
 
 from tqdm import tqdm
 
+from driftlab_files import write_atomically
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS
@@ -50,6 +53,8 @@ INDEX = "sweep.json"
 RUN_SETTINGS = {"rtol": float, "atol": float, "method": str, "duration": float, "sample_dt": float}
 OPTIONS = {opt.name: opt for cls in FORMULATIONS.values() for opt in cls.options}
 LOST_TWICE = "worker lost twice"
+SCHEDULER_LOST = "lost with the Dask scheduler (rerun the sweep to resume)"
+SCHEDULER_TIMEOUT_S = 10  # to connect to a Dask scheduler and hear from it
 # Test hook: a worker about to compute the point with this file name kills its own process
 # (SIGKILL), as an out-of-memory killer or a lost node would. With KILL_ONCE_ENV naming a
 # marker file, it does so only while that file does not exist (and creates it first).
@@ -226,58 +231,103 @@ def _test_kill_hook(file: str) -> None:
 
 
 class _Index:
-    """``sweep.json``: one entry per point, rewritten atomically as points complete."""
+    """``sweep.json``: one entry per point, rewritten atomically as points complete.
+
+    A point whose entry in the folder's previous index has the same run settings, says it
+    was recorded, and whose recording is still there, keeps that entry: it is not run
+    again (resume). Every other point starts as ``pending``; entries of the previous index
+    that are no point of this sweep are dropped, so the index lists this sweep only."""
 
     def __init__(self, out: Path, points: list[Point]):
         self.path = out / INDEX
-        self.entries = [{"file": p.file, **asdict(p.run), "status": "pending", "reason": "", "attempts": 0,
-                         "stats": {}} for p in points]
+        recorded = _recorded_entries(self.path)
+        self.entries = []
+        for point in points:
+            entry = {"file": point.file, **asdict(point.run), "status": "pending", "reason": "", "attempts": 0,
+                     "stats": {}, "recorded": False}
+            done = recorded.get(point.file)
+            if done is not None and _same_run(done, entry) and (out / point.file).is_file():
+                entry = done
+            self.entries.append(entry)
         self.written = 0.0
         self.write()
 
-    def set(self, i: int, status: str, reason: str, stats: dict, attempts: int) -> None:
-        self.entries[i].update(status=status, reason=reason, stats=stats, attempts=attempts)
+    def set(self, i: int, status: str, reason: str, stats: dict, attempts: int, recorded: bool) -> None:
+        self.entries[i].update(status=status, reason=reason, stats=stats, attempts=attempts, recorded=recorded)
         if time.monotonic() - self.written > INDEX_EVERY_S:
             self.write()
 
     def write(self) -> None:
-        _write_atomically(self.path, (json.dumps({"schema": "driftlab.sweep/1", "points": self.entries},
-                                                 indent=1) + "\n").encode())
+        write_atomically(self.path, (json.dumps({"schema": "driftlab.sweep/1", "points": self.entries},
+                                                indent=1) + "\n").encode())
         self.written = time.monotonic()
 
 
-def _write_atomically(path: Path, data: bytes) -> None:
-    partial = path.with_name(f".{path.name}.partial")
-    partial.write_bytes(data)
-    os.replace(partial, path)
+def _recorded_entries(path: Path) -> dict[str, dict]:
+    """The entries of the index at ``path`` whose point was recorded, by file (none if the
+    index is missing or unreadable: then every point is run)."""
+    try:
+        entries = json.loads(path.read_text())["points"]
+        return {entry["file"]: entry for entry in entries if entry.get("recorded") is True}
+    except (OSError, UnicodeDecodeError, ValueError, KeyError, TypeError, AttributeError):
+        return {}
+
+
+def _same_run(entry: dict, fresh: dict) -> bool:
+    """Whether two entries are of the same point: every run setting equal (as JSON has them)."""
+    settings = [field.name for field in fields(Run)]
+    return json.loads(json.dumps({key: fresh[key] for key in settings})) == {key: entry.get(key) for key in settings}
+
+
+def recorded_count(entries: list[dict]) -> int:
+    return sum(entry["recorded"] for entry in entries)
+
+
+class SweepInterrupted(KeyboardInterrupt):
+    """SIGINT or SIGTERM during a sweep; ``entries`` is its index as written: the finished
+    points are in it (and in the folder), the others are ``pending``."""
+
+    def __init__(self, entries: list[dict]):
+        super().__init__()
+        self.entries = entries
 
 
 def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
               progress: bool | None = None) -> list[dict]:
-    """Run every point, locally on ``workers`` processes (default: every core) or on the Dask
-    cluster at ``scheduler``; returns the index entries."""
+    """Run every point not already recorded in ``out`` (see ``_Index``), locally on
+    ``workers`` processes (default: every core) or on the Dask cluster at ``scheduler``;
+    returns the index entries. Interrupted, it raises ``SweepInterrupted``."""
     out = Path(out)
     client = _dask_client(scheduler) if scheduler else None  # an unreachable cluster: nothing written
-    out.mkdir(parents=True, exist_ok=True)
-    index = _Index(out, points)
-    with tqdm(total=len(points), desc="sweep", unit="run", disable=None if progress is None else not progress) as bar:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        index = _Index(out, points)
+    except OSError as error:
+        raise UsageError(f"cannot write in the output folder {str(out)!r}: {error.strerror}") from None
+    todo = [i for i, entry in enumerate(index.entries) if not entry["recorded"]]
+    if len(todo) < len(points):
+        tqdm.write(f"sweep: resuming in {out}/: {len(points) - len(todo)} of {len(points)} points already recorded "
+                   "(skipped)")
+    with tqdm(total=len(todo), desc="sweep", unit="run", disable=None if progress is None else not progress) as bar:
         def finish(i: int, result: tuple[dict, bytes], attempts: int = 1) -> None:
             outcome, data = result
             if data:
-                _write_atomically(out / points[i].file, data)
+                write_atomically(out / points[i].file, data)
             else:  # no recording (its worker was lost): no stale one from an earlier sweep either
                 (out / points[i].file).unlink(missing_ok=True)
-            index.set(i, outcome["status"], outcome["reason"], outcome["stats"], attempts)
+            index.set(i, outcome["status"], outcome["reason"], outcome["stats"], attempts, recorded=bool(data))
             if outcome["status"] != "ok":
                 tqdm.write(f"{points[i].file}: {outcome['status']}: {outcome['reason'][:100]}")
             bar.update()
 
         try:
             if client is not None:
-                with client:
-                    _run_dask(points, client, finish)
+                with _quiet_distributed(), client:  # (closing a client that lost its scheduler logs too)
+                    _run_dask(points, todo, client, finish)
             else:
-                _run_local(points, workers or os.cpu_count() or 1, finish)
+                _run_local(points, todo, workers or os.cpu_count() or 1, finish)
+        except KeyboardInterrupt:
+            raise SweepInterrupted(index.entries) from None
         finally:
             index.write()
     return index.entries
@@ -297,11 +347,11 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     return ProcessPoolExecutor(workers, mp_context=context)
 
 
-def _run_local(points: list[Point], workers: int, finish: Callable) -> None:
+def _run_local(points: list[Point], todo: list[int], workers: int, finish: Callable) -> None:
     """A process pool; when a worker process dies the pool breaks and every point in flight
     fails with it, so those are charged one loss and rerun one at a time: a second loss
     is then surely the point's own, and it is marked failed."""
-    fresh, suspects, lost = deque(range(len(points))), deque(), Counter()
+    fresh, suspects, lost = deque(todo), deque(), Counter()
     pool, running = _pool(workers), {}
 
     def start(queue: deque) -> None:
@@ -336,26 +386,62 @@ def _run_local(points: list[Point], workers: int, finish: Callable) -> None:
                     finish(i, _failed(LOST_TWICE), 2)
                 else:
                     suspects.append(i)
-    except BaseException:  # e.g. Ctrl-C: do not wait for the points in flight
+    except BaseException:  # e.g. Ctrl-C: the points in flight are abandoned (they stay pending)
+        _kill_workers(pool)
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown()
 
 
+def _kill_workers(pool: ProcessPoolExecutor) -> None:
+    """End the pool's worker processes now: ``shutdown`` alone lets each finish its point
+    (an interpreter exiting waits for them), which may take hours."""
+    if hasattr(pool, "kill_workers"):  # Python >= 3.14
+        pool.kill_workers()
+        return
+    for process in list(pool._processes.values()):  # what kill_workers does, before 3.14
+        process.kill()
+
+
 def _dask_client(scheduler: str):
     from distributed import Client
 
+    _check_scheduler_answers(scheduler)
     try:
-        return Client(scheduler, timeout="10s")
+        return Client(scheduler, timeout=f"{SCHEDULER_TIMEOUT_S}s")
     except (OSError, TimeoutError, ValueError, TypeError) as error:
         raise UsageError(f"cannot reach the Dask scheduler {scheduler!r}: {error}") from None
 
 
-def _run_dask(points: list[Point], client, finish: Callable) -> None:
+def _check_scheduler_answers(scheduler: str) -> None:
+    """Connect and shake hands with the scheduler, within SCHEDULER_TIMEOUT_S. distributed
+    waits for the handshake's answer without a deadline, so that a listener that accepts
+    and never answers would hang ``Client(timeout=...)`` for ever."""
+    import asyncio
+
+    from distributed.comm import connect
+
+    async def handshake():
+        comm = await connect(scheduler, timeout=SCHEDULER_TIMEOUT_S)
+        await comm.close()
+
+    try:
+        with _quiet_distributed():  # a signal meanwhile: asyncio would log the tasks it cancels
+            asyncio.run(asyncio.wait_for(handshake(), SCHEDULER_TIMEOUT_S))
+    except TimeoutError:
+        raise UsageError(f"cannot reach the Dask scheduler {scheduler!r}: no answer within "
+                         f"{SCHEDULER_TIMEOUT_S:g} s") from None
+    except (OSError, ValueError, TypeError) as error:
+        raise UsageError(f"cannot reach the Dask scheduler {scheduler!r}: {error}") from None
+
+
+def _run_dask(points: list[Point], todo: list[int], client, finish: Callable) -> None:
     """Dask's scheduler reruns a lost worker's task on another worker by itself, up to its
     ``distributed.scheduler.allowed-failures`` times, and then raises KilledWorker; a
-    point that raises it is resubmitted once, then marked failed."""
+    point that raises it is resubmitted once, then marked failed. If the scheduler itself
+    is lost, so are the points not yet back: they are marked failed, not recorded."""
     from distributed import KilledWorker, as_completed
+    from distributed.client import FutureCancelledError
 
     sweep_id = uuid.uuid4().hex[:12]  # keys unique to this sweep, even on a shared cluster
     keys = {}  # task key -> (point, attempt)
@@ -366,7 +452,7 @@ def _run_dask(points: list[Point], client, finish: Callable) -> None:
         keys[future.key] = i, attempt
         return future
 
-    futures = as_completed([submit(i, 1) for i in range(len(points))])
+    futures = as_completed([submit(i, 1) for i in todo])
     for future in futures:
         i, attempt = keys.pop(future.key)
         try:
@@ -376,10 +462,30 @@ def _run_dask(points: list[Point], client, finish: Callable) -> None:
                 futures.add(submit(i, 2))
                 continue
             result = _failed(LOST_TWICE)
+        except FutureCancelledError as error:
+            result = _failed(SCHEDULER_LOST if error.reason == "scheduler-connection-lost"
+                             else f"cancelled on the cluster: {error.reason}")
         except Exception as error:  # e.g. a worker without driftlab installed
             result = _failed(f"{type(error).__name__}: {error}")
         future.release()  # the recording's bytes leave the cluster's memory
         finish(i, result, attempt)
+
+
+@contextmanager
+def _quiet_distributed():
+    """distributed logs a lost scheduler connection as errors with tracebacks (and keeps
+    trying to reconnect); the sweep says it in one line per point instead."""
+    families = ("distributed", "tornado", "asyncio")  # each logger: dask's config sets some levels one by one
+    loggers = [logging.getLogger(name) for name in (*families, *list(logging.root.manager.loggerDict))
+               if name.split(".")[0] in families]
+    levels = [logger.level for logger in loggers]
+    for logger in loggers:
+        logger.setLevel(logging.CRITICAL)
+    try:
+        yield
+    finally:
+        for logger, level in zip(loggers, levels):
+            logger.setLevel(level)
 
 
 def _interrupt(signum, frame):
@@ -387,24 +493,49 @@ def _interrupt(signum, frame):
 
 
 def command(config: Path, out: Path, workers: int | None, scheduler: str | None) -> int:
-    """``simulate sweep``: 0 every point ok, 3 some failed (recorded as such); bad input
-    raises UsageError (exit 2) before anything is written."""
+    """``simulate sweep``: 0 every point ok, 3 some failed (recorded as such) or lost; bad
+    input raises UsageError (exit 2) before anything is written; 130 interrupted."""
     if workers is not None and workers < 1:
         raise UsageError(f"--workers must be >= 1, got {workers}")
     if workers is not None and scheduler:
         raise UsageError("--workers is for a local sweep; the Dask cluster at --scheduler has its own workers")
     points = load(config)
-    if out.exists() and not out.is_dir():
-        raise UsageError(f"--out {str(out)!r} is not a folder")
+    _check_out_folder(out)
     # SIGINT and SIGTERM stop the sweep at once (simulate's handler waits for a run's next
     # step, which never comes in this process); the finished points stay, with the index
     signal.signal(signal.SIGINT, signal.default_int_handler)
     signal.signal(signal.SIGTERM, _interrupt)
     try:
         entries = run_sweep(points, out, workers=workers, scheduler=scheduler)
-    except KeyboardInterrupt:
-        print(f"simulate: sweep interrupted; the finished points are in {out}/{INDEX}", file=sys.stderr)
+    except SweepInterrupted as stop:
+        print(f"simulate: sweep interrupted: {recorded_count(stop.entries)} of {len(stop.entries)} points recorded "
+              f"in {out}/ (index {out / INDEX}); rerun the same sweep to resume", file=sys.stderr)
         return 130
+    except KeyboardInterrupt:
+        print("simulate: sweep interrupted before any point ran; nothing written", file=sys.stderr)
+        return 130
+    _mention_other_recordings(out, points)
     failed = sum(entry["status"] != "ok" for entry in entries)
-    print(f"sweep: {len(entries)} points recorded in {out}/ ({failed} failed, recorded as such); index {out / INDEX}")
+    print(f"sweep: {recorded_count(entries)} of {len(entries)} points recorded in {out}/ ({failed} failed); "
+          f"index {out / INDEX}")
     return 3 if failed else 0
+
+
+def _check_out_folder(out: Path) -> None:
+    """Refuse an output folder that cannot be written before anything runs (and without
+    creating it: an unreachable cluster must leave nothing behind)."""
+    existing = next(folder for folder in (out, *out.parents) if folder.exists())
+    if not existing.is_dir():
+        raise UsageError(f"--out {str(out)!r} is not a folder" if existing == out else
+                         f"--out {str(out)!r}: {str(existing)!r} is not a folder")
+    if not os.access(existing, os.W_OK | os.X_OK):
+        raise UsageError(f"--out {str(out)!r}: the folder {str(existing)!r} is not writable")
+
+
+def _mention_other_recordings(out: Path, points: list[Point]) -> None:
+    ours = {point.file for point in points}
+    others = [path for path in out.glob("*.mcap") if path.name not in ours]
+    if len(others) == 1:
+        print(f"sweep: 1 recording in {out}/ not a point of this sweep: left as it is, not in its index")
+    elif others:
+        print(f"sweep: {len(others)} recordings in {out}/ not points of this sweep: left as they are, not in its index")
