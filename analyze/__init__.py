@@ -21,17 +21,33 @@ replay (Rerun), bounds (bounds files, ``analyze check``), pytest_plugin, cli. No
 is written for a model by name: what a model is comes from its recording.
 """
 
-from analyze.recordings import Recording, RecordingError, load, load_all, load_each
-from analyze.description import Description, DescriptionError, describe
-from analyze.residuals import recomputed_residuals
-from analyze.drift import (Drift, GrowthLaw, cost, drift_measures, envelope, exact_tension, growth_law, measure,
-                           residual_check, residual_stats, residuals, tension_error)
-from analyze.report import OutputError, write_report
-from analyze.summary import run_summaries, run_summary, summarize
-from analyze.bounds import Bound, BoundsError, Check, assert_bounds, check, load_bounds
+import importlib
 
-__all__ = ["Recording", "RecordingError", "load", "load_all", "load_each", "measure", "Drift", "recomputed_residuals",
-           "Description", "DescriptionError", "describe", "drift_measures", "summarize", "run_summary", "run_summaries", "residuals", "residual_stats",
-           "growth_law", "GrowthLaw", "envelope", "tension_error", "exact_tension",
-           "residual_check", "cost", "write_report", "OutputError", "load_bounds", "check", "assert_bounds", "Bound",
-           "Check", "BoundsError"]
+# name -> the module that defines it, imported on first use: ``import analyze`` stays cheap
+# (pandas, scipy and matplotlib load with the first function that needs them), so that its
+# plain helpers (``analyze.expressions``, ``analyze.locked_files``) serve ``simulate`` and
+# the pytest plugin without the cost of the whole analysis
+_EXPORTS = {
+    "analyze.recordings": ("Recording", "RecordingError", "load", "load_all", "load_each"),
+    "analyze.description": ("Description", "DescriptionError", "describe"),
+    "analyze.residuals": ("recomputed_residuals",),
+    "analyze.drift": ("Drift", "GrowthLaw", "cost", "drift_measures", "envelope", "exact_tension", "growth_law",
+                      "measure", "residual_check", "residual_stats", "residuals", "tension_error"),
+    "analyze.report": ("OutputError", "write_report"),
+    "analyze.summary": ("run_summaries", "run_summary", "summarize"),
+    "analyze.bounds": ("Bound", "BoundsError", "Check", "assert_bounds", "check", "load_bounds"),
+}
+_MODULE_OF = {name: module for module, names in _EXPORTS.items() for name in names}
+__all__ = list(_MODULE_OF)
+
+
+def __getattr__(name: str):
+    if name not in _MODULE_OF:
+        raise AttributeError(f"module 'analyze' has no attribute {name!r}")
+    value = getattr(importlib.import_module(_MODULE_OF[name]), name)
+    globals()[name] = value  # once: later lookups do not come here
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(__all__))
