@@ -16,6 +16,7 @@ evaluator's syntax or naming what is not recorded, fields that do not match the 
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 
@@ -168,7 +169,7 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
         return expression
 
     return Description(
-        name=reader.name("name"), summary=reader.text("summary", ""), parameters=parameters,
+        name=reader.model_name("name"), summary=reader.text("summary", ""), parameters=parameters,
         coordinates=coordinates, velocities=velocities, reactions=reactions,
         residuals=tuple(Residual(name, formula(item, "expression", name), formula(item, "scale"),
                                  item.choice("level", LEVELS)) for item, name in residuals),
@@ -240,6 +241,13 @@ class _Reader:
         value = self.text(key)
         if not value.isidentifier() or value.startswith("_"):
             raise DescriptionError(self.key(key), f"{value!r} is not a name (letters, digits, '_')")
+        return value
+
+    def model_name(self, key: str) -> str:
+        """A model's name, as in its topic ``/<name>/state``: hyphens allowed (``slider-crank``)."""
+        value = self.text(key)
+        if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", value):
+            raise DescriptionError(self.key(key), f"{value!r} is not a model name (letters, digits, '_', '-')")
         return value
 
     def number(self, key: str) -> float:
