@@ -13,6 +13,7 @@ the samples it still holds, with ``truncated`` set.
 from __future__ import annotations
 
 import os
+import stat
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -77,7 +78,7 @@ def load(path: str | Path) -> Recording:
     """Read one recording, chunk by chunk; a file cut short gives what it holds, marked truncated."""
     path = Path(path)
     try:
-        with open(path, "rb") as stream:
+        with _open_regular_file(path) as stream:
             return _Scan(stream, path).recording()
     except _Bad as error:
         raise RecordingError(f"{path}: {error}") from None
@@ -88,10 +89,26 @@ def load(path: str | Path) -> Recording:
         raise RecordingError(f"{path}: corrupted MCAP file ({type(error).__name__}: {detail})") from None
 
 
+def _open_regular_file(path: Path):
+    """``path`` opened for reading, unless it is not a regular file: opening a FIFO would
+    block until a writer comes, and a device never ends. (O_NONBLOCK makes the open itself
+    return at once; on a regular file it changes nothing.)"""
+    descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
+    mode = os.fstat(descriptor).st_mode
+    if not stat.S_ISREG(mode):
+        os.close(descriptor)
+        kind = "a FIFO" if stat.S_ISFIFO(mode) else "a device" if stat.S_ISCHR(mode) or stat.S_ISBLK(mode) else \
+            "a socket" if stat.S_ISSOCK(mode) else "not readable as a recording"
+        raise _Bad(f"not a regular file ({kind})")
+    return os.fdopen(descriptor, "rb")
+
+
 class _Scan:
     """One pass over an MCAP file's records: schemas, channels, the ``run`` metadata, and the
     state channel's messages as blocks of columns. Chunks are checked against their CRC; the
-    data section against the data end's CRC; the message count against the summary's."""
+    data section against the data end's CRC; the message count against the summary's. A file
+    whose summary is intact (it ends with a footer whose CRC matches) was not cut short, so
+    whatever else is wrong with it is corruption, never truncation."""
 
     def __init__(self, stream, path: Path):
         self.path = path
@@ -110,7 +127,7 @@ class _Scan:
         if head != MAGIC:
             self.fail("cut inside its first bytes" if MAGIC.startswith(head)
                       else "not an MCAP file (it does not start with the MCAP magic bytes)")
-        self.expected = _summary_counts(stream, self.size)
+        self.summary_intact, self.expected = _summary_counts(stream, self.size)
         stream.seek(len(MAGIC))
         self._read(stream)
         self._flush_loose()
@@ -120,25 +137,33 @@ class _Scan:
     def fail(self, what: str):
         raise _Bad(what)
 
+    def cut_short(self, where: str) -> None:
+        """The file ends early ``where``: truncated, unless its intact summary says it was complete."""
+        if self.summary_intact:
+            self.fail(f"corrupted: {where}, yet the file ends with an intact summary")
+        self.truncated = where
+
     def _read(self, stream) -> None:
         crc, in_data, summary, statistics, first = zlib.crc32(MAGIC), True, [], None, True
         while True:
             position = stream.tell()
             head = stream.read(9)
             if len(head) < 9:
-                self.truncated = f"cut at byte {self.size}, {'inside the data' if in_data else 'in the summary'}"
+                self.cut_short(f"cut at byte {self.size}, {'inside the data' if in_data else 'in the summary'}")
                 return
             opcode, length = struct.unpack("<BQ", head)
             if first and opcode != Opcode.HEADER:
                 self.fail("not an MCAP file (no header record after the magic bytes)")
             first = False
+            if opcode == 0:  # no MCAP record has opcode 0: zeros where a record starts (a zero-filled file)
+                self.fail(f"corrupted: zero bytes where a record should start, at byte {position}")
             if length > self.size - position - 9:
+                self.cut_short(f"cut at byte {self.size}, inside a {_name(opcode)} record starting at byte {position}")
                 if opcode == Opcode.CHUNK:
                     try:
                         self._chunk(stream.read(), partial=True)
                     except Exception:  # its header is cut too, or garbled: nothing to recover from it
                         pass
-                self.truncated = f"cut at byte {self.size}, inside a {_name(opcode)} record starting at byte {position}"
                 return
             content = stream.read(length)
             if in_data and opcode != Opcode.DATA_END:
@@ -169,8 +194,11 @@ class _Scan:
                 if footer.summary_crc and footer.summary_crc != zlib.crc32(content[:16], zlib.crc32(b"".join(summary)
                                                                                                      + head)):
                     self.fail("corrupted: the summary does not match its CRC")
-                if stream.read(len(MAGIC) + 1) != MAGIC:
-                    self.truncated = "the file does not end with the MCAP magic bytes after its footer"
+                end = stream.read(len(MAGIC) + 1)
+                if not MAGIC.startswith(end):
+                    self.fail("corrupted: the footer is not followed by the MCAP magic bytes and the file's end")
+                if end != MAGIC:
+                    self.cut_short("the file does not end with the MCAP magic bytes after its footer")
                 self.statistics = statistics
                 return
 
@@ -271,7 +299,8 @@ class _Scan:
         model = self.channels[channel_id].topic[1:-len(STATE_TOPIC_SUFFIX)]
         metadata = metadata or {}
         return Recording(path=self.path, model=model, data=data, metadata=metadata,
-                         parameters=_numbers(metadata, "parameter."), stats=_numbers(metadata, "stats."),
+                         parameters=_numbers(metadata, "parameter.", self.fail),
+                         stats=_numbers(metadata, "stats.", self.fail),
                          truncated=bool(self.truncated))
 
 
@@ -400,8 +429,18 @@ def recording_paths(paths) -> list[Path]:
         elif path.exists():
             found.append(path)
         else:
-            raise RecordingError(f"{path}: no such file or folder")
+            raise RecordingError(f"{path}: {_why_missing(path)}")
     return found
+
+
+def _why_missing(path: Path) -> str:
+    """Why ``path`` cannot be found: "no such file or folder", or what stat says (a symlink loop...)."""
+    try:
+        path.stat()
+    except OSError as error:
+        if error.strerror and not isinstance(error, FileNotFoundError):
+            return error.strerror
+    return "no such file or folder"
 
 
 def _data(content: bytes) -> ReadDataStream:
@@ -424,33 +463,36 @@ def _name(opcode: int) -> str:
         return f"unknown (opcode {opcode:#x})"
 
 
-def _summary_counts(stream, size: int) -> dict[int, int]:
-    """Messages per channel from the summary's statistics, if the file ends with a footer
-    whose summary matches its CRC; else nothing (the main pass says what is wrong)."""
+def _summary_counts(stream, size: int) -> tuple[bool, dict[int, int]]:
+    """Whether the file ends with a footer whose summary matches its CRC (an intact
+    summary), and the messages per channel its statistics give; else (False, {}): the
+    main pass says what is wrong."""
     footer = 1 + 8 + 20
     if size < 2 * len(MAGIC) + footer:
-        return {}
+        return False, {}
     stream.seek(size - len(MAGIC) - footer)
     tail = stream.read(len(MAGIC) + footer)
     if tail[-len(MAGIC):] != MAGIC or tail[0] != Opcode.FOOTER:
-        return {}
+        return False, {}
     summary_start, _, crc = struct.unpack_from("<QQI", tail, 9)
     if not len(MAGIC) < summary_start < size - len(tail):
-        return {}
+        return False, {}
     stream.seek(summary_start)
     summary = stream.read(size - len(tail) - summary_start)
     if crc and zlib.crc32(tail[:25], zlib.crc32(summary)) != crc:
-        return {}
+        return False, {}
+    intact = bool(crc)  # a summary written without a CRC (allowed) vouches for nothing
     position = 0
     while position + 9 <= len(summary):
         opcode, length = struct.unpack_from("<BQ", summary, position)
         if opcode == Opcode.STATISTICS:
             try:
-                return dict(Statistics.read(_data(summary[position + 9:position + 9 + length])).channel_message_counts)
+                return intact, dict(Statistics.read(_data(summary[position + 9:position + 9 + length]))
+                                    .channel_message_counts)
             except Exception:  # garbled: the main pass finds it too
-                return {}
+                return intact, {}
         position += 9 + length
-    return {}
+    return intact, {}
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
@@ -477,5 +519,13 @@ def _decompress_partial(compression: str, data: bytes) -> bytes:
     return b""
 
 
-def _numbers(metadata: dict[str, str], prefix: str) -> dict[str, float]:
-    return {key[len(prefix):]: float(value) for key, value in metadata.items() if key.startswith(prefix)}
+def _numbers(metadata: dict[str, str], prefix: str, fail) -> dict[str, float]:
+    return {key[len(prefix):]: _number(key, value, fail) for key, value in metadata.items() if key.startswith(prefix)}
+
+
+def _number(key: str, value: str, fail) -> float:
+    """A metadata entry that must be a number; ``fail(message)`` names the entry if it is not."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return fail(f"metadata entry {key!r} is not a number: {value!r}")
