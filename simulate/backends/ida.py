@@ -22,6 +22,10 @@ KIND = "dae"
 METHODS = ("IDA",)
 DEFAULT_METHOD = "IDA"
 MAX_STEPS = 10_000_000  # a run this long has stalled: stop it rather than hang
+# IDA's error norm squares error / atol: for errors up to 1e6 (the largest state allowed) that
+# stays finite only for atol > 1e6 / sqrt(max float) ~ 1e-148 (below, IDA fails at t = 0 with
+# a message about tstop); 1e-140 leaves a margin
+ATOL_RANGE = (1e-140, 1e3)
 
 
 def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,

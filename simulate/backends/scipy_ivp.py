@@ -26,6 +26,7 @@ DEFAULT_METHOD = "RK45"  # Dormand-Prince, as MATLAB's ode45
 # history in Fortran, and a restart from scratch after every step would creep along at
 # first order with tiny steps
 CORRECTABLE = ("RK45", "RK23", "DOP853", "Radau", "BDF")
+GRID_BLOCK = 4096  # grid points evaluated from one step's dense output at a time (bounded memory)
 
 
 @dataclass
@@ -59,6 +60,7 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         formulation.check_start(0.0, y0)
         y0 = _on_manifold(formulation, np.array([0.0]), y0[None, :])[0]
         solver = METHODS[method](formulation.rhs, 0.0, y0, duration, rtol=rtol, atol=atol)
+        _check_finite_start(formulation, solver, y0)
         on_samples(np.array([0.0]), y0[None, :])
         grid_index = 1  # the next grid point t = grid_index * sample_dt still to emit
         while solver.status == "running":
@@ -70,10 +72,13 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
             if not np.all(np.isfinite(y)):
                 raise NumericalFailure(f"the state is not finite at t={t!r}: {y.tolist()}")
             if sample_dt is not None:
-                grid = _grid_points(grid_index, sample_dt, t, finished=solver.status == "finished")
-                if grid.size:
-                    on_samples(grid, _on_manifold(formulation, grid, solver.dense_output()(grid).T))
+                dense = None  # built only for a step that covers grid points
+                for grid in _grid_blocks(grid_index, sample_dt, t, finished=solver.status == "finished"):
+                    dense = dense or solver.dense_output()
+                    on_samples(grid, _on_manifold(formulation, grid, dense(grid).T))
                     grid_index += grid.size
+                    if on_progress is not None and grid.size == GRID_BLOCK:  # a long step: a safe point within
+                        on_progress(float(grid[-1]))
             corrected = formulation.project(t, y)
             if corrected is not None:
                 y = corrected
@@ -119,9 +124,30 @@ def _continue_from(solver, t, y) -> None:
         raise NumericalFailure(f"{type(solver).__name__} cannot continue from a corrected state")
 
 
-def _grid_points(first_index: int, dt: float, t_new: float, finished: bool) -> np.ndarray:
+def _check_finite_start(formulation: Formulation, solver, y0: np.ndarray) -> None:
+    """A non-finite derivative or initial step size at the start would make ``step()`` retry
+    for ever (a NaN step size never becomes too small): stop the run as failed instead."""
+    derivative = formulation.rhs(0.0, y0)
+    if not np.all(np.isfinite(derivative)):
+        raise NumericalFailure(f"the derivative is not finite at t=0: {derivative.tolist()}")
+    step_size = getattr(solver, "h_abs", 1.0)  # (LSODA chooses its own, in Fortran)
+    if not np.isfinite(step_size):
+        raise NumericalFailure(f"{type(solver).__name__} chose a non-finite first step size ({step_size!r})")
+
+
+def _grid_blocks(first_index: int, dt: float, t_new: float, finished: bool):
     """The grid times ``k * dt`` from ``first_index`` on that the step to ``t_new`` covered
-    (on the last step, with room for rounding, so that the end of the run is not lost)."""
+    (on the last step, with room for rounding, so that the end of the run is not lost), in
+    blocks of at most ``GRID_BLOCK``: one step of a run at rest can span the whole grid."""
     stop = t_new + (1e-9 * dt if finished else 0.0)
-    times = np.arange(first_index, int(stop / dt) + 2) * dt
-    return times[times <= stop]
+    last = int(stop / dt) + 1
+    while last >= first_index and last * dt > stop:
+        last -= 1
+    for start in range(first_index, last + 1, GRID_BLOCK):
+        yield np.arange(start, min(start + GRID_BLOCK, last + 1)) * dt
+
+
+def _grid_points(first_index: int, dt: float, t_new: float, finished: bool) -> np.ndarray:
+    """The grid times of ``_grid_blocks`` at once (the cyrk backend evaluates them in one call)."""
+    blocks = list(_grid_blocks(first_index, dt, t_new, finished))
+    return np.concatenate(blocks) if blocks else np.empty(0)

@@ -20,19 +20,22 @@ from simulate.models.base import Model
 
 @dataclass(frozen=True)
 class Option:
-    """A formulation's setting: a finite number > 0, or one of ``choices``."""
+    """A formulation's setting: a finite number > 0 within ``limits``, or one of ``choices``."""
 
     name: str
     default: float | str
     help: str
     choices: tuple[str, ...] = ()
+    # as for the models' parameters: far beyond these, a gain only overflows (omega^2 = inf
+    # makes every derivative NaN) or stalls the integrator
+    limits: tuple[float, float] = (1e-6, 1e6)
 
     def parse(self, value) -> float | str:
         if self.choices:
             if value not in self.choices:
                 raise UsageError(f"{self.name} must be one of {', '.join(self.choices)}, got {value!r}")
             return value
-        return positive_number(self.name, value)
+        return positive_number(self.name, value, self.limits)
 
 
 class Formulation:

@@ -41,6 +41,7 @@ class Parameter:
     limit: float = 1e6
 
 
+STATE_LIMIT = 1e6  # the same for initial positions and velocities: v0 = 1e300 only overflows
 @dataclass(frozen=True)
 class Model:
     name: str
@@ -105,7 +106,7 @@ class Model:
         for name, value in overrides.items():
             if name not in self.state_names:
                 raise UsageError(f"unknown {self.name} state {name!r} (known: {', '.join(self.state_names)})")
-            y0[self.state_names.index(name)] = _finite(f"{name}0", value)
+            y0[self.state_names.index(name)] = _within(f"{name}0", _finite(f"{name}0", value), STATE_LIMIT)
         n = len(self.coordinates)
         q, v = y0[:n], y0[n:]
         residuals = self.residual_values(t0, q, v, p)
@@ -115,6 +116,12 @@ class Model:
                 state = ", ".join(f"{s}0={float(y):g}" for s, y in zip(self.state_names, y0))
                 raise UsageError(f"inconsistent initial state ({state}): {name} = {value:.3g}, must be 0")
         return y0
+
+
+def _within(name: str, value: float, limit: float) -> float:
+    if abs(value) > limit:
+        raise UsageError(f"{name} must be at most {limit:g} in size, got {value!r}")
+    return value
 
 
 def _finite(name: str, value) -> float:
