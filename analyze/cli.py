@@ -6,7 +6,8 @@
     analyze replay runs/*.mcap --rrd OUT.rrd [--spawn | --serve-web]
                                            the runs as one Rerun recording, overlaid
 
-Exit codes: 0 done, 2 bad input (a missing or unreadable recording).
+Exit codes: 0 done, 2 bad input (a missing or unreadable recording) or an output that could
+not be written (a full disk), 130 interrupted (Ctrl-C; nothing half-written is left).
 """
 
 from __future__ import annotations
@@ -21,7 +22,7 @@ from analyze.recordings import RecordingError, load_each
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, terminal_table
 
-EXIT_USAGE = 2
+EXIT_USAGE, EXIT_INTERRUPTED = 2, 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -70,6 +71,9 @@ def _replay(args) -> int:
     except ReplayError as error:
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except RuntimeError as error:  # Rerun's file writer stopped (a full disk: it logged why just before)
+        print(f"analyze: error: cannot write {args.rrd}: {' '.join(str(error).split())}", file=sys.stderr)
+        return EXIT_USAGE
     print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
     viewer = [sys.executable, "-m", "rerun", *(["--serve-web"] if args.serve_web else []), str(args.rrd)]
     if args.spawn:
@@ -83,8 +87,8 @@ def _replay(args) -> int:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         if args.command == "replay":
             return _replay(args)
         return {"summary": _summary, "report": _report}[args.command](args)
@@ -94,6 +98,9 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough
         sys.stdout = None
         return 0
+    except KeyboardInterrupt:  # the report and the replay write under temporary names: nothing is half-written
+        print("analyze: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -5,26 +5,46 @@
     simulate study
     simulate sweep examples/sweep.toml --out recordings/sweep
 
-Exit codes: 0 done; 2 bad input (nothing written); 3 the numerics failed (the recording
-is written, with status ``failed`` and the reason); 130 interrupted by SIGINT or SIGTERM
-(the recording is completed with the samples so far, status ``interrupted``).
+Exit codes: 0 done; 2 bad input, an output file that exists (without ``--overwrite``) or
+one that cannot be written (a full disk): nothing written; 3 the numerics failed (the
+recording is written, with status ``failed`` and the reason); 130 interrupted by SIGINT or
+SIGTERM (the recording is completed with the samples so far, status ``interrupted``; if
+the run reaches no safe point within a second, or at a second Ctrl-C, nothing is written).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
+import threading
 from pathlib import Path
 
-from tqdm import tqdm
 
-from simulate.backends.scipy_ivp import METHODS
-from simulate.errors import Interrupted, UsageError
-from simulate.formulations import FORMULATIONS
-from simulate.models import MODELS
-from simulate.run import Run, check, record
-from simulate.study import STUDY_DIR, study_runs
+def _interrupted_while_starting(signum, frame):
+    sys.stderr.write("simulate: interrupted while starting; nothing written\n")
+    raise SystemExit(130)
+
+
+# Ctrl-C while the imports below load (scipy, numba's, protobuf's: half a second or more)
+# ends the command without a traceback; a program that imports this module keeps its handler
+_STARTING = (threading.current_thread() is threading.main_thread()
+             and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
+if _STARTING:
+    signal.signal(signal.SIGINT, _interrupted_while_starting)
+
+from tqdm import tqdm  # noqa: E402
+
+from simulate.backends.scipy_ivp import METHODS  # noqa: E402
+from simulate.errors import Interrupted, UsageError  # noqa: E402
+from simulate.formulations import FORMULATIONS  # noqa: E402
+from simulate.models import MODELS  # noqa: E402
+from simulate.run import ATOL_PER_RTOL, Run, check, record  # noqa: E402
+from simulate.study import RECORDINGS_DIR, STUDY_DIR, replacing, study_runs  # noqa: E402
+
+if _STARTING:
+    signal.signal(signal.SIGINT, signal.default_int_handler)
 
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
 
@@ -55,8 +75,9 @@ def build_parser() -> argparse.ArgumentParser:
         for name in model.state_names:
             initial.add_argument(f"--{name}0", dest=f"initial.{name}", type=float, metavar="VALUE")
         _add_run_options(sub, model)
-    study = commands.add_parser("study", help="every model x formulation x a tolerance ladder, into recordings/")
-    study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR})")
+    study = commands.add_parser("study", help=f"every model x formulation x a tolerance ladder, into {STUDY_DIR}/")
+    study.add_argument("--out", type=Path, default=STUDY_DIR,
+                       help=f"output folder (default {STUDY_DIR}), replaced as a whole when the study is done")
     sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)",
                                 description="Run a grid of runs (lists in the TOML file are axes) into DIR, one "
                                 "recording per point plus the index sweep.json. Exit codes: 0 every point ok, 2 bad "
@@ -91,12 +112,16 @@ def _add_run_options(sub, model) -> None:
     run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "
                      "formulations (default RK45, like ode45); IDA for the DAEs (velocity, ggl)")
     run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")
-    run.add_argument("--atol", type=float, metavar="VALUE", help=f"absolute tolerance (default {model.default_atol:g})")
+    run.add_argument("--atol", type=float, metavar="VALUE", help=f"absolute tolerance (default: rtol x {ATOL_PER_RTOL:g} "
+                     f"when --rtol is given, else {model.default_atol:g}; see docs/tolerances.md)")
     run.add_argument("--duration", type=float, metavar="VALUE", help=f"simulated time [s] (default {model.default_duration:g})")
     run.add_argument("--sample-dt", type=float, metavar="VALUE", help="record on a uniform grid of this step (from dense output) "
                                                       "instead of at every accepted step")
     out = sub.add_argument_group("output")
-    out.add_argument("--out", type=Path, metavar="PATH", help="the MCAP file to write (default recordings/<run>.mcap)")
+    out.add_argument("--out", type=Path, metavar="PATH", help=f"the MCAP file to write (default "
+                     f"{RECORDINGS_DIR}/<run>.mcap, named after every setting that differs from the model's defaults)")
+    out.add_argument("--overwrite", action="store_true", help="replace the file at the output path if there is one "
+                     "(without it, an existing file is refused)")
     out.add_argument("--rerun", action="store_true",
                      help="also stream the run live to a spawned Rerun viewer as it is computed")
     out.add_argument("--timing", action="store_true",
@@ -118,17 +143,22 @@ def _run_from_args(args) -> Run:
 class _StopRequest:
     """SIGINT and SIGTERM ask the run to stop at its next step, so that its recording is
     completed with the samples so far (status ``interrupted``). A second SIGINT stops at
-    once (the temporary file is then removed and nothing is written)."""
+    once (the temporary file is then removed and nothing is written), and so does a run
+    that reaches no safe point within ``GRACE_S`` of the signal, whatever its solver does."""
+
+    GRACE_S = 1.0
 
     def __init__(self):
         self.signal_name = ""
 
     def __enter__(self):
         self.signal_name = ""
-        self._previous = {signum: signal.signal(signum, self._handle) for signum in (signal.SIGINT, signal.SIGTERM)}
+        self._previous = {signum: signal.signal(signum, handler) for signum, handler in
+                          ((signal.SIGINT, self._handle), (signal.SIGTERM, self._handle), (signal.SIGALRM, self._overdue))}
         return self
 
     def __exit__(self, *exc):
+        signal.setitimer(signal.ITIMER_REAL, 0)
         for signum, handler in self._previous.items():  # main() may run inside another program
             signal.signal(signum, handler)
 
@@ -136,9 +166,14 @@ class _StopRequest:
         if self.signal_name and signum == signal.SIGINT:
             raise KeyboardInterrupt
         self.signal_name = signal.Signals(signum).name
+        signal.setitimer(signal.ITIMER_REAL, self.GRACE_S)  # cancelled by the safe point, if one comes in time
+
+    def _overdue(self, signum, frame):
+        raise KeyboardInterrupt
 
     def check(self, t: float) -> None:
         if self.signal_name:
+            signal.setitimer(signal.ITIMER_REAL, 0)  # the safe point came: the recording is completed
             raise Interrupted(self.signal_name)
 
 
@@ -155,6 +190,13 @@ def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None)
         return record(run, path, timing=timing, on_progress=on_progress, also=live.write if live else None)
 
 
+def _check_display() -> None:
+    """Without a display a spawned viewer only prints errors for many seconds: say so at once."""
+    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UsageError("--rerun needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); record the run, "
+                         "then replay it: analyze replay FILE.mcap --rrd FILE.rrd --serve-web")
+
+
 def _live_viewer(run: Run):
     """A spawned Rerun viewer fed with the run's rows as they come (--rerun)."""
     from simulate.live import LiveRerun  # imports rerun: only when asked for
@@ -167,10 +209,13 @@ def _live_viewer(run: Run):
 
 def _run_one(args) -> int:
     run = _run_from_args(args)
-    path = args.out or Path(STUDY_DIR) / run.default_filename()
+    check(run)  # before anything else: the default file name needs valid settings too
+    path = args.out or Path(RECORDINGS_DIR) / run.default_filename()
+    if path.exists() and not path.is_dir() and not args.overwrite:
+        raise UsageError(f"{path} exists: give --overwrite to replace it, or another --out")
     live = None
     if args.rerun:
-        check(run)  # before a viewer is spawned for it
+        _check_display()
         live = _live_viewer(run)
     try:
         outcome = _record_with_progress(run, path, timing=args.timing, live=live)
@@ -193,21 +238,25 @@ def _run_one(args) -> int:
 def _run_study(args) -> int:
     runs = study_runs()
     failed = 0
-    for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
-        outcome = record(run, args.out / filename, on_progress=STOP.check)
-        if outcome.status == "interrupted":
-            print(f"study: {outcome.reason}; stopped after {filename} (recorded as interrupted)", file=sys.stderr)
-            return EXIT_INTERRUPTED
-        if outcome.status != "ok":
-            tqdm.write(f"{filename}: {outcome.status}: {outcome.reason[:100]}...", file=sys.stderr)
-            failed += 1
+    try:
+        with replacing(args.out) as folder:
+            for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
+                outcome = record(run, folder / filename, on_progress=STOP.check)
+                if outcome.status == "interrupted":
+                    raise Interrupted(outcome.reason)
+                if outcome.status != "ok":
+                    tqdm.write(f"{filename}: {outcome.status}: {outcome.reason[:100]}...", file=sys.stderr)
+                    failed += 1
+    except Interrupted as stop:
+        print(f"study: {stop}; {args.out}/ is left as it was", file=sys.stderr)
+        return EXIT_INTERRUPTED
     print(f"study: {len(runs)} runs recorded in {args.out}/ ({failed} failed, recorded as such)")
     return 0
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         if args.command == "sweep":
             from simulate import sweep  # (and Dask) imported only for a sweep
             return sweep.command(args.config, args.out, args.workers, args.scheduler)

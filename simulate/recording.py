@@ -324,5 +324,8 @@ class McapRecorder:
         os.replace(self._temporary, path or self.path)
 
     def abort(self) -> None:
-        self._stream.close()
+        try:
+            self._stream.close()
+        except OSError:  # its last buffered bytes could not be written either (a full disk)
+            pass
         self._temporary.unlink(missing_ok=True)

@@ -29,6 +29,9 @@ RTOL_RANGE = (1e-13, 0.1)  # below ~100 machine epsilons no integrator can deliv
 ATOL_RANGE = (1e-300, 1e3)
 DURATION_RANGE = (1e-9, 1e7)
 MAX_SAMPLES = 1e8  # a uniform grid of more samples than this is surely a typo in --sample-dt
+# atol when only rtol is given: the source's own ratio (ode45's defaults 1e-3/1e-6, the
+# vehicle's 1e-5/1e-8), so that "rtol 1e-9" means what the study's rtol-1e-9 row does
+ATOL_PER_RTOL = 1e-3
 
 
 @dataclass(frozen=True)
@@ -45,13 +48,40 @@ class Run:
     sample_dt: float | None = None  # None: record every accepted step
     backend: str | None = None  # None: the one for the formulation's kind (scipy or ida)
 
-    def default_filename(self) -> str:
+    def base_filename(self) -> str:
+        """Model, formulation, its options, method and rtol: ``pendulum_baumgarte-omega3_RK45_rtol1e-06.mcap``."""
         rtol = self.rtol if self.rtol is not None else get_model(self.model).default_rtol
         options = "".join(f"-{name}{value:g}" if isinstance(value, float) else f"-{value}"
                           for name, value in sorted(self.formulation_options.items()))
-        kind = get_formulation(self.formulation).kind
-        method = self.method or BACKENDS[self.backend or DEFAULT_BACKEND[kind]].DEFAULT_METHOD
+        method = self.method or BACKENDS[self.backend_name()].DEFAULT_METHOD
         return f"{self.model}_{self.formulation}{options}_{method}_rtol{rtol:.0e}.mcap"
+
+    def default_filename(self) -> str:
+        """``base_filename`` plus every other setting that differs from the model's defaults,
+        as ``_name=value`` (``pendulum_acceleration_RK45_rtol1e-03_v0=2_duration=100.mcap``):
+        two runs that differ get different names."""
+        model = get_model(self.model)
+        p = model.parameter_vector(self.parameters)
+        defaults = dict(zip(model.state_names, model.consistent_initial_state(p, {})))
+        changed = {prm.name: self.parameters[prm.name] for prm in model.parameters
+                   if prm.name in self.parameters and float(self.parameters[prm.name]) != prm.default}
+        changed |= {f"{name}0": value for name, value in self.initial_state.items()
+                    if float(value) != defaults.get(name)}
+        default_atol = model.default_atol if self.rtol is None else self.rtol * ATOL_PER_RTOL
+        settings = {"atol": (self.atol, default_atol), "duration": (self.duration, model.default_duration),
+                    "sample_dt": (self.sample_dt, None)}
+        changed |= {name: value for name, (value, default) in settings.items()
+                    if value is not None and float(value) != default}
+        if self.backend not in (None, self.backend_name(default=True)):
+            changed["backend"] = self.backend
+        extra = "".join(f"_{name}={value:g}" if not isinstance(value, str) else f"_{name}={value}"
+                        for name, value in changed.items())
+        return self.base_filename().removesuffix(".mcap") + extra + ".mcap"
+
+    def backend_name(self, default: bool = False) -> str:
+        """The backend that integrates the run (``default``: the one for its formulation's kind)."""
+        fallback = DEFAULT_BACKEND[get_formulation(self.formulation).kind]
+        return fallback if default or self.backend is None else self.backend
 
 
 @dataclass
@@ -77,7 +107,7 @@ class _Prepared:
         self.model: Model = get_model(run.model)
         formulation_class = get_formulation(run.formulation)
         kind = formulation_class.kind
-        self.backend_name = run.backend or DEFAULT_BACKEND[kind]
+        self.backend_name = run.backend_name()
         if self.backend_name not in BACKENDS:
             raise UsageError(f"unknown backend {self.backend_name!r} (known: {', '.join(BACKENDS)})")
         self.backend = BACKENDS[self.backend_name]
@@ -92,7 +122,9 @@ class _Prepared:
         if hasattr(self.backend, "refuse"):  # combinations of its kind that a backend cannot integrate
             self.backend.refuse(formulation_class, self.method)
         self.rtol = _positive("rtol", run.rtol, self.model.default_rtol, RTOL_RANGE)
-        self.atol = _positive("atol", run.atol, self.model.default_atol, ATOL_RANGE)
+        atol_range = getattr(self.backend, "ATOL_RANGE", ATOL_RANGE)  # IDA's is narrower
+        default_atol = self.model.default_atol if run.rtol is None else self.rtol * ATOL_PER_RTOL
+        self.atol = _positive("atol", run.atol, default_atol, atol_range)
         self.duration = _positive("duration", run.duration, self.model.default_duration, DURATION_RANGE)
         self.sample_dt = None if run.sample_dt is None else _positive("sample_dt", run.sample_dt, None,
                                                                      (self.duration / MAX_SAMPLES, self.duration))
@@ -250,6 +282,9 @@ def record(run: Run, path: str | Path, *, timing: bool = False,
         metadata = prepared.description(outcome.status, outcome.reason, outcome.stats)
         metadata |= {f"negative.{name}": json.dumps(spans) for name, spans in outcome.sign_intervals.items()}
         recorder.finish(metadata, outcome.path)
+    except OSError as error:  # the disk is full, or the device failed: the temporary file goes
+        recorder.abort()
+        raise UsageError(f"cannot write {str(path)!r}: {error.strerror or error}") from None
     except BaseException:
         recorder.abort()
         raise

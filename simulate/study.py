@@ -1,15 +1,28 @@
 """The default study: every model under every formulation over a tolerance ladder, on long
-horizons, so that drift has time to show."""
+horizons, so that drift has time to show.
+
+The study has a folder of its own (``recordings/study/``), which each study replaces as a
+whole: it is recorded into a temporary folder beside it and swapped in when every run is
+done, so an interrupted study leaves the previous one as it was, and failed runs of an
+earlier study never linger."""
 
 from __future__ import annotations
 
+import os
+import shutil
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import get_model
 from simulate.run import Run
 
-STUDY_DIR = "recordings"
+RECORDINGS_DIR = "recordings"  # where single runs go by default
+STUDY_DIR = f"{RECORDINGS_DIR}/study"
+MARKER = ".driftlab-study"  # marks a folder that a study made, and so may replace
 RTOL_LADDER = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
-ATOL_PER_RTOL = 1e-3  # the source's own ratio (ode45 defaults 1e-3/1e-6; the vehicle 1e-5/1e-8)
 HORIZONS = {"pendulum": 100.0, "vehicle": 120.0}  # about 50 pendulum periods; the source's drive
 
 
@@ -19,6 +32,7 @@ DIAGNOSED_ONLY = ("velocity-naive", {})  # stops at its first evaluation: one ru
 
 
 def study_runs() -> list[tuple[Run, str]]:
+    """The runs, each with its file name; atol follows rtol (``run.ATOL_PER_RTOL``)."""
     runs = []
     for model_name, duration in HORIZONS.items():
         model = get_model(model_name)
@@ -27,6 +41,47 @@ def study_runs() -> list[tuple[Run, str]]:
                 continue
             for rtol in RTOL_LADDER[:1] if (formulation, options) == DIAGNOSED_ONLY else RTOL_LADDER:
                 run = Run(model=model_name, formulation=formulation, formulation_options=options, rtol=rtol,
-                          atol=rtol * ATOL_PER_RTOL, duration=duration)
+                          duration=duration)
                 runs.append((run, run.default_filename()))
     return runs
+
+
+@contextmanager
+def replacing(out: str | Path):
+    """A new, empty folder beside ``out`` to record a study into. When the ``with`` block
+    ends normally it replaces ``out`` as a whole; when it ends by an exception it is removed
+    and ``out`` is left as it was. Only a folder a study made (or an empty one) is replaced."""
+    out = Path(out)
+    _check_replaceable(out)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        folder = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+    except OSError as error:
+        raise UsageError(f"cannot create a folder beside {str(out)!r}: {error.strerror}") from None
+    try:
+        yield folder
+        (folder / MARKER).write_text("made by `simulate study`, which replaces this folder as a whole\n")
+        _swap_in(folder, out)
+    except BaseException:
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+
+
+def _check_replaceable(out: Path) -> None:
+    if out.exists() and not out.is_dir():
+        raise UsageError(f"study output {str(out)!r} is not a folder")
+    if out.is_dir() and any(out.iterdir()) and not (out / MARKER).exists():
+        raise UsageError(f"study output {str(out)!r} holds files that no study made; the study replaces its "
+                         "folder as a whole: choose a new or empty one")
+
+
+def _swap_in(folder: Path, out: Path) -> None:
+    """``folder`` takes the place of ``out``: two renames, so ``out`` is always a whole study
+    (for the instant between them it is absent, and the old one is still beside it)."""
+    if not out.exists():
+        os.rename(folder, out)
+        return
+    old = out.with_name(f".{out.name}.{os.getpid()}.old")
+    os.rename(out, old)
+    os.rename(folder, out)
+    shutil.rmtree(old, ignore_errors=True)

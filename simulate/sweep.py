@@ -74,7 +74,7 @@ def load(path: str | Path) -> list[Point]:
     try:
         config = tomllib.loads(path.read_text())
     except OSError as error:
-        raise UsageError(f"{path.name}: cannot read: {error.strerror}") from None
+        raise UsageError(f"{str(path)!r}: cannot read: {error.strerror}") from None  # (a folder's name may be "")
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise UsageError(f"{path.name}: invalid TOML: {error}") from None
     try:
@@ -170,11 +170,11 @@ def _model_points(model_name: str, formulations: list[str], shared: dict, sectio
 
 
 def _filename(run: Run, varied: dict) -> str:
-    """``Run.default_filename()`` (model, formulation, options, method, rtol) plus the other
+    """``Run.base_filename()`` (model, formulation, options, method, rtol) plus the other
     varied values, so the name says which point it is."""
     shown = {"method", "rtol"} | set(OPTIONS)
     extra = "".join(f"_{key}={value:g}" for key, value in varied.items() if key not in shown)
-    return run.default_filename().removesuffix(".mcap") + extra + ".mcap"
+    return run.base_filename().removesuffix(".mcap") + extra + ".mcap"
 
 
 def _unique(points: list[Point]) -> list[Point]:

@@ -119,7 +119,8 @@ def test_a_slack_cable_is_flagged_not_failed(cli, tmp_path):
     """V0 = 5 swings above the horizontal (k = 0.8): the tension of a real cable would
     turn negative near the top of each swing."""
     out = tmp_path / "swing.mcap"
-    result = cli("simulate", "pendulum", "--v0", "5", "--duration", "3", "--rtol", "1e-9", "--out", str(out))
+    result = cli("simulate", "pendulum", "--v0", "5", "--duration", "3", "--rtol", "1e-9", "--atol", "1e-6",
+                 "--out", str(out))
     assert result.returncode == 0
     assert "warning: R < 0 during t = 0.5" in result.stderr and "slack" in result.stderr
     recording = analyze.load(out)
