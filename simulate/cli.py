@@ -27,8 +27,8 @@ def _interrupted_while_starting(signum, frame):
     raise SystemExit(130)
 
 
-# Ctrl-C while the imports below load (scipy, numba's, protobuf's: half a second or more)
-# ends the command without a traceback; a program that imports this module keeps its handler
+# Ctrl-C while the imports below load (scipy, protobuf, mcap: half a second or more) ends
+# the command without a traceback; a program that imports this module keeps its own handler
 _STARTING = (threading.current_thread() is threading.main_thread()
              and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
 if _STARTING:
