@@ -6,17 +6,19 @@ formulations, every run recorded to MCAP.
     >>> trajectory.column("position_residual")   # x^2 + y^2 - l^2 at every step
 """
 
-import importlib
+from simulate.errors import NumericalFailure, UsageError
 
-# The names below are loaded when first used (PEP 562), so that importing the package is
-# instant: the ``simulate`` command then takes Ctrl-C quietly while scipy loads (see cli.py).
-_EXPORTS = {"Run": "simulate.run", "Trajectory": "simulate.run", "simulate": "simulate.run", "record": "simulate.run",
-            "UsageError": "simulate.errors", "NumericalFailure": "simulate.errors"}
-
-__all__ = ["Run", "Trajectory", "simulate", "record", "UsageError", "NumericalFailure"]
+_FROM_RUN = ("Run", "Trajectory", "record", "simulate")
 
 
 def __getattr__(name: str):
-    if name in _EXPORTS:
-        return getattr(importlib.import_module(_EXPORTS[name]), name)
+    """``Run``, ``simulate`` etc. from ``simulate.run``, imported on first use: a command
+    line that only asks for help (``simulate --help``) never loads the integrators."""
+    if name in _FROM_RUN:
+        from simulate import run
+
+        return getattr(run, name)
     raise AttributeError(f"module 'simulate' has no attribute {name!r}")
+
+
+__all__ = ["Run", "Trajectory", "simulate", "record", "UsageError", "NumericalFailure"]

@@ -18,33 +18,14 @@ import argparse
 import os
 import signal
 import sys
-import threading
 from pathlib import Path
 
-
-def _interrupted_while_starting(signum, frame):
-    sys.stderr.write("simulate: interrupted while starting; nothing written\n")
-    raise SystemExit(130)
-
-
-# Ctrl-C while the imports below load (scipy, protobuf, mcap: half a second or more) ends
-# the command without a traceback; a program that imports this module keeps its own handler
-_STARTING = (threading.current_thread() is threading.main_thread()
-             and signal.getsignal(signal.SIGINT) is signal.default_int_handler)
-if _STARTING:
-    signal.signal(signal.SIGINT, _interrupted_while_starting)
-
-from tqdm import tqdm  # noqa: E402
-
-from simulate.backends.scipy_ivp import METHODS  # noqa: E402
-from simulate.errors import Interrupted, UsageError  # noqa: E402
-from simulate.formulations import FORMULATIONS  # noqa: E402
-from simulate.models import MODELS  # noqa: E402
-from simulate.run import ATOL_PER_RTOL, Run, check, record  # noqa: E402
-from simulate.study import RECORDINGS_DIR, STUDY_DIR, replacing, study_runs  # noqa: E402
-
-if _STARTING:
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+from simulate.backends import SCIPY_METHODS as METHODS
+from simulate.errors import Interrupted, UsageError
+from simulate.formulations import FORMULATIONS
+from simulate.models import MODELS
+from simulate.run import ATOL_PER_RTOL, Run, check, record  # light: the integrators load when a run starts
+from simulate.study import RECORDINGS_DIR, STUDY_DIR, replacing, study_runs
 
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
 
@@ -82,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
                                 description="Run a grid of runs (lists in the TOML file are axes) into DIR, one "
                                 "recording per point plus the index sweep.json. Exit codes: 0 every point ok, 2 bad "
                                 "input (nothing written), 3 some points failed (recorded as such).")
-    sweep.add_argument("config", type=Path, help="the sweep's TOML file (see README, 'Sweeps')")
+    sweep.add_argument("config", type=Path, help="the sweep's TOML file (see docs/sweeps.md)")
     sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder: recordings + sweep.json")
     sweep.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: every core)")
     sweep.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed cluster instead")
@@ -181,6 +162,8 @@ STOP = _StopRequest()
 
 
 def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None):
+    from tqdm import tqdm  # imported for a run, not for --help
+
     duration = run.duration or MODELS[run.model].default_duration
     with tqdm(total=duration, unit="s", desc=path.name, leave=False, disable=None,
               bar_format="{desc}: {percentage:3.0f}%|{bar}| t={n:.3g}/{total:g} s [{elapsed}]") as bar:
@@ -236,6 +219,8 @@ def _run_one(args) -> int:
 
 
 def _run_study(args) -> int:
+    from tqdm import tqdm
+
     runs = study_runs()
     failed = 0
     try:

@@ -6,23 +6,45 @@ Both go through ``execute``, which validates everything before any work is done.
 
 from __future__ import annotations
 
-import importlib.metadata
+import importlib
 import json
 import platform
 import time
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from simulate.backends import cyrk_backend, ida, scipy_ivp
 from simulate.errors import UsageError, positive_number
 from simulate.formulations import get_formulation
 from simulate.models import Model, get_model
-from simulate.recording import McapRecorder, check_writable
 
-BACKENDS = {"scipy": scipy_ivp, "ida": ida, "cyrk": cyrk_backend}  # cyrk imports numba only when it runs
+if TYPE_CHECKING:
+    from simulate.backends import scipy_ivp
+
+
+class _Backends(Mapping):
+    """name -> backend module, each imported when first looked up: scipy's integrators,
+    SUNDIALS and (on its first run) numba load only in a process that runs them, and
+    ``simulate --help`` none of them."""
+
+    MODULES = {"scipy": "simulate.backends.scipy_ivp", "ida": "simulate.backends.ida",
+               "cyrk": "simulate.backends.cyrk_backend"}
+
+    def __getitem__(self, name: str):
+        return importlib.import_module(self.MODULES[name])
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.MODULES)
+
+    def __len__(self) -> int:
+        return len(self.MODULES)
+
+
+BACKENDS = _Backends()
 DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida"}  # by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
 RTOL_RANGE = (1e-13, 0.1)  # below ~100 machine epsilons no integrator can deliver; above, nothing is controlled
@@ -133,7 +155,39 @@ class _Prepared:
         self.formulation = formulation_class(self.model, self.p, **run.formulation_options)
 
     def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
-        """The recorded columns for states ``y`` at times ``t``."""
+        """The recorded columns for states ``y`` at times ``t``, computed over the whole
+        block at once where there is a way: compiled, where the backend compiles the
+        formulation (cyrk); otherwise from the model's batch functions (``model.batch``)
+        where the formulation has a block-wise form; otherwise sample by sample."""
+        if self._compiled_rows is not None:
+            return self._compiled_rows(t, y)
+        batch = getattr(self.model, "batch", None)
+        rows = self._batch_rows(batch, t, y) if batch is not None else None
+        return rows if rows is not None else self._rows_one_by_one(t, y)
+
+    @cached_property
+    def _compiled_rows(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
+        """The backend's compiled ``rows(t, y)`` (cyrk's), or None; made on first use, so
+        that validating a run (``check``) loads no compiler."""
+        block_rows = getattr(self.backend, "block_rows", None)
+        return block_rows(self.formulation) if block_rows is not None else None
+
+    def _batch_rows(self, batch, t: np.ndarray, y: np.ndarray) -> np.ndarray | None:
+        """The rows from the model's batch functions, or None where the formulation has no
+        block-wise multipliers or a system of the block is singular (the sample-by-sample
+        path then says where)."""
+        n, p = len(self.model.coordinates), self.p
+        Q, V = y[:, :n], y[:, n:]
+        try:
+            lam = self.formulation.batch_multipliers(batch, t, Q, V)
+        except np.linalg.LinAlgError:
+            return None
+        if lam is None:
+            return None
+        return np.hstack((t[:, None], y, batch.physical_reactions(t, Q, V, lam, p),
+                          batch.residual_values(t, Q, V, p), batch.extra_values(t, Q, V, p)))
+
+    def _rows_one_by_one(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         model, p = self.model, self.p
         rows = np.empty((len(t), len(model.fields)))
         for i, (ti, yi) in enumerate(zip(t.tolist(), y)):
@@ -142,6 +196,15 @@ class _Prepared:
             rows[i] = np.concatenate(([ti], yi, model.physical_reactions(ti, q, v, lam, p),
                                       model.residual_values(ti, q, v, p), model.extra_values(ti, q, v, p)))
         return rows
+
+    def model_record(self) -> dict[str, str] | None:
+        """The MCAP ``model`` metadata record: the model's description and this run's parameters."""
+        if self.model.description is None:
+            return None
+        return {"description": json.dumps(self.model.description, sort_keys=True)} | self._parameter_entries()
+
+    def _parameter_entries(self) -> dict[str, str]:
+        return {f"parameter.{prm.name}": repr(float(value)) for prm, value in zip(self.model.parameters, self.p)}
 
     def description(self, status: str, reason: str, stats: Mapping[str, float]) -> dict[str, str]:
         """The MCAP ``run`` metadata record: every string a reader needs to redo the run."""
@@ -159,7 +222,7 @@ class _Prepared:
             "reason": reason,
             "diagnosis": self.formulation.diagnosis,
         }
-        meta |= {f"parameter.{prm.name}": repr(float(value)) for prm, value in zip(self.model.parameters, self.p)}
+        meta |= self._parameter_entries()
         meta |= {f"initial.{name}": repr(float(value)) for name, value in zip(self.model.state_names, self.y0)}
         meta |= {f"option.{name}": value if isinstance(value, str) else repr(value)
                  for name, value in self.formulation.settings.items()}
@@ -169,6 +232,8 @@ class _Prepared:
 
 
 def package_versions() -> dict[str, str]:
+    import importlib.metadata  # here: importing it costs more than numpy on some machines
+
     versions = {"python": platform.python_version()}
     for package in ("driftlab", "numpy", "scipy", "mcap", "mcap-protobuf-support", "protobuf"):
         try:
@@ -193,12 +258,16 @@ class SignWatch:
     def update(self, rows: np.ndarray) -> None:
         t = rows[:, 0]
         for name, column in self.columns.items():
-            for ti, negative in zip(t, rows[:, column] < 0):
-                if negative and not self._open[name]:
-                    self.intervals[name].append([float(ti), float(ti)])
-                if negative:
-                    self.intervals[name][-1][1] = float(ti)
-                self._open[name] = bool(negative)
+            negative = rows[:, column] < 0
+            before = np.concatenate(([self._open[name]], negative[:-1]))  # was the previous sample negative?
+            after = np.concatenate((negative[1:], [False]))
+            starts, ends = np.flatnonzero(negative & ~before), np.flatnonzero(negative & ~after)
+            spans = self.intervals[name]
+            if self._open[name] and negative[:1].any():  # the interval open at the last block goes on
+                spans[-1][1], ends = float(t[ends[0]]), ends[1:]
+            spans.extend([float(t[start]), float(t[end])] for start, end in zip(starts, ends))
+            if len(t):
+                self._open[name] = bool(negative[-1])
 
     def warnings(self, model: Model) -> list[str]:
         return [f"{name} < 0 during {_spans(spans)}: {model.one_sided_reactions[name]}"
@@ -266,10 +335,12 @@ def record(run: Run, path: str | Path, *, timing: bool = False,
     included. A run that did not finish never replaces an existing file: it is written
     beside it as ``NAME.failed.mcap`` or ``NAME.interrupted.mcap`` (``outcome.path``).
     ``also(rows)`` receives every block of rows too (a live viewer, say)."""
+    from simulate.recording import McapRecorder, check_writable  # mcap and protobuf: only to write
+
     path = Path(path)
     prepared = _Prepared(run)  # everything is validated before the file system is touched
     check_writable(path)
-    recorder = McapRecorder(path, prepared.model.name, prepared.model.fields)
+    recorder = McapRecorder(path, prepared.model.name, prepared.model.fields, prepared.model_record())
     try:
         def sink(rows):
             recorder.write(rows)
