@@ -32,7 +32,8 @@ DIAGNOSED_ONLY = ("velocity-naive", {})  # stops at its first evaluation: one ru
 
 
 def study_runs() -> list[tuple[Run, str]]:
-    """The runs, each with its file name; atol follows rtol (``run.ATOL_PER_RTOL``)."""
+    """The runs, each with its file name (``Run.base_filename``: every run of the study has
+    its model's horizon, so the folder needs no ``_duration=``); atol follows rtol."""
     runs = []
     for model_name, duration in HORIZONS.items():
         model = get_model(model_name)
@@ -42,7 +43,7 @@ def study_runs() -> list[tuple[Run, str]]:
             for rtol in RTOL_LADDER[:1] if (formulation, options) == DIAGNOSED_ONLY else RTOL_LADDER:
                 run = Run(model=model_name, formulation=formulation, formulation_options=options, rtol=rtol,
                           duration=duration)
-                runs.append((run, run.default_filename()))
+                runs.append((run, run.base_filename()))
     return runs
 
 

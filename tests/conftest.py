@@ -41,7 +41,7 @@ def study_recording(tmp_path_factory):
     recorded = {}
 
     def path_of(run) -> Path:
-        name = run.default_filename()  # unique among the study's runs (a Run holding dicts is not hashable)
+        name = run.base_filename()  # unique among the study's runs (a Run holding dicts is not hashable)
         if name not in recorded:
             recorded[name] = record(run, folder / name).path
         return recorded[name]

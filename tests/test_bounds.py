@@ -32,7 +32,7 @@ LIMIT_KEYS = ("max", "final", "growth_max", "growth_min", "quarter_growth_max", 
 @pytest.fixture(scope="module")
 def runs(study_recording) -> dict[str, Path]:
     """A few of the study's runs, both models, five formulations, by file name."""
-    study = {run.default_filename(): run for run, _ in study_runs()}
+    study = {run.base_filename(): run for run, _ in study_runs()}
     return {name: study_recording(study[name]) for name in HANDFUL}
 
 
