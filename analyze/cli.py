@@ -8,8 +8,9 @@
     analyze check recordings/ --bounds bounds.toml [--json] [--junit-xml OUT.xml]
                                            every run against the bounds that apply to it
 
-Exit codes: 0 done, 2 bad input (a missing or unreadable recording, a bad bounds file);
-`analyze check`: 0 when every bound holds, 1 when any is exceeded.
+Exit codes: 0 done, 2 bad input (a missing or unreadable recording, a bad bounds file) or
+an output that could not be written (a full disk), 130 interrupted (Ctrl-C; nothing
+half-written is left); `analyze check`: 0 when every bound holds, 1 when any is exceeded.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
-EXIT_USAGE = 2
+EXIT_USAGE, EXIT_INTERRUPTED = 2, 130
 
 
 class _Parser(argparse.ArgumentParser):
@@ -102,6 +103,9 @@ def _replay(args) -> int:
     except ReplayError as error:
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
+    except RuntimeError as error:  # Rerun's file writer stopped (a full disk: it logged why just before)
+        print(f"analyze: error: cannot write {args.rrd}: {' '.join(str(error).split())}", file=sys.stderr)
+        return EXIT_USAGE
     print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
     if args.spawn or args.serve_web:
         try:
@@ -131,8 +135,8 @@ def _show(recordings, serve_web: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
     try:
+        args = build_parser().parse_args(argv)
         if args.command == "replay":
             return _replay(args)
         return {"summary": _summary, "report": _report, "check": _check}[args.command](args)
@@ -142,6 +146,9 @@ def main(argv: list[str] | None = None) -> int:
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough
         sys.stdout = None
         return 0
+    except KeyboardInterrupt:  # the report and the replay write under temporary names: nothing is half-written
+        print("analyze: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

@@ -45,7 +45,10 @@ class LockedTemporary:
 
     def discard(self) -> None:
         self.path.unlink(missing_ok=True)
-        self.file.close()
+        try:
+            self.file.close()
+        except OSError:  # its last buffered bytes could not be written either (a full disk)
+            pass
 
     def __enter__(self) -> LockedTemporary:
         return self

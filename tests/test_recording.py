@@ -65,7 +65,7 @@ def test_every_parameter_and_the_initial_state_are_recorded(tmp_path):
     assert meta["parameter.drag"] == "0.3" and meta["parameter.wheelbase"] == "1.0"
     assert {f"parameter.{p}" for p in ("mass", "steer_mean", "steer_amplitude", "steer_frequency",
                                        "drive_force")} <= set(meta)
-    assert meta["rtol"] == "1e-06" and meta["atol"] == "1e-08"
+    assert meta["rtol"] == "1e-06" and meta["atol"] == "1e-09"  # atol follows rtol (docs/tolerances.md)
     assert {f"initial.{s}" for s in ("x", "y", "theta", "vx", "vy", "omega")} <= set(meta)
 
 
