@@ -4,9 +4,9 @@ against their recordings (``analyze check``, the pytest plugin, ``analyze.assert
 A bounds file is TOML, a list of ``[[bound]]`` tables (docs/bounds.md)::
 
     [[bound]]
-    model = "pendulum"              # or "*"
+    model = "crane"                 # a model's name, or "*"
     formulation = "projection"      # optional, as are method, backend and rtol
-    residual = "position_residual"  # or "*" (every residual of the run), or "reaction_error"
+    residual = "cable_residual"     # or "*" (every residual of the run), or "reaction_error"
     max = "1e-12"                   # a number, or an expression of rtol, atol and T
     growth_max = 1.2                # optional: the growth law's exponent at most this
 
@@ -105,7 +105,7 @@ class Bound:
 
     @property
     def label(self) -> str:
-        """The selectors and the residual, as a test name's words: pendulum-acceleration-position_residual."""
+        """The selectors and the residual, as a test name's words: crane-acceleration-cable_residual."""
         options = (f"{name}-{value if isinstance(value, str) else f'{value:g}'}" for name, value in self.options)
         return "-".join([*(value for _, value in self.select), *options,
                          "expect-failed" if self.expect == "failed" else self.residual.replace(ANY, "all-residuals")])

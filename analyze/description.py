@@ -244,7 +244,7 @@ class _Reader:
         return value
 
     def model_name(self, key: str) -> str:
-        """A model's name, as in its topic ``/<name>/state``: hyphens allowed (``slider-crank``)."""
+        """A model's name, as in its topic ``/<name>/state``: hyphens allowed (``my-crane``)."""
         value = self.text(key)
         if not re.fullmatch(r"[A-Za-z][A-Za-z0-9_-]*", value):
             raise DescriptionError(self.key(key), f"{value!r} is not a model name (letters, digits, '_', '-')")

@@ -4,9 +4,9 @@
 
 collects one test item per (recording, bound that applies to it), under the bounds file:
 
-    bounds.toml::pendulum_acceleration_RK45_rtol1e-06.mcap::bound1-pendulum-acceleration-position_residual
+    bounds.toml::crane_acceleration_RK45_rtol1e-06.mcap::bound1-crane-acceleration-cable_residual
 
-so that ``-k`` selects by model, formulation, method or residual (``-k "pendulum and
+so that ``-k`` selects by model, formulation, method or residual (``-k "crane and
 projection"``); a failure says what was measured against what. Installed as a ``pytest11``
 entry point, the plugin is inert unless ``--driftlab-bounds`` is given: it only adds its
 options. The recordings are measured once, while collecting (one in memory at a time);

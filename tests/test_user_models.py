@@ -74,7 +74,7 @@ def test_the_docs_example_end_to_end(tmp_path, rerun_cli):
     assert run("simulate", "model", "examples/spherical_pendulum.py", "--out", str(out)).returncode == 0
     summary = run("analyze", "summary", str(out))
     assert summary.returncode == 0, summary.stderr
-    assert "spherical-pendulum" in summary.stdout and "rod_residual" in summary.stdout
+    assert "spherical-pendulum" in summary.stdout and "rod max" in summary.stdout  # rod_residual's columns
     report = run("analyze", "report", str(out), "--out", str(tmp_path / "report"))
     assert report.returncode == 0, report.stderr
     assert "spherical-pendulum" in (tmp_path / "report/report.md").read_text()
