@@ -196,11 +196,15 @@ def send_block(rec: rr.RecordingStream, description: Description, name: str, dat
     return last
 
 
+# list<fixed_size_list<float32>[2]>, as Rerun's public API builds it (not its private _ARROW_DATATYPE)
+_STRIP_TYPE = rr.components.LineStrip2DBatch([[[0.0, 0.0], [1.0, 1.0]]]).as_arrow_array().type
+
+
 def segments(start: np.ndarray, end: np.ndarray) -> list[rr.ComponentColumn]:
     """A LineStrips2D column of one segment per row, ``start[i] -> end[i]``. The arrow array is
     built with numpy: ``LineStrips2D.columns`` converts strip by strip in Python, which is most of
     a replay's time otherwise."""
-    strip_type = rr.components.LineStrip2DBatch._ARROW_DATATYPE  # list<fixed_size_list<float32>[2]>
+    strip_type = _STRIP_TYPE
     points = pa.FixedSizeListArray.from_arrays(np.stack([start, end], axis=1).astype(np.float32).reshape(-1),
                                                type=strip_type.value_type)
     strips = pa.ListArray.from_arrays(np.arange(0, 2 * len(start) + 1, 2, dtype=np.int32), points, type=strip_type)
