@@ -59,8 +59,8 @@ def build_parser() -> argparse.ArgumentParser:
     user.add_argument("options", nargs=argparse.REMAINDER, help="--<parameter> VALUE ..., run options")
     commands.add_parser("models", help="list every model: built-in and installed (entry points driftlab.models)")
     study = commands.add_parser("study", help=f"every model x formulation x a tolerance ladder, into {STUDY_DIR}/")
-    study.add_argument("--out", type=Path, help=f"output folder (default {STUDY_DIR}, with --long {LONG_STUDY_DIR}), "
-                       "replaced as a whole when the study is done")
+    study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR}, with --long "
+                       f"{LONG_STUDY_DIR}), replaced as a whole when the study is done")
     study.add_argument("--models", type=_model_list, default=list(MODELS), metavar="NAME,...",
                        help=f"the models to study: names or model files (default every built-in: {','.join(MODELS)})")
     study.add_argument("--long", action="store_true", help="instead: the conservative models over 10^4 s under every "
@@ -297,7 +297,8 @@ def _run_study(args) -> int:
         runs = long_study_runs(duration)
     else:
         runs = study_runs(args.models)
-    args.out = args.out or Path(LONG_STUDY_DIR if args.long else STUDY_DIR)
+    if args.long and args.out == Path(STUDY_DIR):  # the default: the long study has a folder of its own
+        args.out = Path(LONG_STUDY_DIR)
     failed = 0
     try:
         with replacing(args.out) as folder:
