@@ -107,7 +107,7 @@ def test_study_records_every_formulation_and_goes_on_after_failures(cli, tmp_pat
 
     monkeypatch.setattr(study, "RTOL_LADDER", (1e-4, 1e-6))
     monkeypatch.setattr(study, "HORIZONS", {"pendulum": 5.0, "vehicle": 5.0})
-    assert simulate_cli.main(["study", "--out", str(tmp_path)]) == 0
+    assert simulate_cli.main(["study", "--models", "pendulum,vehicle", "--out", str(tmp_path)]) == 0  # the source's two
     table = analyze.summarize(analyze.load_all([tmp_path]))
     pendulum = table[table.model == "pendulum"]
     assert set(pendulum.formulation) == {"acceleration", "velocity-naive", "velocity", "baumgarte", "projection",
