@@ -32,7 +32,7 @@ def study(tmp_path_factory):
     with pytest.MonkeyPatch.context() as patch:
         patch.setattr(study_module, "RTOL_LADDER", (1e-4, 1e-7))
         patch.setattr(study_module, "HORIZONS", {"pendulum": 10.0, "vehicle": 20.0})
-        assert simulate_cli.main(["study", "--out", str(recordings)]) == 0
+        assert simulate_cli.main(["study", "--models", "pendulum,vehicle", "--out", str(recordings)]) == 0
     assert analyze_cli.main(["report", str(recordings), "--out", str(out)]) == 0
     return recordings, out
 
@@ -93,16 +93,19 @@ def test_report_renders_every_figure_in_headless_chromium(study):
 @pytest.mark.slow
 @needs_chromium
 def test_the_full_studys_report_renders(tmp_path):
-    """``simulate study`` as it is (90 runs, about a minute), then its report in the browser."""
+    """``simulate study`` as it is (every built-in model, 234 runs), then its report in the browser:
+    a section per model, each with its three figures."""
     from simulate import cli as simulate_cli
+    from simulate.models import MODELS
 
     assert simulate_cli.main(["study", "--out", str(tmp_path / "recordings")]) == 0
     assert analyze_cli.main(["report", str(tmp_path / "recordings"), "--out", str(tmp_path / "report")]) == 0
     images, headings, tables, remote = open_in_chromium(tmp_path / "report" / "report.html")
-    assert len(images) == 6 and all(complete and w > 100 and h > 100 for complete, w, h in images), images
+    assert len(images) == 3 * len(MODELS) and all(complete and w > 100 and h > 100 for complete, w, h in images), images
     assert remote == [] and tables >= 10
+    assert all(any(name in heading for heading in headings) for name in MODELS), headings
     entries = json.loads((tmp_path / "report" / "summary.json").read_text())
-    assert len(entries) == 90
+    assert len(entries) == 234 and {entry["model"] for entry in entries} == set(MODELS)
     for e in entries:
         if (e["model"], e["formulation"]) == ("pendulum", "acceleration"):
             growth = e["residuals"]["position_residual"]["growth"]
