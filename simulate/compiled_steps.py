@@ -58,6 +58,23 @@ def solve(A, B):
 
 
 @njit(cache=True)
+def finite(q, v) -> bool:
+    for i in range(q.shape[0]):
+        if not (np.isfinite(q[i]) and np.isfinite(v[i])):
+            return False
+    return True
+
+
+@njit(cache=True)
+def store(out_t, out_y, row, t, q, v) -> None:
+    """A recorded sample: ``t`` and the state ``[q, v]`` into row ``row`` of the outputs."""
+    n = q.shape[0]
+    out_t[row] = t
+    out_y[row, :n] = q
+    out_y[row, n:] = v
+
+
+@njit(cache=True)
 def small_enough(change, size) -> bool:
     """As ``formulations.one_step.converged``."""
     largest_change, largest = 0.0, 1.0
@@ -133,13 +150,10 @@ def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations,
             return recorded, 2, t
         v = guess
         counts[1] += 1
-        for i in range(N):  # noqa: F821
-            if not (np.isfinite(q[i]) and np.isfinite(v[i])):
-                return recorded, 4, t_next
+        if not finite(q, v):
+            return recorded, 4, t_next
         if (index + 1) % every == 0 or index == steps - 1:
-            out_t[recorded] = t_next
-            out_y[recorded, :N] = q  # noqa: F821
-            out_y[recorded, N:] = v  # noqa: F821
+            store(out_t, out_y, recorded, t_next, q, v)
             recorded += 1
     state[:N], state[N:] = q, v  # noqa: F821
     carry[0], carry[1:] = 1.0, carried
@@ -221,13 +235,10 @@ def _lagrange_dalembert_blocks(state, p, h, duration, first, last, steps, every,
             return recorded, 2, t
         v = guess
         counts[1] += 1
-        for i in range(N):  # noqa: F821
-            if not (np.isfinite(q[i]) and np.isfinite(v[i])):
-                return recorded, 4, t_next
+        if not finite(q, v):
+            return recorded, 4, t_next
         if (index + 1) % every == 0 or index == steps - 1:
-            out_t[recorded] = t_next
-            out_y[recorded, :N] = q  # noqa: F821
-            out_y[recorded, N:] = v  # noqa: F821
+            store(out_t, out_y, recorded, t_next, q, v)
             recorded += 1
     state[:N], state[N:] = q, v  # noqa: F821
     carry[0], carry[1:] = 1.0, carried

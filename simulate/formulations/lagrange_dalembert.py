@@ -43,18 +43,6 @@ class LagrangeDAlembert(OneStepFormulation):
                     "are position constraints phi(q) = 0 (use rattle)")
         return None
 
-    def __init__(self, model, p, **options):
-        super().__init__(model, p, **options)
-        self.force_evaluations = 0
-        self._carried = None  # (t, q, v, f): the last force of a step, the first of the next
-
-    def _forces(self, t, q, v):
-        if self._carried is not None:
-            t_c, q_c, v_c, f = self._carried
-            if t_c == t and np.array_equal(q_c, q) and np.array_equal(v_c, v):
-                return f
-        self.force_evaluations += 1
-        return self.model.forces(t, q.tolist(), v.tolist(), self.p)
 
     def _kick(self, t, M, A_force, A_held, momentum, f, h):
         """``v`` with ``M v = momentum + h/2 (f + A_force^T lam)`` and ``A_held v = 0``."""

@@ -23,6 +23,21 @@ class OneStepFormulation(Formulation):
     kind = "step"
     options = (STEP,)
 
+    def __init__(self, model, p, **options):
+        super().__init__(model, p, **options)
+        self.force_evaluations = 0  # the backend reports them as nfev
+        self._carried = None  # (t, q, v, f): the last force of a step, the first of the next (as Verlet reuses it)
+
+    def _forces(self, t, q, v):
+        """The applied force at (t, q, v), reusing the previous step's last evaluation where it
+        was made at this very state."""
+        if self._carried is not None:
+            t_c, q_c, v_c, f = self._carried
+            if t_c == t and np.array_equal(q_c, q) and np.array_equal(v_c, v):
+                return f
+        self.force_evaluations += 1
+        return self.model.forces(t, q.tolist(), v.tolist(), self.p)
+
     @property
     def step_size(self) -> float:
         return self.settings["step"]

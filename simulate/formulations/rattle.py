@@ -39,18 +39,6 @@ class Rattle(OneStepFormulation):
                     "constraint phi(q) = 0 (its velocity constraints are not integrable)")
         return refused
 
-    def __init__(self, model, p, **options):
-        super().__init__(model, p, **options)
-        self.force_evaluations = 0
-        self._carried = None  # (t, q, v, f): the last force of a step, the first of the next (as Verlet reuses it)
-
-    def _forces(self, t, q, v):
-        if self._carried is not None:
-            t_c, q_c, v_c, f = self._carried
-            if t_c == t and np.array_equal(q_c, q) and np.array_equal(v_c, v):
-                return f
-        self.force_evaluations += 1
-        return self.model.forces(t, q.tolist(), v.tolist(), self.p)
 
     def step(self, t, t_next, q, v):
         model, p, h = self.model, self.p, t_next - t
