@@ -13,8 +13,10 @@ from mcap.reader import make_reader
 
 import analyze
 from simulate import Run, record
-from simulate.models.pendulum import PENDULUM
+from simulate.models import MODELS
 from simulate.recording import McapRecorder
+
+PENDULUM = MODELS["pendulum"]
 
 RUN = Run(model="pendulum", duration=25.0, sample_dt=1e-3)  # three chunks
 

@@ -23,7 +23,9 @@ from simulate import study
 from simulate.backends import scipy_ivp
 from simulate.errors import Interrupted
 from simulate.formulations import get_formulation
-from simulate.models.pendulum import PENDULUM
+from simulate.models import MODELS
+
+PENDULUM = MODELS["pendulum"]
 
 
 def main(capsys, program, *argv):
