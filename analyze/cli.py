@@ -26,6 +26,7 @@ from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
 EXIT_USAGE = 2
+EXIT_SOME_UNREADABLE = 4  # done with the readable recordings; some inputs were not (each named on stderr)
 
 
 class _Parser(argparse.ArgumentParser):

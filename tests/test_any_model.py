@@ -82,8 +82,9 @@ def state_class(fields):
 
 
 def write(path: Path, columns: dict[str, np.ndarray], description=DESCRIPTION, fields=FIELDS,
-          run: dict[str, str] | None = None, model_record: bool = True) -> Path:
-    """A recording as another tool would write it with the plain ``mcap`` writer."""
+          run: dict[str, str] | None = None, model_record: bool = True, parameters: dict[str, str] | None = None) -> Path:
+    """A recording as another tool would write it with the plain ``mcap`` writer;
+    ``parameters``: the ``parameter.*`` entries of both records (default: L and M's)."""
     cls, file = state_class(fields)
     with open(path, "wb") as stream:
         writer = Writer(stream, compression=CompressionType.ZSTD, chunk_size=64 * 1024)
@@ -91,7 +92,7 @@ def write(path: Path, columns: dict[str, np.ndarray], description=DESCRIPTION, f
         schema = writer.register_schema("other.State", "protobuf",
                                         descriptor_pb2.FileDescriptorSet(file=[file]).SerializeToString())
         channel = writer.register_channel(f"/{DESCRIPTION['name']}/state", "protobuf", schema)
-        parameters = {"parameter.L": repr(L), "parameter.m": repr(M)}
+        parameters = {"parameter.L": repr(L), "parameter.m": repr(M)} if parameters is None else parameters
         if model_record:
             text = description if isinstance(description, str) else json.dumps(description)
             writer.add_metadata("model", {"description": text, **parameters})
