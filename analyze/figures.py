@@ -18,6 +18,7 @@ at a time however many runs it covers, and a curve of 10^7 samples draws as fast
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
@@ -147,11 +148,13 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
     for ax, name in zip(axes, names):
         for v in views:
             curve = v.residuals[name]
-            keep = curve.t > 0
+            keep = (curve.t > 0) & np.isfinite(curve.t) & np.isfinite(curve.peak)  # NaN samples are not drawn
             ax.loglog(curve.t[keep], np.maximum(curve.peak[keep], FLOOR), lw=0.6, alpha=0.5, **style(v.label))
-            ax.loglog(curve.t[keep], np.maximum(np.maximum.accumulate(curve.peak)[keep], FLOOR), lw=1.5,
+            ax.loglog(curve.t[keep], np.maximum(np.maximum.accumulate(curve.peak[keep]), FLOOR), lw=1.5,
                       label=v.label, **style(v.label))
-        ax.set_xlim(left=max(v.t_end for v in views) * 1e-4)  # past the first steps
+        left = max(v.t_end for v in views) * 1e-4  # past the first steps
+        if math.isfinite(left) and left > 0 and ax.has_data():
+            ax.set_xlim(left=left)
         ax.set_xlabel("t [s]")
         ax.set_ylabel(f"|{name}| (thin) and its envelope")
         ax.set_title(name)

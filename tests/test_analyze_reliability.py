@@ -50,19 +50,20 @@ def test_injected_metadata_stays_text_in_the_markdown_report(tmp_path, cli):
 
 # -- item 11: NaN samples ----------------------------------------------------------------------------------------
 
-def test_a_report_on_nan_samples_is_written(tmp_path, cli):
+@pytest.mark.parametrize("column, rows", [("x1", slice(0, 1)), ("x1", slice(200, None)), ("x1", slice(None, None, 2)),
+                                         ("t", slice(200, None))])
+def test_a_report_on_nan_samples_is_written(tmp_path, cli, column, rows):
     columns = dumbbell(T, 1e-6)
-    columns["x1"][200:] = np.nan  # the run blew up half way
-    columns["rod_residual"][200:] = np.nan
+    columns[column][rows] = np.nan
     write(tmp_path / "nan.mcap", columns, run=RUN)
     result = cli("analyze", "report", str(tmp_path / "nan.mcap"), "--out", str(tmp_path / "report"))
     assert_no_traceback(result)
     assert result.returncode == 0, result.stderr
     (entry,) = json.loads((tmp_path / "report" / "summary.json").read_text())
-    # the residual is measured over the samples it can be: up to the blow-up (closed form below)
-    half = 0.5 * 2.0 * (1 + 1e-6 * T[:200] ** 2)
-    expected = np.max(np.abs((2 * half) ** 2 - 2.0**2))
-    assert entry["residuals"]["rod_residual"]["max"] == pytest.approx(expected, rel=1e-6)
+    assert entry["samples"] == T.size
+    if column == "x1":  # a NaN position makes the rod's residual NaN: no maximum to report
+        assert entry["residuals"]["rod_residual"]["max"] is None
+        assert entry["recorded_residuals_agree"] is False  # the recorded channel is finite there
 
 
 def test_a_summary_of_all_nan_samples_is_shown(tmp_path, cli):

@@ -98,7 +98,7 @@ def write(path: Path, columns: dict[str, np.ndarray], description=DESCRIPTION, f
             writer.add_metadata("model", {"description": text, **parameters})
         for i in range(len(columns["t"])):
             message = cls(**{name: float(columns[name][i]) for name in fields})
-            time = int(columns["t"][i] * 1e9)
+            time = int(columns["t"][i] * 1e9) if columns["t"][i] > 0 else 0  # a log time is unsigned; analyze reads t
             writer.add_message(channel, time, message.SerializeToString(), time)
         if run is not None:
             writer.add_metadata("run", {**run, **parameters})
