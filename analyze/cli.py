@@ -8,8 +8,9 @@
     analyze check recordings/ --bounds bounds.toml [--json] [--junit-xml OUT.xml]
                                            every run against the bounds that apply to it
 
-Exit codes: 0 done, 2 bad input (a missing or unreadable recording, a bad bounds file);
-`analyze check`: 0 when every bound holds, 1 when any is exceeded.
+Exit codes: 0 done, 2 bad input (a missing path, no readable recording, a bad bounds file),
+4 done with the readable recordings, but some files were not (each named on stderr; summary,
+report and replay); `analyze check`: 0 when every bound holds, 1 when any is exceeded.
 """
 
 from __future__ import annotations
@@ -80,22 +81,24 @@ def _check(args) -> int:
     return EXIT_EXCEEDED if exceeded else 0
 
 
-def _summary(args) -> int:
-    entries = run_summaries(load_each(args.paths), progress=None)
+def _summary(args, unreadable: dict) -> int:
+    entries = run_summaries(load_each(args.paths, unreadable), progress=None)
+    if not entries and unreadable:
+        raise RecordingError(f"no readable recording in {' '.join(args.paths)}")
     print(json.dumps(entries, indent=2, allow_nan=False) if args.json else terminal_table(entries))
     return 0
 
 
-def _report(args) -> int:
-    paths = write_report(load_each(args.paths), args.out, progress=None)
+def _report(args, unreadable: dict) -> int:
+    paths = write_report(load_each(args.paths, unreadable), args.out, progress=None, unreadable=unreadable)
     print(f"report: {paths['html']}, {paths['markdown']}, {paths['json']}")
     return 0
 
 
-def _replay(args) -> int:
+def _replay(args, unreadable: dict) -> int:
     from analyze.replay import ReplayError, write_rrd  # imports rerun: only for this command
 
-    recordings = load_each(args.paths)
+    recordings = load_each(args.paths, unreadable)
     if not len(recordings):
         raise RecordingError(f"no recordings in {' '.join(args.paths)}")
     try:
@@ -133,16 +136,25 @@ def _show(recordings, serve_web: bool) -> None:
 
 def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
+    unreadable: dict[Path, str] = {}  # summary, report and replay skip a bad file, named here, and go on
     try:
-        if args.command == "replay":
-            return _replay(args)
-        return {"summary": _summary, "report": _report, "check": _check}[args.command](args)
+        if args.command == "check":
+            return _check(args)
+        code = {"summary": _summary, "report": _report, "replay": _replay}[args.command](args, unreadable)
     except (RecordingError, OutputError, BoundsError) as error:
+        _name_unreadable(unreadable)
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough
         sys.stdout = None
         return 0
+    _name_unreadable(unreadable)
+    return EXIT_SOME_UNREADABLE if unreadable and code == 0 else code
+
+
+def _name_unreadable(unreadable: dict[Path, str]) -> None:
+    for error in unreadable.values():  # each message names its file
+        print(f"analyze: skipped: {error}", file=sys.stderr)
 
 
 if __name__ == "__main__":

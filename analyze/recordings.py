@@ -418,16 +418,31 @@ def load_all(paths) -> list[Recording]:
 class load_each:  # noqa: N801 (used as a function)
     """The recordings among ``paths``, as ``load_all`` finds them, each read only when the
     iteration reaches it: ``analyze.write_report(analyze.load_each(["recordings/"]), "report/")``
-    holds one run in memory at a time. It has a ``len`` (for progress bars)."""
+    holds one run in memory at a time. It has a ``len`` (for progress bars).
 
-    def __init__(self, paths):
+    ``unreadable``: a dict to skip the files that cannot be read instead of raising, each put
+    there (path -> the ``RecordingError``'s one line) as it is met; a second pass (replay
+    reads the runs twice) and ``len`` then leave it out."""
+
+    def __init__(self, paths, unreadable: dict[Path, str] | None = None):
         self.paths = recording_paths(paths)
+        self.unreadable = unreadable
 
     def __len__(self) -> int:
         return len(self.paths)
 
     def __iter__(self):
-        return map(load, self.paths)
+        for path in list(self.paths):
+            try:
+                recording = load(path)
+            except RecordingError as error:
+                if self.unreadable is None:
+                    raise
+                self.unreadable[path] = str(error)
+                self.paths.remove(path)
+                continue
+            yield recording
+            del recording  # before the next file is read
 
 
 def recording_paths(paths) -> list[Path]:

@@ -302,6 +302,8 @@ def _overview(recordings: Iterable[Recording]):
                      typical_force(description, recording.parameters, columns),
                      extent(description, recording.parameters, columns)))
         del recording, columns  # before the next file is read
+    if not seen:
+        raise ReplayError("no recording to replay")
     names = run_names([r for r, *_ in seen])
     models = dict.fromkeys(r.description.name for r, *_ in seen)
     ours = {model: [run for run in seen if run[0].description.name == model] for model in models}

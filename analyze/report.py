@@ -16,14 +16,14 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from dataclasses import dataclass, replace
 from statistics import median
 
 from analyze import figures
 from analyze.drift import AGREEMENT, ROUND_OFF, measure
-from analyze.recordings import Recording
+from analyze.recordings import Recording, RecordingError
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
 
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
@@ -354,7 +354,7 @@ def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tup
     return out
 
 
-def _sections(entries: list[dict]):
+def _sections(entries: list[dict], unreadable: dict[Path, str]):
     """The report as (kind, payload) items, rendered to Markdown and HTML alike."""
     yield "h1", "driftlab drift report"
     models = dict.fromkeys(e["model"] for e in entries)
@@ -365,6 +365,9 @@ def _sections(entries: list[dict]):
                 "minus its initial one. The growth law is the envelope max_{s≤t} |r(s)| fitted as a·t^p on log-log "
                 f"(t ≥ 1% of the horizon), not fitted where the residual stays below {ROUND_OFF:g} "
                 "(at round-off). Runs are never merged: each has its own cell.")
+    if unreadable:
+        yield "h2", "Files left out: they could not be read"
+        yield "ul", list(unreadable.values())  # each message names its file
     yield "h2", "Which formulation keeps which constraint, at what cost"
     yield "ul", conclusions(entries)
     failed = failures(entries)
@@ -388,10 +391,11 @@ def _sections(entries: list[dict]):
         yield "figures", model
 
 
-def render(entries: list[dict], images: list[tuple[str, str, str, bytes]]) -> tuple[str, str]:
+def render(entries: list[dict], images: list[tuple[str, str, str, bytes]],
+           unreadable: dict[Path, str] | None = None) -> tuple[str, str]:
     """(Markdown, HTML) of the report; the HTML embeds the images, the Markdown links them."""
     md, body = [], []
-    for kind, payload in _sections(entries):
+    for kind, payload in _sections(entries, unreadable or {}):
         if kind in ("h1", "h2", "h3"):
             level = int(kind[1])
             md.append(f"{'#' * level} {payload}\n")
@@ -420,11 +424,14 @@ def render(entries: list[dict], images: list[tuple[str, str, str, bytes]]) -> tu
     return "\n".join(md), page
 
 
-def write_report(recordings: Iterable[Recording], out: str | Path, progress: bool | None = False) -> dict[str, Path]:
+def write_report(recordings: Iterable[Recording], out: str | Path, progress: bool | None = False,
+                 unreadable: Mapping[Path, str] | None = None) -> dict[str, Path]:
     """Write out/report.html, out/report.md (+ out/figures/*.png) and out/summary.json.
 
     The runs are measured one after the other and only their summaries and ``RunView``s are
-    kept: given ``load_each(...)`` (as ``analyze report`` gives it), memory holds one run at a time."""
+    kept: given ``load_each(...)`` (as ``analyze report`` gives it), memory holds one run at a time.
+    ``unreadable``: the files ``load_each(paths, unreadable)`` skipped (filled as the runs are
+    read); the report names them, and is not written when no file could be read."""
     out = Path(out)
     made = [folder for folder in (out / "figures", *(out / "figures").parents) if not folder.exists()]
     try:
@@ -440,12 +447,14 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
             entries.append(run_summary(recording, drift))
             views.append(figures.view(recording, drift))
             del recording  # before the next file is read
+        if unreadable and not entries:
+            raise RecordingError(f"none of the {len(unreadable)} files could be read")
     except BaseException:  # a bad recording: leave no empty report folder behind
         for folder in made:  # innermost first
             folder.rmdir()
         raise
     images = build_figures(views, entries)
-    markdown, page = render(entries, images)
+    markdown, page = render(entries, images, dict(unreadable or {}))
     paths = {"html": out / "report.html", "markdown": out / "report.md", "json": out / "summary.json"}
     try:
         for _, name, _, png in images:
