@@ -220,20 +220,21 @@ def conclusions(entries: list[dict]) -> list[str]:
             runs = row["entries"]
             ok = [e for e in runs if e["status"] == "ok" and e["samples"]]
             if not ok:
-                lines.append(f"**{model}, {label}** fails at once"
+                lines.append(f"**{md_text(model)}, {md_text(label)}** fails at once"
                              + (" (its reason: below)." if runs[0]["reason"] else ", with no reason recorded."))
                 continue
             verdicts = "; ".join(_verdict(ok, name) for name in ok[0]["residuals"])
             cost = _cost(ok, _baseline(grouping, label), runs[0]["formulation"] == BASELINE)
-            lines.append(f"**{model}, {label}** {verdicts}{cost}.")
+            lines.append(f"**{md_text(model)}, {md_text(label)}** {verdicts}{cost}.")
     return lines
 
 
 def failures(entries: list[dict]) -> list[str]:
     """Every run that did not finish, in its own words; and what the runs that carried on
     past a singularity (on_singular=lstsq) made of it."""
-    lines = [f"**{e['model']}** (`{e['file']}`, {figures.variant(e)}) stopped ({e['status']}): "
-             f"{e['reason'] or 'no reason recorded'}" for e in entries if e["status"] not in ("ok", "")]
+    lines = [f"**{md_text(e['model'])}** ({md_text(e['file'])}, {md_text(figures.variant(e))}) stopped "
+             f"({md_text(e['status'])}): {md_text(e['reason'] or 'no reason recorded')}"
+             for e in entries if e["status"] not in ("ok", "")]
     for model in dict.fromkeys(e["model"] for e in entries):
         carried = [e for e in entries if e["model"] == model and e["options"].get("on_singular") == "lstsq"
                    and e["status"] == "ok" and e["diagnosis"]]
@@ -242,11 +243,11 @@ def failures(entries: list[dict]) -> list[str]:
                      if name not in carried[0]["invariants"]}
             stopped = {e["reason"] for e in entries if e["model"] == model and e["status"] == "failed"}
             said = ("the same diagnosis" if any(carried[0]["diagnosis"] in r for r in stopped)
-                    else f"the diagnosis '{carried[0]['diagnosis']}'")
-            lines.append(f"**{model}, on_singular=lstsq** ({len(carried)} runs) carried on past {said}, "
+                    else f"the diagnosis '{md_text(carried[0]['diagnosis'])}'")
+            lines.append(f"**{md_text(model)}, on_singular=lstsq** ({len(carried)} runs) carried on past {said}, "
                          "as MATLAB/Octave do; the least-squares solution then "
                          f"violates the constraints whatever the tolerance: "
-                         + ", ".join(f"max |{n}| = {_g(v)}" for n, v in worst.items()) + ".")
+                         + ", ".join(f"max |{md_text(n)}| = {_g(v)}" for n, v in worst.items()) + ".")
     return lines
 
 
@@ -297,7 +298,7 @@ def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, lis
 
 def _markdown_table(header, rows) -> str:
     def line(cells):
-        return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+        return "| " + " | ".join(md_text(c).replace("|", "\\|") for c in cells) + " |"
     return "\n".join([line(header), line(["---"] * len(header)), *map(line, rows)])
 
 
@@ -307,11 +308,34 @@ def _html_table(header, rows) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def md_text(text) -> str:
+    """A recording's own words (a reason, a formulation, a file name...) as Markdown that shows
+    them as they are and makes nothing of them: one line (line breaks and control characters
+    become spaces, so no heading or list can start), no HTML (``&``, ``<``, ``>`` as entities),
+    no code, emphasis, link or strike-through (``\\ ` * # ~``, an ``_`` that is not inside a word
+    and a ``(`` after ``]`` backslash-escaped). ``_md_inline`` undoes exactly this for the HTML."""
+    text = re.sub(r"[\x00-\x1f\x7f\u2028\u2029]+", " ", str(text))
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    text = re.sub(r"([\\`*#~])", r"\\\1", text)
+    text = re.sub(r"(?<![A-Za-z0-9])_|_(?![A-Za-z0-9])", r"\\_", text)
+    return text.replace("](", "]\\(")
+
+
+_MD_ESCAPED = re.compile(r"\\([\\`*#~_(])|&(?:amp|lt|gt);")  # what md_text escapes
+
+
 def _md_inline(text: str) -> str:
-    """The little Markdown the sentences use (**bold**, `code`), as HTML."""
-    text = html.escape(text)
+    """The little Markdown the sentences use (**bold**, `code`, and ``md_text``'s escapes), as HTML."""
+    literal: list[str] = []  # the escaped characters, held out of the markup's way
+
+    def hold(match) -> str:
+        literal.append(match.group(1) or html.unescape(match.group(0)))
+        return f"\0{len(literal) - 1}\0"  # md_text leaves no NUL in the text
+
+    text = html.escape(_MD_ESCAPED.sub(hold, text))
     text = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", text)
-    return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+    text = re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+    return re.sub("\0(\\d+)\0", lambda match: html.escape(literal[int(match.group(1))]), text)
 
 
 # -- the report ---------------------------------------------------------------------------
@@ -358,7 +382,7 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
     """The report as (kind, payload) items, rendered to Markdown and HTML alike."""
     yield "h1", "driftlab drift report"
     models = dict.fromkeys(e["model"] for e in entries)
-    counts = ", ".join(f"{m}: {sum(e['model'] == m for e in entries)}" for m in models)
+    counts = ", ".join(f"{md_text(m)}: {sum(e['model'] == m for e in entries)}" for m in models)
     yield "p", (f"{len(entries)} runs ({counts}). "
                 "Every residual is recomputed from the recorded states with the formulas of the recording's own "
                 "model description, evaluated by the analysis side; a conserved quantity's drift is its value "
@@ -367,7 +391,7 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
                 "(at round-off). Runs are never merged: each has its own cell.")
     if unreadable:
         yield "h2", "Files left out: they could not be read"
-        yield "ul", list(unreadable.values())  # each message names its file
+        yield "ul", [md_text(error) for error in unreadable.values()]  # each message names its file
     yield "h2", "Which formulation keeps which constraint, at what cost"
     yield "ul", conclusions(entries)
     failed = failures(entries)
@@ -379,12 +403,13 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
     yield "p", (f"All {len(entries)} runs' recorded residual and extra channels agree with the recomputed ones "
                 f"within {AGREEMENT:g} (relative to max(1, |r|))." if not disagreeing else
                 f"{len(disagreeing)} runs DISAGREE with the recomputed channels: " + "; ".join(
-                    f"{e['file']}: " + ", ".join(f"{k} {_g(v, 2)}" for k, v in e["recorded_disagreement"].items()
-                                                 if v is None or v > AGREEMENT) for e in disagreeing))
+                    f"{md_text(e['file'])}: " + ", ".join(f"{md_text(k)} {_g(v, 2)}" for k, v
+                                                          in e["recorded_disagreement"].items()
+                                                          if v is None or v > AGREEMENT) for e in disagreeing))
     for model in models:
         grouping = group(entries, model)
         yield "h2", f"{model}"
-        yield "p", _settings_sentence(grouping, sum(e["model"] == model for e in entries))
+        yield "p", md_text(_settings_sentence(grouping, sum(e["model"] == model for e in entries)))
         for title, header, rows in model_tables(entries, grouping):
             yield "h3", title
             yield "table", (header, rows)
