@@ -21,7 +21,7 @@ import sys
 from pathlib import Path
 
 from analyze.bounds import BoundsError, check, checks_table, load_bounds, write_junit_xml
-from analyze.recordings import RecordingError, load_each
+from analyze.recordings import NoReadableRecording, RecordingError, load_each
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, terminal_table
 
@@ -84,7 +84,7 @@ def _check(args) -> int:
 def _summary(args, unreadable: dict) -> int:
     entries = run_summaries(load_each(args.paths, unreadable), progress=None)
     if not entries and unreadable:
-        raise RecordingError(f"no readable recording in {' '.join(args.paths)}")
+        raise NoReadableRecording(f"no readable recording in {' '.join(args.paths)}")
     print(json.dumps(entries, indent=2, allow_nan=False) if args.json else terminal_table(entries))
     return 0
 
@@ -104,6 +104,8 @@ def _replay(args, unreadable: dict) -> int:
     try:
         samples = write_rrd(recordings, args.rrd)
     except ReplayError as error:
+        if unreadable and not len(recordings):
+            raise NoReadableRecording(str(error)) from None
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
@@ -141,6 +143,9 @@ def main(argv: list[str] | None = None) -> int:
         if args.command == "check":
             return _check(args)
         code = {"summary": _summary, "report": _report, "replay": _replay}[args.command](args, unreadable)
+    except NoReadableRecording:  # each file's own line says it all
+        _name_unreadable(unreadable, "error")
+        return EXIT_USAGE
     except (RecordingError, OutputError, BoundsError) as error:
         _name_unreadable(unreadable)
         print(f"analyze: error: {error}", file=sys.stderr)
@@ -152,9 +157,9 @@ def main(argv: list[str] | None = None) -> int:
     return EXIT_SOME_UNREADABLE if unreadable and code == 0 else code
 
 
-def _name_unreadable(unreadable: dict[Path, str]) -> None:
+def _name_unreadable(unreadable: dict[Path, str], what: str = "skipped") -> None:
     for error in unreadable.values():  # each message names its file
-        print(f"analyze: skipped: {error}", file=sys.stderr)
+        print(f"analyze: {what}: {error}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -13,6 +13,7 @@ the samples it still holds, with ``truncated`` set.
 
 from __future__ import annotations
 
+import math
 import os
 import struct
 import zlib
@@ -40,6 +41,10 @@ MAX_CHUNK = 2**31  # bytes, uncompressed: a larger size in a chunk record is a c
 
 class RecordingError(ValueError):
     """A file that is not a readable driftlab recording; the message names the file."""
+
+
+class NoReadableRecording(RecordingError):
+    """Every file given was unreadable (``load_each(paths, unreadable)`` names each)."""
 
 
 class _Bad(Exception):
@@ -298,6 +303,10 @@ class _Scan:
                 if prm.name not in parameters:
                     self.fail(f"no value of the parameter {prm.name!r} (key 'parameter.{prm.name}' of the "
                               f"{RUN_METADATA!r} or {MODEL_METADATA!r} record)")
+                value = parameters[prm.name]
+                if not math.isfinite(value) or (prm.positive and value <= 0):
+                    self.fail(f"parameter.{prm.name} = {value:g}: the model description says it is "
+                              + ("positive" if prm.positive else "a number") + " (a crafted or corrupted record)")
         return Recording(path=self.path, model=model, data=data, metadata=metadata, parameters=parameters,
                          stats=_numbers(metadata, "stats."), truncated=bool(self.truncated),
                          model_description=description)

@@ -23,7 +23,7 @@ from statistics import median
 
 from analyze import figures
 from analyze.drift import AGREEMENT, ROUND_OFF, measure
-from analyze.recordings import Recording, RecordingError
+from analyze.recordings import NoReadableRecording, Recording
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
 
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
@@ -177,14 +177,24 @@ def _verdict(runs: list[dict], name: str) -> str:
     laws = [e["residuals"][name]["growth"] for e in runs
             if e["residuals"][name]["growth"] and e["residuals"][name]["max"] >= ROUND_OFF]
     fitted = [g for g in laws if g["r2"] >= GOOD_FIT]
-    per_rtol = max(e["residuals"][name]["max"] / e["rtol"] for e in runs if e["rtol"])
+    relative = [e["residuals"][name]["max"] / e["rtol"] for e in runs if _tolerance(e)]
+    per_rtol = max(relative) if relative else None  # None: no run says which tolerance it kept
     if fitted and median(g["p"] for g in fitted) > DRIFT_P:
         law = (f"t^p, p = {_span([g['p'] for g in fitted], lambda v: f'{v:.2f}')} "
                f"(R² ≥ {min(g['r2'] for g in fitted):.2f})")
+        if per_rtol is None:
+            return f"lets `{name}` drift as {law}, up to {_g(max(maxima), 2)} by the end"
         if per_rtol <= AT_TOLERANCE:
             return f"holds `{name}` within {per_rtol:.2g} × rtol, though its envelope still grows as {law}"
         return f"lets `{name}` drift as {law}, up to {per_rtol:.3g} × rtol by the end"
+    if per_rtol is None:
+        return f"keeps `{name}` bounded (max {_g(max(maxima), 2)})"
     return f"keeps `{name}` bounded, at the tolerance's level (max {per_rtol:.2g} × rtol)"
+
+
+def _tolerance(entry: dict) -> bool:
+    """Whether the run recorded a usable rtol (a crafted one may say -1 or nothing)."""
+    return entry["rtol"] is not None and entry["rtol"] > 0
 
 
 def _baseline(grouping: Grouping, label: str) -> dict[float, int]:
@@ -346,7 +356,7 @@ def _representative(views: list[figures.RunView], grouping: Grouping, entries: l
     chosen = []
     by_path = {e["path"]: (v, e) for v, e in zip(views, entries)}
     for label, row in grouping.rows.items():
-        ok = [e for e in row["entries"] if e["status"] == "ok" and e["samples"] and e["rtol"]]
+        ok = [e for e in row["entries"] if e["status"] == "ok" and e["samples"] and _tolerance(e)]
         if ok:
             best = min(ok, key=lambda e: abs(math.log10(e["rtol"] / REPRESENTATIVE_RTOL)))
             chosen.append(replace(by_path[best["path"]][0], label=label))
@@ -473,7 +483,7 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
             views.append(figures.view(recording, drift))
             del recording  # before the next file is read
         if unreadable and not entries:
-            raise RecordingError(f"none of the {len(unreadable)} files could be read")
+            raise NoReadableRecording(f"none of the {len(unreadable)} files could be read")
     except BaseException:  # a bad recording: leave no empty report folder behind
         for folder in made:  # innermost first
             folder.rmdir()

@@ -130,8 +130,11 @@ def test_odd_run_metadata_gives_a_report_or_a_named_field(tmp_path, cli, key, va
     assert_no_traceback(result)
     if result.returncode == 2:
         assert_one_line_error(result, str(path), key)
-    else:
-        assert result.returncode == 0, result.stderr
+        return
+    assert result.returncode == 0, result.stderr
+    (entry,) = json.loads((tmp_path / "report" / "summary.json").read_text())
+    half = 0.5 * 2.0 * (1 + 1e-6 * T**2)  # the samples are not odd: their residual is the closed form's
+    assert entry["residuals"]["rod_residual"]["max"] == pytest.approx(np.max((2 * half) ** 2 - 4.0), rel=1e-6)
 
 
 # -- item 19: one bad file among good ones -----------------------------------------------------------------------
