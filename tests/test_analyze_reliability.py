@@ -53,7 +53,7 @@ def test_injected_metadata_stays_text_in_the_markdown_report(tmp_path, cli):
 @pytest.mark.parametrize("column, rows", [("x1", slice(0, 1)), ("x1", slice(200, None)), ("x1", slice(None, None, 2)),
                                          ("t", slice(200, None))])
 def test_a_report_on_nan_samples_is_written(tmp_path, cli, column, rows):
-    columns = dumbbell(T, 1e-6)
+    columns = dumbbell(T.copy(), 1e-6)  # its "t" is the array given: T stays as it is
     columns[column][rows] = np.nan
     write(tmp_path / "nan.mcap", columns, run=RUN)
     result = cli("analyze", "report", str(tmp_path / "nan.mcap"), "--out", str(tmp_path / "report"))
