@@ -8,9 +8,11 @@
     analyze check recordings/ --bounds bounds.toml [--json] [--junit-xml OUT.xml]
                                            every run against the bounds that apply to it
 
-Exit codes: 0 done, 2 bad input (a missing or unreadable recording, a bad bounds file) or
-an output that could not be written (a full disk), 130 interrupted (Ctrl-C; nothing
-half-written is left); `analyze check`: 0 when every bound holds, 1 when any is exceeded.
+Exit codes: 0 done, 2 bad input (a missing path, no readable recording, a bad bounds file)
+or an output that could not be written (a full disk), 4 done with the readable recordings,
+but some files were not (each named on stderr; summary, report and replay), 130 interrupted
+(Ctrl-C; nothing half-written is left); `analyze check`: 0 when every bound holds, 1 when
+any is exceeded.
 """
 
 from __future__ import annotations
@@ -21,12 +23,13 @@ import sys
 from pathlib import Path
 
 from analyze.bounds import BoundsError, check, checks_table, load_bounds, write_junit_xml
-from analyze.recordings import RecordingError, load_each
+from analyze.recordings import NoReadableRecording, RecordingError, load_each
 from analyze.report import OutputError, write_report
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
 EXIT_USAGE, EXIT_INTERRUPTED = 2, 130
+EXIT_SOME_UNREADABLE = 4  # done with the readable recordings; some inputs were not (each named on stderr)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -80,27 +83,31 @@ def _check(args) -> int:
     return EXIT_EXCEEDED if exceeded else 0
 
 
-def _summary(args) -> int:
-    entries = run_summaries(load_each(args.paths), progress=None)
+def _summary(args, unreadable: dict) -> int:
+    entries = run_summaries(load_each(args.paths, unreadable), progress=None)
+    if not entries and unreadable:
+        raise NoReadableRecording(f"no readable recording in {' '.join(args.paths)}")
     print(json.dumps(entries, indent=2, allow_nan=False) if args.json else terminal_table(entries))
     return 0
 
 
-def _report(args) -> int:
-    paths = write_report(load_each(args.paths), args.out, progress=None)
+def _report(args, unreadable: dict) -> int:
+    paths = write_report(load_each(args.paths, unreadable), args.out, progress=None, unreadable=unreadable)
     print(f"report: {paths['html']}, {paths['markdown']}, {paths['json']}")
     return 0
 
 
-def _replay(args) -> int:
+def _replay(args, unreadable: dict) -> int:
     from analyze.replay import ReplayError, write_rrd  # imports rerun: only for this command
 
-    recordings = load_each(args.paths)
+    recordings = load_each(args.paths, unreadable)
     if not len(recordings):
         raise RecordingError(f"no recordings in {' '.join(args.paths)}")
     try:
         samples = write_rrd(recordings, args.rrd)
     except ReplayError as error:
+        if unreadable and not len(recordings):
+            raise NoReadableRecording(str(error)) from None
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except RuntimeError as error:  # Rerun's file writer stopped (a full disk: it logged why just before)
@@ -135,12 +142,17 @@ def _show(recordings, serve_web: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    unreadable: dict[Path, str] = {}  # summary, report and replay skip a bad file, named here, and go on
     try:
         args = build_parser().parse_args(argv)
-        if args.command == "replay":
-            return _replay(args)
-        return {"summary": _summary, "report": _report, "check": _check}[args.command](args)
+        if args.command == "check":
+            return _check(args)
+        code = {"summary": _summary, "report": _report, "replay": _replay}[args.command](args, unreadable)
+    except NoReadableRecording:  # each file's own line says it all
+        _name_unreadable(unreadable, "error")
+        return EXIT_USAGE
     except (RecordingError, OutputError, BoundsError) as error:
+        _name_unreadable(unreadable)
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough
@@ -149,6 +161,13 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:  # the report and the replay write under temporary names: nothing is half-written
         print("analyze: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    _name_unreadable(unreadable)
+    return EXIT_SOME_UNREADABLE if unreadable and code == 0 else code
+
+
+def _name_unreadable(unreadable: dict[Path, str], what: str = "skipped") -> None:
+    for error in unreadable.values():  # each message names its file
+        print(f"analyze: {what}: {error}", file=sys.stderr)
 
 
 if __name__ == "__main__":

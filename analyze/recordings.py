@@ -13,6 +13,7 @@ the samples it still holds, with ``truncated`` set.
 
 from __future__ import annotations
 
+import math
 import os
 import stat
 import struct
@@ -41,6 +42,10 @@ MAX_CHUNK = 2**31  # bytes, uncompressed: a larger size in a chunk record is a c
 
 class RecordingError(ValueError):
     """A file that is not a readable driftlab recording; the message names the file."""
+
+
+class NoReadableRecording(RecordingError):
+    """Every file given was unreadable (``load_each(paths, unreadable)`` names each)."""
 
 
 class _Bad(Exception):
@@ -326,6 +331,10 @@ class _Scan:
                 if prm.name not in parameters:
                     self.fail(f"no value of the parameter {prm.name!r} (key 'parameter.{prm.name}' of the "
                               f"{RUN_METADATA!r} or {MODEL_METADATA!r} record)")
+                value = parameters[prm.name]
+                if not math.isfinite(value) or (prm.positive and value <= 0):
+                    self.fail(f"parameter.{prm.name} = {value:g}: the model description says it is "
+                              + ("positive" if prm.positive else "a number") + " (a crafted or corrupted record)")
         return Recording(path=self.path, model=model, data=data, metadata=metadata, parameters=parameters,
                          stats=_numbers(metadata, "stats.", self.fail), truncated=bool(self.truncated),
                          model_description=description)
@@ -446,16 +455,31 @@ def load_all(paths) -> list[Recording]:
 class load_each:  # noqa: N801 (used as a function)
     """The recordings among ``paths``, as ``load_all`` finds them, each read only when the
     iteration reaches it: ``analyze.write_report(analyze.load_each(["recordings/"]), "report/")``
-    holds one run in memory at a time. It has a ``len`` (for progress bars)."""
+    holds one run in memory at a time. It has a ``len`` (for progress bars).
 
-    def __init__(self, paths):
+    ``unreadable``: a dict to skip the files that cannot be read instead of raising, each put
+    there (path -> the ``RecordingError``'s one line) as it is met; a second pass (replay
+    reads the runs twice) and ``len`` then leave it out."""
+
+    def __init__(self, paths, unreadable: dict[Path, str] | None = None):
         self.paths = recording_paths(paths)
+        self.unreadable = unreadable
 
     def __len__(self) -> int:
         return len(self.paths)
 
     def __iter__(self):
-        return map(load, self.paths)
+        for path in list(self.paths):
+            try:
+                recording = load(path)
+            except RecordingError as error:
+                if self.unreadable is None:
+                    raise
+                self.unreadable[path] = str(error)
+                self.paths.remove(path)
+                continue
+            yield recording
+            del recording  # before the next file is read
 
 
 def recording_paths(paths) -> list[Path]:

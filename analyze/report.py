@@ -16,14 +16,14 @@ import math
 import os
 import re
 import tempfile
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from pathlib import Path
 from dataclasses import dataclass, replace
 from statistics import median
 
 from analyze import figures
 from analyze.drift import AGREEMENT, ROUND_OFF, measure
-from analyze.recordings import Recording
+from analyze.recordings import NoReadableRecording, Recording
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
 
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
@@ -177,14 +177,24 @@ def _verdict(runs: list[dict], name: str) -> str:
     laws = [e["residuals"][name]["growth"] for e in runs
             if e["residuals"][name]["growth"] and e["residuals"][name]["max"] >= ROUND_OFF]
     fitted = [g for g in laws if g["r2"] >= GOOD_FIT]
-    per_rtol = max(e["residuals"][name]["max"] / e["rtol"] for e in runs if e["rtol"])
+    relative = [e["residuals"][name]["max"] / e["rtol"] for e in runs if _tolerance(e)]
+    per_rtol = max(relative) if relative else None  # None: no run says which tolerance it kept
     if fitted and median(g["p"] for g in fitted) > DRIFT_P:
         law = (f"t^p, p = {_span([g['p'] for g in fitted], lambda v: f'{v:.2f}')} "
                f"(R² ≥ {min(g['r2'] for g in fitted):.2f})")
+        if per_rtol is None:
+            return f"lets `{name}` drift as {law}, up to {_g(max(maxima), 2)} by the end"
         if per_rtol <= AT_TOLERANCE:
             return f"holds `{name}` within {per_rtol:.2g} × rtol, though its envelope still grows as {law}"
         return f"lets `{name}` drift as {law}, up to {per_rtol:.3g} × rtol by the end"
+    if per_rtol is None:
+        return f"keeps `{name}` bounded (max {_g(max(maxima), 2)})"
     return f"keeps `{name}` bounded, at the tolerance's level (max {per_rtol:.2g} × rtol)"
+
+
+def _tolerance(entry: dict) -> bool:
+    """Whether the run recorded a usable rtol (a crafted one may say -1 or nothing)."""
+    return entry["rtol"] is not None and entry["rtol"] > 0
 
 
 def _baseline(grouping: Grouping, label: str) -> dict[float, int]:
@@ -220,20 +230,21 @@ def conclusions(entries: list[dict]) -> list[str]:
             runs = row["entries"]
             ok = [e for e in runs if e["status"] == "ok" and e["samples"]]
             if not ok:
-                lines.append(f"**{model}, {label}** fails at once"
+                lines.append(f"**{md_text(model)}, {md_text(label)}** fails at once"
                              + (" (its reason: below)." if runs[0]["reason"] else ", with no reason recorded."))
                 continue
             verdicts = "; ".join(_verdict(ok, name) for name in ok[0]["residuals"])
             cost = _cost(ok, _baseline(grouping, label), runs[0]["formulation"] == BASELINE)
-            lines.append(f"**{model}, {label}** {verdicts}{cost}.")
+            lines.append(f"**{md_text(model)}, {md_text(label)}** {verdicts}{cost}.")
     return lines
 
 
 def failures(entries: list[dict]) -> list[str]:
     """Every run that did not finish, in its own words; and what the runs that carried on
     past a singularity (on_singular=lstsq) made of it."""
-    lines = [f"**{e['model']}** (`{e['file']}`, {figures.variant(e)}) stopped ({e['status']}): "
-             f"{e['reason'] or 'no reason recorded'}" for e in entries if e["status"] not in ("ok", "")]
+    lines = [f"**{md_text(e['model'])}** ({md_text(e['file'])}, {md_text(figures.variant(e))}) stopped "
+             f"({md_text(e['status'])}): {md_text(e['reason'] or 'no reason recorded')}"
+             for e in entries if e["status"] not in ("ok", "")]
     for model in dict.fromkeys(e["model"] for e in entries):
         carried = [e for e in entries if e["model"] == model and e["options"].get("on_singular") == "lstsq"
                    and e["status"] == "ok" and e["diagnosis"]]
@@ -242,11 +253,11 @@ def failures(entries: list[dict]) -> list[str]:
                      if name not in carried[0]["invariants"]}
             stopped = {e["reason"] for e in entries if e["model"] == model and e["status"] == "failed"}
             said = ("the same diagnosis" if any(carried[0]["diagnosis"] in r for r in stopped)
-                    else f"the diagnosis '{carried[0]['diagnosis']}'")
-            lines.append(f"**{model}, on_singular=lstsq** ({len(carried)} runs) carried on past {said}, "
+                    else f"the diagnosis '{md_text(carried[0]['diagnosis'])}'")
+            lines.append(f"**{md_text(model)}, on_singular=lstsq** ({len(carried)} runs) carried on past {said}, "
                          "as MATLAB/Octave do; the least-squares solution then "
                          f"violates the constraints whatever the tolerance: "
-                         + ", ".join(f"max |{n}| = {_g(v)}" for n, v in worst.items()) + ".")
+                         + ", ".join(f"max |{md_text(n)}| = {_g(v)}" for n, v in worst.items()) + ".")
     return lines
 
 
@@ -297,7 +308,7 @@ def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, lis
 
 def _markdown_table(header, rows) -> str:
     def line(cells):
-        return "| " + " | ".join(str(c).replace("|", "\\|") for c in cells) + " |"
+        return "| " + " | ".join(md_text(c).replace("|", "\\|") for c in cells) + " |"
     return "\n".join([line(header), line(["---"] * len(header)), *map(line, rows)])
 
 
@@ -307,11 +318,34 @@ def _html_table(header, rows) -> str:
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
+def md_text(text) -> str:
+    """A recording's own words (a reason, a formulation, a file name...) as Markdown that shows
+    them as they are and makes nothing of them: one line (line breaks and control characters
+    become spaces, so no heading or list can start), no HTML (``&``, ``<``, ``>`` as entities),
+    no code, emphasis, link or strike-through (``\\ ` * # ~``, an ``_`` that is not inside a word
+    and a ``(`` after ``]`` backslash-escaped). ``_md_inline`` undoes exactly this for the HTML."""
+    text = re.sub(r"[\x00-\x1f\x7f\u2028\u2029]+", " ", str(text))
+    text = text.replace("&", "&amp;").replace("<", "&lt;").replace(">", "&gt;")
+    text = re.sub(r"([\\`*#~])", r"\\\1", text)
+    text = re.sub(r"(?<![A-Za-z0-9])_|_(?![A-Za-z0-9])", r"\\_", text)
+    return text.replace("](", "]\\(")
+
+
+_MD_ESCAPED = re.compile(r"\\([\\`*#~_(])|&(?:amp|lt|gt);")  # what md_text escapes
+
+
 def _md_inline(text: str) -> str:
-    """The little Markdown the sentences use (**bold**, `code`), as HTML."""
-    text = html.escape(text)
+    """The little Markdown the sentences use (**bold**, `code`, and ``md_text``'s escapes), as HTML."""
+    literal: list[str] = []  # the escaped characters, held out of the markup's way
+
+    def hold(match) -> str:
+        literal.append(match.group(1) or html.unescape(match.group(0)))
+        return f"\0{len(literal) - 1}\0"  # md_text leaves no NUL in the text
+
+    text = html.escape(_MD_ESCAPED.sub(hold, text))
     text = re.sub(r"\*\*(.+?)\*\*", r"<strong>\1</strong>", text)
-    return re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+    text = re.sub(r"`(.+?)`", r"<code>\1</code>", text)
+    return re.sub("\0(\\d+)\0", lambda match: html.escape(literal[int(match.group(1))]), text)
 
 
 # -- the report ---------------------------------------------------------------------------
@@ -322,7 +356,7 @@ def _representative(views: list[figures.RunView], grouping: Grouping, entries: l
     chosen = []
     by_path = {e["path"]: (v, e) for v, e in zip(views, entries)}
     for label, row in grouping.rows.items():
-        ok = [e for e in row["entries"] if e["status"] == "ok" and e["samples"] and e["rtol"]]
+        ok = [e for e in row["entries"] if e["status"] == "ok" and e["samples"] and _tolerance(e)]
         if ok:
             best = min(ok, key=lambda e: abs(math.log10(e["rtol"] / REPRESENTATIVE_RTOL)))
             chosen.append(replace(by_path[best["path"]][0], label=label))
@@ -354,17 +388,20 @@ def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tup
     return out
 
 
-def _sections(entries: list[dict]):
+def _sections(entries: list[dict], unreadable: dict[Path, str]):
     """The report as (kind, payload) items, rendered to Markdown and HTML alike."""
     yield "h1", "driftlab drift report"
     models = dict.fromkeys(e["model"] for e in entries)
-    counts = ", ".join(f"{m}: {sum(e['model'] == m for e in entries)}" for m in models)
+    counts = ", ".join(f"{md_text(m)}: {sum(e['model'] == m for e in entries)}" for m in models)
     yield "p", (f"{len(entries)} runs ({counts}). "
                 "Every residual is recomputed from the recorded states with the formulas of the recording's own "
                 "model description, evaluated by the analysis side; a conserved quantity's drift is its value "
                 "minus its initial one. The growth law is the envelope max_{s≤t} |r(s)| fitted as a·t^p on log-log "
                 f"(t ≥ 1% of the horizon), not fitted where the residual stays below {ROUND_OFF:g} "
                 "(at round-off). Runs are never merged: each has its own cell.")
+    if unreadable:
+        yield "h2", "Files left out: they could not be read"
+        yield "ul", [md_text(error) for error in unreadable.values()]  # each message names its file
     yield "h2", "Which formulation keeps which constraint, at what cost"
     yield "ul", conclusions(entries)
     failed = failures(entries)
@@ -376,22 +413,24 @@ def _sections(entries: list[dict]):
     yield "p", (f"All {len(entries)} runs' recorded residual and extra channels agree with the recomputed ones "
                 f"within {AGREEMENT:g} (relative to max(1, |r|))." if not disagreeing else
                 f"{len(disagreeing)} runs DISAGREE with the recomputed channels: " + "; ".join(
-                    f"{e['file']}: " + ", ".join(f"{k} {_g(v, 2)}" for k, v in e["recorded_disagreement"].items()
-                                                 if v is None or v > AGREEMENT) for e in disagreeing))
+                    f"{md_text(e['file'])}: " + ", ".join(f"{md_text(k)} {_g(v, 2)}" for k, v
+                                                          in e["recorded_disagreement"].items()
+                                                          if v is None or v > AGREEMENT) for e in disagreeing))
     for model in models:
         grouping = group(entries, model)
         yield "h2", f"{model}"
-        yield "p", _settings_sentence(grouping, sum(e["model"] == model for e in entries))
+        yield "p", md_text(_settings_sentence(grouping, sum(e["model"] == model for e in entries)))
         for title, header, rows in model_tables(entries, grouping):
             yield "h3", title
             yield "table", (header, rows)
         yield "figures", model
 
 
-def render(entries: list[dict], images: list[tuple[str, str, str, bytes]]) -> tuple[str, str]:
+def render(entries: list[dict], images: list[tuple[str, str, str, bytes]],
+           unreadable: dict[Path, str] | None = None) -> tuple[str, str]:
     """(Markdown, HTML) of the report; the HTML embeds the images, the Markdown links them."""
     md, body = [], []
-    for kind, payload in _sections(entries):
+    for kind, payload in _sections(entries, unreadable or {}):
         if kind in ("h1", "h2", "h3"):
             level = int(kind[1])
             md.append(f"{'#' * level} {payload}\n")
@@ -420,11 +459,14 @@ def render(entries: list[dict], images: list[tuple[str, str, str, bytes]]) -> tu
     return "\n".join(md), page
 
 
-def write_report(recordings: Iterable[Recording], out: str | Path, progress: bool | None = False) -> dict[str, Path]:
+def write_report(recordings: Iterable[Recording], out: str | Path, progress: bool | None = False,
+                 unreadable: Mapping[Path, str] | None = None) -> dict[str, Path]:
     """Write out/report.html, out/report.md (+ out/figures/*.png) and out/summary.json.
 
     The runs are measured one after the other and only their summaries and ``RunView``s are
-    kept: given ``load_each(...)`` (as ``analyze report`` gives it), memory holds one run at a time."""
+    kept: given ``load_each(...)`` (as ``analyze report`` gives it), memory holds one run at a time.
+    ``unreadable``: the files ``load_each(paths, unreadable)`` skipped (filled as the runs are
+    read); the report names them, and is not written when no file could be read."""
     out = Path(out)
     made = [folder for folder in (out / "figures", *(out / "figures").parents) if not folder.exists()]
     try:
@@ -440,12 +482,14 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
             entries.append(run_summary(recording, drift))
             views.append(figures.view(recording, drift))
             del recording  # before the next file is read
+        if unreadable and not entries:
+            raise NoReadableRecording(f"none of the {len(unreadable)} files could be read")
     except BaseException:  # a bad recording: leave no empty report folder behind
         for folder in made:  # innermost first
             folder.rmdir()
         raise
     images = build_figures(views, entries)
-    markdown, page = render(entries, images)
+    markdown, page = render(entries, images, dict(unreadable or {}))
     paths = {"html": out / "report.html", "markdown": out / "report.md", "json": out / "summary.json"}
     try:
         for _, name, _, png in images:
