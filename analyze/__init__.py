@@ -14,7 +14,7 @@ topics) and measures how well each run kept its constraints.
     >>> analyze.assert_bounds(run, {"position_residual": "50 * rtol"})          # a bound, as a test
 
 One module per job: recordings (MCAP -> Recording), description (the recorded model
-description, checked), expressions (the safe evaluator of its formulas), residuals (them,
+description, checked), expressions (the safe evaluator of its formulas), recomputed (them,
 recomputed), exact (a closed-form solution, where its premises hold), drift (the per-run
 metrics), summary (one entry per run), figures, report (HTML, Markdown, summary.json),
 replay (Rerun), bounds (bounds files, ``analyze check``), pytest_plugin, cli. Nothing here
@@ -30,7 +30,7 @@ import importlib
 _EXPORTS = {
     "analyze.recordings": ("Recording", "RecordingError", "load", "load_all", "load_each"),
     "analyze.description": ("Description", "DescriptionError", "describe"),
-    "analyze.residuals": ("recomputed_residuals",),
+    "analyze.recomputed": ("recomputed_residuals",),
     "analyze.drift": ("Drift", "GrowthLaw", "cost", "drift_measures", "envelope", "exact_tension", "growth_law",
                       "measure", "residual_check", "residual_stats", "residuals", "tension_error"),
     "analyze.report": ("OutputError", "write_report"),

@@ -28,7 +28,7 @@ from scipy import stats as scipy_stats
 
 from analyze import exact
 from analyze.recordings import Recording
-from analyze.residuals import recomputed_residuals
+from analyze.recomputed import recomputed_residuals
 
 COST_KEYS = ("steps", "nfev", "njev", "nlu", "wall_time_s")
 COUNTS = ("steps", "nfev", "njev", "nlu")  # integers, whatever the recording spelled them as

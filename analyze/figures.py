@@ -28,7 +28,7 @@ from matplotlib.figure import Figure
 
 from analyze.drift import PLOT_POINTS, Curve, Drift
 from analyze.recordings import Recording
-from analyze.residuals import evaluate
+from analyze.recomputed import evaluate
 
 FLOOR = 1e-17  # |r| = 0 exactly is drawn at this floor on log axes
 LINESTYLES = ("-", "--", ":", "-.")  # runs of one formulation that differ in something else

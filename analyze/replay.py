@@ -40,7 +40,7 @@ import rerun.blueprint as rrb
 from analyze.description import Description
 from analyze.locked_files import LockedTemporary, remove_stale_temporaries
 from analyze.recordings import Recording
-from analyze.residuals import evaluate_columns
+from analyze.recomputed import evaluate_columns
 
 APPLICATION_ID = "driftlab"
 TIMELINE = "sim_time"

@@ -134,7 +134,8 @@ def residuals_by_hand(c, meta):
 def test_summary_json_matches_residuals_recomputed_by_an_independent_reader(study):
     recordings, out = study
     entries = json.loads((out / "summary.json").read_text())
-    assert len(entries) == len(list(recordings.glob("*.mcap"))) == (6 * 2 + 1) + (5 * 2 + 1)  # ggl: pendulum only
+    # ggl: pendulum only; the fixed-step formulation once per model (rattle, lagrange-dalembert)
+    assert len(entries) == len(list(recordings.glob("*.mcap"))) == (6 * 2 + 1 + 1) + (5 * 2 + 1 + 1)
     for entry in entries:
         columns, meta = read_plain(recordings / entry["file"])
         assert entry["status"] == meta["status"] and entry["samples"] == len(columns["t"])
@@ -149,7 +150,9 @@ def test_summary_json_matches_residuals_recomputed_by_an_independent_reader(stud
             got = entry["residuals"][name]
             expected = {"max": np.max(np.abs(r)), "final": r[-1], "rms": np.sqrt(np.mean(r**2))}
             for key, value in expected.items():
-                assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-18), (entry["file"], name, key)
+                # the recording's formula sums its terms in sympy's order (-length**2 + x**2 + y**2):
+                # the same value to the round-off of its O(1) terms, 4 eps
+                assert got[key] == pytest.approx(value, rel=1e-9, abs=1e-15), (entry["file"], name, key)
             recorded = columns.get(name, columns.get("energy", r) - columns.get("energy", r)[0])
             assert np.max(np.abs(recorded - r)) <= 1e-12 * max(1.0, np.max(np.abs(r)))
         assert entry["recorded_residuals_agree"] is True
@@ -293,11 +296,12 @@ def test_the_example_sweep_has_one_row_per_v0_and_formulation_and_a_cell_per_run
     entries = json.loads((tmp_path / "report" / "summary.json").read_text())
     assert len(entries) == 12
     header, rows = markdown_table(markdown, "pendulum", "max |position_residual|")
-    assert header == ["run", "rtol 0.0001", "rtol 1e-06", "rtol 1e-08"]
+    # atol follows rtol (rtol x 1e-3), so the column says it once
+    assert header == ["run", "rtol 0.0001 (atol 1e-07)", "rtol 1e-06 (atol 1e-09)", "rtol 1e-08 (atol 1e-11)"]
     assert set(rows) == {"acceleration, v0=1", "acceleration, v0=4", "projection, v0=1", "projection, v0=4"}
     for entry in entries:  # each run in its own cell, with its own number
         row = f"{entry['formulation']}, v0={entry['parameters']['v0']:g}"
-        cell = rows[row][header.index(f"rtol {entry['rtol']:g}") - 1]
+        cell = rows[row][header.index(f"rtol {entry['rtol']:g} (atol {entry['atol']:g})") - 1]
         assert cell == f"{entry['residuals']['position_residual']['max']:.2g}", (entry["file"], cell)
     assert "12 runs in 4 rows, which differ in formulation, v0" in markdown
     said = dict(re.findall(r"^- \*\*(\w+, [^*]+)\*\* (.*)$", markdown, flags=re.M))
@@ -334,7 +338,8 @@ def test_one_value_reads_as_one_value_and_round_off_gets_no_growth_law(study):
     markdown = (out / "report.md").read_text()
     _, rows = markdown_table(markdown, "pendulum", "growth exponent p of |position_residual|'s envelope ~ t^p "
                                                    "[95% CI], R²")
-    assert rows["projection"] == ["at round-off", "at round-off"]
+    # the two rtol columns, then the fixed-step run's (rattle: no rtol), empty for projection
+    assert rows["projection"] == ["at round-off", "at round-off", ""]
     assert re.fullmatch(r"[\d.]+ \[[\d.]+, [\d.]+\] R² [\d.]+", rows["acceleration"][0])
 
 
