@@ -71,9 +71,9 @@ def test_a_derivative_that_is_not_finite_at_the_start_fails_the_run_instead_of_h
         import dataclasses, sys
         import numpy as np
         from simulate import cli, run
-        from simulate.models import pendulum
+        from simulate.models import MODELS
         nan_forces = lambda t, q, v, p: np.full(2, np.nan)
-        model = dataclasses.replace(pendulum.PENDULUM, forces=nan_forces)
+        model = dataclasses.replace(MODELS["pendulum"], forces=nan_forces, batch=None)
         run.get_model = lambda name: model
         sys.exit(cli.main(["pendulum", "--duration", "1", "--out", {str(out)!r}]))
     """, timeout=120)
@@ -410,7 +410,7 @@ def test_simulate_answers_any_argument_list_with_a_documented_exit_code(argv, tm
     out = tmp_path / "prop" / "run.mcap"
     shutil.rmtree(out.parent, ignore_errors=True)
     code, _, err = main(capsys, simulate_cli, *argv, "--out", out)
-    assert code in (0, 2, 3, 130) and "Traceback" not in err, (argv, err)
+    assert code in (0, 2, 3, 4, 130) and "Traceback" not in err, (argv, err)  # 4: analyze, some inputs unreadable
     if code == 2:
         assert err.count("\n") == 1, err
     if code == 0:
@@ -447,15 +447,12 @@ def test_analyze_answers_any_argument_list_with_a_documented_exit_code(command, 
     argv += {"report": ["--out", target], "replay": ["--rrd", target]}.get(command, []) + extra
     before = sorted(p.name for p in analyze_inputs.iterdir())
     code, _, err = main(capsys, analyze_cli, *argv)
-    assert code in (0, 2, 3, 130) and "Traceback" not in err, (argv, err)
+    assert code in (0, 2, 3, 4, 130) and "Traceback" not in err, (argv, err)  # 4: analyze, some inputs unreadable
     if code != 0 and output:
         assert not target.exists() or target.is_dir() and not any(target.iterdir()), argv
     assert sorted(p.name for p in analyze_inputs.iterdir()) == before  # the inputs are never touched
 
 
-@pytest.mark.xfail(strict=True, reason="found by the test above: analyze report writes into --out before it has read "
-                   "every recording, and leaves that there when a later one is bad (issue 13 item 19, left to the "
-                   "analysis rewrite)")
 def test_a_report_refused_for_a_bad_recording_leaves_nothing_at_its_output(analyze_inputs, tmp_path, capsys):
     out = tmp_path / "out"
     code, _, err = main(capsys, analyze_cli, "report", analyze_inputs / "bad.mcap", "--out", out)
