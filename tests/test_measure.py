@@ -42,8 +42,9 @@ def test_blocks_give_the_numbers_of_whole_columns(monkeypatch):
     monkeypatch.setattr(drift, "BLOCK", 997)  # blocks that straddle the buckets and the fit's rows
     found = analyze.measure(run)
     d = run.data
-    position = d["x"].to_numpy() ** 2 + d["y"].to_numpy() ** 2 - LENGTH**2
-    energy = 0.5 * MASS * (d["vx"] ** 2 + d["vy"] ** 2).to_numpy() - MASS * G * d["y"].to_numpy()
+    # by hand, the terms in the order of the recorded formulas (sympy's), so that the numbers agree to the bit
+    position = -LENGTH**2 + d["x"].to_numpy() ** 2 + d["y"].to_numpy() ** 2
+    energy = -G * MASS * d["y"].to_numpy() + MASS * (d["vx"] ** 2 + d["vy"] ** 2).to_numpy() / 2
     for name, r in {"position_residual": position, "energy_drift": energy - energy[0]}.items():
         got = found.residuals[name]
         assert got["max"] == np.max(np.abs(r)) and got["final"] == r[-1]

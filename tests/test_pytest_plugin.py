@@ -3,6 +3,7 @@ fresh process, in a temporary project holding a bounds file, a few recordings an
 its own. What the runs measured is computed here from their states."""
 
 import os
+import re
 import subprocess
 import sys
 import tomllib
@@ -25,11 +26,13 @@ def project(study_recording, tmp_path_factory) -> Path:
     plain test of the project's own."""
     root = tmp_path_factory.mktemp("project")
     (root / "recordings").mkdir()
-    study = {run.default_filename(): run for run, _ in study_runs()}
+    study = {filename: run for run, filename in study_runs()}
     for name in RUNS:
         path = study_recording(study[name])
         (root / "recordings" / path.name).symlink_to(path)
-    below = pendulum_position_residual_max(root / "recordings" / "pendulum_projection_RK45_rtol1e-03.mcap") / 2
+    # far below: the projection run's residual is round-off, which the two readers' formulas (with
+    # their terms in another order) round a little differently
+    below = pendulum_position_residual_max(root / "recordings" / "pendulum_projection_RK45_rtol1e-03.mcap") / 1e3
     (root / "bounds.toml").write_text(f'''\
 [[bound]]
 model = "pendulum"
@@ -83,8 +86,9 @@ def test_one_item_per_recording_and_bound_passing_and_failing_as_the_bounds_say(
     assert "1 failed, 4 passed" in result.stdout
     measured = pendulum_position_residual_max(project / "recordings" / "pendulum_projection_RK45_rtol1e-03.mcap")
     # the failure says what was measured against what
-    assert (f"pendulum_projection_RK45_rtol1e-03.mcap: position_residual: max |r| {measured:.3g} > {measured / 2:.3g}"
-            f" (bounds.toml: bound[2].max)") in result.stdout
+    # (its own measure: round-off, which need not be the plain reader's to the bit)
+    assert re.search(r"pendulum_projection_RK45_rtol1e-03\.mcap: position_residual: max \|r\| [0-9.e+-]+ > "
+                     + re.escape(f"{measured / 1e3:.3g} (bounds.toml: bound[2].max)"), result.stdout), result.stdout
     # the JUnit XML parses, and holds every item: one per (recording, bound that applies), and the project's own test
     suite = ET.parse(junit).getroot().find("testsuite")
     cases = {case.get("name"): case for case in suite.iter("testcase")}

@@ -8,7 +8,6 @@ the position constraint (on the exact solution ``mu = 0``: it only absorbs the
 integrator's errors, pushing ``q`` back onto ``phi = 0``).
 """
 
-from simulate.errors import UsageError
 from simulate.formulations.dae import DaeFormulation
 
 
@@ -17,13 +16,6 @@ class GGL(DaeFormulation):
     summary = "stabilized index 2 DAE (Gear-Gupta-Leimkuhler): G v = 0 and phi = 0 both held (IDA)"
     needs_position_constraint = True
     multiplier_sets = 2
-
-    def __init__(self, model, p, **options):
-        super().__init__(model, p, **options)
-        q0, _ = model.initial_state(p)
-        if len(model.phi(q0, p)) != self.k:  # its mu has one entry per row of G, each held by a phi row
-            raise UsageError(f"formulation {self.name!r} needs every constraint holonomic; the {model.name} "
-                             f"has velocity constraints too")
 
     def residual(self, t, Y, Yp, res):
         n, k = self.n, self.k
