@@ -21,7 +21,7 @@ def _timed(job) -> float:
 def run(quick: bool = False) -> list[dict]:
     runs = study.study_runs()
     if quick:  # the two loosest tolerances only
-        runs = [(run, name) for run, name in runs if run.rtol >= 1e-4]
+        runs = [(run, name) for run, name in runs if run.rtol is not None and run.rtol >= 1e-4]
     with tempfile.TemporaryDirectory(prefix="driftlab-bench-study-") as out:
         recorded = _timed(lambda: [record(run, Path(out) / name) for run, name in runs])
     in_memory = _timed(lambda: [simulate(run) for run, _ in runs])
