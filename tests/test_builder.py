@@ -277,6 +277,7 @@ def test_a_declaration_mistake_is_one_line_naming_the_file(tmp_path, monkeypatch
 
 
 MIXED = '''
+import math
 import sympy as sp
 from simulate.models.builder import Mechanism
 
@@ -290,7 +291,9 @@ m.mass_matrix(sp.eye(3))
 m.forces([0, 0, -1])
 m.nonholonomic("blade", [sp.sin(w * m.t) * z, -sp.cos(w * m.t), y], reaction="side")
 m.holonomic("ring", (x**2 + y**2 - l**2) / 2, reaction="hoop")
-m.initial_state(x=l, vz=1)
+# on the ring at 0.5 rad, rising at 1: the blade and the ring fix vx and vy
+_x, _y = 1.5 * math.cos(0.5), 1.5 * math.sin(0.5)
+m.initial_state(x=_x, y=_y, vx=-_y * _y / _x, vy=_y, vz=1)
 m.draw(points={"o": (0, 0), "skate": (x, y)})
 MODEL = m
 '''
@@ -326,8 +329,8 @@ def test_a_model_with_both_kinds_of_constraint(tmp_path, monkeypatch):
 
 
 def test_the_formulations_use_only_the_holonomic_rows_for_phi(tmp_path, monkeypatch):
-    """projection and baumgarte correct phi on its own rows of G; ggl, whose mu needs a phi
-    row per constraint, refuses a model with velocity constraints."""
+    """projection, baumgarte and ggl correct phi on its own rows of G and keep both kinds of
+    constraint on a skate that moves along its ring."""
     from simulate.run import Run, simulate
 
     monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
@@ -335,13 +338,12 @@ def test_the_formulations_use_only_the_holonomic_rows_for_phi(tmp_path, monkeypa
     declaration = tmp_path / "mixed.py"
     declaration.write_text(MIXED)
     try:
-        for formulation in ("projection", "baumgarte"):
+        for formulation in ("projection", "baumgarte", "ggl"):
             run = simulate(Run(model=str(declaration), formulation=formulation, rtol=1e-9, atol=1e-12, duration=3.0))
             assert run.status == "ok", run.reason
-            bound = 1e-10 if formulation == "projection" else 1e-6
+            assert np.ptp(run.column("x")) > 0.5, "the skate should move along the ring"
+            bound = 1e-12 if formulation == "projection" else 1e-8
             for name in ("blade_residual", "ring_residual", "ring_velocity_residual"):
                 assert np.max(np.abs(run.column(name))) < bound, (formulation, name)
-        with pytest.raises(UsageError, match="'ggl' needs every constraint holonomic"):
-            simulate(Run(model=str(declaration), formulation="ggl"))
     finally:
         loader.cache_dir.cache_clear()

@@ -79,11 +79,13 @@ RK_METHODS = [pytest.param("RK45"), pytest.param("DOP853"),
 @pytest.mark.parametrize("model_name", list(MODELS))
 def test_same_first_step_and_states(model_name, method):
     """Every explicit method both backends have, on every model: the first step is the
-    shared rule's, bit for bit, on both; the states agree on a common grid to 1e-9 (at
-    rtol 1e-10 over 20 s). The later step times are not compared: scipy and CyRK sum
-    the stages in different orders, and at this tolerance the error estimate is a
-    difference of nearly equal sums, so last-bit differences move later steps by up to
-    ~1e-6 s (docs/compiled.md has the figures) while both stay accurate."""
+    shared rule's, bit for bit, on both; on a common grid over 20 s (rtol 1e-10) the two
+    backends differ by less than either differs from a run at rtol 1e-13, so switching
+    backends changes a result by less than its integration error. The later step times are
+    not compared: scipy and CyRK sum the stages in different orders, and at this tolerance
+    the error estimate is a difference of nearly equal sums, so last-bit differences move
+    later steps by up to ~1e-6 s (docs/compiled.md has the figures); on the chaotic double
+    pendulum those differences grow, as any round-off does."""
     every_step = dict(model=model_name, method=method, duration=1.0, rtol=1e-10, atol=1e-13)
     reference, compiled = simulate(Run(**every_step)), simulate(Run(backend="cyrk", **every_step))
     assert reference.rows[1, 0] == compiled.rows[1, 0]  # the first step, bit for bit
@@ -91,8 +93,11 @@ def test_same_first_step_and_states(model_name, method):
     reference, compiled = simulate(Run(**on_grid)), simulate(Run(backend="cyrk", **on_grid))
     assert compiled.status == reference.status == "ok"
     assert abs(compiled.stats["steps"] - reference.stats["steps"]) <= 1  # DOP853 may reject once more
-    # 1e-9 of the value: the double pendulum's link tensions reach ~60 N, and it is chaotic
-    np.testing.assert_allclose(compiled.rows, reference.rows, rtol=1e-9, atol=1e-9)
+    truth = simulate(Run(**dict(on_grid, method="DOP853", rtol=1e-13, atol=1e-16)))
+    assert compiled.rows.shape == reference.rows.shape == truth.rows.shape
+    backend_difference = np.max(np.abs(compiled.rows - reference.rows))
+    integration_error = min(np.max(np.abs(run.rows - truth.rows)) for run in (reference, compiled))
+    assert backend_difference < integration_error, (backend_difference, integration_error)
 
 
 @pytest.mark.parametrize("method", ["RK45", "RK23", "DOP853"])

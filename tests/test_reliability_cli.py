@@ -448,8 +448,10 @@ def test_analyze_answers_any_argument_list_with_a_documented_exit_code(command, 
     before = sorted(p.name for p in analyze_inputs.iterdir())
     code, _, err = main(capsys, analyze_cli, *argv)
     assert code in (0, 2, 3, 4, 130) and "Traceback" not in err, (argv, err)  # 4: analyze, some inputs unreadable
-    if code != 0 and output:
+    if code not in (0, 4) and output:  # 4: the good inputs were reported or replayed, the bad ones named
         assert not target.exists() or target.is_dir() and not any(target.iterdir()), argv
+    if code == 4:
+        assert "bad.mcap" in err, err
     assert sorted(p.name for p in analyze_inputs.iterdir()) == before  # the inputs are never touched
 
 
