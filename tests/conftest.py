@@ -47,3 +47,14 @@ def study_recording(tmp_path_factory):
         return recorded[name]
 
     return path_of
+
+
+@pytest.fixture(scope="session")
+def full_study(tmp_path_factory) -> Path:
+    """The folder of ``simulate study`` as it is (every built-in model), run once per test
+    session: the slow tests of the full study's report and of the shipped bounds share it."""
+    from simulate import cli as simulate_cli
+
+    out = tmp_path_factory.mktemp("full-study") / "recordings"
+    assert simulate_cli.main(["study", "--out", str(out)]) == 0
+    return out

@@ -92,14 +92,12 @@ def test_report_renders_every_figure_in_headless_chromium(study):
 
 @pytest.mark.slow
 @needs_chromium
-def test_the_full_studys_report_renders(tmp_path):
+def test_the_full_studys_report_renders(full_study, tmp_path):
     """``simulate study`` as it is (every built-in model, 234 runs), then its report in the browser:
     a section per model, each with its three figures."""
-    from simulate import cli as simulate_cli
     from simulate.models import MODELS
 
-    assert simulate_cli.main(["study", "--out", str(tmp_path / "recordings")]) == 0
-    assert analyze_cli.main(["report", str(tmp_path / "recordings"), "--out", str(tmp_path / "report")]) == 0
+    assert analyze_cli.main(["report", str(full_study), "--out", str(tmp_path / "report")]) == 0
     images, headings, tables, remote = open_in_chromium(tmp_path / "report" / "report.html")
     assert len(images) == 3 * len(MODELS) and all(complete and w > 100 and h > 100 for complete, w, h in images), images
     assert remote == [] and tables >= 10

@@ -93,10 +93,8 @@ def test_every_row_is_checked_by_some_study_run():
 
 
 @pytest.mark.slow
-def test_the_whole_study_passes_the_shipped_bounds(cli, tmp_path):
-    """``simulate study`` (90 runs), then ``analyze check`` on it."""
-    out = tmp_path / "recordings"
-    assert cli("simulate", "study", "--out", str(out)).returncode == 0
-    result = cli("analyze", "check", str(out), "--bounds", str(BOUNDS))
+def test_the_whole_study_passes_the_shipped_bounds(cli, full_study):
+    """``simulate study`` (every built-in model), then ``analyze check`` on it."""
+    result = cli("analyze", "check", str(full_study), "--bounds", str(BOUNDS))
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr
     assert "all hold" in result.stdout and f"of {len(study_runs())} recordings" in result.stdout

@@ -20,7 +20,6 @@ the path of a declaration file.
 from __future__ import annotations
 
 import hashlib
-import importlib.metadata
 import importlib.util
 import os
 import re
@@ -29,9 +28,13 @@ import tempfile
 import traceback
 from functools import cache
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from simulate.errors import UsageError
 from simulate.models.base import Model
+
+if TYPE_CHECKING:
+    from importlib.metadata import EntryPoint
 
 ENTRY_POINT_GROUP = "driftlab.models"
 CACHE_ENV = "DRIFTLAB_CACHE"
@@ -132,12 +135,14 @@ def _import(stem: str, path: Path):
 # ---------------------------------------------------------------- entry points
 
 
-def entry_points() -> dict[str, importlib.metadata.EntryPoint]:
+def entry_points() -> dict[str, EntryPoint]:
     """The models installed packages provide, by entry point name."""
+    import importlib.metadata  # here: scanning the installed packages costs ~0.1 s, which --help need not pay
+
     return {point.name: point for point in importlib.metadata.entry_points(group=ENTRY_POINT_GROUP)}
 
 
-def load_entry_point(point: importlib.metadata.EntryPoint) -> Model:
+def load_entry_point(point: EntryPoint) -> Model:
     """The model of an entry point: a module's declaration file, or a declaration's path."""
     if point.value.endswith(".py"):
         return load(point.value)
