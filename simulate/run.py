@@ -23,7 +23,7 @@ from simulate.formulations import get_formulation
 from simulate.models import Model, get_model
 
 if TYPE_CHECKING:
-    from simulate.backends import scipy_ivp
+    from simulate.backends import Outcome
 
 
 class _Backends(Mapping):
@@ -301,7 +301,7 @@ def _spans(spans: list[list[float]], shown: int = 5) -> str:
 
 
 def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timing: bool = False,
-            on_progress: Callable[[float], None] | None = None) -> scipy_ivp.Outcome:
+            on_progress: Callable[[float], None] | None = None) -> Outcome:
     """Integrate a validated run, handing its recorded rows to ``on_rows`` in blocks."""
     buffer_t, buffer_y, buffered = [], [], 0
     watch = SignWatch(prepared.model)
@@ -351,7 +351,7 @@ def simulate(run: Run, *, timing: bool = False) -> Trajectory:
 
 def record(run: Run, path: str | Path, *, timing: bool = False,
            on_progress: Callable[[float], None] | None = None,
-           also: Callable[[np.ndarray], None] | None = None, scene: bool = False) -> scipy_ivp.Outcome:
+           also: Callable[[np.ndarray], None] | None = None, scene: bool = False) -> Outcome:
     """Compute a run and write it to ``path`` (an MCAP file), failed and interrupted runs
     included. A run that did not finish never replaces an existing file: it is written
     beside it as ``NAME.failed.mcap`` or ``NAME.interrupted.mcap`` (``outcome.path``).

@@ -27,3 +27,13 @@ def test_a_models_help_imports_no_heavy_package_either():
 def test_a_run_imports_what_it_needs(tmp_path):
     imported = _imported_by(["pendulum", "--duration", "0.1", "--out", str(tmp_path / "r.mcap")])
     assert {"scipy", "mcap", "tqdm"} <= imported and imported.isdisjoint({"numba", "CyRK", "pandas", "matplotlib"})
+
+
+def test_a_compiled_run_imports_no_scipy_integrator(tmp_path):
+    """The cyrk backend shares the outcome and the sampling grid with the others through
+    simulate.backends, not through the scipy backend (numba itself loads scipy.linalg)."""
+    script = ("import sys\nfrom simulate import cli\n"
+              f"cli.main(['pendulum', '--backend', 'cyrk', '--duration', '0.1', '--out', {str(tmp_path / 'r.mcap')!r}])\n"
+              "print('scipy.integrate' in sys.modules, 'CyRK' in sys.modules)")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
+    assert done.stdout.split("\n")[-2] == "False True", done.stdout

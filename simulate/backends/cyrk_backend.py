@@ -29,7 +29,7 @@ import numpy as np
 
 from simulate.backends import require_tested_version
 from simulate.backends.first_step import EVALUATIONS, first_step
-from simulate.backends.scipy_ivp import Outcome, _grid_points
+from simulate.backends import Outcome, grid_points
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
@@ -118,9 +118,9 @@ def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, f
     output, ``BLOCK`` points at a time: a 10^7-sample run never holds more than a block."""
     yield np.array([0.0]), y0[None, :]
     first = max(1, int(t_end / sample_dt) - 1)  # the grid's last points, to count it without making it
-    count = first - 1 + _grid_points(first, sample_dt, t_end, finished).size
+    count = first - 1 + grid_points(first, sample_dt, t_end, finished).size
     for start in range(1, count + 1, BLOCK):
-        times = np.arange(start, min(start + BLOCK, count + 1)) * sample_dt  # as _grid_points computes them
+        times = np.arange(start, min(start + BLOCK, count + 1)) * sample_dt  # as grid_points computes them
         states = np.empty((times.size, y0.size))
         api.c_call_vec(result, times.ctypes.data, times.size, states.ctypes.data)
         yield times, states

@@ -14,7 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
-from simulate.backends.scipy_ivp import Outcome
+from simulate.backends import Outcome
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.one_step import OneStepFormulation
 

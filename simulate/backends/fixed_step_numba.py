@@ -16,7 +16,7 @@ from collections.abc import Callable
 import numpy as np
 
 from simulate.backends.fixed_step import DEFAULT_METHOD, KIND, METHODS, step_plan  # noqa: F401 (the backend's contract)
-from simulate.backends.scipy_ivp import Outcome
+from simulate.backends import Outcome
 from simulate.errors import Interrupted, NumericalFailure
 from simulate.formulations.one_step import NEWTON_ITERATIONS, OneStepFormulation
 

@@ -14,7 +14,7 @@ from collections.abc import Callable
 import numpy as np
 from sksundae.ida import IDA
 
-from simulate.backends.scipy_ivp import Outcome
+from simulate.backends import Outcome
 from simulate.errors import Interrupted, NumericalFailure
 from simulate.formulations.dae import DaeFormulation
 

@@ -9,14 +9,12 @@ computed so far.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import scipy.integrate
 from scipy.integrate import BDF, DOP853, RK23, RK45, Radau
 
-from simulate.backends import SCIPY_METHODS, require_tested_version
+from simulate.backends import GRID_BLOCK, SCIPY_METHODS, Outcome, grid_blocks, require_tested_version
 from simulate.backends.first_step import ERROR_ESTIMATOR_ORDER, EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
@@ -28,18 +26,6 @@ DEFAULT_METHOD = "RK45"  # Dormand-Prince, as MATLAB's ode45
 # history in Fortran, and a restart from scratch after every step would creep along at
 # first order with tiny steps
 CORRECTABLE = ("RK45", "RK23", "DOP853", "Radau", "BDF")
-GRID_BLOCK = 4096  # grid points evaluated from one step's dense output at a time (bounded memory)
-
-
-@dataclass
-class Outcome:
-    status: str  # "ok", "failed" or "interrupted"
-    reason: str = ""
-    stats: dict[str, int] = field(default_factory=dict)
-    diagnosis: str = ""  # what the formulation found (e.g. a singular system it carried on with)
-    warnings: list[str] = field(default_factory=list)  # e.g. a cable that would have gone slack
-    sign_intervals: dict[str, list] = field(default_factory=dict)  # [[t0, t1], ...] per one-sided reaction
-    path: Path | None = None  # where the recording went, if one was written
 
 
 # scipy has no public way to go on from a corrected state (see _continue_from), so that
@@ -83,7 +69,7 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
                 raise NumericalFailure(f"the state is not finite at t={t!r}: {y.tolist()}")
             if sample_dt is not None:
                 dense = None  # built only for a step that covers grid points
-                for grid in _grid_blocks(grid_index, sample_dt, t, finished=solver.status == "finished"):
+                for grid in grid_blocks(grid_index, sample_dt, t, finished=solver.status == "finished"):
                     dense = dense or solver.dense_output()
                     on_samples(grid, _on_manifold(formulation, grid, dense(grid).T))
                     grid_index += grid.size
@@ -163,21 +149,3 @@ def _check_finite_start(formulation: Formulation, solver, y0: np.ndarray) -> Non
     step_size = getattr(solver, "h_abs", 1.0)  # (LSODA chooses its own, in Fortran)
     if not np.isfinite(step_size):
         raise NumericalFailure(f"{type(solver).__name__} chose a non-finite first step size ({step_size!r})")
-
-
-def _grid_blocks(first_index: int, dt: float, t_new: float, finished: bool):
-    """The grid times ``k * dt`` from ``first_index`` on that the step to ``t_new`` covered
-    (on the last step, with room for rounding, so that the end of the run is not lost), in
-    blocks of at most ``GRID_BLOCK``: one step of a run at rest can span the whole grid."""
-    stop = t_new + (1e-9 * dt if finished else 0.0)
-    last = int(stop / dt) + 1
-    while last >= first_index and last * dt > stop:
-        last -= 1
-    for start in range(first_index, last + 1, GRID_BLOCK):
-        yield np.arange(start, min(start + GRID_BLOCK, last + 1)) * dt
-
-
-def _grid_points(first_index: int, dt: float, t_new: float, finished: bool) -> np.ndarray:
-    """The grid times of ``_grid_blocks`` in one array."""
-    blocks = list(_grid_blocks(first_index, dt, t_new, finished))
-    return np.concatenate(blocks) if blocks else np.empty(0)
