@@ -66,6 +66,8 @@ def build_parser() -> argparse.ArgumentParser:
     study.add_argument("--long", action="store_true", help="instead: the conservative models over 10^4 s under every "
                        "formulation at matched cost (docs/structure-preserving.md)")
     study.add_argument("--duration", type=float, metavar="SECONDS", help="with --long: the horizon (default 1e4)")
+    study.add_argument("--workers", type=int, metavar="N", help="worker processes (default: every core; 1: every "
+                       "run in this process, one after the other)")
     sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)",
                                 description="Run a grid of runs (lists in the TOML file are axes) into DIR, one "
                                 "recording per point plus the index sweep.json. Exit codes: 0 every point ok, 2 bad "
@@ -285,8 +287,6 @@ def _list_models() -> int:
 
 
 def _run_study(args) -> int:
-    from tqdm import tqdm
-
     if args.duration is not None and not args.long:
         raise UsageError("--duration goes with --long (the default study's horizons are fixed)")
     if args.long:
@@ -299,21 +299,55 @@ def _run_study(args) -> int:
         runs = study_runs(args.models)
     if args.long and args.out == Path(STUDY_DIR):  # the default: the long study has a folder of its own
         args.out = Path(LONG_STUDY_DIR)
-    failed = 0
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
     try:
         with replacing(args.out) as folder:
-            for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
-                outcome = record(run, folder / filename, on_progress=STOP.check)
-                if outcome.status == "interrupted":
-                    raise Interrupted(outcome.reason)
-                if outcome.status != "ok":
-                    tqdm.write(f"{filename}: {outcome.status}: {outcome.reason[:100]}...", file=sys.stderr)
-                    failed += 1
+            if args.workers == 1:
+                failed = _study_here(runs, folder)
+            else:
+                failed = _study_on_workers(runs, folder, args.workers)
     except Interrupted as stop:
         print(f"study: {stop}; {args.out}/ is left as it was", file=sys.stderr)
         return EXIT_INTERRUPTED
     print(f"study: {len(runs)} runs recorded in {args.out}/ ({failed} failed, recorded as such)")
     return 0
+
+
+def _study_here(runs: list, folder: Path) -> int:
+    """The study's runs one after the other in this process; the number that failed."""
+    from tqdm import tqdm
+
+    failed = 0
+    for run, filename in tqdm(runs, desc="study", unit="run", disable=None):
+        outcome = record(run, folder / filename, on_progress=STOP.check)
+        if outcome.status == "interrupted":
+            raise Interrupted(outcome.reason)
+        if outcome.status != "ok":
+            tqdm.write(f"{filename}: {outcome.status}: {outcome.reason[:100]}...", file=sys.stderr)
+            failed += 1
+    return failed
+
+
+def _study_on_workers(runs: list, folder: Path, workers: int | None) -> int:
+    """The study's runs on the sweep's process pool (``workers``, default every core); the
+    number that failed. A signal stops it at once: the study is then discarded whole, so
+    the runs in flight need not finish."""
+    from simulate import sweep
+
+    previous = {signum: signal.signal(signum, _stop_at_once) for signum in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        entries = sweep.run_sweep([sweep.Point(run, filename) for run, filename in runs], folder, workers=workers,
+                                  label="study")
+    finally:
+        for signum, handler in previous.items():
+            signal.signal(signum, handler)
+    (folder / sweep.INDEX).unlink()  # a study's folder holds its recordings only, as a study run here makes it
+    return sum(entry["status"] != "ok" for entry in entries)
+
+
+def _stop_at_once(signum, frame):
+    raise Interrupted(f"interrupted by {signal.Signals(signum).name}")
 
 
 def main(argv: list[str] | None = None) -> int:

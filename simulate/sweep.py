@@ -306,7 +306,7 @@ class SweepInterrupted(KeyboardInterrupt):
 
 
 def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = None, scheduler: str | None = None,
-              progress: bool | None = None) -> list[dict]:
+              progress: bool | None = None, label: str = "sweep") -> list[dict]:
     """Run every point not already recorded in ``out`` (see ``_Index``), locally on
     ``workers`` processes (default: every core) or on the Dask cluster at ``scheduler``;
     returns the index entries. Interrupted, it raises ``SweepInterrupted``."""
@@ -321,7 +321,7 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
     if len(todo) < len(points):
         tqdm.write(f"sweep: resuming in {out}/: {len(points) - len(todo)} of {len(points)} points already recorded "
                    "(skipped)")
-    with tqdm(total=len(todo), desc="sweep", unit="run", disable=None if progress is None else not progress) as bar:
+    with tqdm(total=len(todo), desc=label, unit="run", disable=None if progress is None else not progress) as bar:
         def finish(i: int, result: tuple[dict, bytes], attempts: int = 1) -> None:
             outcome, data = result
             if data:

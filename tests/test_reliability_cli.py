@@ -295,7 +295,7 @@ def test_an_interrupted_study_leaves_the_previous_one_as_it_was(small_study, tmp
         return record(run, path, **(kwargs | {"on_progress": ctrl_c} if len(runs) == 3 else kwargs))
 
     monkeypatch.setattr(simulate_cli, "record", interrupted_third)
-    code, _, err = main(capsys, simulate_cli, "study", "--out", out)
+    code, _, err = main(capsys, simulate_cli, "study", "--out", out, "--workers", "1")  # (record is patched here)
     assert code == 130 and "Traceback" not in err
     assert {name: (out / name).read_bytes() for name in listing(out)} == before
     assert listing(tmp_path) == ["study"]
