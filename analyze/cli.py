@@ -105,13 +105,10 @@ def _replay(args, unreadable: dict) -> int:
         raise RecordingError(f"no recordings in {' '.join(args.paths)}")
     try:
         samples = write_rrd(recordings, args.rrd)
-    except ReplayError as error:
+    except ReplayError as error:  # bad input, or an output that cannot be written (a full disk)
         if unreadable and not len(recordings):
             raise NoReadableRecording(str(error)) from None
         print(f"analyze: error: {error}", file=sys.stderr)
-        return EXIT_USAGE
-    except RuntimeError as error:  # Rerun's file writer stopped (a full disk: it logged why just before)
-        print(f"analyze: error: cannot write {args.rrd}: {' '.join(str(error).split())}", file=sys.stderr)
         return EXIT_USAGE
     print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
     if args.spawn or args.serve_web:

@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import os
 import re
+import threading
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import replace
 from pathlib import Path
@@ -55,10 +56,13 @@ ARROW_FRACTION = 0.5  # a typical force's arrow is this fraction of the mechanis
 MARGIN_FRACTION = 0.6  # the scene's margin around every drawn point, in mechanism sizes (room for arrows)
 OVERVIEW_SAMPLES = 100_000  # samples at a time for a run's extent and typical force
 UI = rr.Radius.ui_points
+FLUSH_TIMEOUT_S = 60.0  # for Rerun to hand over the last bytes once everything is sent
+PIPE_CHUNK = 1 << 20
 
 
 class ReplayError(ValueError):
-    """Bad replay input (an unusable output path); the message says which."""
+    """Bad replay input (an unusable output path), or an output that could not be written
+    (a full disk); the message says which."""
 
 
 def run_names(recordings: Sequence[Recording]) -> list[str]:
@@ -321,23 +325,66 @@ def _overview(recordings: Iterable[Recording]):
 def write_rrd(recordings: Iterable[Recording], path: str | Path) -> int:
     """Write the replay of ``recordings`` (a list, or ``load_each(...)``: see
     ``send_recordings``) to ``path`` (``.rrd``), under a temporary name beside it and renamed
-    when complete; returns the number of samples."""
+    when complete; returns the number of samples. A file that cannot be written (a full
+    disk) raises ReplayError, and nothing is left at or beside ``path``."""
     path = Path(path)
     check_rrd_path(path)
     remove_stale_temporaries(path)  # what killed replays to this path left
-    temporary = LockedTemporary(path)  # rerun's file sink truncates it in place: the lock stays
-    rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
-    try:
-        rec.save(temporary.path)
-        samples = send_recordings(rec, recordings)
-        rec.flush()
-        rec.disconnect()
-        temporary.commit()
-    except BaseException:
-        rec.disconnect()
-        temporary.discard()
-        raise
+    with LockedTemporary(path) as temporary:  # (discarded if anything below raises)
+        rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
+        sink = _PipeToFile(temporary.file)
+        try:
+            rec.save(sink.path)
+        finally:
+            sink.opened()
+        try:
+            samples = send_recordings(rec, recordings)
+            rec.flush(timeout_sec=FLUSH_TIMEOUT_S)
+        except RuntimeError as error:  # (Rerun's "Flush timed out")
+            raise ReplayError(f"cannot write {path}: {' '.join(str(error).split())}") from None
+        finally:
+            rec.disconnect()  # closes the sink's end of the pipe: the copy reaches its end
+            sink.join(FLUSH_TIMEOUT_S)
+        try:
+            if sink.is_alive():
+                raise OSError(f"Rerun's file sink did not close within {FLUSH_TIMEOUT_S:g} s")
+            if sink.error is not None:
+                raise sink.error
+            temporary.commit()
+        except OSError as error:
+            raise ReplayError(f"cannot write {path}: {error.strerror or error}") from None
     return samples
+
+
+class _PipeToFile(threading.Thread):
+    """Rerun's file sink writes into a pipe (``path``), and this thread copies the pipe to
+    ``file``. Rerun's sink thus never meets a write error itself: on a full disk it logs
+    it over several lines, and its flush() and disconnect() can then wait for ever
+    (rerun-sdk 0.41: 1 replay in 4 on a full tmpfs). Here the error is an OSError of ours;
+    after one the rest is read and dropped, so the sink never blocks on a full pipe."""
+
+    def __init__(self, file):
+        super().__init__(daemon=True, name="rrd-writer")  # daemon: a stuck sink never holds up exit
+        self.file, self.error = file, None
+        self._read_end, self._write_end = os.pipe()
+        self.path = f"/dev/fd/{self._write_end}"  # the write end, for Rerun to open by name
+        self.start()
+
+    def opened(self) -> None:
+        """Rerun holds its own descriptor of the write end now: ours goes, so that the
+        pipe ends when Rerun closes it."""
+        os.close(self._write_end)
+
+    def run(self) -> None:
+        try:
+            while chunk := os.read(self._read_end, PIPE_CHUNK):
+                if self.error is None:
+                    try:
+                        self.file.write(chunk)
+                    except OSError as error:
+                        self.error = error
+        finally:
+            os.close(self._read_end)
 
 
 def check_rrd_path(path: Path) -> None:

@@ -176,24 +176,21 @@ def test_a_full_disk_is_a_one_line_error_and_leaves_nothing(tmp_path):
     assert "run.mcap" in result.stderr and "No space left on device" in result.stderr
 
 
-def test_a_replay_whose_file_writer_stops_is_an_error_naming_the_file(tmp_path, capsys, monkeypatch):
-    """What Rerun raises when its file writer dies (a full disk: ``RuntimeError: File-writer
-    thread shut down prematurely``), here raised where Rerun raises it, from the stream.
-    (On a real full disk rerun-sdk's flush() and disconnect() can also wait for ever, which
-    no caller can catch: 3 runs in 4 on a 64 KiB tmpfs here.)"""
-    from analyze import replay
-
+def test_a_replay_onto_a_full_disk_is_a_one_line_error_and_leaves_nothing(tmp_path):
+    """A real full disk (a 64 KiB tmpfs; the replay is about 150 KiB), three replays in one
+    process: with Rerun's own file sink on it, 1 replay in 4 hung in flush() or
+    disconnect(), and the others logged Rerun's errors over several lines before ours."""
     source = tmp_path / "run.mcap"
-    record(Run(model="pendulum", duration=2.0), source)
-
-    def writer_stopped(rec, recordings):
-        raise RuntimeError("File-writer thread shut down prematurely")
-
-    monkeypatch.setattr(replay, "send_recordings", writer_stopped)
-    out = tmp_path / "x.rrd"
-    code, _, err = main(capsys, analyze_cli, "replay", source, "--rrd", out)
-    assert_one_line_error(code, err, f"cannot write {out}", "File-writer thread")
-    assert listing(tmp_path) == ["run.mcap"]
+    record(Run(model="pendulum", duration=20.0), source)
+    full = tmp_path / "full"
+    full.mkdir()
+    script = tmp_path / "replays.py"
+    script.write_text(f"import os\nfrom analyze.cli import main\nfor _ in range(3):\n"
+                      f"    code = main(['replay', {str(source)!r}, '--rrd', {str(full / 'x.rrd')!r}])\n"
+                      f"    print(f'rc={{code}}', os.listdir({str(full)!r}), flush=True)\n")
+    result = full_disk_shell(f"mount -t tmpfs -o size=64k tmpfs {full} && timeout -s KILL 90 {sys.executable} {script}")
+    assert result.stdout == "rc=2 []\n" * 3, result.stdout + result.stderr  # never hung (killed), nothing left
+    assert result.stderr == f"analyze: error: cannot write {full}/x.rrd: No space left on device\n" * 3, result.stderr
 
 
 # -- item 15: Ctrl-C at any moment --------------------------------------------------------------------
