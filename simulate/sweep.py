@@ -29,9 +29,11 @@ import logging
 import math
 import multiprocessing
 import os
+import shutil
 import signal
 import sys
 import tempfile
+import threading
 import time
 import tomllib
 import uuid
@@ -217,10 +219,15 @@ def _unique(points: list[Point]) -> list[Point]:
 # ---------------------------------------------------------------- one point, on a worker
 
 
+_point_folder = None  # the temporary folder of the point this worker computes
+
+
 def record_point(run: Run, file: str) -> tuple[dict, bytes]:
     """Compute one point (on a worker): its outcome and its recording's bytes."""
+    global _point_folder
     _test_kill_hook(file)
     with tempfile.TemporaryDirectory(prefix="driftlab-sweep-") as folder:
+        _point_folder = folder  # for _exit_with_the_sweep to remove
         path = Path(folder) / file
         try:
             outcome = record(run, path)
@@ -357,7 +364,43 @@ def _pool(workers: int) -> ProcessPoolExecutor:
     context = multiprocessing.get_context(method)
     if method == "forkserver":
         context.set_forkserver_preload(["simulate.sweep"])
-    return ProcessPoolExecutor(workers, mp_context=context)
+    return ProcessPoolExecutor(workers, mp_context=context, initializer=_exit_with_the_sweep,
+                               initargs=(_sweep_alive(),))
+
+
+_alive_pipe = None  # (read end, write end) of this process's pipe to its workers; see _sweep_alive
+
+
+def _sweep_alive():
+    """The read end of a pipe whose write end never leaves this process (the workers get
+    the read end only; forkserver and spawn fork nothing of this process), so the pipe
+    closes when this process ends, however it ends: SIGKILL included. Without it, a killed
+    sweep's workers live on, idle ones waiting for work for ever, a busy one finishing its
+    point for hours (each holds the pool's queues at both ends, so sees no end)."""
+    global _alive_pipe
+    if _alive_pipe is None:
+        _alive_pipe = multiprocessing.Pipe(duplex=False)
+    return _alive_pipe[0]
+
+
+def _exit_with_the_sweep(sweep_alive) -> None:
+    """Pool initializer: a thread that waits on ``_sweep_alive()``'s pipe and ends the worker
+    when the sweep is gone (a blocking read: no polling; and portable, unlike Linux's
+    PR_SET_PDEATHSIG, which watches a worker's parent: the forkserver, not the sweep).
+    The point in flight is lost with the sweep anyway; its temporary folder goes first."""
+
+    def watch():
+        try:
+            while True:
+                sweep_alive.recv_bytes()  # nothing is ever sent: this returns only at the end
+        except (EOFError, OSError):
+            pass
+        folder = _point_folder
+        if folder is not None:
+            shutil.rmtree(folder, ignore_errors=True)
+        os._exit(1)
+
+    threading.Thread(target=watch, daemon=True, name="exit-with-the-sweep").start()
 
 
 def _run_local(points: list[Point], todo: list[int], workers: int, finish: Callable) -> None:

@@ -298,6 +298,33 @@ def test_a_stopped_sweep_keeps_the_finished_points_and_stops_its_workers(tmp_pat
     wait_until(lambda: not any(alive(pid) for pid in workers), 10, "the worker processes to end")
 
 
+def test_the_workers_of_a_killed_sweep_end_with_it(tmp_path):
+    """SIGKILL gives the sweep no chance to stop its workers: each ends by itself when the
+    pipe from the sweep closes, the idle one (its short point done) and the busy one (in the
+    middle of a point of hours) alike, and the busy one removes its temporary folder."""
+    out, scratch = tmp_path / "out", tmp_path / "tmp"
+    scratch.mkdir()
+    config = write_config(tmp_path, STOPPED.replace("duration = [1, 2, 100000]", "duration = [1, 100000]"))
+    sweeping = subprocess.Popen([PYTHON, "-m", "simulate.cli", "sweep", str(config), "--out", str(out),
+                                 "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                env=os.environ | {"TMPDIR": str(scratch)})  # the workers' temporary folders
+    try:
+        wait_until(lambda: len(list(out.glob("*.mcap"))) == 1, 120, "the short point")
+        wait_until(lambda: list(scratch.glob("driftlab-sweep-*")), 30, "the long point to start")
+        left = descendants(sweeping.pid)  # the two workers, the forkserver, the resource tracker
+        assert len(left) >= 3, left
+        sweeping.kill()
+        sweeping.wait(timeout=30)
+        wait_until(lambda: not any(alive(pid) for pid in left), 5, "the sweep's processes to end")
+    finally:
+        sweeping.kill()
+        for pid in left if "left" in locals() else ():
+            if alive(pid):
+                os.kill(pid, signal.SIGKILL)
+    # (the killed sweep's own pymp-* folder, multiprocessing's, stays: nobody is left to remove it)
+    assert list(scratch.glob("driftlab-sweep-*")) == []
+
+
 def test_a_rerun_resumes_skipping_the_points_already_recorded(tmp_path):
     out = tmp_path / "out"
     first = sweep_cli(write_config(tmp_path, QUICK), out, "--workers", "2")
