@@ -11,6 +11,10 @@ stale: a PID says nothing of a writer in another PID namespace (containers shari
 volume), nor once the PID is reused; the kernel drops the lock when its holder dies, however
 it dies. The random part keeps apart writers that share a PID (PID 1 of two containers).
 (On NFS, Linux maps ``flock`` to byte-range locks, which the server arbitrates.)
+
+A folder written whole (``simulate study``'s) is built the same way: a temporary folder
+``.NAME.RANDOM.tmp`` beside the target, renamed into place when complete, and locked by an
+``flock`` on the file ``.lock`` inside it, which its writer holds until it is done.
 """
 
 from __future__ import annotations
@@ -20,10 +24,13 @@ import fcntl
 import glob
 import os
 import secrets
+import shutil
 import stat
+import tempfile
 from pathlib import Path
 
 ATTEMPTS = 10  # creating a temporary races only with a clean-up that got there first
+FOLDER_LOCK = ".lock"  # the file in a temporary folder that its writer holds locked
 
 
 class LockedTemporary:
@@ -120,4 +127,59 @@ def _names(path: Path, descriptor: int) -> bool:
     return (named.st_dev, named.st_ino) == (opened.st_dev, opened.st_ino)
 
 
-__all__ = ["LockedTemporary", "write_atomically", "remove_stale_temporaries"]
+def create_locked_folder(target: str | Path) -> tuple[Path, int]:
+    """A new, empty temporary folder beside ``target`` (but for its lock file) and the open
+    descriptor of that lock file, which this process holds locked: until the descriptor is
+    closed, no clean-up (``remove_stale_temporary_folders``) takes the folder."""
+    target = Path(target)
+    for _ in range(ATTEMPTS):
+        folder = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"))
+        descriptor = _lock_folder(folder)
+        if descriptor is not None:
+            return folder, descriptor
+        # a clean-up took the new folder for a killed writer's before we locked it: it removes it
+    raise OSError(errno.EAGAIN, f"no temporary folder could be created beside {str(target)!r}")
+
+
+def remove_stale_temporary_folders(target: str | Path) -> None:
+    """Remove the temporary folders of ``target`` that no live writer holds locked (a folder
+    without a lock file, as an older driftlab made them, is a killed writer's too)."""
+    target = Path(target)
+    for leftover in target.parent.glob(f".{glob.escape(target.name)}.*.tmp"):
+        if leftover.is_symlink() or not leftover.is_dir():
+            continue  # a file's temporary (remove_stale_temporaries) or not ours
+        try:
+            descriptor = _lock_folder(leftover)
+        except OSError:  # not ours to write in: leave it
+            continue
+        if descriptor is not None:
+            try:
+                shutil.rmtree(leftover, ignore_errors=True)  # under the lock: no writer can take it up meanwhile
+            finally:
+                os.close(descriptor)
+
+
+def _lock_folder(folder: Path) -> int | None:
+    """A descriptor of ``folder``'s lock file (created if missing), locked by us; None if
+    someone holds it, or the folder or its lock file went meanwhile. Writer and clean-up
+    both lock the same way, so of a new folder and a clean-up only one gets it."""
+    lock = folder / FOLDER_LOCK
+    try:
+        descriptor = os.open(lock, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o666)
+    except FileNotFoundError:  # the folder was removed meanwhile
+        return None
+    try:
+        fcntl.flock(descriptor, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        if _names(lock, descriptor):  # (not removed by a clean-up that held it just before us)
+            return descriptor
+    except BlockingIOError:
+        pass  # held: its writer is alive, or a clean-up is removing it
+    except BaseException:
+        os.close(descriptor)
+        raise
+    os.close(descriptor)
+    return None
+
+
+__all__ = ["LockedTemporary", "write_atomically", "remove_stale_temporaries", "create_locked_folder",
+           "remove_stale_temporary_folders", "FOLDER_LOCK"]

@@ -10,10 +10,10 @@ from __future__ import annotations
 
 import os
 import shutil
-import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
+from analyze.locked_files import FOLDER_LOCK, create_locked_folder, remove_stale_temporary_folders
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS, get_model
@@ -65,21 +65,27 @@ def study_runs(models: list[str] | None = None) -> list[tuple[Run, str]]:
 def replacing(out: str | Path):
     """A new, empty folder beside ``out`` to record a study into. When the ``with`` block
     ends normally it replaces ``out`` as a whole; when it ends by an exception it is removed
-    and ``out`` is left as it was. Only a folder a study made (or an empty one) is replaced."""
+    and ``out`` is left as it was. Only a folder a study made (or an empty one) is replaced.
+    The folder is locked while the study runs (``analyze.locked_files``), so that the next
+    study removes what a killed one left beside ``out`` and never a live one's."""
     out = Path(out)
     _check_replaceable(out)
     try:
         out.parent.mkdir(parents=True, exist_ok=True)
-        folder = Path(tempfile.mkdtemp(dir=out.parent, prefix=f".{out.name}.", suffix=".tmp"))
+        remove_stale_temporary_folders(out)
+        folder, lock = create_locked_folder(out)
     except OSError as error:
         raise UsageError(f"cannot create a folder beside {str(out)!r}: {error.strerror}") from None
     try:
         yield folder
         (folder / MARKER).write_text("made by `simulate study`, which replaces this folder as a whole\n")
         _swap_in(folder, out)
+        (out / FOLDER_LOCK).unlink()  # only now: a temporary folder without it would be taken for a killed one's
     except BaseException:
         shutil.rmtree(folder, ignore_errors=True)
         raise
+    finally:
+        os.close(lock)
 
 
 def _check_replaceable(out: Path) -> None:

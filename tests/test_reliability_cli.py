@@ -298,6 +298,50 @@ def test_an_interrupted_study_leaves_the_previous_one_as_it_was(small_study, tmp
     assert listing(tmp_path) == ["study"]
 
 
+def start_study(out):
+    """The pendulum's full study (minutes): mid-run for as long as a test needs."""
+    return subprocess.Popen([sys.executable, "-m", "simulate.cli", "study", "--models", "pendulum", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_study_folder(beside, taken=(), timeout=120.0):
+    """A study's temporary folder beside ``beside`` (none of ``taken``), once it holds a recording."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for folder in beside.glob(".study.*.tmp"):
+            if folder not in taken and any(folder.glob("*.mcap")):
+                return folder
+        time.sleep(0.05)
+    raise AssertionError("no study started recording")
+
+
+def test_a_study_removes_what_a_killed_study_left_and_not_a_live_ones(small_study, tmp_path, capsys):
+    recordings = tmp_path / "recordings"
+    out = recordings / "study"
+    older = recordings / ".study.d1y7ngv3.tmp"  # as studies left them before they locked their folder
+    older.mkdir(parents=True)
+    (older / "pendulum_acceleration_RK45_rtol1e-03.mcap").write_bytes(b"\0" * 100)
+    killed = start_study(out)
+    try:
+        left = wait_for_study_folder(recordings, {older})
+    finally:
+        killed.kill()
+        killed.wait(timeout=30)
+    live = start_study(out)
+    try:
+        running = wait_for_study_folder(recordings, {older, left})
+        assert main(capsys, simulate_cli, "study", "--models", "pendulum", "--out", out)[0] == 0
+        assert sorted(recordings.glob(".*")) == [running]  # the killed study's and the older leftover are gone
+        assert listing(out) == sorted([".driftlab-study", *(name for _, name in study.study_runs(["pendulum"]))])
+        assert live.poll() is None and any(running.glob("*.mcap"))  # the live study goes on
+        live.send_signal(signal.SIGTERM)
+        _, stderr = live.communicate(timeout=60)
+    finally:
+        live.kill()
+    assert live.returncode == 130, stderr
+    assert listing(recordings) == ["study"]  # stopped, the live study removed its folder itself
+
+
 def test_a_study_does_not_replace_a_folder_it_did_not_make(small_study, tmp_path, capsys):
     mine = tmp_path / "mine.mcap"
     record(Run(model="pendulum", duration=1.0), mine)
