@@ -176,24 +176,21 @@ def test_a_full_disk_is_a_one_line_error_and_leaves_nothing(tmp_path):
     assert "run.mcap" in result.stderr and "No space left on device" in result.stderr
 
 
-def test_a_replay_whose_file_writer_stops_is_an_error_naming_the_file(tmp_path, capsys, monkeypatch):
-    """What Rerun raises when its file writer dies (a full disk: ``RuntimeError: File-writer
-    thread shut down prematurely``), here raised where Rerun raises it, from the stream.
-    (On a real full disk rerun-sdk's flush() and disconnect() can also wait for ever, which
-    no caller can catch: 3 runs in 4 on a 64 KiB tmpfs here.)"""
-    from analyze import replay
-
+def test_a_replay_onto_a_full_disk_is_a_one_line_error_and_leaves_nothing(tmp_path):
+    """A real full disk (a 64 KiB tmpfs; the replay is about 150 KiB), three replays in one
+    process: with Rerun's own file sink on it, 1 replay in 4 hung in flush() or
+    disconnect(), and the others logged Rerun's errors over several lines before ours."""
     source = tmp_path / "run.mcap"
-    record(Run(model="pendulum", duration=2.0), source)
-
-    def writer_stopped(rec, recordings):
-        raise RuntimeError("File-writer thread shut down prematurely")
-
-    monkeypatch.setattr(replay, "send_recordings", writer_stopped)
-    out = tmp_path / "x.rrd"
-    code, _, err = main(capsys, analyze_cli, "replay", source, "--rrd", out)
-    assert_one_line_error(code, err, f"cannot write {out}", "File-writer thread")
-    assert listing(tmp_path) == ["run.mcap"]
+    record(Run(model="pendulum", duration=20.0), source)
+    full = tmp_path / "full"
+    full.mkdir()
+    script = tmp_path / "replays.py"
+    script.write_text(f"import os\nfrom analyze.cli import main\nfor _ in range(3):\n"
+                      f"    code = main(['replay', {str(source)!r}, '--rrd', {str(full / 'x.rrd')!r}])\n"
+                      f"    print(f'rc={{code}}', os.listdir({str(full)!r}), flush=True)\n")
+    result = full_disk_shell(f"mount -t tmpfs -o size=64k tmpfs {full} && timeout -s KILL 90 {sys.executable} {script}")
+    assert result.stdout == "rc=2 []\n" * 3, result.stdout + result.stderr  # never hung (killed), nothing left
+    assert result.stderr == f"analyze: error: cannot write {full}/x.rrd: No space left on device\n" * 3, result.stderr
 
 
 # -- item 15: Ctrl-C at any moment --------------------------------------------------------------------
@@ -299,6 +296,50 @@ def test_an_interrupted_study_leaves_the_previous_one_as_it_was(small_study, tmp
     assert code == 130 and "Traceback" not in err
     assert {name: (out / name).read_bytes() for name in listing(out)} == before
     assert listing(tmp_path) == ["study"]
+
+
+def start_study(out):
+    """The pendulum's full study (minutes): mid-run for as long as a test needs."""
+    return subprocess.Popen([sys.executable, "-m", "simulate.cli", "study", "--models", "pendulum", "--out", str(out)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_study_folder(beside, taken=(), timeout=120.0):
+    """A study's temporary folder beside ``beside`` (none of ``taken``), once it holds a recording."""
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        for folder in beside.glob(".study.*.tmp"):
+            if folder not in taken and any(folder.glob("*.mcap")):
+                return folder
+        time.sleep(0.05)
+    raise AssertionError("no study started recording")
+
+
+def test_a_study_removes_what_a_killed_study_left_and_not_a_live_ones(small_study, tmp_path, capsys):
+    recordings = tmp_path / "recordings"
+    out = recordings / "study"
+    older = recordings / ".study.d1y7ngv3.tmp"  # as studies left them before they locked their folder
+    older.mkdir(parents=True)
+    (older / "pendulum_acceleration_RK45_rtol1e-03.mcap").write_bytes(b"\0" * 100)
+    killed = start_study(out)
+    try:
+        left = wait_for_study_folder(recordings, {older})
+    finally:
+        killed.kill()
+        killed.wait(timeout=30)
+    live = start_study(out)
+    try:
+        running = wait_for_study_folder(recordings, {older, left})
+        assert main(capsys, simulate_cli, "study", "--models", "pendulum", "--out", out)[0] == 0
+        assert sorted(recordings.glob(".*")) == [running]  # the killed study's and the older leftover are gone
+        assert listing(out) == sorted([".driftlab-study", *(name for _, name in study.study_runs(["pendulum"]))])
+        assert live.poll() is None and any(running.glob("*.mcap"))  # the live study goes on
+        live.send_signal(signal.SIGTERM)
+        _, stderr = live.communicate(timeout=60)
+    finally:
+        live.kill()
+    assert live.returncode == 130, stderr
+    assert listing(recordings) == ["study"]  # stopped, the live study removed its folder itself
 
 
 def test_a_study_does_not_replace_a_folder_it_did_not_make(small_study, tmp_path, capsys):
