@@ -347,6 +347,10 @@ class McapRecorder:
             self._scene_channel = self._writer.register_channel(scene.topic, "protobuf", scene_schema_id)
         if model is not None:  # first, so that a recording cut short still describes its model
             self._writer.add_metadata(MODEL_METADATA, model)
+        # on disk now, not when the first block fills the buffer: the compiled backend hands
+        # its samples on only after its solve, and a file that stays empty until then looks
+        # like a run that never started
+        self._temporary.file.flush()
 
     def write(self, rows: np.ndarray) -> None:
         self._writer.add_rows(rows)  # encoded into the chunk in progress: nothing accumulates

@@ -169,7 +169,7 @@ def test_a_signal_completes_the_recording_as_interrupted(signum, backend, tmp_pa
     process = start_long_run(out, "--backend", backend)
     try:
         wait_for_temporary(tmp_path)
-        time.sleep(1.0)
+        time.sleep(1.0 if backend == "scipy" else 3.0)  # cyrk: after its kernel has loaded (~1 s), within its solve
         process.send_signal(signum)
         _, stderr = process.communicate(timeout=60)
     finally:
