@@ -55,7 +55,7 @@ def _best_wall(command: list[str], repeat: int) -> float:
 
 def end_to_end(duration: float, folder: Path) -> dict:
     command = [sys.executable, "-m", "simulate.cli", "pendulum", "--backend", "cyrk", "--duration", f"{duration:g}",
-               *TIGHT, "--out", str(folder / "every_step.mcap")]
+               *TIGHT, "--out", str(folder / "every_step.mcap"), "--overwrite"]  # (run twice)
     _wall(command)  # the kernel cache is filled (a first process on a machine compiles)
     driftlab, printed = _wall(command)
     steps = int(printed.split(": ")[1].split()[0])

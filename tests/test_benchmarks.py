@@ -49,3 +49,11 @@ def test_compiled_benchmark_compares_the_same_steps_as_nbsolve2_ivp():
 
     row = compiled.per_step_against_nbsolve(duration=5.0, repeat=1)  # it asserts equal step counts first
     assert row["unit"] == "us" and row["driftlab"] > 0 and row["baseline"] > 0
+
+
+def test_compiled_benchmark_runs_end_to_end_on_both_sides(tmp_path):
+    pytest.importorskip("CyRK")
+    from benchmarks import compiled
+
+    row = compiled.end_to_end(5.0, tmp_path)  # the run twice into one file (the first fills the kernel cache)
+    assert row["unit"] == "s" and row["driftlab"] > 0 and row["baseline"] > 0 and "steps" in row["against"]

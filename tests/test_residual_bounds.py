@@ -46,12 +46,14 @@ def run_plugin(folder: Path, *args: str) -> subprocess.CompletedProcess:
                           capture_output=True, text=True, cwd=folder, env=env, timeout=600)
 
 
-def test_every_formulation_keeps_its_documented_bounds(study_recording, tmp_path):
+@pytest.mark.slow
+def test_every_formulation_keeps_its_documented_bounds(full_study, tmp_path):
+    """The plugin on the study's recordings that bounds apply to: one item per recording and bound."""
     folder = tmp_path / "recordings"
     folder.mkdir()
     names = {}  # per recording's file name: the bounds that apply to it
     for run, numbers in BOUNDED:
-        path = study_recording(run)
+        path = full_study / run.base_filename()
         (folder / path.name).symlink_to(path)
         names[path.name] = numbers
     junit = tmp_path / "bounds.xml"
