@@ -22,6 +22,7 @@ import os
 import re
 import struct
 import zlib
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -162,6 +163,11 @@ class ChunkWriter:
         # level 1: zstd is most of a chunk's cost, and simulated samples compress nearly as
         # well as at the default level 3 (measured: 71% vs 67% of the size) in half the time
         self._compressor = zstandard.ZstdCompressor(level=1)
+        # a chunk is compressed on a thread of its own while the next one fills (zstd and
+        # crc32 let go of the GIL): at most one chunk waits, and it is written before
+        # anything that follows it in the file (_emit writes it first)
+        self._compressing = ThreadPoolExecutor(1, thread_name_prefix="mcap-chunk")
+        self._pending = None  # (future of (compressed, crc), the chunk's records' size, indexes)
         self._offset = 0
         self._crc = 0  # of the data section, for the DataEnd record
         self._schemas: list[Schema] = []
@@ -261,10 +267,18 @@ class ChunkWriter:
         footer_start = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
         crc = zlib.crc32(footer_start, zlib.crc32(summary))
         self._stream.write(summary + footer_start + struct.pack("<I", crc) + MCAP_MAGIC)
+        self._compressing.shutdown()
+
+    def abandon(self) -> None:
+        """Stop without completing the file (its temporary is discarded): the chunk thread ends."""
+        self._pending = None
+        self._compressing.shutdown(wait=False, cancel_futures=True)
 
     def _finish_chunk(self) -> None:
+        """Every chunk in progress into the file, before a record whose offset or CRC counts it."""
         self._finish_rows_chunk()
         self._finish_messages_chunk()
+        self._write_pending()
 
     def _finish_rows_chunk(self) -> None:
         count, self._filled = self._filled, 0
@@ -285,12 +299,23 @@ class ChunkWriter:
                                    for channel_id, entries in sorted(indexes.items())})
 
     def _emit_chunk(self, records: bytes, indexes: dict[int, np.ndarray]) -> None:
-        """A zstd chunk of ``records``, then a message index per channel in it (entries: log time, offset)."""
+        """A zstd chunk of ``records``, then a message index per channel in it (entries: log
+        time, offset): compressed on the chunk thread, written by the next ``_emit``."""
+        self._write_pending()
+        self._pending = (self._compressing.submit(self._compress, records), len(records), indexes)
+
+    def _compress(self, records: bytes) -> tuple[bytes, int]:
+        return self._compressor.compress(records), zlib.crc32(records)
+
+    def _write_pending(self) -> None:
+        if self._pending is None:
+            return
+        (future, size, indexes), self._pending = self._pending, None
+        compressed, crc = future.result()
         start = min(int(entries[:, 0].min()) for entries in indexes.values())
         end = max(int(entries[:, 0].max()) for entries in indexes.values())
-        compressed = self._compressor.compress(records)
         chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=zlib.crc32(records), uncompressed_size=len(records))
+                      uncompressed_crc=crc, uncompressed_size=size)
         chunk_offset = self._offset
         chunk_length = self._emit_record(chunk)
         index_offsets, index_start = {}, self._offset
@@ -302,7 +327,7 @@ class ChunkWriter:
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
             chunk_length=chunk_length, message_index_offsets=index_offsets,
             message_index_length=self._offset - index_start, compression="zstd", compressed_size=len(compressed),
-            uncompressed_size=len(records)))
+            uncompressed_size=size))
         stats = self._statistics
         stats.message_start_time = start if stats.chunk_count == 0 else min(start, stats.message_start_time)
         stats.message_end_time = max(end, stats.message_end_time)
@@ -319,6 +344,7 @@ class ChunkWriter:
         return len(data)
 
     def _emit(self, data: bytes) -> None:
+        self._write_pending()  # a chunk still compressing comes first
         self._stream.write(data)
         self._crc = zlib.crc32(data, self._crc)
         self._offset += len(data)
@@ -367,4 +393,5 @@ class McapRecorder:
         self._temporary.commit(path or self.path)
 
     def abort(self) -> None:
+        self._writer.abandon()
         self._temporary.discard()
