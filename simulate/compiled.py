@@ -140,7 +140,9 @@ def sample_rows_function(model: Model, formulation):
     of a run of ``formulation`` (an object), computed compiled over the whole block."""
     key = (model.name, formulation.name)
     if key not in _row_kernels:
-        _row_kernels[key] = _copy(_sample_rows, _namespace(model, formulation.name), model, formulation.name, njit)
+        # nogil: the run computes a block's rows on a thread while it records the last block's
+        _row_kernels[key] = _copy(_sample_rows, _namespace(model, formulation.name), model, formulation.name,
+                                  lambda **options: njit(nogil=True, **options))
     kernel, args, width = _row_kernels[key], kernel_args(formulation, control_block()), len(model.fields)
 
     def rows(t: np.ndarray, Y: np.ndarray) -> np.ndarray:

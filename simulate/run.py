@@ -10,7 +10,9 @@ import importlib
 import json
 import platform
 import time
+from collections import deque
 from collections.abc import Callable, Iterator, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -179,6 +181,12 @@ class _Prepared:
         rows = self._batch_rows(batch, t, y) if batch is not None else None
         return rows if rows is not None else self._rows_one_by_one(t, y)
 
+    @property
+    def rows_release_the_gil(self) -> bool:
+        """Whether ``sample_rows`` runs compiled without the GIL (cyrk's), so that a block's
+        rows can be computed on a thread while the previous block is recorded."""
+        return self._compiled_rows is not None
+
     @cached_property
     def _compiled_rows(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
         """The backend's compiled ``rows(t, y)`` (cyrk's), or None; made on first use, so
@@ -302,18 +310,31 @@ def _spans(spans: list[list[float]], shown: int = 5) -> str:
 
 def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timing: bool = False,
             on_progress: Callable[[float], None] | None = None) -> Outcome:
-    """Integrate a validated run, handing its recorded rows to ``on_rows`` in blocks."""
+    """Integrate a validated run, handing its recorded rows to ``on_rows`` in blocks. Where
+    the rows are computed without the GIL (``rows_release_the_gil``), each block's are
+    computed on a thread of their own while the previous block is handed on."""
     buffer_t, buffer_y, buffered = [], [], 0
     watch = SignWatch(prepared.model)
+    rows_ahead = ThreadPoolExecutor(1, thread_name_prefix="rows") if prepared.rows_release_the_gil else None
+    computing = deque()  # futures of the rows of blocks not handed on yet, oldest first (at most 2)
+
+    def hand_on(rows):
+        watch.update(rows)
+        on_rows(rows)
 
     def flush():
         nonlocal buffered
-        if buffered:
-            rows = prepared.sample_rows(np.concatenate(buffer_t), np.concatenate(buffer_y))
-            watch.update(rows)
-            on_rows(rows)
-            buffer_t.clear(), buffer_y.clear()
-            buffered = 0
+        if not buffered:
+            return
+        t, y = np.concatenate(buffer_t), np.concatenate(buffer_y)
+        buffer_t.clear(), buffer_y.clear()
+        buffered = 0
+        if rows_ahead is None:
+            hand_on(prepared.sample_rows(t, y))
+            return
+        computing.append(rows_ahead.submit(prepared.sample_rows, t, y))
+        if len(computing) > 1:
+            hand_on(computing.popleft().result())
 
     def on_samples(t, y):
         nonlocal buffered
@@ -323,10 +344,17 @@ def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timin
             flush()
 
     started = time.perf_counter()
-    outcome = prepared.backend.integrate(prepared.formulation, prepared.y0, prepared.duration, method=prepared.method,
-                                  rtol=prepared.rtol, atol=prepared.atol, sample_dt=prepared.sample_dt,
-                                  on_samples=on_samples, on_progress=on_progress)
-    flush()
+    try:
+        outcome = prepared.backend.integrate(prepared.formulation, prepared.y0, prepared.duration,
+                                             method=prepared.method, rtol=prepared.rtol, atol=prepared.atol,
+                                             sample_dt=prepared.sample_dt, on_samples=on_samples,
+                                             on_progress=on_progress)
+        flush()
+        while computing:
+            hand_on(computing.popleft().result())
+    finally:
+        if rows_ahead is not None:
+            rows_ahead.shutdown(cancel_futures=True)
     if timing:
         outcome.stats["wall_time_s"] = time.perf_counter() - started
     outcome.diagnosis = prepared.formulation.diagnosis
