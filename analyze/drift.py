@@ -167,7 +167,7 @@ def residual_check(recording: Recording) -> dict[str, float]:
 
 # -- every metric of a run, in one pass over blocks of samples --------------------------------
 
-BLOCK = 1_000_000  # samples measured at once: what is derived from a run stays a few blocks' size
+BLOCK = 200_000  # samples measured at once: what is derived from a run stays a few blocks' size
 PLOT_POINTS = 4000  # a curve of a long run keeps about this many points (a few MB, whatever its length)
 
 
