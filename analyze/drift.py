@@ -20,6 +20,7 @@ so that a run of 10^7 samples is measured in about the memory that holds its col
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -28,7 +29,7 @@ from scipy import stats as scipy_stats
 
 from analyze import exact
 from analyze.recordings import Recording
-from analyze.recomputed import recomputed_residuals
+from analyze.recomputed import evaluate, recomputed_residuals
 
 COST_KEYS = ("steps", "nfev", "njev", "nlu", "wall_time_s")
 COUNTS = ("steps", "nfev", "njev", "nlu")  # integers, whatever the recording spelled them as
@@ -36,6 +37,20 @@ FIT_START_FRACTION = 0.01  # the growth fit ignores the first 1% of the horizon 
 FIT_POINTS = 60  # log-spaced points on which the envelope is fitted (equal weight per decade of t)
 ROUND_OFF = 1e-12  # a drift measure that stays below this never left round-off: no law describes it
 AGREEMENT = 1e-12  # recorded and recomputed residuals agree to this, relative to max(1, |value|)
+SAME_TIME = 1e-9  # relative: a sample this close to a horizon counts as at it (t = k * sample_dt rounds)
+
+
+def horizons(duration: float) -> list[float]:
+    """The times a run is measured up to: 10, 100, 1000 ... s within ``duration``, then
+    ``duration`` itself (a run of 5000 s: 10, 100, 1000, 5000; one of 3 s: 3)."""
+    found = []
+    decade = 10.0
+    while decade <= duration * (1 + SAME_TIME):
+        found.append(decade)
+        decade *= 10
+    if not found or found[-1] < duration * (1 - SAME_TIME):
+        found.append(float(duration))
+    return found
 
 
 def drift_measures(recording: Recording) -> tuple[str, ...]:
@@ -189,6 +204,9 @@ class Drift:
     check: dict[str, float]  # as ``residual_check``
     tension_error: dict[str, float] | None  # as ``tension_error``
     tension_curve: Curve | None  # |R - R_exact| over linearly spaced buckets of time
+    # per horizon the run reached (``horizons`` of its duration): {"t": H, "max": max |r| up to H per
+    # drift measure, "scaled": per residual that max over the largest |scale| up to H}
+    by_horizon: list[dict]
 
 
 class _Peaks:
@@ -214,21 +232,29 @@ class _Peaks:
 NO_SAMPLES = {"max": None, "final": None, "rms": None, "growth": None}
 
 
+def _capture(rows: np.ndarray, at: np.ndarray, first: int, env: np.ndarray) -> None:
+    """Copy into ``at`` the envelope ``env`` (of the block starting at row ``first``) at those
+    of ``rows`` the block holds."""
+    inside = (rows >= first) & (rows < first + env.size)
+    at[inside] = env[rows[inside] - first]
+
+
 class _Track:
     """One residual, block by block: max |r|, final r, RMS, the envelope at the growth fit's
-    rows and the per-bucket maxima of |r|."""
+    rows and at the horizons' rows (``marks``), and the per-bucket maxima of |r|."""
 
-    def __init__(self, t: np.ndarray, grid: _FitGrid | None, buckets: np.ndarray):
-        self.grid, self.peaks = grid, _Peaks(t, buckets)
+    def __init__(self, t: np.ndarray, grid: _FitGrid | None, buckets: np.ndarray, marks: np.ndarray):
+        self.grid, self.peaks, self.marks = grid, _Peaks(t, buckets), marks
         self.at = np.full(0 if grid is None else grid.rows.size, np.nan)
+        self.at_marks = np.full(marks.size, np.nan)
         self.reached, self.squares, self.final, self.count = 0.0, 0.0, np.nan, 0
 
     def add(self, first: int, r: np.ndarray) -> None:
         size = np.abs(r)
         env = np.maximum(np.maximum.accumulate(size), self.reached)
         if self.grid is not None:
-            inside = (self.grid.rows >= first) & (self.grid.rows < first + r.size)
-            self.at[inside] = env[self.grid.rows[inside] - first]
+            _capture(self.grid.rows, self.at, first, env)
+        _capture(self.marks, self.at_marks, first, env)
         self.peaks.add(first, size)
         self.reached, self.final = env[-1], r[-1]
         self.squares += float(np.dot(r, r))
@@ -245,12 +271,15 @@ def measure(recording: Recording) -> Drift:
     run's columns and a few blocks' temporaries, however long the run."""
     names = drift_measures(recording)
     if recording.data.empty:
-        return Drift({name: dict(NO_SAMPLES) for name in names}, {}, {}, None, None)
+        return Drift({name: dict(NO_SAMPLES) for name in names}, {}, {}, None, None, [])
     data = recording.data
     t = data["t"].to_numpy()
     grid = _fit_grid(t)
     log_buckets = np.geomspace(max(t[-1], 1e-300) * 1e-4, max(t[-1], 1e-300), PLOT_POINTS)
-    tracks = {name: _Track(t, grid, log_buckets) for name in names}
+    reached, marks = _horizon_rows(t, _duration(recording, t))
+    tracks = {name: _Track(t, grid, log_buckets, marks) for name in names}
+    # each residual's scale (its description's formula of the state), as its running maximum at the marks
+    scales_at = {r.name: (r.scale, np.full(marks.size, np.nan), [0.0]) for r in recording.description.residuals}
     applies = exact.applies(recording)
     tension = _Peaks(t, np.linspace(t[0], t[-1], PLOT_POINTS)) if applies else None
     largest_error = largest_exact = 0.0
@@ -268,6 +297,10 @@ def measure(recording: Recording) -> Drift:
         frame = _with_drifts(recording, frame, start)
         for name, track in tracks.items():
             track.add(first, frame[name].to_numpy())
+        for formula, at, largest in scales_at.values() if marks.size else ():
+            env = np.maximum(np.maximum.accumulate(np.abs(evaluate(recording, formula, rows))), largest[0])
+            _capture(marks, at, first, env)
+            largest[0] = env[-1]
         if applies:
             exact_r = exact.exact_tension(recording, rows)
             error = np.abs(data[exact.TENSION].to_numpy()[rows] - exact_r)
@@ -280,7 +313,34 @@ def measure(recording: Recording) -> Drift:
         check={name: differences[name] / scales[name] for name in differences},
         tension_error={"max": largest_error, "relative": largest_error / largest_exact, "final": float(error[-1])}
         if applies else None,
-        tension_curve=tension.curve() if applies else None)
+        tension_curve=tension.curve() if applies else None,
+        by_horizon=[{"t": horizon,
+                     "max": {name: float(track.at_marks[i]) for name, track in tracks.items()},
+                     "scaled": {name: float(tracks[name].at_marks[i] / _size(at[i]))
+                                for name, (_, at, _) in scales_at.items()}}
+                    for i, horizon in enumerate(reached)])
+
+
+def _duration(recording: Recording, t: np.ndarray) -> float:
+    """The horizon the run was set (its ``duration``), else how far its samples go."""
+    try:
+        duration = float(recording.metadata.get("duration", ""))
+    except ValueError:
+        duration = math.nan
+    return duration if math.isfinite(duration) and duration > 0 else float(t[-1])
+
+
+def _horizon_rows(t: np.ndarray, duration: float) -> tuple[list[float], np.ndarray]:
+    """The ``horizons`` of ``duration`` the samples reach, and the last row at or before each."""
+    reached = [h for h in horizons(duration) if t[-1] >= h * (1 - SAME_TIME)] if t[-1] > 0 else []
+    rows = np.searchsorted(t, np.asarray(reached) * (1 + SAME_TIME), side="right") - 1
+    return reached, np.clip(rows, 0, t.size - 1).astype(int)
+
+
+def _size(scale: float) -> float:
+    """What a residual is divided by to be read against its scale: the largest |scale| so far,
+    or 1 where that is not a positive number (a scale of "1", a state gone to NaN)."""
+    return float(scale) if math.isfinite(scale) and scale > 0 else 1.0
 
 
 def cost(recording: Recording) -> dict[str, float | None]:

@@ -22,7 +22,7 @@ from dataclasses import dataclass, replace
 from statistics import median
 
 from analyze import figures
-from analyze.drift import AGREEMENT, ROUND_OFF, measure
+from analyze.drift import AGREEMENT, ROUND_OFF, SAME_TIME, horizons, measure
 from analyze.recordings import NoReadableRecording, Recording
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
 
@@ -32,6 +32,7 @@ DRIFT_P = 0.3  # an envelope growing faster than t^0.3 drifts; slower is bounded
 AT_TOLERANCE = 10  # a residual that stays below 10 x rtol is held "within the tolerance"
 BASELINE = "acceleration"  # the formulation whose cost the others are compared with
 REPRESENTATIVE_RTOL = 1e-6  # the drift-in-time figures show each row's run at the rtol closest to this
+LONG_HORIZON = 100.0  # from two decades of horizons (10 and 100 s) on, a model's runs are compared by horizon
 
 
 class OutputError(ValueError):
@@ -306,6 +307,136 @@ def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, lis
     return tables
 
 
+# -- long runs: which formulation wins at which horizon -------------------------------------
+
+def long_runs(entries: list[dict], grouping: Grouping) -> list[tuple[str, dict]]:
+    """(row label, run) of a model's runs when they make a race in time, else []: at least two
+    rows of one run each, told apart by nothing but the formulation (what follows it, its step
+    or tolerance and backend, goes with it), all set one duration of at least LONG_HORIZON.
+    The long study (matched cost) is such a set; a tolerance ladder or a sweep over v0 is not."""
+    rows = grouping.rows
+    ours = [e for e in entries if e["model"] == grouping.model]
+    if len(rows) < 2 or any(len(row["entries"]) != 1 for row in rows.values()):
+        return []
+    if not any(e["residuals"] for e in ours):  # nothing measured to race in
+        return []
+    if not all(_formulation_key(k) or k == "file" for row in rows.values() for k in row["key"]):
+        return []
+    durations = {e["duration"] for e in ours}
+    if len(durations) != 1 or None in durations or min(durations) < LONG_HORIZON:
+        return []
+    return [(label, row["entries"][0]) for label, row in rows.items()]
+
+
+def _at(entry: dict, horizon: float) -> dict | None:
+    """What the run measured up to ``horizon``; None if it did not get there."""
+    return next((h for h in entry["horizons"] if math.isclose(h["t"], horizon, rel_tol=SAME_TIME)), None)
+
+
+def _largest_scaled(measured: dict) -> float | None:
+    values = measured["scaled"].values()
+    return max(values) if values and all(v is not None for v in values) else None
+
+
+def _lead(values: dict[str, float | None]) -> tuple[list[str], float] | None:
+    """The labels with the smallest value and that value; every label below ROUND_OFF when
+    the smallest is (round-off ranks nothing), with the largest of them. None: no value."""
+    known = {label: v for label, v in values.items() if v is not None and math.isfinite(v)}
+    if not known:
+        return None
+    if min(known.values()) < ROUND_OFF:
+        tied = [label for label, v in known.items() if v < ROUND_OFF]
+        return tied, max(known[label] for label in tied)
+    best = min(known, key=known.get)
+    return [best], known[best]
+
+
+def _lead_text(lead) -> str:
+    if lead is None:
+        return "–"
+    labels, value = lead
+    if value < ROUND_OFF:
+        return f"{', '.join(labels)}: at round-off (≤ {_g(value, 2)})"
+    return f"{labels[0]} ({_g(value, 2)})"
+
+
+def horizon_leads(runs: list[tuple[str, dict]]) -> list[tuple[float, dict[str, tuple[list[str], float] | None]]]:
+    """Per horizon: for each conserved quantity's drift (by name) and for ``"residual"`` (the
+    largest residual / scale), which runs keep it smallest up to then (``_lead``)."""
+    duration = runs[0][1]["duration"]
+    invariants = list(dict.fromkeys(name for _, e in runs for name in e["invariants"]))
+    leads = []
+    for horizon in horizons(duration):
+        measured = {label: _at(e, horizon) for label, e in runs}
+        reached = {label: m for label, m in measured.items() if m is not None}
+        found = {name: _lead({label: m["max"].get(name) for label, m in reached.items()}) for name in invariants}
+        found["residual"] = _lead({label: _largest_scaled(m) for label, m in reached.items()})
+        leads.append((horizon, found))
+    return leads
+
+
+def _horizon_name(horizon: float) -> str:
+    return f"{horizon:g} s"
+
+
+def _who_leads(leads, name: str) -> str:
+    """'acceleration up to 100 s, then rattle from 1000 s' (consecutive horizons with the same leader joined)."""
+    spans: list[list] = []  # [leader text, first horizon, last horizon]
+    for horizon, found in leads:
+        lead = found[name]
+        who = "no run" if lead is None else ", ".join(md_text(label) for label in lead[0])
+        who += " (at round-off)" if lead is not None and lead[1] < ROUND_OFF else ""
+        if spans and spans[-1][0] == who:
+            spans[-1][2] = horizon
+        else:
+            spans.append([who, horizon, horizon])
+    if len(spans) == 1:
+        return f"{spans[0][0]} at every horizon"
+    parts = [f"{who} up to {_horizon_name(last)}" if n == 0 else
+             f"{who} from {_horizon_name(first)}" + (f" to {_horizon_name(last)}" if last != first else "")
+             for n, (who, first, last) in enumerate(spans)]
+    return ", then ".join(parts)
+
+
+def long_run_tables(runs: list[tuple[str, dict]]) -> tuple[list[str], list[tuple[str, list[str], list[list[str]]]]]:
+    """(sentences, tables) of one model's long runs: who leads at which horizon, then per
+    conserved quantity and for the residuals the values up to each horizon with the growth
+    exponents over the whole run."""
+    leads = horizon_leads(runs)
+    invariants = [name for name in leads[0][1] if name != "residual"]
+    residuals = list(dict.fromkeys(name for _, e in runs for name in e["residuals"] if name not in e["invariants"]))
+    sentences = [f"smallest max |`{name}`| so far: {_who_leads(leads, name)}." for name in invariants]
+    if residuals:
+        sentences.append(f"smallest max residual / scale so far: {_who_leads(leads, 'residual')}.")
+    header = ["up to t"] + [f"smallest max |{name}|" for name in invariants]
+    header += ["smallest max residual / scale"] if residuals else []
+    table = [[_horizon_name(horizon)] + [_lead_text(found[name]) for name in invariants]
+             + ([_lead_text(found["residual"])] if residuals else []) for horizon, found in leads]
+    tables = [("which formulation wins at which horizon", header, table)]
+    columns = [_horizon_name(horizon) for horizon, _ in leads]
+
+    def upto(entry, value_of):
+        """The run's value up to each horizon; "stopped" where it stopped before it."""
+        cells = []
+        for horizon, _ in leads:
+            measured = _at(entry, horizon)
+            missing = "stopped" if entry["status"] != "ok" else "–"
+            cells.append(missing if measured is None else _g(value_of(measured), 2))
+        return cells
+
+    for name in invariants:
+        rows = [[label, *upto(e, lambda m: m["max"].get(name)), _growth_cell(name)(e)] for label, e in runs]
+        tables.append((f"max |{name}| up to each horizon, and the growth exponent p of its envelope ~ t^p "
+                       "[95% CI], R²", ["run", *columns, "p"], rows))
+    if residuals:
+        rows = [[label, *upto(e, _largest_scaled), *(_growth_cell(name)(e) for name in residuals)]
+                for label, e in runs]
+        tables.append(("max residual / scale up to each horizon (the largest over the residuals), and each "
+                       "residual's growth exponent p [95% CI], R²",
+                       ["run", *columns, *(f"p of {n}" for n in residuals)], rows))
+    return sentences, tables
+
+
 def _markdown_table(header, rows) -> str:
     def line(cells):
         return "| " + " | ".join(md_text(c).replace("|", "\\|") for c in cells) + " |"
@@ -404,6 +535,23 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
         yield "ul", [md_text(error) for error in unreadable.values()]  # each message names its file
     yield "h2", "Which formulation keeps which constraint, at what cost"
     yield "ul", conclusions(entries)
+    long = {model: runs for model in models if (runs := long_runs(entries, group(entries, model)))}
+    if long:
+        yield "h2", "Long runs: which formulation wins at which horizon"
+        yield "p", ("For a model whose runs are one per formulation, differ in nothing else and share a horizon of "
+                    f"at least {LONG_HORIZON:g} s (the long study's, at matched cost): up to each horizon (10, 100, "
+                    "1000... s, and the runs' end), the run that keeps each conserved quantity's drift smallest, "
+                    "and the one that keeps its constraints best: each residual divided by the largest its "
+                    "description's scale has been up to then, the largest of these. Below "
+                    f"{ROUND_OFF:g} values are round-off and rank nothing: every run there is named. The growth "
+                    "exponents are fitted over the whole run, as below.")
+        for model, runs in long.items():
+            yield "h3", md_text(model)
+            sentences, tables = long_run_tables(runs)
+            yield "ul", sentences
+            for title, header, rows in tables:
+                yield "h4", f"{md_text(model)}: {title}"
+                yield "table", (header, rows)
     failed = failures(entries)
     if failed:
         yield "h2", "Runs that did not finish, and what carrying on past a singularity does (their own words)"
@@ -418,10 +566,10 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
                                                           if v is None or v > AGREEMENT) for e in disagreeing))
     for model in models:
         grouping = group(entries, model)
-        yield "h2", f"{model}"
+        yield "h2", md_text(model)
         yield "p", md_text(_settings_sentence(grouping, sum(e["model"] == model for e in entries)))
         for title, header, rows in model_tables(entries, grouping):
-            yield "h3", title
+            yield "h3", title  # fixed words and residual names (identifiers: nothing to escape)
             yield "table", (header, rows)
         yield "figures", model
 
@@ -431,10 +579,10 @@ def render(entries: list[dict], images: list[tuple[str, str, str, bytes]],
     """(Markdown, HTML) of the report; the HTML embeds the images, the Markdown links them."""
     md, body = [], []
     for kind, payload in _sections(entries, unreadable or {}):
-        if kind in ("h1", "h2", "h3"):
+        if kind in ("h1", "h2", "h3", "h4"):
             level = int(kind[1])
             md.append(f"{'#' * level} {payload}\n")
-            body.append(f"<{kind}>{html.escape(payload)}</{kind}>")
+            body.append(f"<{kind}>{_md_inline(payload)}</{kind}>")
         elif kind == "p":
             md.append(payload + "\n")
             body.append(f"<p>{_md_inline(payload)}</p>")

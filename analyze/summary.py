@@ -50,6 +50,7 @@ def run_summary(rec: Recording, drift: Drift | None = None) -> dict:
                       for name, stats in drift.residuals.items()},
         "invariants": [e.drift_name for e in rec.description.extras if e.conserved],  # which residuals are drifts
         "tension_error": drift.tension_error,
+        "horizons": drift.by_horizon,
         "recorded_residuals_agree": all(d <= AGREEMENT for d in check.values()), "recorded_disagreement": check,
     })
 
@@ -132,7 +133,8 @@ def flatten(entries: list[dict]) -> pd.DataFrame:
         low, high = law.get("ci") or (None, None)
         return {"p": law.get("p"), "ci_low": low, "ci_high": high, "r2": law.get("r2")}
 
-    rows = [{**{k: v for k, v in e.items() if k not in ("recorded_disagreement", "parameters", "initial", "invariants")},
+    rows = [{**{k: v for k, v in e.items()
+                if k not in ("recorded_disagreement", "parameters", "initial", "invariants", "horizons")},
              "parameters": e["parameters"], "initial": e["initial"],
              "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
              "tension_error": e["tension_error"] or {"max": None, "relative": None, "final": None},

@@ -62,6 +62,29 @@ def test_blocks_give_the_numbers_of_whole_columns(monkeypatch):
         "position_residual", "velocity_residual", "energy"}
 
 
+def test_maxima_by_horizon_are_those_of_the_samples_up_to_it(monkeypatch):
+    """Up to 10 s, 100 s and the end (150 s: no duration recorded), block by block: max |r| of
+    each drift measure and each residual over the largest its scale has been, by hand; a run
+    set 1000 s that stopped at 150 s reached only 10 and 100 s."""
+    run = pendulum_run(150_001, duration=150.0)
+    monkeypatch.setattr(drift, "BLOCK", 997)
+    found = analyze.measure(run).by_horizon
+    d = {name: run.data[name].to_numpy() for name in run.data}
+    energy = -G * MASS * d["y"] + MASS * (d["vx"] ** 2 + d["vy"] ** 2) / 2
+    measures = {"position_residual": -LENGTH**2 + d["x"] ** 2 + d["y"] ** 2,
+                "velocity_residual": d["x"] * d["vx"] + d["y"] * d["vy"], "energy_drift": energy - energy[0]}
+    scales = {"position_residual": np.full(d["t"].size, LENGTH**2),
+              "velocity_residual": LENGTH * np.sqrt(d["vx"] ** 2 + d["vy"] ** 2)}
+    assert [h["t"] for h in found] == [10.0, 100.0, 150.0]
+    for measured in found:
+        upto = d["t"] <= measured["t"] * (1 + 1e-9)
+        assert measured["max"] == {name: np.max(np.abs(r[upto])) for name, r in measures.items()}
+        assert measured["scaled"] == pytest.approx(
+            {name: np.max(np.abs(measures[name][upto])) / np.max(scales[name][upto]) for name in scales}, rel=1e-14)
+    run.metadata["duration"] = "1000"
+    assert [h["t"] for h in analyze.measure(run).by_horizon] == [10.0, 100.0]
+
+
 def test_what_measure_allocates_does_not_grow_with_the_run(monkeypatch):
     """With 10^4-sample blocks, measuring 2 * 10^6 samples allocates under a tenth of the
     run's own columns (whole-column residuals alone would be a third of them)."""
