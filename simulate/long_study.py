@@ -30,7 +30,7 @@ def _backend(formulation: str) -> str | None:
     if cls.kind == "step":
         return "numba" if _have("numba") else "python"
     if cls.kind == "ode" and not cls.corrects_state:
-        return "cyrk" if _have("cyrk") else None
+        return "cyrk" if _have("CyRK") else None  # the import name, not the package's
     return None  # scipy (projection) and ida: the defaults
 
 

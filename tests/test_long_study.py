@@ -27,3 +27,16 @@ def test_duration_goes_with_long(cli, tmp_path):
     done = cli("simulate", "study", "--duration", "10", "--out", str(tmp_path / "s"))
     assert done.returncode == 2 and "--duration goes with --long" in done.stderr
     assert not (tmp_path / "s").exists()
+
+
+def test_the_explicit_formulations_run_on_cyrk_and_the_fixed_step_ones_on_numba():
+    """What the fast backends take, where they are installed (driftlab[fast], as in the dev setup)."""
+    import importlib.util
+
+    from simulate.long_study import _backend
+
+    if importlib.util.find_spec("CyRK") is None or importlib.util.find_spec("numba") is None:
+        pytest.skip("needs driftlab[fast]")
+    assert _backend("acceleration") == _backend("baumgarte") == "cyrk"
+    assert _backend("rattle") == _backend("lagrange-dalembert") == "numba"
+    assert _backend("projection") is None and _backend("ggl") is None  # scipy's hook after each step; IDA
