@@ -168,3 +168,32 @@ def test_horizons_are_the_decades_within_the_duration_and_its_end():
     assert horizons(5000.0) == [10.0, 100.0, 1000.0, 5000.0]
     assert horizons(3.0) == [3.0]
     assert horizons(100.0 * (1 - 1e-12)) == [10.0, 100.0]  # a duration that rounds off below a decade
+
+
+@pytest.mark.slow  # 10^4 s of two runs and the acceleration's probes: about 25 s (the whole long study: 33 min)
+def test_over_the_full_horizon_rattle_keeps_the_energy_bounded_and_overtakes_the_acceleration_level(tmp_path):
+    """The long study at its own 10^4 s, for the pendulum's two extremes only (the whole study
+    takes half an hour here: docs/structure-preserving.md): RATTLE's energy error stays where
+    it is after the first periods, the acceleration level's grows as t^2, so the lead changes
+    hands on the way."""
+    from simulate import long_study, record
+    from simulate.formulations import FORMULATIONS
+
+    recordings = tmp_path / "long-study"
+    recordings.mkdir()
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(long_study, "FORMULATIONS", {f: FORMULATIONS[f] for f in ("acceleration", "rattle")})
+        runs = long_study.long_study_runs(models=("pendulum",))
+    assert [run.duration for run, _ in runs] == [1e4, 1e4]
+    for run, filename in runs:
+        assert record(run, recordings / filename).status == "ok", filename
+    assert analyze_cli.main(["report", str(recordings), "--out", str(tmp_path / "report")]) == 0
+    entries = {e["formulation"]: e for e in json.loads((tmp_path / "report" / "summary.json").read_text())}
+    energy = {f: [h["max"]["energy_drift"] for h in e["horizons"]] for f, e in entries.items()}  # 10 ... 10^4 s
+    assert energy["rattle"][-1] < 1.1 * energy["rattle"][1]  # bounded from 100 s on
+    assert all(later > 50 * earlier for earlier, later in zip(energy["acceleration"], energy["acceleration"][1:]))
+    assert entries["rattle"]["residuals"]["energy_drift"]["growth"]["p"] < 0.1
+    assert entries["acceleration"]["residuals"]["energy_drift"]["growth"]["p"] > 1.8
+    markdown = (tmp_path / "report" / "report.md").read_text()
+    leads = re.findall(r"^\| (\d+) s \| (\S+) \(", markdown, flags=re.M)
+    assert leads[0] == ("10", "acceleration") and leads[-2:] == [("1000", "rattle"), ("10000", "rattle")], leads
