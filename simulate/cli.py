@@ -335,6 +335,7 @@ def _study_on_workers(runs: list, folder: Path, workers: int | None) -> int:
     the runs in flight need not finish."""
     from simulate import sweep
 
+    STOP.check(0.0)  # a signal while the study was being set up: stop here, before any worker starts
     previous = {signum: signal.signal(signum, _stop_at_once) for signum in (signal.SIGINT, signal.SIGTERM)}
     try:
         entries = sweep.run_sweep([sweep.Point(run, filename) for run, filename in runs], folder, workers=workers,

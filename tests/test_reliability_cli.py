@@ -338,7 +338,8 @@ def test_a_study_removes_what_a_killed_study_left_and_not_a_live_ones(small_stud
         _, stderr = live.communicate(timeout=60)
     finally:
         live.kill()
-    assert live.returncode == 130, stderr
+    assert live.returncode == 130 and "Traceback" not in stderr, stderr  # (its runs were on the worker pool)
+    assert stderr.strip().splitlines()[-1] == f"study: interrupted by SIGTERM; {out}/ is left as it was", stderr
     assert listing(recordings) == ["study"]  # stopped, the live study removed its folder itself
 
 
