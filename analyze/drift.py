@@ -239,30 +239,42 @@ def _capture(rows: np.ndarray, at: np.ndarray, first: int, env: np.ndarray) -> N
     at[inside] = env[rows[inside] - first]
 
 
+class _Envelope:
+    """The running maximum of a series of sizes, block by block, and its values at ``rows``."""
+
+    def __init__(self, rows: np.ndarray):
+        self.rows, self.at, self.reached = rows, np.full(rows.size, np.nan), 0.0
+
+    def add(self, first: int, size: np.ndarray) -> np.ndarray:
+        """Take the block of sizes starting at row ``first``; returns the envelope over it."""
+        env = np.maximum(np.maximum.accumulate(size), self.reached)
+        _capture(self.rows, self.at, first, env)
+        self.reached = env[-1]
+        return env
+
+
 class _Track:
     """One residual, block by block: max |r|, final r, RMS, the envelope at the growth fit's
     rows and at the horizons' rows (``marks``), and the per-bucket maxima of |r|."""
 
     def __init__(self, t: np.ndarray, grid: _FitGrid | None, buckets: np.ndarray, marks: np.ndarray):
-        self.grid, self.peaks, self.marks = grid, _Peaks(t, buckets), marks
+        self.grid, self.peaks, self.at_horizons = grid, _Peaks(t, buckets), _Envelope(marks)
         self.at = np.full(0 if grid is None else grid.rows.size, np.nan)
-        self.at_marks = np.full(marks.size, np.nan)
-        self.reached, self.squares, self.final, self.count = 0.0, 0.0, np.nan, 0
+        self.squares, self.final, self.count = 0.0, np.nan, 0
 
     def add(self, first: int, r: np.ndarray) -> None:
         size = np.abs(r)
-        env = np.maximum(np.maximum.accumulate(size), self.reached)
+        env = self.at_horizons.add(first, size)
         if self.grid is not None:
             _capture(self.grid.rows, self.at, first, env)
-        _capture(self.marks, self.at_marks, first, env)
         self.peaks.add(first, size)
-        self.reached, self.final = env[-1], r[-1]
+        self.final = r[-1]
         self.squares += float(np.dot(r, r))
         self.count += r.size
 
     def result(self) -> dict:
         law = _fit(self.grid, self.at) if self.grid is not None and np.isfinite(self.at).all() else None
-        return {"max": float(self.reached), "final": float(self.final),
+        return {"max": float(self.at_horizons.reached), "final": float(self.final),
                 "rms": float(np.sqrt(self.squares / self.count)), "growth": law}
 
 
@@ -279,7 +291,7 @@ def measure(recording: Recording) -> Drift:
     reached, marks = _horizon_rows(t, _duration(recording, t))
     tracks = {name: _Track(t, grid, log_buckets, marks) for name in names}
     # each residual's scale (its description's formula of the state), as its running maximum at the marks
-    scales_at = {r.name: (r.scale, np.full(marks.size, np.nan), [0.0]) for r in recording.description.residuals}
+    scale_envelopes = {r.name: (r.scale, _Envelope(marks)) for r in recording.description.residuals}
     applies = exact.applies(recording)
     tension = _Peaks(t, np.linspace(t[0], t[-1], PLOT_POINTS)) if applies else None
     largest_error = largest_exact = 0.0
@@ -297,10 +309,8 @@ def measure(recording: Recording) -> Drift:
         frame = _with_drifts(recording, frame, start)
         for name, track in tracks.items():
             track.add(first, frame[name].to_numpy())
-        for formula, at, largest in scales_at.values() if marks.size else ():
-            env = np.maximum(np.maximum.accumulate(np.abs(evaluate(recording, formula, rows))), largest[0])
-            _capture(marks, at, first, env)
-            largest[0] = env[-1]
+        for formula, envelope in scale_envelopes.values() if marks.size else ():
+            envelope.add(first, np.abs(evaluate(recording, formula, rows)))
         if applies:
             exact_r = exact.exact_tension(recording, rows)
             error = np.abs(data[exact.TENSION].to_numpy()[rows] - exact_r)
@@ -315,9 +325,9 @@ def measure(recording: Recording) -> Drift:
         if applies else None,
         tension_curve=tension.curve() if applies else None,
         by_horizon=[{"t": horizon,
-                     "max": {name: float(track.at_marks[i]) for name, track in tracks.items()},
-                     "scaled": {name: float(tracks[name].at_marks[i] / _size(at[i]))
-                                for name, (_, at, _) in scales_at.items()}}
+                     "max": {name: float(track.at_horizons.at[i]) for name, track in tracks.items()},
+                     "scaled": {name: float(tracks[name].at_horizons.at[i] / _size(envelope.at[i]))
+                                for name, (_, envelope) in scale_envelopes.items()}}
                     for i, horizon in enumerate(reached)])
 
 
