@@ -27,9 +27,8 @@ from collections.abc import Callable
 
 import numpy as np
 
-from simulate.backends import require_tested_version
+from simulate.backends import Outcome, grid_points, require_tested_version
 from simulate.backends.first_step import EVALUATIONS, first_step
-from simulate.backends import Outcome, grid_points
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
