@@ -11,6 +11,7 @@ topics) and measures how well each run kept its constraints.
     >>> analyze.tension_error(run)["relative"]      # against the closed form (analyze.exact), where it applies
     >>> analyze.run_summary(run)                    # every metric: one entry of summary.json
     >>> analyze.write_report(analyze.load_each(["recordings/"]), "report/")   # one run in memory at a time
+    >>> for block in analyze.read_blocks("long.mcap"): ...   # a chunk's samples at a time, whatever the run
     >>> analyze.assert_bounds(run, {"position_residual": "50 * rtol"})          # a bound, as a test
 
 One module per job: recordings (MCAP -> Recording), description (the recorded model
@@ -28,7 +29,7 @@ import importlib
 # plain helpers (``analyze.expressions``, ``analyze.locked_files``) serve ``simulate`` and
 # the pytest plugin without the cost of the whole analysis
 _EXPORTS = {
-    "analyze.recordings": ("Recording", "RecordingError", "load", "load_all", "load_each"),
+    "analyze.recordings": ("Recording", "RecordingError", "load", "load_all", "load_each", "read_blocks"),
     "analyze.description": ("Description", "DescriptionError", "describe"),
     "analyze.recomputed": ("recomputed_residuals",),
     "analyze.drift": ("Drift", "GrowthLaw", "cost", "drift_measures", "envelope", "exact_tension", "growth_law",

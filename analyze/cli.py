@@ -98,9 +98,9 @@ def _report(args, unreadable: dict) -> int:
 
 
 def _replay(args, unreadable: dict) -> int:
-    from analyze.replay import ReplayError, write_rrd  # imports rerun: only for this command
+    from analyze.replay import PREVIEW_SAMPLES, ReplayError, write_rrd  # imports rerun: only for this command
 
-    recordings = load_each(args.paths, unreadable)
+    recordings = load_each(args.paths, unreadable, most=PREVIEW_SAMPLES)  # a long run's samples stream as sent
     if not len(recordings):
         raise RecordingError(f"no recordings in {' '.join(args.paths)}")
     try:

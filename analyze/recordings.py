@@ -5,7 +5,9 @@ metadata record ``model`` (the model's description, docs/model-description.md) a
 metadata record ``run``, whichever tool wrote it: ``analyze`` never imports ``simulate``.
 
 The file is read once, front to back, a chunk at a time; memory holds one chunk and the
-columns. Chunks in driftlab's own layout are decoded with numpy (``_Decoder.fast``), any
+columns (``load``), one chunk and an even spread of at most ``most`` samples (``load(path,
+most=N)``: a long run's preview), or one chunk (``read_blocks``: the samples handed on as
+they are decoded). Chunks in driftlab's own layout are decoded with numpy (``_Decoder.fast``), any
 other with protobuf. A file that is not a readable recording raises ``RecordingError``
 saying which file and what is wrong; one cut short (a run killed while recording) gives
 the samples it still holds, with ``truncated`` set.
@@ -18,7 +20,9 @@ import os
 import stat
 import struct
 import zlib
-from dataclasses import dataclass, field
+from collections.abc import Iterator
+from contextlib import contextmanager
+from dataclasses import dataclass, field, replace
 from io import BytesIO
 from pathlib import Path
 
@@ -62,6 +66,7 @@ class Recording:
     stats: dict[str, float] = field(default_factory=dict)
     truncated: bool = False  # the file was cut short: ``data`` holds the samples it still had
     model_description: Description | None = None  # None: the file has no ``model`` record
+    every: int = 1  # ``data`` holds every ``every``-th sample of the file (``load(path, most=N)``)
 
     @property
     def description(self) -> Description:
@@ -93,13 +98,53 @@ class Recording:
     def label(self) -> str:
         return f"{self.formulation} {self.metadata.get('method', '')} rtol={self.metadata.get('rtol', '')}"
 
+    def blocks(self, rows: int) -> Iterator[dict[str, np.ndarray]]:
+        """Every sample of the run, at most ``rows`` at a time (column -> float array): from
+        ``data``, or, where ``data`` holds only every ``every``-th, read from the file again
+        a chunk at a time."""
+        if self.every == 1:
+            columns = {name: self.data[name].to_numpy(dtype=float) for name in self.data.columns}
+            chunks = iter([columns]) if len(self.data) else iter(())
+        else:
+            chunks = read_blocks(self.path)
+        for chunk in chunks:
+            for start in range(0, len(chunk["t"]), rows):
+                yield {name: values[start:start + rows] for name, values in chunk.items()}
 
-def load(path: str | Path) -> Recording:
-    """Read one recording, chunk by chunk; a file cut short gives what it holds, marked truncated."""
+
+def load(path: str | Path, most: int | None = None) -> Recording:
+    """Read one recording, chunk by chunk; a file cut short gives what it holds, marked
+    truncated. ``most``: keep only every ``every``-th sample, ``every`` the smallest power of
+    two that leaves at most ``most`` (a preview whose size does not grow with the run)."""
     path = Path(path)
-    try:
+    with _reading(path):
         with _open_regular_file(path) as stream:
-            return _Scan(stream, path).recording()
+            scan = _Scan(stream, path, keep=most is None)
+            if most is None:
+                for _ in scan.blocks():
+                    pass
+                return scan.recording()
+            preview = _Thinned(most)
+            for block in scan.blocks():
+                preview.add(block)
+            return replace(scan.recording(), data=preview.frame(scan.columns), every=preview.stride)
+
+
+def read_blocks(path: str | Path) -> Iterator[dict[str, np.ndarray]]:
+    """The samples of one recording, handed on a chunk at a time as they are decoded
+    (column -> array), with the checks of ``load``: a bad file raises ``RecordingError``,
+    at its start or where the fault is met. Memory holds one chunk, whatever the run."""
+    path = Path(path)
+    with _reading(path):
+        with _open_regular_file(path) as stream:
+            yield from _Scan(stream, path, keep=False).blocks()
+
+
+@contextmanager
+def _reading(path: Path):
+    """What goes wrong while ``path`` is read becomes one ``RecordingError`` naming the file."""
+    try:
+        yield
     except _Bad as error:
         raise RecordingError(f"{path}: {error}") from None
     except OSError as error:
@@ -130,18 +175,22 @@ class _Scan:
     whose summary is intact (it ends with a footer whose CRC matches) was not cut short, so
     whatever else is wrong with it is corruption, never truncation."""
 
-    def __init__(self, stream, path: Path):
-        self.path = path
+    def __init__(self, stream, path: Path, keep: bool = True):
+        self.stream, self.path, self.keep = stream, path, keep  # keep: the samples, else hand them on
         self.size = os.fstat(stream.fileno()).st_size
         self.schemas: dict[int, Schema] = {}
         self.channels: dict[int, Channel] = {}
         self.decoders: dict[int, _Decoder] = {}  # per state channel
-        self.samples: dict[int, _Columns] = {}  # per state channel
+        self.samples: dict[int, _Columns | _Handed] = {}  # per state channel
         self.loose: dict[int, list[bytes]] = {}  # payloads of messages outside chunks, decoded in batches
         self.statistics: Statistics | None = None
         self.run: dict[str, str] | None = None
         self.model: dict[str, str] | None = None
         self.truncated = ""  # where the file ends early, if it does
+
+    def blocks(self) -> Iterator[dict[str, np.ndarray]]:
+        """Read the file; when the samples are not kept, hand them on as they are decoded."""
+        stream = self.stream
         if self.size == 0:
             self.fail("empty file")
         head = stream.read(len(MAGIC))
@@ -150,10 +199,22 @@ class _Scan:
                       else "not an MCAP file (it does not start with the MCAP magic bytes)")
         self.summary_intact, self.expected = _summary_counts(stream, self.size)
         stream.seek(len(MAGIC))
-        self._read(stream)
+        yield from self._read(stream)
         self._flush_loose()
+        yield from self._handed()
         if not self.truncated:
             self._check_statistics()
+
+    @property
+    def columns(self) -> list[str]:
+        """The state channel's fields (none before it is found)."""
+        return next(iter(self.decoders.values())).columns if self.decoders else []
+
+    def _handed(self) -> Iterator[dict[str, np.ndarray]]:
+        for samples in self.samples.values():
+            if isinstance(samples, _Handed):
+                while samples.blocks:
+                    yield dict(zip(samples.names, samples.blocks.pop(0)))
 
     def fail(self, what: str):
         raise _Bad(what)
@@ -164,9 +225,10 @@ class _Scan:
             self.fail(f"corrupted: {where}, yet the file ends with an intact summary")
         self.truncated = where
 
-    def _read(self, stream) -> None:
+    def _read(self, stream) -> Iterator[dict[str, np.ndarray]]:
         crc, in_data, summary, statistics, first = zlib.crc32(MAGIC), True, [], None, True
         while True:
+            yield from self._handed()  # what the record before decoded
             position = stream.tell()
             head = stream.read(9)
             if len(head) < 9:
@@ -235,8 +297,12 @@ class _Scan:
         if channel.topic.endswith(STATE_TOPIC_SUFFIX) and channel.message_encoding == "protobuf":
             if channel.schema_id not in self.schemas:
                 self.fail(f"channel {channel.topic!r} refers to schema {channel.schema_id}, which the file lacks")
+            if self.decoders and not self.keep:  # handed-on blocks would mix two runs
+                self.fail(self._not_one_state_topic())
             self.decoders[channel.id] = _Decoder(self.schemas[channel.schema_id], channel.id)
-            self.samples[channel.id] = _Columns(self.decoders[channel.id].columns, self.expected.get(channel.id))
+            columns = self.decoders[channel.id].columns
+            self.samples[channel.id] = _Columns(columns, self.expected.get(channel.id)) if self.keep else \
+                _Handed(columns)
             self.loose[channel.id] = []
 
     def _message(self, message: Message) -> None:
@@ -307,12 +373,15 @@ class _Scan:
                 self.fail(f"corrupted: {found} messages on {self.channels[channel_id].topic!r}, "
                           f"the summary says {counts.get(channel_id, 0)}")
 
+    def _not_one_state_topic(self) -> str:
+        found = ", ".join(sorted(ch.topic for ch in self.channels.values())) or "no channels"
+        where = f" ({self.truncated})" if self.truncated else ""
+        return f"not a driftlab recording: no single '/<model>/state' protobuf topic (found: {found}){where}"
+
     def recording(self) -> Recording:
+        """The run as read (its samples, if they were kept; else none)."""
         if len(self.decoders) != 1:
-            found = ", ".join(sorted(ch.topic for ch in self.channels.values())) or "no channels"
-            where = f" ({self.truncated})" if self.truncated else ""
-            self.fail(f"not a driftlab recording: no single '/<model>/state' protobuf topic "
-                      f"(found: {found}){where}")
+            self.fail(self._not_one_state_topic())
         ((channel_id, decoder),) = self.decoders.items()
         data = self.samples[channel_id].frame()
         metadata = self.run
@@ -382,6 +451,47 @@ class _Columns:
                 columns[name] = np.concatenate(self.pieces[i]) if self.pieces[i] else np.empty(0)
                 self.pieces[i] = []  # this column's pieces go before the next one is joined
         return pd.DataFrame(columns, columns=self.names, copy=False)  # copy=False: no second copy
+
+
+class _Handed:
+    """A state channel's samples as they are decoded, waiting to be handed on (``read_blocks``)."""
+
+    def __init__(self, names: list[str]):
+        self.names, self.count, self.blocks = names, 0, []
+
+    def add(self, block: list[np.ndarray]) -> None:
+        self.blocks.append(block)
+        self.count += len(block[0]) if block else 0
+
+    def frame(self) -> pd.DataFrame:
+        return pd.DataFrame({name: np.empty(0) for name in self.names}, columns=self.names)
+
+
+class _Thinned:
+    """Every ``stride``-th sample of those handed in, ``stride`` doubling whenever more than
+    ``most`` would be kept: an even spread of ``most / 2`` to ``most`` samples (fewer for
+    a short run, then all), in memory of that size whatever the run's length."""
+
+    def __init__(self, most: int):
+        if most < 1:
+            raise ValueError(f"most = {most}: keep at least one sample")
+        self.most, self.stride, self.seen, self.count = most, 1, 0, 0
+        self.pieces: list[tuple[np.ndarray, dict[str, np.ndarray]]] = []  # (sample numbers, columns)
+
+    def add(self, block: dict[str, np.ndarray]) -> None:
+        first = (-self.seen) % self.stride  # the block's first row whose number is a multiple of stride
+        numbers = np.arange(self.seen + first, self.seen + len(block["t"]), self.stride)
+        self.pieces.append((numbers, {name: values[first::self.stride].copy() for name, values in block.items()}))
+        self.seen, self.count = self.seen + len(block["t"]), self.count + numbers.size
+        while self.count > self.most:
+            self.stride *= 2
+            self.pieces = [(numbers[keep], {name: values[keep] for name, values in columns.items()})
+                           for numbers, columns in self.pieces for keep in [numbers % self.stride == 0]]
+            self.count = sum(numbers.size for numbers, _ in self.pieces)
+
+    def frame(self, names: list[str]) -> pd.DataFrame:
+        return pd.DataFrame({name: np.concatenate([columns[name] for _, columns in self.pieces] or [np.empty(0)])
+                             for name in names}, columns=names)
 
 
 class _Decoder:
@@ -459,11 +569,12 @@ class load_each:  # noqa: N801 (used as a function)
 
     ``unreadable``: a dict to skip the files that cannot be read instead of raising, each put
     there (path -> the ``RecordingError``'s one line) as it is met; a second pass (replay
-    reads the runs twice) and ``len`` then leave it out."""
+    reads the runs twice) and ``len`` then leave it out. ``most``: read each as ``load(path,
+    most=most)`` does (a long run's preview)."""
 
-    def __init__(self, paths, unreadable: dict[Path, str] | None = None):
+    def __init__(self, paths, unreadable: dict[Path, str] | None = None, most: int | None = None):
         self.paths = recording_paths(paths)
-        self.unreadable = unreadable
+        self.unreadable, self.most = unreadable, most  # most: as for ``load``
 
     def __len__(self) -> int:
         return len(self.paths)
@@ -471,7 +582,7 @@ class load_each:  # noqa: N801 (used as a function)
     def __iter__(self):
         for path in list(self.paths):
             try:
-                recording = load(path)
+                recording = load(path) if self.most is None else load(path, most=self.most)
             except RecordingError as error:
                 if self.unreadable is None:
                     raise

@@ -55,6 +55,10 @@ PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 1
 ARROW_FRACTION = 0.5  # a typical force's arrow is this fraction of the mechanism's size long
 MARGIN_FRACTION = 0.6  # the scene's margin around every drawn point, in mechanism sizes (room for arrows)
 OVERVIEW_SAMPLES = 100_000  # samples at a time for a run's extent and typical force
+# A long run's size, typical force and extent come from an even spread of at most this many
+# of its samples (``load(path, most=...)``): they set the drawing's scales and frame, and a
+# spread this dense misses no excursion that the frame's margin does not cover.
+PREVIEW_SAMPLES = 2 * OVERVIEW_SAMPLES
 UI = rr.Radius.ui_points
 FLUSH_TIMEOUT_S = 60.0  # for Rerun to hand over the last bytes once everything is sent
 PIPE_CHUNK = 1 << 20
@@ -272,8 +276,9 @@ def scene_bounds(size: float, extents) -> tuple[float, float, float, float]:
 def send_recordings(rec: rr.RecordingStream, recordings: Iterable[Recording]) -> int:
     """Send every run of ``recordings`` to ``rec``, blueprint included; returns the number of
     samples. ``recordings`` is iterated twice: first for what the blueprint and the arrows
-    need of every run (``_overview``), then to send them; with ``load_each(...)`` one run is
-    in memory at a time (each file is read twice)."""
+    need of every run (``_overview``), then to send them. With ``load_each(paths,
+    most=PREVIEW_SAMPLES)`` memory holds one run's preview at a time, and the samples of a
+    long run are read from its file a chunk at a time as they are sent."""
     names, scales, bounds, runs = _overview(recordings)
     rec.send_blueprint(blueprint(runs, bounds))
     samples, i = 0, 0
@@ -289,15 +294,15 @@ def _columns(recording: Recording) -> dict[str, np.ndarray]:
 
 
 def _send_run(rec: rr.RecordingStream, recording: Recording, name: str, rgb, scale: float) -> int:
+    """Send every sample of ``recording`` (a preview's are read from its file again, block by block)."""
     description = recording.description
     log_run_style(rec, description, name, rgb, recording.parameters, scale, recording.metadata,
                   f"`{recording.path}`: {recording.label}, status {recording.status or '?'}")
-    columns = _columns(recording)
-    previous = None
-    for start in range(0, len(recording.data), BLOCK_ROWS):
-        previous = send_block(rec, description, name, {k: v[start:start + BLOCK_ROWS] for k, v in columns.items()},
-                              recording.parameters, scale, previous)
-    return len(recording.data)
+    previous, samples = None, 0
+    for block in recording.blocks(BLOCK_ROWS):
+        previous = send_block(rec, description, name, block, recording.parameters, scale, previous)
+        samples += len(block["t"])
+    return samples
 
 
 def _overview(recordings: Iterable[Recording]):
@@ -410,4 +415,5 @@ def safe_name(name: str) -> str:
 
 
 __all__ = ["write_rrd", "send_recordings", "send_block", "log_run_style", "blueprint", "run_names", "plotted",
-           "scene_entities", "mechanism_size", "typical_force", "arrow_scale", "safe_name", "ReplayError", "TIMELINE"]
+           "scene_entities", "mechanism_size", "typical_force", "arrow_scale", "safe_name", "ReplayError", "TIMELINE",
+           "PREVIEW_SAMPLES"]

@@ -87,6 +87,49 @@ def test_what_is_not_mcap_is_named(tmp_path, content, what):
     assert str(path) in str(error.value)
 
 
+def streamed(path) -> tuple[np.ndarray, list[int]]:
+    """The samples ``read_blocks`` hands on, as rows, and the size of each block."""
+    blocks = list(analyze.read_blocks(path))
+    rows = np.column_stack([np.concatenate([block[name] for block in blocks]) for name in blocks[0]])
+    return rows, [len(block["t"]) for block in blocks]
+
+
+def test_streamed_blocks_are_the_samples_a_chunk_at_a_time(recorded):
+    folder, data, rows = recorded
+    streamed_rows, sizes = streamed(load_bytes(folder, data).path)
+    assert streamed_rows.tobytes() == rows.tobytes()
+    assert len(sizes) == 3 and max(sizes) < len(rows)  # never the run at once
+    cut = load_bytes(folder, data[:len(data) // 2], "cut.mcap")  # a cut file streams what load recovers
+    assert streamed(cut.path)[0].tobytes() == cut.data.to_numpy().tobytes()
+
+
+def test_a_stream_meets_a_flipped_byte_as_a_recording_error_naming_the_file(recorded):
+    folder, data, _ = recorded
+    corrupted = bytearray(data)
+    corrupted[len(data) // 3] ^= 0x40
+    path = folder / "flipped-stream.mcap"
+    path.write_bytes(bytes(corrupted))
+    with pytest.raises(analyze.RecordingError, match="corrupted") as raised:
+        for _ in analyze.read_blocks(path):
+            pass
+    assert str(path) in str(raised.value)
+
+
+@pytest.mark.parametrize("most", [1, 1000, 25_001, 10**6])
+def test_a_preview_keeps_an_even_spread_of_at_most_most_samples(recorded, most):
+    folder, data, rows = recorded
+    whole = load_bytes(folder, data)
+    preview = analyze.load(whole.path, most=most)
+    every = preview.every
+    assert every & (every - 1) == 0 and (every == 1 or len(rows) / every > most / 2)  # the smallest power of two
+    assert preview.data.to_numpy().tobytes() == rows[::every].tobytes() and len(preview.data) <= most
+    assert (preview.metadata, preview.parameters) == (whole.metadata, whole.parameters)
+    assert [r.name for r in preview.description.residuals] == [r.name for r in whole.description.residuals]
+    blocks = list(preview.blocks(4096))  # every sample again, from the file
+    assert max(len(b["t"]) for b in blocks) <= 4096
+    assert np.column_stack([np.concatenate([b[name] for b in blocks]) for name in blocks[0]]).tobytes() == rows.tobytes()
+
+
 def test_a_flipped_byte_in_a_chunk_is_a_clear_error(recorded, cli):
     folder, data, _ = recorded
     corrupted = bytearray(data)

@@ -232,6 +232,40 @@ def test_a_replay_from_load_each_holds_one_run_at_a_time(tmp_path, monkeypatch):
     assert contents(tmp_path / "each.rrd").keys() == contents(tmp_path / "all.rrd").keys()
 
 
+@pytest.mark.slow
+def test_analyze_replay_streams_a_long_run_from_its_file(tmp_path, rerun_cli, monkeypatch):
+    """``analyze replay`` takes a long run's scales and frame from a preview (an even spread of
+    its samples) and sends the samples as it reads them from the file, a chunk at a time:
+    every sample arrives, equal to the replay of the whole run in memory, and what Python
+    holds meanwhile does not grow with the run (measured: about 6 MB, a few chunks' bytes)."""
+    import tracemalloc
+
+    from analyze import replay
+
+    monkeypatch.setattr(replay, "PREVIEW_SAMPLES", 5000)
+    peaks, columns = {}, {}
+    for duration in (10.0, 30.0):  # 100,001 and 300,001 samples
+        path = tmp_path / f"long{duration:g}.mcap"
+        record(Run(model="pendulum", duration=duration, sample_dt=1e-4), path)
+        columns[duration] = analyze.load(path).data.memory_usage(index=False).sum()
+        tracemalloc.start()
+        try:
+            assert main(["replay", str(path), "--rrd", str(path.with_suffix(".rrd"))]) == 0
+            peaks[duration] = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+    assert peaks[30.0] < 1.5 * peaks[10.0] and peaks[30.0] < columns[30.0] / 3, (peaks, columns)
+    streamed = tmp_path / "long10.rrd"
+    verify(rerun_cli, streamed)
+    write_rrd([analyze.load(tmp_path / "long10.mcap")], tmp_path / "whole.rrd")
+    streamed, reference = contents(streamed), contents(tmp_path / "whole.rrd")
+    assert {e: v["rows"] for e, v in streamed.items()} == {e: v["rows"] for e, v in reference.items()}
+    assert streamed["/plots/position_residual/acceleration"]["rows"] == 100_001
+    for entity in (e for e in reference if e.startswith("/plots/")):
+        np.testing.assert_array_equal(column(streamed[entity], "Scalars:scalars"),
+                                      column(reference[entity], "Scalars:scalars"))
+
+
 @pytest.mark.parametrize("viewer", ["--spawn", "--serve-web"])
 def test_the_viewer_options_stream_the_replay_through_rerun_script_setup(viewer, tmp_path, rerun_cli, monkeypatch):
     """--spawn and --serve-web connect the viewer with ``rr.script_setup``, from the options
