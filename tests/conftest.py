@@ -1,3 +1,4 @@
+import fcntl
 import os
 import shutil
 import subprocess
@@ -52,9 +53,18 @@ def study_recording(tmp_path_factory):
 @pytest.fixture(scope="session")
 def full_study(tmp_path_factory) -> Path:
     """The folder of ``simulate study`` as it is (every built-in model), run once per test
-    session: the slow tests of the full study's report and of the shipped bounds share it."""
+    session: the slow tests of the full study's report and of the shipped bounds share it.
+    Under pytest-xdist (the README's command runs the suite on every core) the workers share
+    one: the first to need it runs the study under a lock, the others wait for it and read it."""
     from simulate import cli as simulate_cli
 
-    out = tmp_path_factory.mktemp("full-study") / "recordings"
-    assert simulate_cli.main(["study", "--out", str(out)]) == 0
+    shared = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = shared.parent  # the session's folder, above each worker's own
+    out, done = shared / "full-study" / "recordings", shared / "full-study" / "done"
+    with open(shared / "full-study.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        if not done.exists():
+            assert simulate_cli.main(["study", "--out", str(out)]) == 0
+            done.touch()
     return out

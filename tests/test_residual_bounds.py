@@ -39,9 +39,12 @@ BOUNDED = [(run, numbers) for run, numbers in BOUNDED if numbers]
 
 def run_plugin(folder: Path, *args: str) -> subprocess.CompletedProcess:
     """pytest with the plugin in a fresh process: loaded by name, entry points off, so the
-    same command works whether or not this checkout's pytest11 entry point is installed."""
+    same command works whether or not this checkout's pytest11 entry point is installed.
+    (The bounds file's path makes this checkout its rootdir: its addopts, which ask for
+    pytest-xdist, are not this run's.)"""
     env = {**os.environ, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
     return subprocess.run([sys.executable, "-m", "pytest", "-p", "analyze.pytest_plugin", "-p", "no:cacheprovider",
+                           "-o", "addopts=",
                            "--driftlab-bounds", str(BOUNDS), "--driftlab-recordings", str(folder), *args],
                           capture_output=True, text=True, cwd=folder, env=env, timeout=600)
 
