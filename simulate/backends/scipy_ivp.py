@@ -1,9 +1,13 @@
-"""The reference backend: scipy's own ``OdeSolver`` classes, stepped by hand.
+"""The reference backend: scipy's ``OdeSolver`` classes, stepped by hand.
 
 This is the loop that ``solve_ivp`` runs, written out so that a formulation can correct
 the state after every accepted step (projection), samples can be streamed to a
 recording as they are computed, and a failure or an interruption leaves the samples
 computed so far.
+
+The explicit Runge-Kutta methods (RK23, RK45, DOP853) are ``explicit_rk``'s: scipy's
+methods, in the floating-point operations of CyRK's, so that this backend and the cyrk
+backend take the same steps bit for bit; Radau, BDF and LSODA are scipy's own classes.
 """
 
 from __future__ import annotations
@@ -12,15 +16,15 @@ from collections.abc import Callable
 
 import numpy as np
 import scipy.integrate
-from scipy.integrate import BDF, DOP853, RK23, RK45, Radau
+from scipy.integrate import BDF, Radau
 
-from simulate.backends import GRID_BLOCK, SCIPY_METHODS, Outcome, grid_blocks, require_tested_version
+from simulate.backends import GRID_BLOCK, SCIPY_METHODS, Outcome, explicit_rk, grid_blocks, require_tested_version
 from simulate.backends.first_step import ERROR_ESTIMATOR_ORDER, EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
 KIND = "ode"
-METHODS = {name: getattr(scipy.integrate, name) for name in SCIPY_METHODS}
+METHODS = {name: explicit_rk.METHODS.get(name) or getattr(scipy.integrate, name) for name in SCIPY_METHODS}
 DEFAULT_METHOD = "RK45"  # Dormand-Prince, as MATLAB's ode45
 # methods that can go on from a state a formulation corrected (projection): LSODA keeps its
 # history in Fortran, and a restart from scratch after every step would creep along at
@@ -130,7 +134,7 @@ def _continue_from(solver, t, y) -> None:
     again from a first step of its own choosing, and BDF from first order), so this is
     the one place that writes solver internals; ``refuse`` checks that the installed
     scipy is one it was tested with (``INTERNALS_TESTED``)."""
-    if isinstance(solver, (RK23, RK45, DOP853, Radau)):
+    if isinstance(solver, (*explicit_rk.METHODS.values(), Radau)):
         solver.y = y
         solver.f = solver.fun(t, y)
     elif isinstance(solver, BDF):

@@ -68,12 +68,6 @@ class Formulation:
         self.n = len(model.coordinates)
         self.k = len(model.reactions)
         self.settings = {opt.name: opt.parse(options.get(opt.name, opt.default)) for opt in self.options}
-        n, k = self.n, self.k
-        self._matrix = np.zeros((n + k, n + k))  # reused by every solve: no allocation per call
-        self._rhs = np.zeros(n + k)
-        from scipy.linalg.lapack import dgesv  # here, not on import: `simulate --help` needs no scipy
-
-        self._dgesv = dgesv
 
     def rhs(self, t: float, y: np.ndarray) -> np.ndarray:
         """dy/dt at (t, y)."""
@@ -105,19 +99,16 @@ class Formulation:
     def solve_augmented(self, t: float, q, v, gamma) -> np.ndarray:
         """Solve ``[M -G^T; G 0] [dv/dt; lam] = [f; gamma]`` (the source's linear system,
         without its trivial rows ``dq/dt = v``) and return ``[dv/dt, lam]``."""
-        model, p, n = self.model, self.p, self.n
-        G = model.constraint_matrix(t, q, p)
-        A, b = self._matrix, self._rhs
-        A[:n, :n] = model.mass_matrix(q, p)
-        A[:n, n:] = -G.T
-        A[n:, :n] = G
-        b[:n] = model.forces(t, q, v, p)
-        b[n:] = gamma
-        # LAPACK directly: np.linalg.solve costs five times more on systems this small
-        _, _, solution, info = self._dgesv(A, b)
-        if info != 0:
+        model, p, n, k = self.model, self.p, self.n, self.k
+        G = model.constraint_matrix(t, q, p).tolist()
+        # the system as simulate.compiled builds it, solved by the same elimination, so that
+        # both backends' right-hand sides are equal bit for bit (docs/compiled.md)
+        A = [row + [-G[i][j] for i in range(k)] for j, row in enumerate(model.mass_matrix(q, p).tolist())]
+        A += [row + [0.0] * k for row in G]
+        b = model.forces(t, q, v, p).tolist() + (gamma if isinstance(gamma, list) else gamma.tolist())
+        if not solve_in_place(A, b):
             raise NumericalFailure(f"the augmented system [M -G^T; G 0] is singular at t={t!r}")
-        return solution
+        return np.array(b)
 
     def batch_solve_augmented(self, batch, t, Q, V, C) -> np.ndarray:
         """``solve_augmented`` for N samples at once (``C``: the constraint rows' right-hand
@@ -131,6 +122,38 @@ class Formulation:
         A[:, n:, :n] = G
         b = np.concatenate((batch.forces(t, Q, V, p), C), axis=1)
         return np.linalg.solve(A, b[:, :, None])[:, :, 0]
+
+
+def solve_in_place(A: list[list[float]], b: list[float]) -> bool:
+    """Solve ``A x = b`` by Gaussian elimination with partial pivoting; ``b`` becomes ``x``;
+    False if ``A`` is singular. The operations of ``simulate.compiled.solve_in_place`` in
+    the same order, in Python floats (which round as the compiled code does: numba does
+    not fuse multiply-adds), so that the Python and compiled right-hand sides agree bit for
+    bit. On systems this small (a few rows) it costs about what a call into LAPACK does."""
+    size = len(b)
+    for col in range(size):
+        pivot = col
+        for row in range(col + 1, size):
+            if abs(A[row][col]) > abs(A[pivot][col]):
+                pivot = row
+        if A[pivot][col] == 0.0:
+            return False
+        if pivot != col:
+            A[col], A[pivot] = A[pivot], A[col]
+            b[col], b[pivot] = b[pivot], b[col]
+        pivot_row, pivot_value, pivot_b = A[col], A[col][col], b[col]
+        for row in range(col + 1, size):
+            target = A[row]
+            factor = target[col] / pivot_value
+            for j in range(col, size):
+                target[j] -= factor * pivot_row[j]
+            b[row] -= factor * pivot_b
+    for row in range(size - 1, -1, -1):
+        total, coefficients = b[row], A[row]
+        for j in range(row + 1, size):
+            total -= coefficients[j] * b[j]
+        b[row] = total / coefficients[row]
+    return True
 
 
 class AugmentedFormulation(Formulation):

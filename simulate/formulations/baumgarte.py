@@ -30,13 +30,18 @@ class Baumgarte(AugmentedFormulation):
     )
 
     def constraint_rhs(self, t, q, v):
+        # term by term, in the order of simulate.compiled's, so that both backends' right-hand
+        # sides are equal bit for bit (docs/compiled.md)
         model, p = self.model, self.p
         omega, zeta = self.settings["omega"], self.settings["zeta"]
-        feedback = 2.0 * zeta * omega * (model.constraint_matrix(t, q, p) @ np.asarray(v))
+        rows = model.gamma(t, q, v, p).tolist()
+        for i, G_i in enumerate(model.constraint_matrix(t, q, p).tolist()):
+            for j, G_ij in enumerate(G_i):
+                rows[i] -= 2.0 * zeta * omega * G_ij * v[j]
         if model.phi is not None:  # the holonomic rows come first in G; phi has only those
-            position = model.phi(q, p)
-            feedback[:len(position)] += omega * omega * position
-        return model.gamma(t, q, v, p) - feedback
+            for i, position in enumerate(model.phi(q, p).tolist()):
+                rows[i] -= omega * omega * position
+        return rows
 
     def batch_constraint_rhs(self, batch, t, Q, V):
         # the model's batch functions have no phi: it is taken sample by sample

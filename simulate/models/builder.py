@@ -34,6 +34,7 @@ from dataclasses import dataclass
 
 import sympy as sp
 from sympy.printing.numpy import NumPyPrinter
+from sympy.printing.precedence import precedence
 from sympy.printing.pycode import PythonCodePrinter
 
 from simulate.errors import UsageError
@@ -46,7 +47,25 @@ FORMULA_NAMES = {"sin", "cos", "tan", "asin", "acos", "atan", "atan2", "sinh", "
                  "sqrt", "abs", "Abs", "hypot", "sign", "min", "max", "pi", "E"}
 RESERVED = frozenset({"t", "math", "numpy", "functools"} | FORMULA_NAMES | set(dir(builtins)))
 LEVELS = ("position", "velocity")
-SCALAR_PRINTER = PythonCodePrinter({"fully_qualified_modules": True, "standard": "python3"})  # math.sin(x)
+
+
+class _ScalarPrinter(PythonCodePrinter):
+    """sympy's Python printer, with small integer powers written as products: ``x**2``
+    is libm's ``pow`` in Python, which may differ from ``x*x`` in the last bit, and
+    ``x*x`` under numba. Written out, the Python and the compiled model functions compute
+    the same products and agree bit for bit (which the backends' identical steps need,
+    docs/compiled.md)."""
+
+    def _print_Pow(self, expr, rational=False):
+        base, exponent = expr.as_base_exp()
+        if exponent.is_Integer and 2 <= abs(int(exponent)) <= 4:
+            factor = self.parenthesize(base, precedence(expr), strict=False)
+            product = "*".join([factor] * abs(int(exponent)))
+            return f"({product})" if exponent > 0 else f"(1/({product}))"
+        return super()._print_Pow(expr, rational=rational)
+
+
+SCALAR_PRINTER = _ScalarPrinter({"fully_qualified_modules": True, "standard": "python3"})  # math.sin(x)
 BATCH_PRINTER = NumPyPrinter()  # numpy.sin(x)
 
 
