@@ -40,9 +40,12 @@ def _call_kernel(model, formulation, t, y):
     return dy, control[2]
 
 
-@pytest.mark.parametrize("model_name,formulation_name", PAIRS)
+@pytest.mark.parametrize("model_name,formulation_name",
+                         [(model, formulation) for model in MODELS for formulation in cyrk_backend.FORMULATIONS])
 def test_kernel_is_the_formulations_rhs(model_name, formulation_name):
-    # parameters and options away from their defaults, so a wrong args layout shows
+    # bit for bit, which identical steps need (the same operations in the same order on
+    # both sides); parameters and options away from their defaults, so a wrong args
+    # layout shows
     model = MODELS[model_name]
     values = {prm.name: prm.default * 1.3 + 0.1 for prm in model.parameters}
     formulation = FORMULATIONS[formulation_name](model, model.parameter_vector(values),
@@ -51,15 +54,15 @@ def test_kernel_is_the_formulations_rhs(model_name, formulation_name):
     for _ in range(20):
         t, y = rng.uniform(0, 10), rng.normal(size=2 * len(model.coordinates))
         dy, evaluations = _call_kernel(model, formulation, t, y)
-        np.testing.assert_allclose(dy, formulation.rhs(t, y), rtol=1e-11, atol=1e-11)
+        np.testing.assert_array_equal(dy, formulation.rhs(t, y))
         assert evaluations == 1.0
 
 
 @pytest.mark.parametrize("model_name,formulation_name", PAIRS)
 def test_same_steps_and_states_as_scipy(model_name, formulation_name):
-    # RK45 against RK45 at rtol 1e-10 over 20 s: the same number of steps and evaluations,
-    # the same states on a common grid to 1e-9 (see test_same_first_step_and_states for
-    # why the step *times* themselves are not compared)
+    # RK45 against RK45 at rtol 1e-10 over 20 s, every formulation both have: the same
+    # number of steps and evaluations, the same states on a common grid from the dense
+    # outputs to 1e-10 (the steps are the same, test_identical_steps_on_both_backends)
     run = dict(model=model_name, formulation=formulation_name, sample_dt=0.25,
                formulation_options=OPTIONS.get(formulation_name, {}), **TIGHT)
     reference, compiled = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
@@ -67,37 +70,37 @@ def test_same_steps_and_states_as_scipy(model_name, formulation_name):
     assert compiled.stats["steps"] == reference.stats["steps"]
     assert compiled.stats["nfev"] == reference.stats["nfev"]
     assert compiled.rows.shape == reference.rows.shape == (81, len(reference.fields))
-    # 1e-9 of the value: the double pendulum's link tensions reach ~60 N, and it is chaotic
+    states = slice(1, 1 + 2 * len(MODELS[model_name].coordinates))
+    assert np.max(np.abs(compiled.rows[:, states] - reference.rows[:, states])) <= 1e-10
+    # the recorded columns (reactions) are computed by other code on each side (a stacked
+    # np.linalg.solve here): the same to 1e-9 of the value
     np.testing.assert_allclose(compiled.rows, reference.rows, rtol=1e-9, atol=1e-9)
 
 
 RK_METHODS = [pytest.param("RK45"), pytest.param("DOP853"),
-              pytest.param("RK23", marks=pytest.mark.slow)]  # RK23: 76,000 scipy steps on the pendulum, ~45 s
+              pytest.param("RK23", marks=pytest.mark.slow)]  # RK23: 76,000 steps on the pendulum, ~60 s
 
 
 @pytest.mark.parametrize("method", RK_METHODS)
 @pytest.mark.parametrize("model_name", list(MODELS))
-def test_same_first_step_and_states(model_name, method):
-    """Every explicit method both backends have, on every model: the first step is the
-    shared rule's, bit for bit, on both; on a common grid over 20 s (rtol 1e-10) the two
-    backends differ by less than either differs from a run at rtol 1e-13, so switching
-    backends changes a result by less than its integration error. The later step times are
-    not compared: scipy and CyRK sum the stages in different orders, and at this tolerance
-    the error estimate is a difference of nearly equal sums, so last-bit differences move
-    later steps by up to ~1e-6 s (docs/compiled.md has the figures); on the chaotic double
-    pendulum those differences grow, as any round-off does."""
-    every_step = dict(model=model_name, method=method, duration=1.0, rtol=1e-10, atol=1e-13)
+def test_identical_steps_on_both_backends(model_name, method):
+    """Issue 12's "identical steps on both backends", for every explicit method both have
+    on every model: every step recorded over 20 s at rtol 1e-10 (atol 1e-13), the two
+    backends take the same steps, max |dt| <= 1e-12 over the step times and max |dx| <=
+    1e-10 over the states (measured: 0, bit for bit, on the chaotic double pendulum too).
+    The scipy backend's steppers do CyRK's floating-point operations and both right-hand
+    sides do the same ones (docs/compiled.md)."""
+    every_step = dict(model=model_name, method=method, **TIGHT)
     reference, compiled = simulate(Run(**every_step)), simulate(Run(backend="cyrk", **every_step))
-    assert reference.rows[1, 0] == compiled.rows[1, 0]  # the first step, bit for bit
-    on_grid = dict(every_step, duration=20.0, sample_dt=0.25)
-    reference, compiled = simulate(Run(**on_grid)), simulate(Run(backend="cyrk", **on_grid))
     assert compiled.status == reference.status == "ok"
-    assert abs(compiled.stats["steps"] - reference.stats["steps"]) <= 1  # DOP853 may reject once more
-    truth = simulate(Run(**dict(on_grid, method="DOP853", rtol=1e-13, atol=1e-16)))
-    assert compiled.rows.shape == reference.rows.shape == truth.rows.shape
-    backend_difference = np.max(np.abs(compiled.rows - reference.rows))
-    integration_error = min(np.max(np.abs(run.rows - truth.rows)) for run in (reference, compiled))
-    assert backend_difference < integration_error, (backend_difference, integration_error)
+    assert compiled.stats["steps"] == reference.stats["steps"] > 50
+    assert compiled.stats["nfev"] == reference.stats["nfev"]
+    assert compiled.rows.shape == reference.rows.shape == (reference.stats["steps"] + 1, len(reference.fields))
+    assert reference.rows[1, 0] == compiled.rows[1, 0]  # the shared first step
+    assert reference.rows[-1, 0] == compiled.rows[-1, 0] == 20.0
+    states = slice(1, 1 + 2 * len(MODELS[model_name].coordinates))
+    assert np.max(np.abs(compiled.rows[:, 0] - reference.rows[:, 0])) <= 1e-12
+    assert np.max(np.abs(compiled.rows[:, states] - reference.rows[:, states])) <= 1e-10
 
 
 @pytest.mark.parametrize("method", ["RK45", "RK23", "DOP853"])

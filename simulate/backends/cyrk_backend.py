@@ -2,9 +2,10 @@
 (``simulate.compiled``), integrated by CyRK's C++ Runge-Kutta solvers.
 
 CyRK's RK23, RK45 and DOP853 are scipy's: the same tableaux, error norms and step-size
-control; the first step is computed once by driftlab's rule (``first_step``) and given to
-both, so the two backends take the same steps, to the limits ``docs/compiled.md`` states
-(the tests check them).
+control. The two backends take the same steps bit for bit: the first step is computed
+once by driftlab's rule (``first_step``) and given to both, the scipy backend steps these
+methods in CyRK's floating-point operations (``explicit_rk``), and the Python and the
+compiled right-hand sides do the same operations (``docs/compiled.md``; the tests check it).
 The whole integration is one C++ call, which is what makes it fast and also why
 ``projection`` is refused: there is no hook between steps to correct the state. The call
 runs on a thread of its own, so that this one reports progress and takes Ctrl-C; a stop

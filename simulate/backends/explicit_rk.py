@@ -101,6 +101,7 @@ class _CyRKStepper(OdeSolver):
     n_stages: int
     error_exponent: float
     stage_count: int  # stages kept (s + 1: the derivative at the end too, and DOP853's extra ones)
+    halved_first_stage = False
 
     def __init__(self, fun, t0, y0, t_bound, *, first_step: float, rtol: float = 1e-3, atol: float = 1e-6,
                  max_step: float = np.inf, vectorized: bool = False, **extraneous):
@@ -158,9 +159,13 @@ class _CyRKStepper(OdeSolver):
         stages.set(0, self.f)
         for s, (c, terms) in enumerate(zip(self.C, self.A), start=1):
             y = [0.0] * n
-            for i in range(n):
-                th, tl = _halves(stages.dot(terms, i))
-                y[i] = _fsum((th * hh, th * hl, tl * hh, tl * hl, y_old[i]))
+            if s == 1 and self.halved_first_stage:
+                k0 = stages.value[0]
+                y = [y_old[i] + h * k0[i] * 0.5 for i in range(n)]
+            else:
+                for i in range(n):
+                    th, tl = _halves(stages.dot(terms, i))
+                    y[i] = _fsum((th * hh, th * hl, tl * hh, tl * hl, y_old[i]))
             stages.set(s, fun(_fma(c, h, t_old), np.array(y)))
         y_new = [0.0] * n
         for i in range(n):
@@ -180,7 +185,7 @@ class _CyRKStepper(OdeSolver):
         return out
 
     def _error(self, stages: _Stages, y_old: list, y_new: list, step_size: float) -> float:
-        """RK23 and RK45: ``h * rms(dot(E, K) / scale) * sqrt(n) / sqrt(n)``, as ``RKSolver::p_estimate_error``."""
+        """RK23 and RK45: ``h sqrt(sum_i (E.K_i / scale_i)^2) / sqrt(n)``, as ``RKSolver::p_estimate_error``."""
         norm = 0.0
         for i, scale in enumerate(self._scales(y_old, y_new)):
             ratio = stages.dot(self.E, i) / scale
@@ -218,27 +223,9 @@ class RK23(_CyRKStepper):
     E = _terms([(5.0 / 72.0, 0), (-1.0 / 12.0, 1), (-1.0 / 9.0, 2), (1.0 / 8.0, 3)])
     P = np.array([[1.0, -4.0 / 3.0, 5.0 / 9.0], [0.0, 1.0, -2.0 / 3.0], [0.0, 4.0 / 3.0, -8.0 / 9.0],
                   [0.0, -1.0, 1.0]])
-
-    def _stages_of(self, t_old, y_old, h, t_new):
-        # CyRK's RK23 writes its first stage as y_old + h k_0 / 2: (h k_0) rounded, then
-        # halved exactly and added, where the other stages multiply the sum by h last
-        n, stages, fun = self.n, _Stages(self.stage_count), self.fun
-        hh, hl = _halves(h)
-        stages.set(0, self.f)
-        k0 = stages.value[0]
-        stages.set(1, fun(_fma(0.5, h, t_old), np.array([y_old[i] + h * k0[i] * 0.5 for i in range(n)])))
-        y = [0.0] * n
-        for i in range(n):
-            th, tl = _halves(stages.dot(self.A[1], i))
-            y[i] = _fsum((th * hh, th * hl, tl * hh, tl * hl, y_old[i]))
-        stages.set(2, fun(_fma(0.75, h, t_old), np.array(y)))
-        y_new = [0.0] * n
-        for i in range(n):
-            th, tl = _halves(stages.dot(self.B, i))
-            y_new[i] = _fsum((th * hh, th * hl, tl * hh, tl * hl, y_old[i]))
-        f_new = fun(t_new, np.array(y_new))
-        stages.set(3, f_new)
-        return stages, y_new, f_new
+    # CyRK's RK23 writes its first stage as y_old + h k_0 / 2: (h k_0) rounded, then halved
+    # (exactly) and added, where every other stage multiplies its sum by h last
+    halved_first_stage = True
 
     def _dense_output_impl(self):
         return _PolynomialDense(self.t_old, self.t, np.array(self._y_old), self._h, self._stage_matrix(4) @ self.P)
