@@ -70,7 +70,9 @@ def compiled(fn):
 def solve_in_place(A, b) -> bool:
     """Solve ``A x = b`` by Gaussian elimination with partial pivoting (as LAPACK's dgesv;
     the augmented systems are at most a few rows, where a call into LAPACK costs more
-    than the arithmetic). ``b`` becomes ``x``; False if ``A`` is singular."""
+    than the arithmetic). ``b`` becomes ``x``; False if ``A`` is singular. The Python
+    formulations do the same operations (``formulations.base.solve_in_place``): keep the
+    two alike, the backends' identical steps depend on it."""
     size = b.shape[0]
     for col in range(size):
         pivot = col
@@ -85,6 +87,8 @@ def solve_in_place(A, b) -> bool:
             b[col], b[pivot] = b[pivot], b[col]
         for row in range(col + 1, size):
             factor = A[row, col] / A[col, col]
+            if factor == 0.0:  # nothing to eliminate (a diagonal mass matrix: most rows)
+                continue
             for j in range(col, size):
                 A[row, j] -= factor * A[col, j]
             b[row] -= factor * b[col]

@@ -78,7 +78,7 @@ def test_same_steps_and_states_as_scipy(model_name, formulation_name):
 
 
 RK_METHODS = [pytest.param("RK45"), pytest.param("DOP853"),
-              pytest.param("RK23", marks=pytest.mark.slow)]  # RK23: 76,000 steps on the pendulum, ~60 s
+              pytest.param("RK23", marks=pytest.mark.slow)]  # RK23: 14,000 to 148,000 steps a model, 4 to 50 s
 
 
 @pytest.mark.parametrize("method", RK_METHODS)

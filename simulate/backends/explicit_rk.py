@@ -42,6 +42,7 @@ from scipy.integrate import DenseOutput, OdeSolver
 
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # CyRK's (and scipy's) controller constants
+_EPS_100 = 100.0 * float(np.finfo(np.float64).eps)
 _fsum = math.fsum
 
 
@@ -60,8 +61,15 @@ def _fma(a: float, b: float, c: float) -> float:
 
 
 def _terms(pairs) -> tuple:
-    """A sum's terms ``(coefficient, stage)`` in CyRK's order, with each coefficient's halves."""
-    return tuple((*_halves(c), c, j) for c, j in pairs)
+    """A sum ``c_0 k_0 + c_1 k_1 + ...`` (``pairs``: coefficient, stage, in CyRK's order) as
+    its compiled code evaluates it: ``c_1 k_1`` rounded, then ``c_0 k_0`` and every later
+    term fused into the total. So: ``(c_1, stage 1)``, then the fused terms as
+    ``(hi, lo, stage)`` (the coefficient's halves). A single term is ``c_0 k_0``, rounded."""
+    pairs = list(pairs)
+    if len(pairs) == 1:
+        return (*pairs[0], ())
+    (c1, j1) = pairs[1]
+    return c1, j1, tuple((*_halves(c), j) for c, j in [pairs[0], *pairs[2:]])
 
 
 class _Stages:
@@ -77,17 +85,23 @@ class _Stages:
         hi = scaled - (scaled - k)  # numpy rounds each element as the scalar operations do
         self.value[j], self.hi[j], self.lo[j] = k.tolist(), hi.tolist(), (k - hi).tolist()
 
-    def dot(self, terms: tuple, i: int) -> float:
-        """Component ``i`` of ``sum_j c_j k_j``, contracted as CyRK's compiled code does."""
-        first = terms[0]
-        if len(terms) == 1:
-            return first[2] * self.value[first[3]][i]
-        value, hi, lo = self.value, self.hi, self.lo
-        total = terms[1][2] * value[terms[1][3]][i]
-        for ch, cl, _, j in (first, *terms[2:]):
-            kh, kl = hi[j][i], lo[j][i]
-            total = _fsum((ch * kh, ch * kl, cl * kh, cl * kl, total))
+    def dot(self, terms: tuple) -> list:
+        """``sum_j c_j k_j`` (every component), contracted as CyRK's compiled code does (``_terms``)."""
+        c1, j1, fused = terms
+        total = [c1 * k for k in self.value[j1]]
+        hi, lo, fsum = self.hi, self.lo, _fsum
+        for ch, cl, j in fused:
+            total = [fsum((ch * kh, ch * kl, cl * kh, cl * kl, t)) for kh, kl, t in zip(hi[j], lo[j], total)]
         return total
+
+
+def _step(total: list, h_halves: tuple, y_old: list) -> list:
+    """``fma(total, h, y_old)`` per component: a stage's state, or the solution."""
+    hh, hl = h_halves
+    scaled = [_SPLIT * t for t in total]
+    hi = [s - (s - t) for s, t in zip(scaled, total)]
+    return [_fsum((th * hh, th * hl, tl * hh, tl * hl, y))
+            for th, tl, y in zip(hi, [t - th for t, th in zip(total, hi)], y_old)]
 
 
 class _CyRKStepper(OdeSolver):
@@ -108,7 +122,8 @@ class _CyRKStepper(OdeSolver):
         super().__init__(fun, t0, y0, t_bound, vectorized, support_complex=False)
         if self.direction < 0:
             raise ValueError("these steppers integrate forwards only")
-        self.rtol, self.atol, self.max_step = float(rtol), float(atol), float(max_step)
+        # as CyRK (and scipy): rtol no smaller than 100 machine epsilons
+        self.rtol, self.atol, self.max_step = max(float(rtol), _EPS_100), float(atol), float(max_step)
         self.f = self.fun(self.t, self.y)
         self._next_step = float(first_step)
         self.h_abs = self._next_step
@@ -154,23 +169,15 @@ class _CyRKStepper(OdeSolver):
     def _stages_of(self, t_old: float, y_old: list, h: float, t_new: float):
         """The stages of a step of ``h`` from ``(t_old, y_old)``: the stages, ``y_new`` (a
         list) and the derivative there (an array; FSAL: stage 0 of the next step)."""
-        n, stages, fun = self.n, _Stages(self.stage_count), self.fun
-        hh, hl = _halves(h)
+        stages, fun, h_halves = _Stages(self.stage_count), self.fun, _halves(h)
         stages.set(0, self.f)
         for s, (c, terms) in enumerate(zip(self.C, self.A), start=1):
-            y = [0.0] * n
             if s == 1 and self.halved_first_stage:
-                k0 = stages.value[0]
-                y = [y_old[i] + h * k0[i] * 0.5 for i in range(n)]
+                y = [y + h * k * 0.5 for y, k in zip(y_old, stages.value[0])]
             else:
-                for i in range(n):
-                    th, tl = _halves(stages.dot(terms, i))
-                    y[i] = _fsum((th * hh, th * hl, tl * hh, tl * hl, y_old[i]))
+                y = _step(stages.dot(terms), h_halves, y_old)
             stages.set(s, fun(_fma(c, h, t_old), np.array(y)))
-        y_new = [0.0] * n
-        for i in range(n):
-            th, tl = _halves(stages.dot(self.B, i))
-            y_new[i] = _fsum((th * hh, th * hl, tl * hh, tl * hl, y_old[i]))
+        y_new = _step(stages.dot(self.B), h_halves, y_old)
         f_new = fun(t_new, np.array(y_new))
         stages.set(self.n_stages, f_new)
         return stages, y_new, f_new
@@ -187,9 +194,8 @@ class _CyRKStepper(OdeSolver):
     def _error(self, stages: _Stages, y_old: list, y_new: list, step_size: float) -> float:
         """RK23 and RK45: ``h sqrt(sum_i (E.K_i / scale_i)^2) / sqrt(n)``, as ``RKSolver::p_estimate_error``."""
         norm = 0.0
-        for i, scale in enumerate(self._scales(y_old, y_new)):
-            ratio = stages.dot(self.E, i) / scale
-            rh, rl = _halves(ratio)
+        for dot, scale in zip(stages.dot(self.E), self._scales(y_old, y_new)):
+            rh, rl = _halves(dot / scale)
             norm = _fsum((rh * rh, rh * rl, rl * rh, rl * rl, norm))
         return step_size * math.sqrt(norm) / self._sqrt_n
 
@@ -357,15 +363,12 @@ class DOP853(_CyRKStepper):
         """``h e5^2 / sqrt((e5^2 + e3^2 / 100) n)`` with ``e3``, ``e5`` the sums of squares of the
         scaled estimates, as ``DOP853::p_estimate_error``."""
         norm3 = norm5 = 0.0
-        for i, scale in enumerate(self._scales(y_old, y_new)):
+        for dot3, dot5, scale in zip(stages.dot(self.E3), stages.dot(self.E5), self._scales(y_old, y_new)):
             inverse = 1.0 / scale
-            for estimate, terms in ((3, self.E3), (5, self.E5)):
-                dot = inverse * stages.dot(terms, i)
-                dh, dl = _halves(dot)
-                if estimate == 3:
-                    norm3 = _fsum((dh * dh, dh * dl, dl * dh, dl * dl, norm3))
-                else:
-                    norm5 = _fsum((dh * dh, dh * dl, dl * dh, dl * dl, norm5))
+            dh, dl = _halves(inverse * dot3)
+            norm3 = _fsum((dh * dh, dh * dl, dl * dh, dl * dl, norm3))
+            dh, dl = _halves(inverse * dot5)
+            norm5 = _fsum((dh * dh, dh * dl, dl * dh, dl * dl, norm5))
         if norm5 == 0.0 and norm3 == 0.0:
             return 0.0
         return step_size * norm5 / math.sqrt(_fma(norm3, 0.01, norm5) * float(self.n))
