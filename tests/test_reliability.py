@@ -7,11 +7,13 @@ import os
 import signal
 import subprocess
 import sys
+import tempfile
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, given, settings
+from hypothesis import HealthCheck, example, given, settings
 from hypothesis import strategies as st
 
 import analyze
@@ -70,9 +72,15 @@ option_values = st.one_of(st.floats(allow_nan=True, allow_infinity=True).map(rep
                                "--rtol", "--atol", "--formulation", "--method", "--omega", "--on-singular",
                                "--nonsense"]),
        value=option_values)
+# found by this test: an atol whose error scale makes the first-step rule's squares overflow
+# (the rule gave 0, and scipy raised), and the steps' exact sums meet an infinity
+@example(model="vehicle", option="--atol", value="3.7675543512075017e-233")
+@example(model="double-pendulum", option="--atol", value="3.7675543512075017e-233")
 def test_the_cli_answers_any_option_with_an_exit_code_and_at_most_one_line(model, option, value, tmp_path,
                                                                           capsys):
-    out = tmp_path / f"{abs(hash((model, option, value)))}.mcap"
+    # a folder per call: hypothesis may call with the same arguments twice (a replayed
+    # failure), and a single run never replaces a recording
+    out = Path(tempfile.mkdtemp(dir=tmp_path)) / "run.mcap"
     try:
         code = simulate_cli.main([model, f"{option}={value}", "--duration", "0.001", "--out", str(out)])
     except SystemExit as stop:  # argparse's own refusals

@@ -148,8 +148,12 @@ class _CyRKStepper(OdeSolver):
             if t_new - t_end > 0.0:
                 t_new = t_end
                 h = step_size = t_new - t_old
-            stages, y_new, f_new = self._stages_of(t_old, y_old, h, t_new)
-            error = self._error(stages, y_old, y_new, step_size)
+            try:
+                stages, y_new, f_new = self._stages_of(t_old, y_old, h, t_new)
+                error = self._error(stages, y_old, y_new, step_size)
+            except (ValueError, OverflowError):  # math.fsum meets an infinity, or overflows
+                return False, f"the step's sums are not finite at t={t_old!r} (h={h!r}): the state or its " \
+                              "error estimate overflowed"
             if error < 1.0:
                 factor = MAX_FACTOR
                 if error != 0.0:

@@ -47,8 +47,16 @@ def first_step(rhs: Callable[[float, np.ndarray], np.ndarray], y0: np.ndarray, d
     if not np.isfinite(step):
         raise NumericalFailure(f"the right-hand side is not finite at the start: {f0.tolist()} at t=0, "
                                f"{f1.tolist()} at t={h0!r}")
+    if step <= 0.0:  # an atol so small that the error scale underflows what the derivative changes by
+        raise NumericalFailure(f"no first step is small enough for atol={atol!r} and rtol={rtol!r} "
+                               f"(the rule gives {step!r})")
     return step
 
 
 def _rms(x: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(x * x)))
+    """The root mean square of ``x``, scaled by its largest entry so that the squares of
+    entries beyond 1e154 (a state divided by an atol of 1e-200) do not overflow."""
+    largest = float(np.max(np.abs(x))) if x.size else 0.0
+    if largest == 0.0 or not np.isfinite(largest):
+        return largest
+    return largest * float(np.sqrt(np.mean((x / largest) ** 2)))
