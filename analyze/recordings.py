@@ -7,8 +7,8 @@ metadata record ``run``, whichever tool wrote it: ``analyze`` never imports ``si
 The file is read once, front to back, a chunk at a time; memory holds one chunk and the
 columns (``load``), one chunk and an even spread of at most ``most`` samples (``load(path,
 most=N)``: a long run's preview), or one chunk (``read_blocks``: the samples handed on as
-they are decoded). Chunks in driftlab's own layout are decoded with numpy (``_Decoder.fast``), any
-other with protobuf. A file that is not a readable recording raises ``RecordingError``
+they are decoded). Chunks in driftlab's own layout are decoded with numpy
+(``_Decoder.fast``), any other with protobuf. A file that is not a readable recording raises ``RecordingError``
 saying which file and what is wrong; one cut short (a run killed while recording) gives
 the samples it still holds, with ``truncated`` set.
 """

@@ -127,7 +127,8 @@ def test_a_preview_keeps_an_even_spread_of_at_most_most_samples(recorded, most):
     assert [r.name for r in preview.description.residuals] == [r.name for r in whole.description.residuals]
     blocks = list(preview.blocks(4096))  # every sample again, from the file
     assert max(len(b["t"]) for b in blocks) <= 4096
-    assert np.column_stack([np.concatenate([b[name] for b in blocks]) for name in blocks[0]]).tobytes() == rows.tobytes()
+    again = np.column_stack([np.concatenate([b[name] for b in blocks]) for name in blocks[0]])
+    assert again.tobytes() == rows.tobytes()
 
 
 def test_a_flipped_byte_in_a_chunk_is_a_clear_error(recorded, cli):
