@@ -60,6 +60,12 @@ def _fma(a: float, b: float, c: float) -> float:
     return _fsum((ah * bh, ah * bl, al * bh, al * bl, c))
 
 
+def _fma_square(x: float, c: float) -> float:
+    """``fma(x, x, c)``, with ``x`` split once: a square added to an error norm's sum."""
+    xh, xl = _halves(x)
+    return _fsum((xh * xh, xh * xl, xl * xh, xl * xl, c))
+
+
 def _terms(pairs) -> tuple:
     """A sum ``c_0 k_0 + c_1 k_1 + ...`` (``pairs``: coefficient, stage, in CyRK's order) as
     its compiled code evaluates it: ``c_1 k_1`` rounded, then ``c_0 k_0`` and every later
@@ -199,8 +205,7 @@ class _CyRKStepper(OdeSolver):
         """RK23 and RK45: ``h sqrt(sum_i (E.K_i / scale_i)^2) / sqrt(n)``, as ``RKSolver::p_estimate_error``."""
         norm = 0.0
         for dot, scale in zip(stages.dot(self.E), self._scales(y_old, y_new)):
-            rh, rl = _halves(dot / scale)
-            norm = _fsum((rh * rh, rh * rl, rl * rh, rl * rl, norm))
+            norm = _fma_square(dot / scale, norm)
         return step_size * math.sqrt(norm) / self._sqrt_n
 
     def _stage_matrix(self, count: int) -> np.ndarray:
@@ -369,10 +374,8 @@ class DOP853(_CyRKStepper):
         norm3 = norm5 = 0.0
         for dot3, dot5, scale in zip(stages.dot(self.E3), stages.dot(self.E5), self._scales(y_old, y_new)):
             inverse = 1.0 / scale
-            dh, dl = _halves(inverse * dot3)
-            norm3 = _fsum((dh * dh, dh * dl, dl * dh, dl * dl, norm3))
-            dh, dl = _halves(inverse * dot5)
-            norm5 = _fsum((dh * dh, dh * dl, dl * dh, dl * dl, norm5))
+            norm3 = _fma_square(inverse * dot3, norm3)
+            norm5 = _fma_square(inverse * dot5, norm5)
         if norm5 == 0.0 and norm3 == 0.0:
             return 0.0
         return step_size * norm5 / math.sqrt(_fma(norm3, 0.01, norm5) * float(self.n))
