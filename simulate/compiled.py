@@ -43,6 +43,9 @@ from simulate.models.base import Model
 
 SIGNATURE = void(CPointer(float64), float64, CPointer(float64), CPointer(float64))
 OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta"), "velocity-naive": ()}  # those compiled here, their args
+# projection's right-hand side and recorded rows are the acceleration level's (its loop is
+# simulate.compiled_projection's): compiled, and cached, once for both
+COMPILED_AS = {"projection": "acceleration"}
 
 _compiled: dict = {}  # one dispatcher per Python function: numba compiles each once per process
 _kernels: dict = {}  # (model, formulation) -> the cfunc, kept alive: CyRK only holds its address
@@ -116,7 +119,7 @@ def control_block() -> np.ndarray:
 def kernel_args(formulation, control: np.ndarray) -> np.ndarray:
     """The ``args`` vector for a formulation object: ``p``, its options, the address of
     ``control`` (bit for bit in a double). ``control`` must outlive the integration."""
-    options = [formulation.settings[name] for name in OPTIONS[formulation.name]]
+    options = [formulation.settings[name] for name in OPTIONS[COMPILED_AS.get(formulation.name, formulation.name)]]
     address = np.array([control.ctypes.data], dtype=np.int64).view(np.float64)[0]
     return np.array([*formulation.p, *options, address], dtype=np.float64)
 
@@ -142,12 +145,12 @@ def go_on(t, bits) -> bool:
 def sample_rows_function(model: Model, formulation):
     """``rows(t, Y)``: the recorded columns (``model.fields``) of the samples ``t``, ``Y``
     of a run of ``formulation`` (an object), computed compiled over the whole block."""
-    key = (model.name, formulation.name)
-    if key not in _row_kernels:
+    name = COMPILED_AS.get(formulation.name, formulation.name)
+    if (model.name, name) not in _row_kernels:
         # nogil: the run computes a block's rows on a thread while it records the last block's
-        _row_kernels[key] = _copy(_sample_rows, _namespace(model, formulation.name), model, formulation.name,
-                                  lambda **options: njit(nogil=True, **options))
-    kernel, args, width = _row_kernels[key], kernel_args(formulation, control_block()), len(model.fields)
+        _row_kernels[model.name, name] = _copy(_sample_rows, _namespace(model, name), model, name,
+                                               lambda **options: njit(nogil=True, **options))
+    kernel, args, width = _row_kernels[model.name, name], kernel_args(formulation, control_block()), len(model.fields)
 
     def rows(t: np.ndarray, Y: np.ndarray) -> np.ndarray:
         out = np.empty((len(t), width))

@@ -141,7 +141,8 @@ class _Prepared:
             raise UsageError(f"unknown backend {self.backend_name!r} (known: {', '.join(BACKENDS)})")
         self.backend = BACKENDS[self.backend_name]
         if self.backend.KIND != kind:
-            raise UsageError(f"formulation {run.formulation!r} is {'a DAE' if kind == 'dae' else 'an explicit ODE'}, "
+            what = {"dae": "a DAE", "ode": "an explicit ODE", "step": "a fixed-step method"}[kind]
+            raise UsageError(f"formulation {run.formulation!r} is {what}, "
                              f"which backend {self.backend_name!r} does not integrate "
                              f"(use {DEFAULT_BACKEND[kind]!r})")
         self.method = run.method or self.backend.DEFAULT_METHOD

@@ -130,7 +130,7 @@ def test_every_step_is_recorded_like_scipy():
     np.testing.assert_allclose(compiled.rows, reference.rows, rtol=1e-9, atol=1e-9)
 
 
-@pytest.mark.parametrize("formulation,message", [("projection", "no hook after each step"), ("ggl", "DAE")])
+@pytest.mark.parametrize("formulation,message", [("ggl", "DAE"), ("rattle", "a fixed-step method")])
 def test_refuses_what_it_cannot_integrate(formulation, message):
     with pytest.raises(UsageError, match=message):
         simulate(Run(formulation=formulation, backend="cyrk"))
@@ -163,8 +163,8 @@ def test_cli_records_with_the_compiled_backend(cli, tmp_path):
     assert done.returncode == 0, done.stderr
     run = analyze.load(out)
     assert run.metadata["backend"] == "cyrk" and run.metadata["status"] == "ok"
-    refused = cli("simulate", "pendulum", "--backend", "cyrk", "--formulation", "projection", "--out", str(out))
-    assert refused.returncode == 2 and "no hook after each step" in refused.stderr
+    refused = cli("simulate", "pendulum", "--backend", "cyrk", "--formulation", "ggl", "--out", str(out))
+    assert refused.returncode == 2 and "is a DAE, which backend 'cyrk' does not integrate" in refused.stderr
 
 
 def test_a_second_process_loads_the_kernel_from_the_cache():

@@ -37,6 +37,6 @@ def test_the_explicit_formulations_run_on_cyrk_and_the_fixed_step_ones_on_numba(
 
     if importlib.util.find_spec("CyRK") is None or importlib.util.find_spec("numba") is None:
         pytest.skip("needs driftlab[fast]")
-    assert _backend("acceleration") == _backend("baumgarte") == "cyrk"
+    assert _backend("acceleration") == _backend("baumgarte") == _backend("projection") == "cyrk"
     assert _backend("rattle") == _backend("lagrange-dalembert") == "numba"
-    assert _backend("projection") is None and _backend("ggl") is None  # scipy's hook after each step; IDA
+    assert _backend("ggl") is None  # IDA

@@ -7,7 +7,8 @@ once by driftlab's rule (``first_step``) and given to both, the scipy backend st
 methods in CyRK's floating-point operations (``explicit_rk``), and the Python and the
 compiled right-hand sides do the same operations (``docs/compiled.md``; the tests check it).
 The whole integration is one C++ call, which is what makes it fast and also why
-``projection`` is refused: there is no hook between steps to correct the state. The call
+``projection`` cannot run on CyRK: there is no hook between steps to correct the state, so
+it runs on a compiled RK45 loop of driftlab's own instead (``cyrk_projection``). The call
 runs on a thread of its own, so that this one reports progress and takes Ctrl-C; a stop
 reaches the solver through the compiled right-hand side (``simulate.compiled``).
 
@@ -36,7 +37,7 @@ from simulate.formulations.base import Formulation
 KIND = "ode"
 METHODS = ("RK45", "RK23", "DOP853")  # the explicit methods of CyRK that are also scipy's
 DEFAULT_METHOD = "RK45"
-FORMULATIONS = ("acceleration", "baumgarte", "velocity-naive")  # those simulate.compiled compiles
+FORMULATIONS = ("acceleration", "baumgarte", "velocity-naive")  # those simulate.compiled compiles for CyRK
 BLOCK = 4096  # samples handed on at a time, with a progress report after each block
 PROGRESS_S = 0.1  # while CyRK runs, the t it has reached is reported this often
 INTERNALS_TESTED = ((0, 20), (0, 21))  # the CyRK versions whose C API _solve was tested with
@@ -45,10 +46,14 @@ INTERNALS_TESTED = ((0, 20), (0, 21))  # the CyRK versions whose C API _solve wa
 def refuse(formulation_class: type[Formulation], method: str) -> None:
     """Raise ``UsageError`` for a formulation this backend cannot integrate."""
     formulation_name = formulation_class.name
-    if formulation_name == "projection":
-        raise UsageError("backend 'cyrk' cannot integrate formulation 'projection': CyRK's C++ solver runs "
-                         "the whole integration in one call, with no hook after each step to correct the "
-                         "state (use --backend scipy)")
+    if formulation_name == "projection":  # driftlab's own compiled loop (cyrk_projection): numba only
+        if method != "RK45":
+            raise UsageError(f"backend 'cyrk' runs formulation 'projection' with RK45 only, not {method!r}: "
+                             "CyRK has no hook after each step, so the projection runs on a compiled RK45 "
+                             "loop of driftlab's own (use --method RK45, or --backend scipy)")
+        if importlib.util.find_spec("numba") is None:
+            raise UsageError("backend 'cyrk' needs numba for formulation 'projection': pip install 'driftlab[fast]'")
+        return
     if formulation_name not in FORMULATIONS:
         raise UsageError(f"backend 'cyrk' has no compiled formulation {formulation_name!r} "
                          f"(it has: {', '.join(FORMULATIONS)}; use --backend scipy)")
@@ -64,6 +69,10 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     ``sample_dt`` grid, from dense output) go to ``on_samples``, after the solve;
     ``on_progress(t)`` is called during the solve too, and may raise ``Interrupted``."""
     refuse(type(formulation), method)
+    if formulation.corrects_state:
+        from simulate.backends import cyrk_projection
+        return cyrk_projection.integrate(formulation, y0, duration, method=method, rtol=rtol, atol=atol,
+                                         on_samples=on_samples, sample_dt=sample_dt, on_progress=on_progress)
     from CyRK import get_error_message
     from CyRK.nb import numba_solver as api  # the ctypes bindings of CyRK's C API
 

@@ -36,7 +36,10 @@ class Projection(Acceleration):
         A[:n, :n] = model.mass_matrix(q, p)
         A[:n, n:] = G.T
         A[n:, :n] = G
-        return np.linalg.solve(A, np.concatenate((np.zeros(n), rhs)))[:n]
+        try:
+            return np.linalg.solve(A, np.concatenate((np.zeros(n), rhs)))[:n]
+        except np.linalg.LinAlgError:  # G loses rank (the pendulum's mass at the pivot)
+            raise NumericalFailure(f"the projection's linear system is singular at t={float(t)!r}") from None
 
     def project(self, t, y):
         model, p, n = self.model, self.p, self.n

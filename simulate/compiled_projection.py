@@ -1,0 +1,257 @@
+"""``projection`` compiled: an adaptive Dormand-Prince (RK45) loop of driftlab's own, in
+numba, that puts the state back on the constraint manifold after every accepted step
+(``backends.cyrk_projection`` runs it; ``--backend cyrk --formulation projection``).
+
+CyRK runs a whole integration in one C++ call with no hook between steps, so it cannot
+project. This loop is the scipy backend's (``backends.scipy_ivp`` stepping
+``explicit_rk.RK45``, ``formulations.projection``) written once more over the model's
+compiled functions: the same tableau, error norm and step-size controller, the same
+projection (Gauss-Newton on ``phi = 0``, then ``G v = 0``, each the correction of least
+kinetic energy), the same dense output on a sampling grid with every grid sample
+projected. It is not the same arithmetic (plain multiply-adds, not CyRK's fused ones), so
+its steps agree with the scipy backend's to within the tolerance, not bit for bit.
+
+The kernel runs a block of steps at a time and writes the recorded samples into arrays;
+between blocks Python hands them on, reports progress and may stop the run (as
+``backends.fixed_step_numba``). What a block leaves for the next is in arrays the caller
+keeps: the state and its derivative, ``clock = [t, next step size, next grid index,
+grid points of the last step still to emit (0 or 1)]``, and the last step's stages.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from simulate.compiled import COMPILED_AS, _copy, _namespace, solve_in_place
+
+MAX_ITERATIONS = 10  # formulations.projection's
+SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # scipy's and CyRK's controller
+ERROR_EXPONENT = 1.0 / 5.0  # 1 / (the error estimator's order + 1)
+# Dormand-Prince 5(4), as scipy's RK45 (C: the nodes; A: the stages; B: the solution;
+# E: the error estimate over the 7 stages, FSAL's included; P: the dense output)
+C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
+A = np.array([
+    [0.0, 0.0, 0.0, 0.0, 0.0],
+    [1 / 5, 0.0, 0.0, 0.0, 0.0],
+    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
+    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
+    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
+    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
+])
+B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
+E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
+P = np.array([
+    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
+    [0.0, 0.0, 0.0, 0.0],
+    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
+    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
+    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
+    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
+    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
+])
+# failure codes of the kernel (backends.cyrk_projection turns them into messages)
+TOO_SMALL_STEP, NOT_FINITE, NOT_CONVERGED, SINGULAR = 1, 2, 3, 4
+
+_kernels: dict = {}
+
+
+def kernel(model):
+    """The compiled block loop of ``projection`` on ``model`` (built once per process,
+    cached on disk)."""
+    if model.name not in _kernels:
+        namespace = _namespace(model, COMPILED_AS["projection"]) | {name: value for name, value in globals().items()
+                                                        if name.isupper()}
+        for name in ("_derivative", "_least_change", "_project", "_emit"):
+            namespace[name] = _copy(globals()[name], namespace, model, "projection", njit)
+        _kernels[model.name] = _copy(_projection_blocks, namespace, model, "projection", njit)
+    return _kernels[model.name]
+
+
+# N, K, N_P, HOLONOMIC, SOLUTION (the acceleration level's augmented solution) and the
+# model functions are the globals ``kernel`` gives each copy (see simulate.compiled).
+def _derivative(t, y, p, dy):  # pragma: no cover (runs compiled)
+    """dy/dt of the acceleration level at ``(t, y)`` into ``dy`` (NaN where its system is singular)."""
+    x = SOLUTION(t, y[:N], y[N:], p)  # noqa: F821
+    for i in range(N):  # noqa: F821
+        dy[i] = y[N + i]  # noqa: F821
+        dy[N + i] = x[i]  # noqa: F821
+
+
+def _least_change(t, q, rhs, p, change):  # pragma: no cover (runs compiled)
+    """``change``: the ``d`` of least ``d^T M d`` with ``G d = rhs``; False if singular."""
+    M, G = mass_matrix(q, p), constraint_matrix(t, q, p)  # noqa: F821
+    system, b = np.zeros((N + K, N + K)), np.zeros(N + K)  # noqa: F821
+    for i in range(N):  # noqa: F821
+        for j in range(N):  # noqa: F821
+            system[i, j] = M[i, j]
+    for i in range(K):  # noqa: F821
+        for j in range(N):  # noqa: F821
+            system[j, N + i] = G[i, j]  # noqa: F821
+            system[N + i, j] = G[i, j]  # noqa: F821
+        b[N + i] = rhs[i]  # noqa: F821
+    if not solve_in_place(system, b):
+        return False
+    for i in range(N):  # noqa: F821
+        change[i] = b[i]
+    return True
+
+
+def _project(t, y, p) -> int:  # pragma: no cover (runs compiled)
+    """``formulations.projection.Projection.project`` in place on ``y``: 0, or a failure code."""
+    q, v = y[:N], y[N:]  # noqa: F821 (views: the corrections land in y)
+    change, rhs = np.empty(N), np.zeros(K)  # noqa: F821
+    if HOLONOMIC:  # noqa: F821
+        converged = False
+        for _ in range(MAX_ITERATIONS):
+            position = phi(q, p)  # noqa: F821 -- the holonomic rows of G; the others' rows stay put
+            for i in range(position.shape[0]):
+                rhs[i] = -position[i]
+            if not _least_change(t, q, rhs, p, change):
+                return SINGULAR
+            largest_change, largest = 0.0, 1.0
+            for i in range(N):  # noqa: F821
+                q[i] += change[i]
+                largest_change, largest = max(largest_change, abs(change[i])), max(largest, abs(q[i]))
+            if largest_change <= 4 * np.finfo(np.float64).eps * largest:
+                converged = True
+                break
+        if not converged:
+            return NOT_CONVERGED
+    G = constraint_matrix(t, q, p)  # noqa: F821
+    for i in range(K):  # noqa: F821
+        total = 0.0
+        for j in range(N):  # noqa: F821
+            total += G[i, j] * v[j]
+        rhs[i] = -total
+    if not _least_change(t, q, rhs, p, change):
+        return SINGULAR
+    for i in range(N):  # noqa: F821
+        v[i] += change[i]
+    return 0
+
+
+def _emit(clock, dt, stop, stages, y_old, t_old, h, p, out_t, out_y, recorded):  # pragma: no cover (runs compiled)
+    """The grid points ``k dt <= stop`` from ``clock[2]`` on, from the last step's dense
+    output, each projected, into the outputs until they are full: (recorded, failure code)."""
+    size = 2 * N  # noqa: F821
+    Q = stages.T @ P  # noqa: F821
+    y = np.empty(size)
+    while clock[2] * dt <= stop and recorded < out_t.shape[0]:
+        t = clock[2] * dt
+        x = (t - t_old) / h
+        for i in range(size):
+            total, power = 0.0, 1.0
+            for k in range(Q.shape[1]):
+                power *= x
+                total += Q[i, k] * power
+            y[i] = y_old[i] + h * total
+        failure = _project(t, y, p)
+        if failure:
+            return recorded, failure
+        out_t[recorded] = t
+        out_y[recorded] = y
+        recorded += 1
+        clock[2] += 1.0
+    return recorded, 0
+
+
+def _projection_blocks(y, f, clock, stages, y_old, span, p, rtol, atol, duration, dt, max_steps,
+                       out_t, out_y, counts):  # pragma: no cover (runs compiled)
+    """Up to ``max_steps`` accepted steps from ``clock[0]``, recording every step's
+    projected end (``dt`` = 0) or the ``dt`` grid. Returns (samples recorded, failure code,
+    the t of a failure). ``counts``: [evaluations, steps, corrections]."""
+    size = 2 * N  # noqa: F821
+    recorded = 0
+    if clock[3]:  # the last block ended with grid points of its last step still to emit
+        recorded, failure = _emit(clock, dt, span[2], stages, y_old, span[0], span[1], p, out_t, out_y, recorded)
+        if failure:
+            return recorded, failure, clock[2] * dt
+        if recorded == out_t.shape[0]:
+            return recorded, 0, clock[0]
+        clock[3] = 0.0
+    t, step_size = clock[0], clock[1]
+    y_new, scale = np.empty(size), np.empty(size)
+    for _ in range(max_steps):
+        if t >= duration:
+            break
+        min_step = 10.0 * abs(np.nextafter(t, np.inf) - t)
+        step_size = max(step_size, min_step)
+        rejected = False
+        while True:
+            if step_size < min_step:
+                clock[0], clock[1] = t, step_size
+                return recorded, TOO_SMALL_STEP, t
+            h = step_size
+            t_new = t + h
+            if t_new - duration > 0.0:
+                t_new = duration
+                h = step_size = t_new - t
+            stages[0] = f
+            for s in range(1, 6):
+                for i in range(size):
+                    total = 0.0
+                    for j in range(s):
+                        total += A[s, j] * stages[j, i]
+                    y_new[i] = y[i] + h * total
+                _derivative(t + C[s] * h, y_new, p, stages[s])
+            for i in range(size):
+                total = 0.0
+                for j in range(6):
+                    total += B[j] * stages[j, i]
+                y_new[i] = y[i] + h * total
+            _derivative(t_new, y_new, p, stages[6])
+            counts[0] += 6.0
+            norm = 0.0
+            for i in range(size):
+                total = 0.0
+                for j in range(7):
+                    total += E[j] * stages[j, i]
+                scale[i] = atol + max(abs(y[i]), abs(y_new[i])) * rtol
+                norm += (total / scale[i]) ** 2
+            error = h * np.sqrt(norm / size)
+            if error < 1.0:
+                factor = MAX_FACTOR
+                if error != 0.0:
+                    factor = min(factor, SAFETY / error ** ERROR_EXPONENT)
+                if rejected:
+                    factor = min(factor, 1.0)
+                step_size *= factor
+                break
+            factor = SAFETY / error ** ERROR_EXPONENT  # NaN where a stage was: then the smallest factor
+            step_size *= factor if factor > MIN_FACTOR else MIN_FACTOR
+            rejected = True
+        counts[1] += 1.0
+        for i in range(size):
+            if not np.isfinite(y_new[i]):
+                clock[0], clock[1] = t, step_size
+                return recorded, NOT_FINITE, t_new
+        y_old[:] = y
+        span[0], span[1] = t, h
+        span[2] = t_new + (1e-9 * dt if t_new >= duration else 0.0)  # the last grid point may round past the end
+        t = t_new
+        y[:] = y_new
+        failure = _project(t, y, p)
+        if failure:
+            return recorded, failure, t
+        _derivative(t, y, p, f)  # the integrator goes on from the corrected state
+        counts[0] += 1.0
+        counts[2] += 1.0
+        clock[0], clock[1] = t, step_size
+        if dt > 0.0:
+            recorded, failure = _emit(clock, dt, span[2], stages, y_old, span[0], span[1], p, out_t, out_y, recorded)
+            if failure:
+                return recorded, failure, clock[2] * dt
+            if clock[2] * dt <= span[2]:  # the outputs are full: the rest of this step's points next time
+                clock[3] = 1.0
+                return recorded, 0, t
+        else:
+            out_t[recorded] = t
+            out_y[recorded] = y
+            recorded += 1
+        if recorded == out_t.shape[0]:
+            break
+    return recorded, 0, t
+
+
+__all__ = ["kernel", "TOO_SMALL_STEP", "NOT_FINITE", "NOT_CONVERGED", "SINGULAR"]
