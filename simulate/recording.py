@@ -160,9 +160,11 @@ class ChunkWriter:
         self._stream = stream
         self._field_count = field_count
         self._chunk_size = chunk_size
-        # level 1: zstd is most of a chunk's cost, and simulated samples compress nearly as
-        # well as at the default level 3 (measured: 71% vs 67% of the size) in half the time
-        self._compressor = zstandard.ZstdCompressor(level=1)
+        # level -5 (zstd's fast mode): zstd is most of a chunk's cost, and doubles hardly
+        # compress at any level. Measured on 10^7 pendulum samples: 81% of the raw size at
+        # -5, 74% at 1, 67% at the default 3; -5 compresses 2.2x faster than 1 and reads
+        # back 1.4x faster (the file is 9% larger)
+        self._compressor = zstandard.ZstdCompressor(level=-5)
         # a chunk is compressed on a thread of its own while the next one fills (zstd and
         # crc32 let go of the GIL): at most one chunk waits, and it is written before
         # anything that follows it in the file (_emit writes it first)

@@ -50,6 +50,10 @@ class _Backends(Mapping):
 BACKENDS = _Backends()
 DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida", "step": "python"}  # by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
+# threads computing blocks' rows at once, where that is done without the GIL (compiled):
+# at 1 us a sample the rows are the longest part of a densely sampled run, and the thread
+# handing them on mostly waits for them
+ROWS_THREADS = 2
 RTOL_RANGE = (1e-13, 0.1)  # below ~100 machine epsilons no integrator can deliver; above, nothing is controlled
 ATOL_RANGE = (1e-300, 1e3)
 DURATION_RANGE = (1e-9, 1e7)
@@ -316,8 +320,8 @@ def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timin
     computed on a thread of their own while the previous block is handed on."""
     buffer_t, buffer_y, buffered = [], [], 0
     watch = SignWatch(prepared.model)
-    rows_ahead = ThreadPoolExecutor(1, thread_name_prefix="rows") if prepared.rows_release_the_gil else None
-    computing = deque()  # futures of the rows of blocks not handed on yet, oldest first (at most 2)
+    rows_ahead = ThreadPoolExecutor(ROWS_THREADS, thread_name_prefix="rows") if prepared.rows_release_the_gil else None
+    computing = deque()  # futures of the rows of blocks not handed on yet, oldest first
 
     def hand_on(rows):
         watch.update(rows)
@@ -334,7 +338,7 @@ def execute(prepared: _Prepared, on_rows: Callable[[np.ndarray], None], *, timin
             hand_on(prepared.sample_rows(t, y))
             return
         computing.append(rows_ahead.submit(prepared.sample_rows, t, y))
-        if len(computing) > 1:
+        if len(computing) > ROWS_THREADS:
             hand_on(computing.popleft().result())
 
     def on_samples(t, y):
