@@ -13,7 +13,10 @@ only the first process pays for the compilation. The callback is a template belo
 ``_velocity_naive_solution``), copied once per (model, formulation) with the model's
 functions and sizes as its globals and a name of its own, which names its cache file.
 ``sample_rows_function`` compiles ``_sample_rows`` the same way: a block of samples'
-recorded columns (reactions, residuals, extras) in one call. Globals, not a
+recorded columns (reactions, residuals, extras) in one call; ``dae_residual_function``
+compiles ``_dae_residual``, the residual that IDA solves for ``ggl`` and ``velocity``
+(``backends.ida_numba``; an ``njit`` function called from Python, as scikit-sundae calls
+its residual with numpy arrays, not a C callback). Globals, not a
 closure: numba keys a closure's cache on its cells, and a dispatcher's pickle holds an id
 that is new in every process, so such a cache would never be hit. The name carries a hash
 of the model's source, since numba checks only the template's own file for staleness.
@@ -31,6 +34,7 @@ from __future__ import annotations
 import hashlib
 import inspect
 import types
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -44,12 +48,20 @@ from simulate.models.base import Model
 SIGNATURE = void(CPointer(float64), float64, CPointer(float64), CPointer(float64))
 OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta"), "velocity-naive": ()}  # those compiled here, their args
 # projection's right-hand side and recorded rows are the acceleration level's (its loop is
-# simulate.compiled_projection's): compiled, and cached, once for both
-COMPILED_AS = {"projection": "acceleration"}
+# simulate.compiled_projection's): compiled, and cached, once for both. So are the DAE
+# formulations' recorded rows (the index-1 reactions, formulations.dae's multipliers);
+# their residual (_dae_residual) is compiled beside acceleration's functions
+COMPILED_AS = {"projection": "acceleration", "ggl": "acceleration", "velocity": "acceleration"}
+DAE_FORMULATIONS = ("ggl", "velocity")  # those whose residual _dae_residual computes
+
+# the model's functions the templates call (phi first: a non-holonomic model has none)
+MODEL_FUNCTIONS = ("phi", "mass_matrix", "forces", "constraint_matrix", "gamma", "physical_reactions",
+                   "residual_values", "extra_values")
 
 _compiled: dict = {}  # one dispatcher per Python function: numba compiles each once per process
 _kernels: dict = {}  # (model, formulation) -> the cfunc, kept alive: CyRK only holds its address
 _row_kernels: dict = {}  # (model, formulation) -> the compiled _sample_rows
+_residual_kernels: dict = {}  # (model, formulation) -> the compiled _dae_residual
 
 
 def compiled(fn):
@@ -159,6 +171,22 @@ def sample_rows_function(model: Model, formulation):
     return rows
 
 
+def dae_residual_function(formulation) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool]:
+    """``residual(t, Y, Yp, res)``: ``formulation.residual`` (a ``ggl`` or ``velocity``
+    object) compiled, filling ``res`` in place as IDA calls it; True if every entry is
+    finite, so that the caller needs no ``np.isfinite`` of its own."""
+    model = formulation.model
+    key = (model.name, formulation.name)
+    if key not in _residual_kernels:
+        namespace = _namespace(model, COMPILED_AS[formulation.name]) | {"STABILIZED": formulation.name == "ggl"}
+        _residual_kernels[key] = _copy(_dae_residual, namespace, model, formulation.name, njit)
+    kernel, p = _residual_kernels[key], np.array(formulation.p, dtype=np.float64)
+
+    def residual(t: float, Y: np.ndarray, Yp: np.ndarray, res: np.ndarray) -> bool:
+        return kernel(t, Y, Yp, res, p)
+    return residual
+
+
 def _build(model: Model, formulation: str):
     return _copy(_rhs, _namespace(model, formulation), model, formulation, lambda **kw: cfunc(SIGNATURE, **kw))
 
@@ -174,8 +202,7 @@ def _namespace(model: Model, formulation: str) -> dict:
         "SOLVES_DQ": formulation == "velocity-naive", "MULTIPLIERS": 2 * n if formulation == "velocity-naive" else n,
         "phi": compiled(model.phi) if model.phi is not None else _no_phi,
     }
-    for name in ("mass_matrix", "forces", "constraint_matrix", "gamma", "physical_reactions",
-                 "residual_values", "extra_values"):
+    for name in MODEL_FUNCTIONS[1:]:
         namespace[name] = compiled(getattr(model, name))
     solution = _velocity_naive_solution if formulation == "velocity-naive" else _augmented_solution
     namespace["SOLUTION"] = _copy(solution, namespace, model, formulation, njit)
@@ -184,9 +211,11 @@ def _namespace(model: Model, formulation: str) -> dict:
 
 def _copy(template, namespace: dict, model: Model, formulation: str, compile_with):
     """``template`` with ``namespace`` as its globals, compiled (cached) under a name of
-    its own: the model, the formulation, the template and a hash of the model's source."""
-    source = Path(inspect.getsourcefile(model.mass_matrix)).read_bytes()
-    tag = hashlib.sha256(source).hexdigest()[:16]
+    its own: the model, the formulation, the template and a hash of the model's source
+    (every file its functions come from: a model may take some from elsewhere)."""
+    functions = [getattr(model, name) for name in MODEL_FUNCTIONS if getattr(model, name) is not None]
+    files = sorted({inspect.getsourcefile(fn) for fn in functions})
+    tag = hashlib.sha256(b"\0".join(Path(file).read_bytes() for file in files)).hexdigest()[:16]
     copy = types.FunctionType(template.__code__, namespace, template.__name__)
     copy.__qualname__ = f"{model.name}_{formulation}{template.__name__}_{tag}".replace("-", "_")
     return compile_with(cache=True)(copy)
@@ -197,7 +226,7 @@ def _no_phi(q, p):  # stands in for a non-holonomic model's phi, which HOLONOMIC
     return np.zeros(0)
 
 
-# N, K, N_P, N_ARGS, FEEDBACK, HOLONOMIC, SOLVES_DQ, MULTIPLIERS, SOLUTION and the model
+# N, K, N_P, N_ARGS, FEEDBACK, HOLONOMIC, SOLVES_DQ, MULTIPLIERS, STABILIZED, SOLUTION and the model
 # functions are the globals _namespace gives each copy; numba takes globals as
 # compile-time constants.
 # Explicit loops, not slice assignments: numba takes seconds to compile a 2-d slice
@@ -267,6 +296,43 @@ def _rhs(dy_ptr, t, y_ptr, args_ptr):  # pragma: no cover (runs compiled)
         dy[N + i] = x[MULTIPLIERS - N + i]  # noqa: F821
 
 
+def _dae_residual(t, Y, Yp, res, p):  # pragma: no cover (runs compiled)
+    """``F(t, Y, dY/dt)`` of ``velocity`` or, STABILIZED, of ``ggl`` into ``res``, the
+    rows of ``DaeFormulation.newton_residual`` and the formulation's ``residual`` in their
+    order: ``dq/dt - v (- G^T mu)``, ``M dv/dt - f - G^T lam``, ``G v`` and for ggl ``phi``
+    (the holonomic rows, first in G), then ``mu = 0`` for the rows that have no phi.
+    True if every entry is finite."""
+    q, v = Y[:N], Y[N:2 * N]  # noqa: F821
+    M, f, G = mass_matrix(q, p), forces(t, q, v, p), constraint_matrix(t, q, p)  # noqa: F821
+    for i in range(N):  # noqa: F821
+        res[i] = Yp[i] - v[i]
+        inertia, reaction = 0.0, 0.0
+        for j in range(N):  # noqa: F821
+            inertia += M[i, j] * Yp[N + j]  # noqa: F821
+        for j in range(K):  # noqa: F821
+            reaction += G[j, i] * Y[2 * N + j]  # noqa: F821
+        res[N + i] = inertia - f[i] - reaction  # noqa: F821
+    for i in range(K):  # noqa: F821
+        total = 0.0
+        for j in range(N):  # noqa: F821
+            total += G[i, j] * v[j]
+        res[2 * N + i] = total  # noqa: F821
+    if STABILIZED:  # noqa: F821
+        mu = 2 * N + K  # noqa: F821 -- where mu starts in Y, and its rows in res
+        for i in range(N):  # noqa: F821
+            correction = 0.0
+            for j in range(K):  # noqa: F821
+                correction += G[j, i] * Y[mu + j]
+            res[i] -= correction
+        position = phi(q, p)  # noqa: F821
+        for i in range(K):  # noqa: F821
+            res[mu + i] = position[i] if i < position.shape[0] else Y[mu + i]
+    finite = True
+    for i in range(res.shape[0]):
+        finite = finite and np.isfinite(res[i])
+    return finite
+
+
 def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
     """The recorded columns of every sample (``t``, ``Y`` their times and states) into
     ``rows``: t, the state, the reactions from SOLUTION's multipliers, residuals, extras."""
@@ -284,5 +350,5 @@ def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
                 column += 1
 
 
-__all__ = ["SIGNATURE", "OPTIONS", "compiled", "rhs_address", "kernel_args", "control_block", "solve_in_place",
-           "sample_rows_function"]
+__all__ = ["SIGNATURE", "OPTIONS", "DAE_FORMULATIONS", "compiled", "rhs_address", "kernel_args", "control_block",
+           "solve_in_place", "sample_rows_function", "dae_residual_function"]
