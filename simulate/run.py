@@ -35,7 +35,8 @@ class _Backends(Mapping):
 
     MODULES = {"scipy": "simulate.backends.scipy_ivp", "ida": "simulate.backends.ida",
                "cyrk": "simulate.backends.cyrk_backend", "python": "simulate.backends.fixed_step",
-               "numba": "simulate.backends.fixed_step_numba"}
+               "numba": "simulate.backends.fixed_step_numba",
+               "ida-numba": "simulate.backends.ida_numba"}
 
     def __getitem__(self, name: str):
         return importlib.import_module(self.MODULES[name])
@@ -178,7 +179,7 @@ class _Prepared:
     def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The recorded columns for states ``y`` at times ``t``, computed over the whole
         block at once where there is a way: compiled, where the backend compiles the
-        formulation (cyrk); otherwise from the model's batch functions (``model.batch``)
+        formulation (cyrk, ida-numba); otherwise from the model's batch functions (``model.batch``)
         where the formulation has a block-wise form; otherwise sample by sample."""
         if self._compiled_rows is not None:
             return self._compiled_rows(t, y)
@@ -188,13 +189,13 @@ class _Prepared:
 
     @property
     def rows_release_the_gil(self) -> bool:
-        """Whether ``sample_rows`` runs compiled without the GIL (cyrk's), so that a block's
+        """Whether ``sample_rows`` runs compiled without the GIL (cyrk's, ida-numba's), so that a block's
         rows can be computed on a thread while the previous block is recorded."""
         return self._compiled_rows is not None
 
     @cached_property
     def _compiled_rows(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
-        """The backend's compiled ``rows(t, y)`` (cyrk's), or None; made on first use, so
+        """The backend's compiled ``rows(t, y)`` (cyrk's, ida-numba's), or None; made on first use, so
         that validating a run (``check``) loads no compiler."""
         block_rows = getattr(self.backend, "block_rows", None)
         return block_rows(self.formulation) if block_rows is not None else None

@@ -5,6 +5,9 @@ The loop mirrors ``scipy_ivp``: one internal step at a time (or IDA's interpolat
 the points of a uniform grid), samples handed on as they are computed. scikit-sundae
 reports no step counts, and its ``nfev`` leaves out the residual calls of IDA's
 finite-difference Jacobian, so evaluations are counted here.
+
+The residual is the formulation's own (Python) unless the caller gives another:
+``backends.ida_numba`` runs this same loop with its compiled residual.
 """
 
 from __future__ import annotations
@@ -30,20 +33,24 @@ ATOL_RANGE = (1e-140, 1e3)
 
 def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
               atol: float, on_samples: Callable[[np.ndarray, np.ndarray], None],
-              sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None) -> Outcome:
+              sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None,
+              residual: Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool] | None = None) -> Outcome:
+    """As ``scipy_ivp.integrate``. ``residual(t, Y, Yp, res)`` fills ``res`` with the
+    formulation's residual and says whether it is finite (by default
+    ``formulation.residual``, checked here)."""
     stats = {"nfev": 0}
     state_size = 2 * formulation.n
+    fill = residual or _with_finite_check(formulation.residual)
 
-    def residual(t, Y, Yp, res):
+    def counted(t, Y, Yp, res):
         stats["nfev"] += 1
-        formulation.residual(t, Y, Yp, res)
-        if not np.isfinite(res).all():  # IDA would shrink its step on NaN for ever: stop here
+        if not fill(t, Y, Yp, res):  # IDA would shrink its step on NaN for ever: stop here
             raise NumericalFailure(f"the residual is not finite at t={float(t)!r}")
 
     try:
         formulation.check_start(0.0, y0)
         Y0, Yp0 = formulation.consistent_start(0.0, y0)
-        solver = IDA(residual, rtol=rtol, atol=formulation.absolute_tolerances(atol),
+        solver = IDA(counted, rtol=rtol, atol=formulation.absolute_tolerances(atol),
                      algebraic_idx=formulation.algebraic_indices, max_num_steps=100_000)
         result = _checked(solver.init_step(0.0, Y0, Yp0))
         on_samples(np.array([0.0]), y0[None, :])
@@ -73,6 +80,14 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
         return Outcome("interrupted", f"interrupted by {stop} at t={float(result.t)!r}", stats)
     except RuntimeError as error:  # scikit-sundae raises these from IDA's setup
         return Outcome("failed", f"IDA: {error}", stats)
+
+
+def _with_finite_check(residual: Callable[[float, np.ndarray, np.ndarray, np.ndarray], None]):
+    """``residual`` (which fills ``res``), also telling whether it filled it with finite numbers."""
+    def checked(t, Y, Yp, res) -> bool:
+        residual(t, Y, Yp, res)
+        return np.isfinite(res).all()
+    return checked
 
 
 def _checked(result):
