@@ -117,11 +117,12 @@ def _add_run_options(sub, model) -> None:
         run.add_argument(f"--{opt.name.replace('_', '-')}", dest=f"option.{opt.name}",
                          type=str if opt.choices else float, choices=opt.choices or None,
                          metavar="|".join(opt.choices) or "VALUE", help=f"{opt.help} (default {opt.default})")
+    daes = [name for name, cls in formulations.items() if cls.kind == "dae"]
     run.add_argument("--backend", metavar="NAME", help="scipy (the reference; the default for the explicit "
                      "formulations), cyrk (acceleration, baumgarte and velocity-naive compiled with numba, "
                      "integrated by CyRK's C++ RK23/RK45/DOP853: for long or tight-tolerance runs; its first "
-                     "run on a machine compiles for a few seconds) or ida (the DAEs' default)")
-    daes = [name for name, cls in formulations.items() if cls.kind == "dae"]
+                     "run on a machine compiles for a few seconds), ida (the DAEs' default) or ida-numba "
+                     f"(IDA with the residual of {' and '.join(daes)} compiled with numba: several times faster)")
     run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "
                      f"formulations (default RK45, like ode45); IDA for the DAEs ({', '.join(daes)})")
     run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")

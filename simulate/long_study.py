@@ -5,7 +5,8 @@ at matched cost, to see which one wins at which horizon.
 formulation: RATTLE's and Lagrange-d'Alembert's at their default step (2 per step of 0.01 s)
 sets the budget; a fixed-step formulation gets the step that spends it, an adaptive one
 the tolerance that does, found by bisection over short probe runs. atol follows rtol as in the study. The fast backends are used where they
-exist (cyrk for the explicit formulations, projection included, numba for the fixed-step ones).
+exist (cyrk for the explicit formulations, projection included, numba for the fixed-step
+ones, ida-numba for the DAEs).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def _backend(formulation: str) -> str | None:
         return "numba" if _have("numba") else "python"
     if cls.kind == "ode":  # projection runs on a compiled loop of driftlab's own, the others on CyRK
         return "cyrk" if _have("numba" if cls.corrects_state else "CyRK") else None  # (import names)
-    return None  # ida: the default
+    return "ida-numba" if _have("numba") else None  # the DAEs; without numba, ida: the default
 
 
 def _have(module: str) -> bool:

@@ -29,7 +29,7 @@ def test_duration_goes_with_long(cli, tmp_path):
     assert not (tmp_path / "s").exists()
 
 
-def test_the_explicit_formulations_run_on_cyrk_and_the_fixed_step_ones_on_numba():
+def test_each_kind_of_formulation_runs_on_its_fast_backend():
     """What the fast backends take, where they are installed (driftlab[fast], as in the dev setup)."""
     import importlib.util
 
@@ -39,4 +39,15 @@ def test_the_explicit_formulations_run_on_cyrk_and_the_fixed_step_ones_on_numba(
         pytest.skip("needs driftlab[fast]")
     assert _backend("acceleration") == _backend("baumgarte") == _backend("projection") == "cyrk"
     assert _backend("rattle") == _backend("lagrange-dalembert") == "numba"
-    assert _backend("ggl") is None  # IDA
+    assert _backend("ggl") == _backend("velocity") == "ida-numba"
+
+
+def test_without_numba_the_daes_run_on_ida(monkeypatch):
+    import importlib.util
+
+    from simulate import long_study
+
+    real = importlib.util.find_spec
+    monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "numba" else real(name, *a))
+    assert long_study._backend("ggl") is None and long_study._backend("velocity") is None  # ida, the default
+    assert long_study._backend("rattle") == "python" and long_study._backend("projection") is None  # scipy
