@@ -120,7 +120,8 @@ def _add_run_options(sub, model) -> None:
     daes = [name for name, cls in formulations.items() if cls.kind == "dae"]
     run.add_argument("--backend", metavar="NAME", help="scipy (the reference; the default for the explicit "
                      "formulations), cyrk (acceleration, baumgarte and velocity-naive compiled with numba, "
-                     "integrated by CyRK's C++ RK23/RK45/DOP853: for long or tight-tolerance runs; its first "
+                     "integrated by CyRK's C++ RK23/RK45/DOP853, projection on a compiled RK45 loop: for long "
+                     "or tight-tolerance runs; its first "
                      "run on a machine compiles for a few seconds), ida (the DAEs' default) or ida-numba "
                      f"(IDA with the residual of {' and '.join(daes)} compiled with numba: several times faster)")
     run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "

@@ -50,21 +50,29 @@ def study_recording(tmp_path_factory):
     return path_of
 
 
-@pytest.fixture(scope="session")
-def full_study(tmp_path_factory) -> Path:
-    """The folder of ``simulate study`` as it is (every built-in model), run once per test
-    session: the slow tests of the full study's report and of the shipped bounds share it.
-    Under pytest-xdist (the README's command runs the suite on every core) the workers share
-    one: the first to need it runs the study under a lock, the others wait for it and read it."""
-    from simulate import cli as simulate_cli
-
+def made_once(tmp_path_factory, name: str, make) -> Path:
+    """``make(folder)`` run once per test session for all the xdist workers (the README's
+    command runs the suite on every core): the first worker to need it makes it under a
+    lock, the others wait for it and read it. Returns the folder."""
     shared = tmp_path_factory.getbasetemp()
     if os.environ.get("PYTEST_XDIST_WORKER"):
         shared = shared.parent  # the session's folder, above each worker's own
-    out, done = shared / "full-study" / "recordings", shared / "full-study" / "done"
-    with open(shared / "full-study.lock", "w") as lock:
+    folder, done = shared / name, shared / f"{name}.done"
+    with open(shared / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
         if not done.exists():
-            assert simulate_cli.main(["study", "--out", str(out)]) == 0
+            make(folder)
             done.touch()
-    return out
+    return folder
+
+
+@pytest.fixture(scope="session")
+def full_study(tmp_path_factory) -> Path:
+    """The folder of ``simulate study`` as it is (every built-in model), run once per test
+    session: the slow tests of the full study's report and of the shipped bounds share it."""
+    from simulate import cli as simulate_cli
+
+    def study(folder):
+        assert simulate_cli.main(["study", "--out", str(folder / "recordings")]) == 0
+
+    return made_once(tmp_path_factory, "full-study", study) / "recordings"

@@ -1,7 +1,7 @@
-"""The report's section for long runs: which formulation wins at which horizon, on a short
-long study, checked in headless Chromium against winners computed here from the recordings
-(the plain ``mcap`` reader, the recorded channels, the description's scale formulas
-evaluated by sympy): nothing of the report's own code."""
+"""The report's section for long runs: which formulation wins at which horizon, on the whole
+long study (``simulate study --long``, 10^4 s), checked in headless Chromium against winners
+computed here from the recordings (the plain ``mcap`` reader, the recorded channels, the
+description's scale formulas evaluated by sympy): nothing of the report's own code."""
 
 import json
 import re
@@ -18,26 +18,28 @@ SECTION = "Long runs: which formulation wins at which horizon"
 ROUND_OFF = 1e-12  # below this every run ties (docs/report.md)
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def long_study(tmp_path_factory):
-    """The long study's knife-edge runs (every formulation that applies, lagrange-dalembert
-    among them) over 100 s, the shortest horizon that gets the section, and their report.
-    To keep it cheap, one tolerance for all instead of the matched cost's (the matching's probe
-    runs, tests/test_long_study.py, would triple the cost; the section reads whatever the runs
-    are) and a sample every 0.1 s instead of 0.01 s."""
-    import dataclasses
+    """``simulate study --long`` as it is: the three conservative models over 10^4 s under
+    every formulation that applies, at matched cost (the probes included), on the compiled
+    backends, and its report, made once for every xdist worker (``made_once``).
+    ``{model: {formulation: recording}}`` with the folders."""
+    from conftest import made_once
+    from mcap.reader import make_reader
 
-    from simulate import long_study, record
+    from simulate import cli as simulate_cli
 
-    recordings = tmp_path_factory.mktemp("long-study")
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(long_study, "matched_rtol", lambda *args: 1e-5)
-        runs = [(dataclasses.replace(run, sample_dt=0.1), filename)
-                for run, filename in long_study.long_study_runs(duration=100.0, models=("knife-edge",))]
-    for run, filename in runs:
-        assert record(run, recordings / filename).status == "ok", filename
-    out = tmp_path_factory.mktemp("report")
-    assert analyze_cli.main(["report", str(recordings), "--out", str(out)]) == 0
+    def study_and_report(folder):
+        assert simulate_cli.main(["study", "--long", "--out", str(folder / "recordings")]) == 0
+        assert analyze_cli.main(["report", str(folder / "recordings"), "--out", str(folder / "report")]) == 0
+
+    folder = made_once(tmp_path_factory, "long-study", study_and_report)
+    recordings, out = folder / "recordings", folder / "report"
+    runs = {}
+    for path in sorted(recordings.glob("*.mcap")):
+        with open(path, "rb") as stream:
+            run = next(m.metadata for m in make_reader(stream).iter_metadata() if m.name == "run")
+        runs.setdefault(run["model"], {})[run["formulation"]] = path
     return recordings, out, runs
 
 
@@ -100,42 +102,90 @@ def parse_cell(text):
     return sorted(match.group(1).split(", ")), float(match.group(2))
 
 
-@pytest.mark.slow  # 5 runs of 100 s, their report and Chromium: 25 to 40 s on 2 shared cores
+LONG_HORIZONS = [10.0, 100.0, 1000.0, 10000.0]
+
+
+@pytest.mark.slow  # the whole long study (17 runs of 10^4 s and their probes), its report and Chromium: minutes
 @needs_chromium
-def test_the_long_run_section_names_the_winners_an_independent_reader_finds(long_study):
+def test_the_long_study_section_names_the_winners_an_independent_reader_finds(long_study):
     recordings, out, runs = long_study
-    horizons = [10.0, 100.0]
-    maxima = {run.formulation: independent_maxima(recordings / filename, horizons) for run, filename in runs}
+    from simulate.long_study import LONG_MODELS
+
+    assert sorted(runs) == sorted(LONG_MODELS)
     headings, tables = read_section(out / "report.html")
     assert SECTION in headings
-    header, *rows = tables["knife-edge: which formulation wins at which horizon"]
-    assert header == ["up to t", "smallest max |energy_drift|", "smallest max residual / scale"]
-    assert [row[0] for row in rows] == ["10 s", "100 s"]
-    for horizon, row in zip(horizons, rows):
-        for cell, values in ((row[1], {f: m[horizon]["energy"]["energy_drift"] for f, m in maxima.items()}),
-                             (row[2], {f: m[horizon]["residual"] for f, m in maxima.items()})):
-            expected_names, expected_value = winners(values)
-            names, value = parse_cell(cell)
-            assert names == expected_names, (horizon, cell, values)
-            if expected_value >= ROUND_OFF:  # the winner's own value, to the 2 digits shown
-                assert value == pytest.approx(expected_value, rel=0.05), (horizon, cell, values)
-            else:  # the largest of the tied round-off values
-                assert value == pytest.approx(max(v for v in values.values() if v < ROUND_OFF), rel=0.05)
-    # the runs that hold the blade constraint by construction tie at round-off; the energy is a race
-    assert parse_cell(rows[-1][2])[0] == ["lagrange-dalembert", "projection"]
-    assert all(len(parse_cell(row[1])[0]) == 1 for row in rows)
-    energy_table = tables["knife-edge: max |energy_drift| up to each horizon, and the growth exponent p of its "
-                          "envelope ~ t^p [95% CI], R²"]
-    assert energy_table[0] == ["run", "10 s", "100 s", "p"] and len(energy_table) == 1 + len(runs)
-    # summary.json carries each run's maxima by horizon: the same numbers to round-off
-    for entry in json.loads((out / "summary.json").read_text()):
-        mine = maxima[entry["formulation"]]
-        assert [h["t"] for h in entry["horizons"]] == horizons
-        for measured in entry["horizons"]:
-            expected = mine[measured["t"]]
-            assert measured["max"]["energy_drift"] == pytest.approx(expected["energy"]["energy_drift"],
-                                                                    rel=1e-9, abs=1e-13)
-            assert max(measured["scaled"].values()) == pytest.approx(expected["residual"], rel=1e-9, abs=1e-15)
+    summary = {(e["model"], e["formulation"]): e for e in json.loads((out / "summary.json").read_text())}
+    for model, files in runs.items():
+        maxima = {formulation: independent_maxima(path, LONG_HORIZONS) for formulation, path in files.items()}
+        header, *rows = tables[f"{model}: which formulation wins at which horizon"]
+        assert header == ["up to t", "smallest max |energy_drift|", "smallest max residual / scale"]
+        assert [row[0] for row in rows] == ["10 s", "100 s", "1000 s", "10000 s"]
+        for horizon, row in zip(LONG_HORIZONS, rows):
+            for cell, values in ((row[1], {f: m[horizon]["energy"]["energy_drift"] for f, m in maxima.items()}),
+                                 (row[2], {f: m[horizon]["residual"] for f, m in maxima.items()})):
+                expected_names, expected_value = winners(values)
+                names, value = parse_cell(cell)
+                assert names == expected_names, (model, horizon, cell, values)
+                if expected_value >= ROUND_OFF:  # the winner's own value, to the 2 digits shown
+                    assert value == pytest.approx(expected_value, rel=0.05), (model, horizon, cell, values)
+                else:  # the largest of the tied round-off values
+                    assert value == pytest.approx(max(v for v in values.values() if v < ROUND_OFF), rel=0.05)
+        energy_table = tables[f"{model}: max |energy_drift| up to each horizon, and the growth exponent p of its "
+                              "envelope ~ t^p [95% CI], R²"]
+        assert energy_table[0] == ["run", "10 s", "100 s", "1000 s", "10000 s", "p"]
+        assert len(energy_table) == 1 + len(files)
+        # summary.json carries each run's maxima by horizon: the same numbers to round-off
+        for formulation, mine in maxima.items():
+            entry = summary[model, formulation]
+            assert [h["t"] for h in entry["horizons"]] == LONG_HORIZONS
+            for measured in entry["horizons"]:
+                expected = mine[measured["t"]]
+                assert measured["max"]["energy_drift"] == pytest.approx(expected["energy"]["energy_drift"],
+                                                                        rel=1e-9, abs=1e-13)
+                assert max(measured["scaled"].values()) == pytest.approx(expected["residual"], rel=1e-9,
+                                                                         abs=1e-15)
+    # the knife edge's blade constraint, held by construction, is at round-off to the end
+    knife_edge = tables["knife-edge: which formulation wins at which horizon"][-1]
+    assert {"lagrange-dalembert", "projection"} <= set(parse_cell(knife_edge[2])[0])
+
+
+@pytest.mark.slow  # shares the long study above
+def test_over_the_full_horizon_rattle_keeps_the_energy_bounded_and_the_acceleration_level_does_not(long_study):
+    """At matched cost over 10^4 s: RATTLE's energy error stays where it is after the first
+    periods, the acceleration level's grows as t^2, and RATTLE has the smallest at 10^4 s."""
+    _, out, _ = long_study
+    entries = {(e["model"], e["formulation"]): e for e in json.loads((out / "summary.json").read_text())}
+    energy = {f: [h["max"]["energy_drift"] for h in entries["pendulum", f]["horizons"]]
+              for f in ("rattle", "acceleration")}  # 10 ... 10^4 s
+    assert energy["rattle"][-1] < 1.1 * energy["rattle"][1]  # bounded from 100 s on
+    assert all(later > 50 * earlier for earlier, later in zip(energy["acceleration"], energy["acceleration"][1:]))
+    assert entries["pendulum", "rattle"]["residuals"]["energy_drift"]["growth"]["p"] < 0.1
+    assert entries["pendulum", "acceleration"]["residuals"]["energy_drift"]["growth"]["p"] > 1.8
+    last = {f: e["horizons"][-1]["max"]["energy_drift"] for (model, f), e in entries.items() if model == "pendulum"}
+    assert min(last, key=last.get) == "rattle", last
+
+
+@pytest.mark.slow  # shares the long study above
+def test_the_long_study_spends_matched_evaluations(long_study):
+    """Every run's force evaluations per simulated second, read from its recording's own
+    statistics, against the budget of 200: within 1.25x on the pendulum and the knife edge,
+    whose rtol the probes (1% of the horizon) find to within a factor 1.2. The chaotic
+    double pendulum's adaptive runs change their pace over 10^4 s (the acceleration level's
+    energy error grows to 10^2 J), so the first 100 s predict it only to within a factor 4
+    (docs/structure-preserving.md)."""
+    from mcap.reader import make_reader
+
+    from simulate.long_study import EVALUATIONS_PER_SECOND
+
+    _, _, runs = long_study
+    for model, files in runs.items():
+        factor = 4.0 if model == "double-pendulum" else 1.25
+        for formulation, path in files.items():
+            with open(path, "rb") as stream:
+                run = next(m.metadata for m in make_reader(stream).iter_metadata() if m.name == "run")
+            assert run["status"] == "ok" and float(run["duration"]) == 1e4, (model, formulation)
+            rate = float(run["stats.nfev"]) / float(run["duration"])
+            assert EVALUATIONS_PER_SECOND / factor <= rate <= EVALUATIONS_PER_SECOND * factor, (model, formulation, rate)
 
 
 def test_a_race_of_formulations_gets_the_section_and_a_tolerance_ladder_does_not(tmp_path):
@@ -168,32 +218,3 @@ def test_horizons_are_the_decades_within_the_duration_and_its_end():
     assert horizons(5000.0) == [10.0, 100.0, 1000.0, 5000.0]
     assert horizons(3.0) == [3.0]
     assert horizons(100.0 * (1 - 1e-12)) == [10.0, 100.0]  # a duration that rounds off below a decade
-
-
-@pytest.mark.slow  # 10^4 s of two runs and the acceleration's probes: about 25 s (the whole long study: 33 min)
-def test_over_the_full_horizon_rattle_keeps_the_energy_bounded_and_overtakes_the_acceleration_level(tmp_path):
-    """The long study at its own 10^4 s, for the pendulum's two extremes only (the whole study
-    takes half an hour here: docs/structure-preserving.md): RATTLE's energy error stays where
-    it is after the first periods, the acceleration level's grows as t^2, so the lead changes
-    hands on the way."""
-    from simulate import long_study, record
-    from simulate.formulations import FORMULATIONS
-
-    recordings = tmp_path / "long-study"
-    recordings.mkdir()
-    with pytest.MonkeyPatch.context() as patch:
-        patch.setattr(long_study, "FORMULATIONS", {f: FORMULATIONS[f] for f in ("acceleration", "rattle")})
-        runs = long_study.long_study_runs(models=("pendulum",))
-    assert [run.duration for run, _ in runs] == [1e4, 1e4]
-    for run, filename in runs:
-        assert record(run, recordings / filename).status == "ok", filename
-    assert analyze_cli.main(["report", str(recordings), "--out", str(tmp_path / "report")]) == 0
-    entries = {e["formulation"]: e for e in json.loads((tmp_path / "report" / "summary.json").read_text())}
-    energy = {f: [h["max"]["energy_drift"] for h in e["horizons"]] for f, e in entries.items()}  # 10 ... 10^4 s
-    assert energy["rattle"][-1] < 1.1 * energy["rattle"][1]  # bounded from 100 s on
-    assert all(later > 50 * earlier for earlier, later in zip(energy["acceleration"], energy["acceleration"][1:]))
-    assert entries["rattle"]["residuals"]["energy_drift"]["growth"]["p"] < 0.1
-    assert entries["acceleration"]["residuals"]["energy_drift"]["growth"]["p"] > 1.8
-    markdown = (tmp_path / "report" / "report.md").read_text()
-    leads = re.findall(r"^\| (\d+) s \| (\S+) \(", markdown, flags=re.M)
-    assert leads[0] == ("10", "acceleration") and leads[-2:] == [("1000", "rattle"), ("10000", "rattle")], leads
