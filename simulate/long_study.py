@@ -15,7 +15,7 @@ import math
 
 from simulate.formulations import FORMULATIONS
 from simulate.models import get_model
-from simulate.run import ATOL_PER_RTOL, RTOL_RANGE, Run, simulate
+from simulate.run import ATOL_PER_RTOL, Run, simulate
 
 LONG_MODELS = ("pendulum", "double-pendulum", "knife-edge")  # conservative: an energy to keep
 LONG_DURATION = 1e4

@@ -7,7 +7,7 @@ import json
 
 import numpy as np
 import pytest
-from test_any_model import DESCRIPTION, FIELDS, RUN, dumbbell, write
+from test_any_model import FIELDS, RUN, dumbbell, write
 
 from analyze.cli import EXIT_SOME_UNREADABLE
 

@@ -1,26 +1,8 @@
 """The long study's runs: every formulation that applies to each conservative model, at
-matched cost (the same force evaluations per simulated second), on the fast backends."""
+matched cost (the same force evaluations per simulated second), on the fast backends. The
+whole study, its evaluation counts and its report are tested in tests/test_report_long.py."""
 
 import pytest
-
-from simulate import simulate
-from simulate.long_study import EVALUATIONS_PER_SECOND, LONG_MODELS, long_study_runs
-
-
-@pytest.mark.slow
-def test_every_formulation_spends_about_the_same_evaluations():
-    runs = long_study_runs(duration=200.0)
-    seen = {(run.model, run.formulation) for run, _ in runs}
-    assert {model for model, _ in seen} == set(LONG_MODELS)
-    assert ("pendulum", "rattle") in seen and ("knife-edge", "lagrange-dalembert") in seen
-    assert ("knife-edge", "ggl") not in seen and not any(f == "velocity-naive" for _, f in seen)
-    for run, filename in runs:
-        outcome = simulate(run)
-        assert outcome.status == "ok", (filename, outcome.reason)
-        rate = outcome.stats["nfev"] / run.duration
-        # matched on probes over a part of the horizon: IDA on the chaotic double pendulum
-        # strays most (2.4x measured), the others stay within 2x
-        assert EVALUATIONS_PER_SECOND / 3 <= rate <= 3 * EVALUATIONS_PER_SECOND, (filename, rate)
 
 
 def test_duration_goes_with_long(cli, tmp_path):

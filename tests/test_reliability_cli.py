@@ -2,7 +2,6 @@
 full disks, Ctrl-C at any moment, recordings lost to a later run, messages that mislead,
 and random argument lists to both CLIs."""
 
-import os
 import shutil
 import signal
 import subprocess

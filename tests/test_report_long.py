@@ -178,6 +178,9 @@ def test_the_long_study_spends_matched_evaluations(long_study):
     from simulate.long_study import EVALUATIONS_PER_SECOND
 
     _, _, runs = long_study
+    assert "rattle" in runs["pendulum"] and "lagrange-dalembert" in runs["knife-edge"]
+    assert "ggl" not in runs["knife-edge"]  # it needs a position constraint
+    assert not any("velocity-naive" in files for files in runs.values())  # fails at its first evaluation
     for model, files in runs.items():
         factor = 4.0 if model == "double-pendulum" else 1.25
         for formulation, path in files.items():
