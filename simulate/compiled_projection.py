@@ -23,33 +23,13 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from simulate.backends import dormand_prince
 from simulate.compiled import COMPILED_AS, _copy, _namespace, solve_in_place
 
 MAX_ITERATIONS = 10  # formulations.projection's
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # scipy's and CyRK's controller
-ERROR_EXPONENT = 1.0 / 5.0  # 1 / (the error estimator's order + 1)
-# Dormand-Prince 5(4), as scipy's RK45 (C: the nodes; A: the stages; B: the solution;
-# E: the error estimate over the 7 stages, FSAL's included; P: the dense output)
-C = np.array([0.0, 1 / 5, 3 / 10, 4 / 5, 8 / 9, 1.0])
-A = np.array([
-    [0.0, 0.0, 0.0, 0.0, 0.0],
-    [1 / 5, 0.0, 0.0, 0.0, 0.0],
-    [3 / 40, 9 / 40, 0.0, 0.0, 0.0],
-    [44 / 45, -56 / 15, 32 / 9, 0.0, 0.0],
-    [19372 / 6561, -25360 / 2187, 64448 / 6561, -212 / 729, 0.0],
-    [9017 / 3168, -355 / 33, 46732 / 5247, 49 / 176, -5103 / 18656],
-])
-B = np.array([35 / 384, 0.0, 500 / 1113, 125 / 192, -2187 / 6784, 11 / 84])
-E = np.array([-71 / 57600, 0.0, 71 / 16695, -71 / 1920, 17253 / 339200, -22 / 525, 1 / 40])
-P = np.array([
-    [1.0, -8048581381 / 2820520608, 8663915743 / 2820520608, -12715105075 / 11282082432],
-    [0.0, 0.0, 0.0, 0.0],
-    [0.0, 131558114200 / 32700410799, -68118460800 / 10900136933, 87487479700 / 32700410799],
-    [0.0, -1754552775 / 470086768, 14199869525 / 1410260304, -10690763975 / 1880347072],
-    [0.0, 127303824393 / 49829197408, -318862633887 / 49829197408, 701980252875 / 199316789632],
-    [0.0, -282668133 / 205662961, 2019193451 / 616988883, -1453857185 / 822651844],
-    [0.0, 40617522 / 29380423, -110615467 / 29380423, 69997945 / 29380423],
-])
+ERROR_EXPONENT = 1.0 / (dormand_prince.ERROR_ESTIMATOR_ORDER + 1)
+C, A, B, E, P = dormand_prince.C, dormand_prince.A, dormand_prince.B, dormand_prince.E, dormand_prince.P
 # failure codes of the kernel (backends.cyrk_projection turns them into messages)
 TOO_SMALL_STEP, NOT_FINITE, NOT_CONVERGED, SINGULAR = 1, 2, 3, 4
 

@@ -40,6 +40,8 @@ import math
 import numpy as np
 from scipy.integrate import DenseOutput, OdeSolver
 
+from simulate.backends import dormand_prince
+
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # CyRK's (and scipy's) controller constants
 _EPS_100 = 100.0 * float(np.finfo(np.float64).eps)
@@ -251,27 +253,11 @@ class RK45(_CyRKStepper):
 
     order, error_estimator_order, n_stages, stage_count = 5, 4, 6, 7
     error_exponent = 1.0 / (4.0 + 1.0)
-    C = (1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0)
-    A = tuple(_terms(row) for row in (
-        [(1.0 / 5.0, 0)],
-        [(3.0 / 40.0, 0), (9.0 / 40.0, 1)],
-        [(44.0 / 45.0, 0), (-56.0 / 15.0, 1), (32.0 / 9.0, 2)],
-        [(19372.0 / 6561.0, 0), (-25360.0 / 2187.0, 1), (64448.0 / 6561.0, 2), (-212.0 / 729.0, 3)],
-        [(9017.0 / 3168.0, 0), (-355.0 / 33.0, 1), (46732.0 / 5247.0, 2), (49.0 / 176.0, 3),
-         (-5103.0 / 18656.0, 4)],
-    ))
-    B = _terms([(35.0 / 384.0, 0), (500.0 / 1113.0, 2), (125.0 / 192.0, 3), (-2187.0 / 6784.0, 4), (11.0 / 84.0, 5)])
-    E = _terms([(-71.0 / 57600.0, 0), (71.0 / 16695.0, 2), (-71.0 / 1920.0, 3), (17253.0 / 339200.0, 4),
-                (-22.0 / 525.0, 5), (1.0 / 40.0, 6)])
-    P = np.array([
-        [1.0, -8048581381.0 / 2820520608.0, 8663915743.0 / 2820520608.0, -12715105075.0 / 11282082432.0],
-        [0.0, 0.0, 0.0, 0.0],
-        [0.0, 131558114200.0 / 32700410799.0, -68118460800.0 / 10900136933.0, 87487479700.0 / 32700410799.0],
-        [0.0, -1754552775.0 / 470086768.0, 14199869525.0 / 1410260304.0, -10690763975.0 / 1880347072.0],
-        [0.0, 127303824393.0 / 49829197408.0, -318862633887.0 / 49829197408.0, 701980252875.0 / 199316789632.0],
-        [0.0, -282668133.0 / 205662961.0, 2019193451.0 / 616988883.0, -1453857185.0 / 822651844.0],
-        [0.0, 40617522.0 / 29380423.0, -110615467.0 / 29380423.0, 69997945.0 / 29380423.0],
-    ])
+    C = tuple(float(c) for c in dormand_prince.C[1:])
+    A = tuple(_terms(dormand_prince.nonzero_terms(row)) for row in dormand_prince.A[1:])
+    B = _terms(dormand_prince.nonzero_terms(dormand_prince.B))
+    E = _terms(dormand_prince.nonzero_terms(dormand_prince.E))
+    P = dormand_prince.P
 
     def _dense_output_impl(self):
         return _PolynomialDense(self.t_old, self.t, np.array(self._y_old), self._h, self._stage_matrix(7) @ self.P)
