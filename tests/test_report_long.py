@@ -24,13 +24,19 @@ def long_study(tmp_path_factory):
     every formulation that applies, at matched cost (the probes included), on the compiled
     backends, and its report, made once for every xdist worker (``made_once``).
     ``{model: {formulation: recording}}`` with the folders."""
+    import subprocess
+    import sys
+
     from conftest import made_once
     from mcap.reader import make_reader
 
-    from simulate import cli as simulate_cli
-
     def study_and_report(folder):
-        assert simulate_cli.main(["study", "--long", "--out", str(folder / "recordings")]) == 0
+        # in a process of its own, as a user runs it: the study's worker pool, numba's and
+        # CyRK's threads stay out of this test process (a sweep started from it afterwards,
+        # tests/test_reliability_sweeps.py, never came up)
+        done = subprocess.run([sys.executable, "-m", "simulate.cli", "study", "--long", "--out",
+                               str(folder / "recordings")], capture_output=True, text=True, timeout=3600)
+        assert done.returncode == 0, done.stderr[-2000:]
         assert analyze_cli.main(["report", str(folder / "recordings"), "--out", str(folder / "report")]) == 0
 
     folder = made_once(tmp_path_factory, "long-study", study_and_report)
