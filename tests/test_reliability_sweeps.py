@@ -59,12 +59,6 @@ def pid_of_no_process() -> int:
     raise AssertionError("every PID is taken")
 
 
-# how long a sweep's first recordings may take to appear: seconds when the machine is free,
-# but the suite shares two cores with studies of several processes each (a CI run once
-# waited more than 120 s); the waits end as soon as the condition holds
-STARTUP_S = 600
-
-
 def wait_until(condition, timeout: float, what: str) -> None:
     deadline = time.monotonic() + timeout
     while not condition():
@@ -90,7 +84,7 @@ def test_a_writer_in_another_pid_namespace_leaves_a_live_run_alone(tmp_path):
     out = tmp_path / "shared.mcap"
     writer_a = start_long_run(out)
     try:  # A has created its temporary (on a loaded machine its first bytes may take long to come)
-        wait_until(lambda: list(tmp_path.glob(".shared.mcap.*.tmp")), STARTUP_S, "writer A to start")
+        wait_until(lambda: list(tmp_path.glob(".shared.mcap.*.tmp")), 120, "writer A to start")
         temporary_a = next(tmp_path.glob(".shared.mcap.*.tmp"))
         writer_b = subprocess.run(["unshare", "--pid", "--fork", "--mount-proc", PYTHON, "-m", "simulate.cli",
                                    "pendulum", "--duration", "1", "--out", str(out)],
@@ -287,7 +281,7 @@ def test_a_stopped_sweep_keeps_the_finished_points_and_stops_its_workers(tmp_pat
     out = tmp_path / "out"
     sweeping = start_sweep(write_config(tmp_path, STOPPED), out, "--workers", "2")
     try:
-        wait_until(lambda: len(list(out.glob("*.mcap"))) == 2, STARTUP_S, "the two short points")
+        wait_until(lambda: len(list(out.glob("*.mcap"))) == 2, 120, "the two short points")
         time.sleep(1.0)  # the long point is well under way
         workers = descendants(sweeping.pid)
         sweeping.send_signal(signum)
@@ -315,7 +309,7 @@ def test_the_workers_of_a_killed_sweep_end_with_it(tmp_path):
                                  "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
                                 env=os.environ | {"TMPDIR": str(scratch)})  # the workers' temporary folders
     try:
-        wait_until(lambda: len(list(out.glob("*.mcap"))) == 1, STARTUP_S, "the short point")
+        wait_until(lambda: len(list(out.glob("*.mcap"))) == 1, 120, "the short point")
         wait_until(lambda: list(scratch.glob("driftlab-sweep-*")), 30, "the long point to start")
         left = descendants(sweeping.pid)  # the two workers, the forkserver, the resource tracker
         assert len(left) >= 3, left
@@ -399,7 +393,7 @@ def test_a_sweep_that_loses_its_scheduler_says_how_many_points_were_recorded(tmp
             client.wait_for_workers(1, timeout=60)
         config = STOPPED.replace("duration = [1, 2, 100000]", "duration = [1, 2, 100000, 100001]")
         sweeping = start_sweep(write_config(tmp_path, config), out, "--scheduler", address)
-        wait_until(lambda: len(list(out.glob("*.mcap"))) == 2, STARTUP_S, "the two short points")
+        wait_until(lambda: len(list(out.glob("*.mcap"))) == 2, 120, "the two short points")
         scheduler.kill()
         stdout, stderr = sweeping.communicate(timeout=90)
     finally:
