@@ -357,10 +357,23 @@ def _failed(reason: str) -> tuple[dict, bytes]:
     return {"status": "failed", "reason": reason, "stats": {}}, b""
 
 
-def _pool(workers: int) -> ProcessPoolExecutor:
+# multiprocessing's forkserver listens on a Unix socket at TMPDIR/pymp-XXXXXXXX/listener-XXXXXXXX,
+# and a socket's path has at most 107 bytes: under a deeper TMPDIR it fails to start
+_FORKSERVER_SOCKET_SUFFIX = len("/pymp-XXXXXXXX/listener-XXXXXXXX")
+_UNIX_SOCKET_PATH_MAX = 107
+
+
+def _start_method() -> str:
     # forkserver (or spawn): no fork of a process that holds threads (tqdm's, the pool's);
     # the preload imports driftlab once in the server instead of once per worker
-    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    socket_path = len(os.fsencode(tempfile.gettempdir())) + _FORKSERVER_SOCKET_SUFFIX
+    if "forkserver" in multiprocessing.get_all_start_methods() and socket_path <= _UNIX_SOCKET_PATH_MAX:
+        return "forkserver"
+    return "spawn"
+
+
+def _pool(workers: int) -> ProcessPoolExecutor:
+    method = _start_method()
     context = multiprocessing.get_context(method)
     if method == "forkserver":
         context.set_forkserver_preload(["simulate.sweep"])

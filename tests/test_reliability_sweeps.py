@@ -9,6 +9,7 @@ import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import threading
 import time
 from pathlib import Path
@@ -298,12 +299,50 @@ def test_a_stopped_sweep_keeps_the_finished_points_and_stops_its_workers(tmp_pat
     wait_until(lambda: not any(alive(pid) for pid in workers), 10, "the worker processes to end")
 
 
-def test_the_workers_of_a_killed_sweep_end_with_it(tmp_path):
+def folder_of_length(parent: Path, length: int) -> Path:
+    """A new folder under ``parent`` whose path has exactly ``length`` bytes."""
+    short = Path(tempfile.mkdtemp(prefix="d", dir=parent))
+    folder = short / ("x" * (length - len(os.fsencode(short)) - 1))
+    folder.mkdir()
+    return folder
+
+
+@pytest.fixture
+def scratch(request, tmp_path):
+    """A TMPDIR for a sweep: a short one, where the workers start from multiprocessing's
+    forkserver, or one too deep for the forkserver's Unix socket, where they are spawned."""
+    top = Path(tempfile.mkdtemp(prefix="driftlab-test-", dir="/tmp"))
+    try:
+        yield top if request.param == "forkserver" else folder_of_length(top, 107)
+    finally:
+        shutil.rmtree(top, ignore_errors=True)
+
+
+# 75 = 107 bytes for a Unix socket's path (Linux's sun_path, less its NUL), less the 32 of
+# "/pymp-XXXXXXXX/listener-XXXXXXXX" below TMPDIR
+@pytest.mark.parametrize("length, method", [(75, "forkserver"), (76, "spawn")])
+def test_a_sweep_runs_under_any_tmpdir(tmp_path, monkeypatch, length, method):
+    """At the longest TMPDIR the forkserver is chosen for, it starts (a CI run whose TMPDIR
+    was deeper failed with "AF_UNIX path too long"); one byte deeper, the workers are spawned."""
+    deep = folder_of_length(Path("/tmp"), length)
+    try:
+        monkeypatch.setattr(tempfile, "tempdir", str(deep))
+        assert sweep._start_method() == method
+        result = subprocess.run([PYTHON, "-m", "simulate.cli", "sweep", str(write_config(tmp_path, QUICK)),
+                                 "--out", str(tmp_path / "out"), "--workers", "2"], capture_output=True,
+                                text=True, timeout=120, env=os.environ | {"TMPDIR": str(deep)})
+        assert result.returncode == 0 and "Traceback" not in result.stderr, result.stderr
+        assert len(list((tmp_path / "out").glob("*.mcap"))) == 2
+    finally:
+        shutil.rmtree(deep.parent, ignore_errors=True)
+
+
+@pytest.mark.parametrize("scratch", ["forkserver", "spawn"], indirect=True)
+def test_the_workers_of_a_killed_sweep_end_with_it(tmp_path, scratch):
     """SIGKILL gives the sweep no chance to stop its workers: each ends by itself when the
     pipe from the sweep closes, the idle one (its short point done) and the busy one (in the
     middle of a point of hours) alike, and the busy one removes its temporary folder."""
-    out, scratch = tmp_path / "out", tmp_path / "tmp"
-    scratch.mkdir()
+    out = tmp_path / "out"
     config = write_config(tmp_path, STOPPED.replace("duration = [1, 2, 100000]", "duration = [1, 100000]"))
     sweeping = subprocess.Popen([PYTHON, "-m", "simulate.cli", "sweep", str(config), "--out", str(out),
                                  "--workers", "2"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
@@ -311,7 +350,7 @@ def test_the_workers_of_a_killed_sweep_end_with_it(tmp_path):
     try:
         wait_until(lambda: len(list(out.glob("*.mcap"))) == 1, 120, "the short point")
         wait_until(lambda: list(scratch.glob("driftlab-sweep-*")), 30, "the long point to start")
-        left = descendants(sweeping.pid)  # the two workers, the forkserver, the resource tracker
+        left = descendants(sweeping.pid)  # the two workers, the resource tracker (and the forkserver)
         assert len(left) >= 3, left
         sweeping.kill()
         sweeping.wait(timeout=30)
