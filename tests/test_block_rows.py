@@ -91,7 +91,8 @@ class _WithBatch:
 CASES = [("pendulum", "acceleration", {}), ("pendulum", "baumgarte", {"omega": 3.5, "zeta": 0.7}),
          ("pendulum", "projection", {}), ("pendulum", "velocity", {}), ("pendulum", "ggl", {}),
          ("vehicle", "acceleration", {}), ("vehicle", "baumgarte", {"omega": 3.5, "zeta": 0.7}),
-         ("vehicle", "velocity", {})]
+         ("vehicle", "velocity", {}), ("pendulum", "rattle", {}),
+         ("vehicle", "lagrange-dalembert", {})]
 
 
 def _states(model_name):

@@ -162,6 +162,20 @@ def solve_in_place(A: list[list[float]], b: list[float]) -> bool:
     return True
 
 
+class IndexOneMultipliers(Formulation):
+    """Formulations whose own multipliers are not the recorded reactions (a DAE's are only
+    as good as its Newton iteration leaves them, a one-step map's belong to its half
+    steps): they record the index-1 system's, ``[M -G^T; G 0] [dv/dt; lam] = [f; gamma]``
+    at each recorded state, and block-wise from the model's batch functions."""
+
+    def multipliers(self, t, y):
+        q, v = self.split(y)
+        return self.solve_augmented(t, q, v, self.model.gamma(t, q, v, self.p))[self.n:]
+
+    def batch_multipliers(self, batch, t, Q, V):
+        return self.batch_solve_augmented(batch, t, Q, V, batch.gamma(t, Q, V, self.p))[:, self.n:]
+
+
 class AugmentedFormulation(Formulation):
     """Explicit formulations that solve the augmented system at every evaluation; they
     differ only in the right-hand side of its constraint rows."""

@@ -16,12 +16,12 @@ from typing import ClassVar
 
 import numpy as np
 
-from simulate.formulations.base import Formulation
+from simulate.formulations.base import IndexOneMultipliers
 
 UNCHECKED_ATOL = 1e10  # absolute tolerance that keeps a multiplier out of IDA's error test
 
 
-class DaeFormulation(Formulation):
+class DaeFormulation(IndexOneMultipliers):
     kind = "dae"
     multiplier_sets: ClassVar[int] = 1  # how many multiplier vectors (lam; lam and mu) follow [q, v]
 
@@ -60,9 +60,3 @@ class DaeFormulation(Formulation):
         """Fill ``res`` with ``F(t, Y, dY/dt)`` in place, as IDA calls it."""
         raise NotImplementedError
 
-    def multipliers(self, t, y):
-        q, v = self.split(y)
-        return self.solve_augmented(t, q, v, self.model.gamma(t, q, v, self.p))[self.n:]
-
-    def batch_multipliers(self, batch, t, Q, V):
-        return self.batch_solve_augmented(batch, t, Q, V, batch.gamma(t, Q, V, self.p))[:, self.n:]

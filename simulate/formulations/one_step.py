@@ -13,13 +13,13 @@ from __future__ import annotations
 import numpy as np
 
 from simulate.errors import NumericalFailure
-from simulate.formulations.base import Formulation, Option
+from simulate.formulations.base import IndexOneMultipliers, Option
 
 STEP = Option("step", 0.01, "fixed step h [s] of a fixed-step formulation (rattle)")
 NEWTON_ITERATIONS = 50  # a step that needs more has left the region where the constraint is solvable
 
 
-class OneStepFormulation(Formulation):
+class OneStepFormulation(IndexOneMultipliers):
     kind = "step"
     options = (STEP,)
 
@@ -46,10 +46,6 @@ class OneStepFormulation(Formulation):
         """The state at ``t_next`` from the state at ``t`` (the times are given, not the step,
         so that the end of one step is the start of the next to the bit)."""
         raise NotImplementedError
-
-    def multipliers(self, t, y):
-        q, v = self.split(y)
-        return self.solve_augmented(t, q, v, self.model.gamma(t, q, v, self.p))[self.n:]
 
     def solve(self, A: np.ndarray, b: np.ndarray, what: str, t: float) -> np.ndarray:
         try:
