@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import pandas as pd
-from scipy import stats as scipy_stats
+from scipy.special import stdtrit
 
 from analyze import exact
 from analyze.recordings import Recording
@@ -155,11 +155,22 @@ def _fit(grid: _FitGrid, at: np.ndarray) -> GrowthLaw | None:
     if np.ptp(log_r) == 0:  # a flat envelope: p = 0 exactly, nothing left to explain
         return GrowthLaw(p=0.0, ci=(0.0, 0.0), r2=1.0, a=float(at[keep][0]), t_start=grid.t_start,
                          points=int(keep.sum()))
-    fit = scipy_stats.linregress(log_t, log_r)
-    half = scipy_stats.t.ppf(0.975, keep.sum() - 2) * fit.stderr
-    return GrowthLaw(p=float(fit.slope), ci=(float(fit.slope - half), float(fit.slope + half)),
-                     r2=float(fit.rvalue**2), a=float(np.exp(fit.intercept)), t_start=grid.t_start,
-                     points=int(keep.sum()))
+    slope, intercept, r2, stderr = least_squares_line(log_t, log_r)
+    half = stdtrit(keep.sum() - 2, 0.975) * stderr  # Student's t quantile: a 95% interval
+    return GrowthLaw(p=slope, ci=(slope - half, slope + half), r2=r2, a=math.exp(intercept),
+                     t_start=grid.t_start, points=int(keep.sum()))
+
+
+def least_squares_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, float, float]:
+    """Slope, intercept, r^2 and the slope's standard error of the least-squares line
+    through ``(x, y)``, by scipy.stats.linregress's formulas (whose import costs a
+    command more than the rest of its analysis)."""
+    dx, dy = x - x.mean(), y - y.mean()
+    sxx, syy, sxy = float(dx @ dx), float(dy @ dy), float(dx @ dy)
+    slope = sxy / sxx
+    r = min(1.0, max(-1.0, sxy / math.sqrt(sxx * syy)))
+    stderr = math.sqrt((1 - r * r) * syy / sxx / (x.size - 2))
+    return slope, float(y.mean() - slope * x.mean()), r * r, stderr
 
 
 def exact_tension(recording: Recording, rows: slice = slice(None)) -> np.ndarray | None:

@@ -154,3 +154,20 @@ def test_summary_and_report_hold_one_run_at_a_time(tmp_path, monkeypatch):
     assert len(analyze.run_summaries(analyze.load_each([tmp_path]), progress=True)) == 3
     analyze.write_report(analyze.load_each([tmp_path]), tmp_path / "report")
     assert alive == [0] * 6
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_the_growth_fit_is_scipys_linregress(seed):
+    """The power-law fit's line, r^2 and 95% interval against scipy.stats (which the
+    analysis no longer imports: it costs an ``analyze`` command seconds)."""
+    from scipy import stats
+
+    rng = np.random.default_rng(seed)
+    x = np.log(np.geomspace(1.0, 1e3, 40))
+    y = rng.uniform(-2, 2) * x + rng.normal(scale=rng.uniform(0.01, 1.0), size=x.size)
+    slope, intercept, r2, stderr = drift.least_squares_line(x, y)
+    reference = stats.linregress(x, y)
+    np.testing.assert_allclose([slope, intercept, r2, stderr],
+                               [reference.slope, reference.intercept, reference.rvalue**2, reference.stderr],
+                               rtol=1e-12)
+    assert drift.stdtrit(x.size - 2, 0.975) == pytest.approx(stats.t.ppf(0.975, x.size - 2), rel=1e-12)
