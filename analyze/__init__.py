@@ -34,7 +34,8 @@ _EXPORTS = {
     "analyze.recomputed": ("recomputed_residuals",),
     "analyze.drift": ("Drift", "GrowthLaw", "cost", "drift_measures", "envelope", "exact_tension", "growth_law",
                       "measure", "residual_check", "residual_stats", "residuals", "tension_error"),
-    "analyze.report": ("OutputError", "write_report"),
+    "analyze.output": ("OutputError",),
+    "analyze.report": ("write_report",),
     "analyze.summary": ("run_summaries", "run_summary", "summarize"),
     "analyze.bounds": ("Bound", "BoundsError", "Check", "assert_bounds", "check", "load_bounds"),
 }

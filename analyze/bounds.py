@@ -37,8 +37,8 @@ import pandas as pd
 
 from analyze.drift import Drift, measure, residuals
 from analyze.expressions import Expression, ExpressionError, parse
+from analyze.output import OutputError, write_atomic
 from analyze.recordings import Recording, load
-from analyze.report import OutputError, _write_atomic
 
 SELECTORS = ("model", "formulation", "method", "backend")  # each: a value of the run record, or "*"
 # also "options", a table: the formulation's options (the run record's "option.<name>" entries)
@@ -446,7 +446,7 @@ def write_junit_xml(checks: list[Check], path: str | Path) -> None:
     document = ET.Element("testsuites")
     document.append(suite)
     try:
-        _write_atomic(path, ET.tostring(document, encoding="utf-8", xml_declaration=True))
+        write_atomic(path, ET.tostring(document, encoding="utf-8", xml_declaration=True))
     except OSError as error:
         raise OutputError(f"{path}: cannot write the JUnit XML: {error.strerror or error}") from None
 

@@ -24,7 +24,7 @@ from pathlib import Path
 
 from analyze.bounds import BoundsError, check, checks_table, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
-from analyze.report import OutputError, write_report
+from analyze.output import OutputError
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
@@ -92,6 +92,8 @@ def _summary(args, unreadable: dict) -> int:
 
 
 def _report(args, unreadable: dict) -> int:
+    from analyze.report import write_report  # imports matplotlib: only for this command
+
     paths = write_report(load_each(args.paths, unreadable), args.out, progress=None, unreadable=unreadable)
     print(f"report: {paths['html']}, {paths['markdown']}, {paths['json']}")
     return 0

@@ -13,7 +13,6 @@ import html
 import io
 import json
 import math
-import os
 import re
 import tempfile
 from collections.abc import Iterable, Mapping
@@ -23,6 +22,7 @@ from statistics import median
 
 from analyze import figures
 from analyze.drift import AGREEMENT, ROUND_OFF, SAME_TIME, horizons, measure
+from analyze.output import OutputError, write_atomic
 from analyze.recordings import NoReadableRecording, Recording
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
 
@@ -33,24 +33,6 @@ AT_TOLERANCE = 10  # a residual that stays below 10 x rtol is held "within the t
 BASELINE = "acceleration"  # the formulation whose cost the others are compared with
 REPRESENTATIVE_RTOL = 1e-6  # the drift-in-time figures show each row's run at the rtol closest to this
 LONG_HORIZON = 100.0  # from two decades of horizons (10 and 100 s) on, a model's runs are compared by horizon
-
-
-class OutputError(ValueError):
-    """The output folder cannot be written; the message names it."""
-
-
-def _write_atomic(path: Path, data: bytes) -> None:
-    handle, temporary = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(handle, "wb") as stream:
-            stream.write(data)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(temporary, 0o666 & ~umask)  # as an ordinary open() would have made it
-        os.replace(temporary, path)
-    except BaseException:
-        Path(temporary).unlink(missing_ok=True)
-        raise
 
 
 def _g(value, digits=3) -> str:
@@ -641,10 +623,10 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
     paths = {"html": out / "report.html", "markdown": out / "report.md", "json": out / "summary.json"}
     try:
         for _, name, _, png in images:
-            _write_atomic(out / "figures" / name, png)
-        _write_atomic(paths["markdown"], markdown.encode())
-        _write_atomic(paths["json"], (json.dumps(entries, indent=2, allow_nan=False) + "\n").encode())
-        _write_atomic(paths["html"], page.encode())
+            write_atomic(out / "figures" / name, png)
+        write_atomic(paths["markdown"], markdown.encode())
+        write_atomic(paths["json"], (json.dumps(entries, indent=2, allow_nan=False) + "\n").encode())
+        write_atomic(paths["html"], page.encode())
     except OSError as error:
         raise OutputError(f"{out}: cannot write the report: {error.strerror or error}") from None
     return paths

@@ -37,3 +37,17 @@ def test_a_compiled_run_imports_no_scipy_integrator(tmp_path):
               "print('scipy.integrate' in sys.modules, 'CyRK' in sys.modules)")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
     assert done.stdout.split("\n")[-2] == "False True", done.stdout
+
+
+def test_analyze_summary_imports_no_plotting_and_no_statistics_package(tmp_path):
+    """``analyze summary`` and ``check`` draw nothing: matplotlib loads for ``report`` only;
+    scipy.stats not at all (its import alone cost each command seconds)."""
+    path = tmp_path / "r.mcap"
+    _imported_by(["pendulum", "--duration", "0.5", "--out", str(path)])
+    script = ("import sys\nfrom analyze import cli\ntry:\n    cli.main(sys.argv[1:])\nexcept SystemExit:\n    pass\n"
+              "print(' '.join(sorted(sys.modules)))")
+    done = subprocess.run([sys.executable, "-c", script, "summary", str(path)], capture_output=True, text=True,
+                          check=True)
+    imported = set(done.stdout.split("\n")[-2].split())
+    assert "pandas" in imported and "analyze.drift" in imported  # the summary was made
+    assert not {name for name in imported if name.split(".")[0] == "matplotlib" or name.startswith("scipy.stats")}
