@@ -28,7 +28,7 @@ def energy_error(data, mass=1.0, g=9.81):
 def long_runs(tmp_path_factory):
     folder = tmp_path_factory.mktemp("rattle")
     runs = {}
-    for step in (0.01, 0.005):
+    for step in (0.02, 0.01):
         path = folder / f"rattle_{step}.mcap"
         assert record(pendulum_run(step), path).status == "ok"
         runs[step] = analyze.load(path).data
@@ -50,7 +50,7 @@ def test_energy_error_bounded_and_second_order(long_runs):
     for error in errors.values():
         tenth = len(error) // 10
         assert error[-tenth:].max() <= 1.5 * error[:tenth].max()  # no growth over 5,000 periods
-    ratio = errors[0.01].max() / errors[0.005].max()
+    ratio = errors[0.02].max() / errors[0.01].max()
     assert 4 * 0.8 <= ratio <= 4 * 1.2, ratio
 
 
