@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 from matplotlib import rcParams
 from matplotlib.figure import Figure
+from matplotlib.ticker import NullLocator
 
 from analyze.drift import PLOT_POINTS, Curve, Drift
 from analyze.recordings import Recording
@@ -111,6 +112,18 @@ def _legend_below(fig: Figure, axes) -> None:
                    fontsize=7, frameon=False)
 
 
+def _no_minor_ticks_over_decades(axes) -> None:
+    """No minor ticks on a log axis that spans three decades or more: matplotlib lays each
+    of them out (unlabelled there) on every draw, which took more than half of a figure's
+    time, and the major grid is what is read on such an axis. A narrower one keeps them:
+    they carry its labels."""
+    for ax in axes:
+        for axis, (low, high) in ((ax.xaxis, ax.get_xlim()), (ax.yaxis, ax.get_ylim())):
+            low, high = sorted((low, high))
+            if axis.get_scale() == "log" and low > 0 and high / low >= 1e3:
+                axis.set_minor_locator(NullLocator())
+
+
 def _label(name: str, units: dict[str, str]) -> str:
     return f"{name} [{units[name]}]" if units.get(name) else name
 
@@ -134,6 +147,7 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
         ax.set_ylabel(f"max |{name}|")
         ax.set_title(name)
         ax.grid(True, which="major", alpha=0.3)
+    _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
     fig.suptitle(f"{model}: work-precision")
     return fig
@@ -159,6 +173,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
         ax.set_ylabel(f"|{name}| (thin) and its envelope")
         ax.set_title(name)
         ax.grid(True, which="major", alpha=0.3)
+    _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
     rtols = sorted({v.rtol for v in views})
     fig.suptitle(f"{model}: drift in time, rtol {', '.join(rtols)}")
@@ -210,6 +225,7 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
         ax.grid(True, alpha=0.3)
         axes.append(ax)
     axes[-1].set_xlabel("t [s]")
+    _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
     fig.suptitle(f"{model}: trajectories")
     return fig
