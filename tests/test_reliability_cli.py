@@ -227,7 +227,8 @@ def test_ctrl_c_in_a_report_or_replay_exits_130_without_traceback(command, tmp_p
         raise KeyboardInterrupt
 
     if command == "report":
-        monkeypatch.setattr(analyze_cli, "write_report", ctrl_c)
+        from analyze import report
+        monkeypatch.setattr(report, "write_report", ctrl_c)
         argv = ["report", source, "--out", tmp_path / "report"]
     else:
         from analyze import replay
