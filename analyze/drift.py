@@ -165,12 +165,13 @@ def least_squares_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, floa
     """Slope, intercept, r^2 and the slope's standard error of the least-squares line
     through ``(x, y)``, by scipy.stats.linregress's formulas (whose import costs a
     command more than the rest of its analysis)."""
-    dx, dy = x - x.mean(), y - y.mean()
+    x_mean, y_mean = float(x.mean()), float(y.mean())
+    dx, dy = x - x_mean, y - y_mean
     sxx, syy, sxy = float(dx @ dx), float(dy @ dy), float(dx @ dy)
     slope = sxy / sxx
     r = min(1.0, max(-1.0, sxy / math.sqrt(sxx * syy)))
     stderr = math.sqrt((1 - r * r) * syy / sxx / (x.size - 2))
-    return slope, float(y.mean() - slope * x.mean()), r * r, stderr
+    return slope, y_mean - slope * x_mean, r * r, stderr
 
 
 def exact_tension(recording: Recording, rows: slice = slice(None)) -> np.ndarray | None:

@@ -5,6 +5,8 @@ description's scale formulas evaluated by sympy): nothing of the report's own co
 
 import json
 import re
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -24,16 +26,12 @@ def long_study(tmp_path_factory):
     every formulation that applies, at matched cost (the probes included), on the compiled
     backends, and its report, made once for every xdist worker (``made_once``).
     ``{model: {formulation: recording}}`` with the folders."""
-    import subprocess
-    import sys
-
     from conftest import made_once
     from mcap.reader import make_reader
 
     def study_and_report(folder):
         # in a process of its own, as a user runs it: the study's worker pool, numba's and
-        # CyRK's threads stay out of this test process (a sweep started from it afterwards,
-        # tests/test_reliability_sweeps.py, never came up)
+        # CyRK's threads stay out of the pytest worker that the other tests then run in
         done = subprocess.run([sys.executable, "-m", "simulate.cli", "study", "--long", "--out",
                                str(folder / "recordings")], capture_output=True, text=True, timeout=3600)
         assert done.returncode == 0, done.stderr[-2000:]
