@@ -21,12 +21,8 @@ closure: numba keys a closure's cache on its cells, and a dispatcher's pickle ho
 that is new in every process, so such a cache would never be hit. The name carries a hash
 of the model's source, since numba checks only the template's own file for staleness.
 
-``args`` carries ``p``, then the formulation's options, then the address of the backend's
-control block, three doubles that the callback reads and writes while CyRK runs:
-``[stop, t, evaluations]``. It counts its evaluations there (CyRK reports steps, not
-evaluations), notes the latest ``t`` (for a progress bar), and when ``stop`` is set answers
-NaN, which ends the integration: that is how a run on another thread is interrupted.
-(CyRK copies ``args``, so the block itself cannot be in them.)
+``args`` and the control block are ``simulate.kernel_abi``'s, as for ``simulate.compiled_ir``,
+which compiles ``acceleration`` and ``baumgarte`` without numba where it can.
 """
 
 from __future__ import annotations
@@ -43,15 +39,11 @@ from numba import carray, cfunc, njit
 from numba.extending import intrinsic
 from numba.types import CPointer, float64, void
 
+from simulate.kernel_abi import COMPILED_AS, OPTIONS, control_block, kernel_args
 from simulate.models.base import Model
 
 SIGNATURE = void(CPointer(float64), float64, CPointer(float64), CPointer(float64))
-OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta"), "velocity-naive": ()}  # those compiled here, their args
-# projection's right-hand side and recorded rows are the acceleration level's (its loop is
-# simulate.compiled_projection's): compiled, and cached, once for both. So are the DAE
-# formulations' recorded rows (the index-1 reactions, formulations.dae's multipliers);
-# their residual (_dae_residual) is compiled beside acceleration's functions
-COMPILED_AS = {"projection": "acceleration", "ggl": "acceleration", "velocity": "acceleration"}
+# the DAE formulations' residual (_dae_residual) is compiled beside acceleration's functions
 DAE_FORMULATIONS = ("ggl", "velocity")  # those whose residual _dae_residual computes
 
 # the model's functions the templates call (phi first: a non-holonomic model has none)
@@ -121,19 +113,6 @@ def rhs_address(model: Model, formulation: str) -> int:
     if key not in _kernels:
         _kernels[key] = _build(model, formulation)
     return _kernels[key].address
-
-
-def control_block() -> np.ndarray:
-    """A fresh ``[stop, t, evaluations]`` for one run."""
-    return np.zeros(3)
-
-
-def kernel_args(formulation, control: np.ndarray) -> np.ndarray:
-    """The ``args`` vector for a formulation object: ``p``, its options, the address of
-    ``control`` (bit for bit in a double). ``control`` must outlive the integration."""
-    options = [formulation.settings[name] for name in OPTIONS[COMPILED_AS.get(formulation.name, formulation.name)]]
-    address = np.array([control.ctypes.data], dtype=np.int64).view(np.float64)[0]
-    return np.array([*formulation.p, *options, address], dtype=np.float64)
 
 
 @intrinsic

@@ -14,11 +14,11 @@ import pytest
 
 pytest.importorskip("CyRK")  # the [fast] extra; the dev extra installs it, so CI runs these
 
-from simulate import Run, simulate  # noqa: E402
+from simulate import Run, compiled, compiled_ir, simulate  # noqa: E402
 from simulate.backends import cyrk_backend, scipy_ivp  # noqa: E402
-from simulate.compiled import _kernels, control_block, kernel_args, rhs_address  # noqa: E402
 from simulate.errors import UsageError  # noqa: E402
 from simulate.formulations import FORMULATIONS  # noqa: E402
+from simulate.kernel_abi import control_block, kernel_args  # noqa: E402
 from simulate.models import MODELS  # noqa: E402
 
 PAIRS = [(model, formulation) for model in ("pendulum", "vehicle")
@@ -27,22 +27,27 @@ OPTIONS = {"baumgarte": {"omega": 3.5, "zeta": 0.7}, "velocity-naive": {"on_sing
 TIGHT = {"rtol": 1e-10, "atol": 1e-13, "duration": 20.0}
 
 
-def _call_kernel(model, formulation, t, y):
-    """The compiled right-hand side at (t, y), called as CyRK calls it."""
-    rhs_address(model, formulation.name)
-    kernel = _kernels[(model.name, formulation.name)]
+def _call_kernel(compiler, model, formulation, t, y):
+    """``compiler``'s right-hand side at (t, y), called as CyRK calls it."""
+    signature = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p)
+    kernel = signature(compiler.rhs_address(model, formulation.name))
     control = control_block()
     args = kernel_args(formulation, control)
     dy, y = np.empty_like(y), np.ascontiguousarray(y, dtype=float)
-    pointer = ctypes.POINTER(ctypes.c_double)
-    kernel.ctypes(dy.ctypes.data_as(pointer), t, y.ctypes.data_as(pointer), args.ctypes.data_as(pointer))
+    kernel(dy.ctypes.data, t, y.ctypes.data, args.ctypes.data)
     assert control[1] == t
     return dy, control[2]
 
 
-@pytest.mark.parametrize("model_name,formulation_name",
-                         [(model, formulation) for model in MODELS for formulation in cyrk_backend.FORMULATIONS])
-def test_kernel_is_the_formulations_rhs(model_name, formulation_name):
+# every formulation on what the backend compiles it with (llvmlite where it can), and
+# numba's acceleration and baumgarte too: the backend falls back on them for a model
+# whose functions llvmlite's translation does not know (tests/test_compiled_ir.py)
+KERNELS = [(model, formulation, compiler) for model in MODELS for formulation in cyrk_backend.FORMULATIONS
+           for compiler in ("backend", "numba") if compiler == "backend" or formulation in compiled_ir.FORMULATIONS]
+
+
+@pytest.mark.parametrize("model_name,formulation_name,compiler_name", KERNELS)
+def test_kernel_is_the_formulations_rhs(model_name, formulation_name, compiler_name):
     # bit for bit, which identical steps need (the same operations in the same order on
     # both sides); parameters and options away from their defaults, so a wrong args
     # layout shows
@@ -50,10 +55,13 @@ def test_kernel_is_the_formulations_rhs(model_name, formulation_name):
     values = {prm.name: prm.default * 1.3 + 0.1 for prm in model.parameters}
     formulation = FORMULATIONS[formulation_name](model, model.parameter_vector(values),
                                                  **OPTIONS.get(formulation_name, {}))
+    compiler = compiled if compiler_name == "numba" else cyrk_backend.compiler(formulation)
+    if compiler_name == "backend":  # every built-in model is translated, so a run needs no numba
+        assert compiler is (compiled_ir if formulation_name in compiled_ir.FORMULATIONS else compiled)
     rng = np.random.default_rng(6)
     for _ in range(20):
         t, y = rng.uniform(0, 10), rng.normal(size=2 * len(model.coordinates))
-        dy, evaluations = _call_kernel(model, formulation, t, y)
+        dy, evaluations = _call_kernel(compiler, model, formulation, t, y)
         np.testing.assert_array_equal(dy, formulation.rhs(t, y))
         assert evaluations == 1.0
 

@@ -29,14 +29,16 @@ def test_a_run_imports_what_it_needs(tmp_path):
     assert {"scipy", "mcap", "tqdm"} <= imported and imported.isdisjoint({"numba", "CyRK", "pandas", "matplotlib"})
 
 
-def test_a_compiled_run_imports_no_scipy_integrator(tmp_path):
-    """The cyrk backend shares the outcome and the sampling grid with the others through
-    simulate.backends, not through the scipy backend (numba itself loads scipy.linalg)."""
-    script = ("import sys\nfrom simulate import cli\n"
-              f"cli.main(['pendulum', '--backend', 'cyrk', '--duration', '0.1', '--out', {str(tmp_path / 'r.mcap')!r}])\n"
-              "print('scipy.integrate' in sys.modules, 'CyRK' in sys.modules)")
-    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True)
-    assert done.stdout.split("\n")[-2] == "False True", done.stdout
+def test_a_compiled_run_loads_neither_numba_nor_scipy(tmp_path):
+    """A cyrk run of acceleration compiles its right-hand side with llvmlite
+    (simulate.compiled_ir) and reaches CyRK's solver through ctypes, so neither numba nor
+    CyRK's package (which imports numba) nor scipy loads; velocity-naive's least squares
+    is compiled by numba."""
+    run = ["pendulum", "--backend", "cyrk", "--duration", "0.1", "--out"]
+    imported = _imported_by([*run, str(tmp_path / "r.mcap")])
+    assert "llvmlite" in imported and imported.isdisjoint({"numba", "CyRK", "scipy"}), imported
+    naive = _imported_by([*run, str(tmp_path / "naive.mcap"), "--formulation", "velocity-naive"])
+    assert "numba" in naive and "CyRK" not in naive and (tmp_path / "naive.mcap").exists()
 
 
 def test_analyze_summary_imports_no_plotting_and_no_statistics_package(tmp_path):

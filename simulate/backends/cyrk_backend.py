@@ -1,6 +1,9 @@
-"""The compiled backend: the formulation's right-hand side compiled with numba
-(``simulate.compiled``), integrated by CyRK's C++ Runge-Kutta solvers.
+"""The compiled backend: the formulation's right-hand side compiled to machine code,
+integrated by CyRK's C++ Runge-Kutta solvers.
 
+The right-hand side of ``acceleration`` and ``baumgarte`` is compiled by llvmlite from the
+model's own functions (``simulate.compiled_ir``), that of ``velocity-naive`` (and of a
+model whose functions that translation does not know) by numba (``simulate.compiled``).
 CyRK's RK23, RK45 and DOP853 are scipy's: the same tableaux, error norms and step-size
 control. The two backends take the same steps bit for bit: the first step is computed
 once by driftlab's rule (``first_step``) and given to both, the scipy backend steps these
@@ -10,15 +13,16 @@ The whole integration is one C++ call, which is what makes it fast and also why
 ``projection`` cannot run on CyRK: there is no hook between steps to correct the state, so
 it runs on a compiled RK45 loop of driftlab's own instead (``cyrk_projection``). The call
 runs on a thread of its own, so that this one reports progress and takes Ctrl-C; a stop
-reaches the solver through the compiled right-hand side (``simulate.compiled``).
+reaches the solver through the compiled right-hand side (``simulate.kernel_abi``).
 
-The solver is called through CyRK's C API with ctypes, from Python, rather than through
+The solver is called through CyRK's C API with ctypes (``cyrk_api``), rather than through
 its public ``nbsolve2_ivp``: that function is itself numba-compiled with the API's
 addresses as constants, which numba cannot cache, and costs seconds of compilation in
-every process. The C API's 25 positional arguments are CyRK's internals, so ``_solve``
-is the one place that calls it, and ``refuse`` checks that the installed CyRK is one it
-was tested with (``INTERNALS_TESTED``).
-numba and CyRK are imported on the first run, so choosing another backend costs nothing.
+every process; and CyRK's package imports numba, which a run compiled by llvmlite does
+without. The C API's 25 positional arguments are CyRK's internals, so ``_solve`` is the
+one place that calls it, and ``refuse`` checks that the installed CyRK is one it was
+tested with (``INTERNALS_TESTED``). The compilers are imported on the first run, so
+choosing another backend costs nothing.
 """
 
 from __future__ import annotations
@@ -73,10 +77,8 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         from simulate.backends import cyrk_projection
         return cyrk_projection.integrate(formulation, y0, duration, method=method, rtol=rtol, atol=atol,
                                          on_samples=on_samples, sample_dt=sample_dt, on_progress=on_progress)
-    from CyRK import get_error_message
-    from CyRK.nb import numba_solver as api  # the ctypes bindings of CyRK's C API
-
-    from simulate.compiled import control_block, kernel_args, rhs_address
+    from simulate.backends.cyrk_api import api
+    from simulate.kernel_abi import control_block, kernel_args
 
     try:
         formulation.check_start(0.0, y0)
@@ -86,15 +88,16 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     control = control_block()
     args = kernel_args(formulation, control)
-    result, stop = _solve_watched(lambda: _solve(api, rhs_address(formulation.model, formulation.name), y0,
-                                                 float(duration), method, args, rtol, atol, step,
+    address = compiler(formulation).rhs_address(formulation.model, formulation.name)
+    cyrk = api()
+    result, stop = _solve_watched(lambda: _solve(cyrk, address, y0, float(duration), method, args, rtol, atol, step,
                                                  dense=sample_dt is not None), control, on_progress)
     if not result:
         raise MemoryError("CyRK could not allocate its solver")
     try:
-        size, steps = api.c_get_size(result), api.c_get_steps(result)
-        t = np.ctypeslib.as_array(api.c_get_t_ptr(result), (size,)).copy()
-        y = np.ctypeslib.as_array(api.c_get_y_ptr(result), (size, api.c_get_num_dy(result))).copy()
+        size, steps = cyrk.size(result), cyrk.steps(result)
+        t = np.ctypeslib.as_array(cyrk.t(result), (size,)).copy()
+        y = np.ctypeslib.as_array(cyrk.y(result), (size, cyrk.num_dy(result))).copy()
         stats = {"steps": int(steps), "corrections": 0, "nfev": int(control[2]) + EVALUATIONS, "njev": 0, "nlu": 0}
         # CyRK may store the step it failed on (NaN from a singular system, say): keep the
         # states before the first non-finite one (y0 is finite, so at least y0)
@@ -104,17 +107,17 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         reason = ""
         if stop is not None:
             reason = f"interrupted by {stop} at t={float(t[-1])!r}"
-        elif not api.c_get_success(result):
-            reason = f"CyRK {method} gave up after t={float(t[-1])!r}: {get_error_message(api.c_get_status(result))}"
+        elif not cyrk.success(result):
+            reason = f"CyRK {method} gave up after t={float(t[-1])!r}: {cyrk.message(cyrk.status(result))}"
         elif kept < size:
             reason = f"the state is not finite after t={float(t[-1])!r}"
         if sample_dt is None:
             blocks = ((t[start:start + BLOCK], y[start:start + BLOCK]) for start in range(0, t.size, BLOCK))
         else:
-            blocks = _dense_blocks(api, result, y0, sample_dt, float(t[-1]), finished=not reason)
+            blocks = _dense_blocks(cyrk, result, y0, sample_dt, float(t[-1]), finished=not reason)
         late = _hand_on(blocks, on_samples, on_progress if stop is None else None)
     finally:
-        api.c_free(result)
+        cyrk.free(result)
     if late is not None:
         return Outcome("interrupted", late, stats)
     if stop is not None:
@@ -131,7 +134,7 @@ def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, f
     for start in range(1, count + 1, BLOCK):
         times = np.arange(start, min(start + BLOCK, count + 1)) * sample_dt  # as grid_points computes them
         states = np.empty((times.size, y0.size))
-        api.c_call_vec(result, times.ctypes.data, times.size, states.ctypes.data)
+        api.call_vectorized(result, times.ctypes.data, times.size, states.ctypes.data)
         yield times, states
 
 
@@ -150,10 +153,21 @@ def _hand_on(blocks, on_samples, on_progress) -> str | None:
 
 def block_rows(formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """``rows(t, y)``: the recorded columns of a block of samples, computed by the
-    compiled formulation (``simulate.compiled``) instead of sample by sample in Python."""
-    from simulate.compiled import sample_rows_function
+    compiled formulation instead of sample by sample in Python."""
+    return compiler(formulation).sample_rows_function(formulation.model, formulation)
 
-    return sample_rows_function(formulation.model, formulation)
+
+def compiler(formulation: Formulation):
+    """The module that compiles ``formulation`` on its model: ``simulate.compiled_ir``
+    where it can (no numba to load), else numba's ``simulate.compiled``. Both have
+    ``rhs_address`` and ``sample_rows_function``."""
+    from simulate import compiled_ir
+
+    if compiled_ir.compiles(formulation.model, formulation.name):
+        return compiled_ir
+    from simulate import compiled
+
+    return compiled
 
 
 def _solve(api, address: int, y0: np.ndarray, duration: float, method: str, args: np.ndarray,
@@ -162,8 +176,10 @@ def _solve(api, address: int, y0: np.ndarray, duration: float, method: str, args
     right-hand side at ``address``, starting with ``step``: the solver's result (a
     pointer, kept alive, as the dense output needs it; the caller frees it)."""
     rtols, atols, no_t_eval = np.array([rtol]), np.array([atol]), np.empty(0)
-    return api.c_numba_cysolve_ivp(
-        address, 0.0, duration, y0.ctypes.data, y0.size, int(api.find_ode_method_int(method)),
+    from simulate.backends.cyrk_api import METHOD_NUMBERS
+
+    return api.solve(
+        address, 0.0, duration, y0.ctypes.data, y0.size, METHOD_NUMBERS[method],
         0, 0,  # expected size (0: CyRK guesses), extra outputs
         args.ctypes.data, args.nbytes, 0, 2000,  # max steps (0: no limit), max RAM [MB]
         dense, no_t_eval.ctypes.data, 0,  # dense output (for a grid); no t_eval

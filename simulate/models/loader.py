@@ -93,20 +93,21 @@ def _line_in(path: Path, error: BaseException) -> str:
 
 
 @cache
-def cache_dir() -> Path:
-    """The first of the cache folders that can be written."""
+def cache_dir(kind: str = "models") -> Path:
+    """The first of the cache folders that can be written, its subfolder ``kind``: the
+    generated ``models``, or the ``kernels`` that ``simulate.compiled_ir`` compiles."""
     home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "driftlab"
     candidates = [Path(os.environ[CACHE_ENV])] if os.environ.get(CACHE_ENV) else [home]
     candidates.append(Path(tempfile.gettempdir()) / f"driftlab-{os.getuid()}")
     for folder in candidates:
-        folder = folder / "models"
+        folder = folder / kind
         try:
             folder.mkdir(parents=True, exist_ok=True)
         except OSError:
             continue
         if os.access(folder, os.W_OK | os.X_OK):
             return folder
-    raise UsageError(f"no writable cache folder for generated models (tried {', '.join(map(str, candidates))})")
+    raise UsageError(f"no writable cache folder for {kind} (tried {', '.join(map(str, candidates))})")
 
 
 def _write_atomically(path: Path, text: str) -> None:

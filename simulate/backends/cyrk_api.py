@@ -1,0 +1,77 @@
+"""CyRK's C API (its ``numba_c_api`` extension) through ctypes, without importing CyRK.
+
+CyRK's package imports numba on import (its ``nbsolve_ivp``), 0.3 to 0.6 s, which a run
+whose right-hand side llvmlite compiled (``simulate.compiled_ir``) has no use for. The
+extension is a shared library of plain C++ functions; this loads it with ctypes and looks
+its functions up by their C++ symbol names. Those names spell each function's parameter
+types, so a CyRK whose API changed fails here with the name of the function, not with a
+crash; ``cyrk_backend.refuse`` checks the version too. These are CyRK's internals: this is
+the one module that knows them.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import importlib.util
+from functools import cache
+from pathlib import Path
+
+from simulate.errors import UsageError
+
+# CyRK's ODEMethod enumeration (cy/cysolver_api.pxd): the methods driftlab runs on CyRK
+METHOD_NUMBERS = {"RK23": 3, "RK45": 4, "DOP853": 5}
+_POINTER, _SIZE, _DOUBLE, _BOOL, _INT = ctypes.c_void_p, ctypes.c_size_t, ctypes.c_double, ctypes.c_bool, ctypes.c_int
+_DOUBLES = ctypes.POINTER(ctypes.c_double)
+# name -> (C++ symbol, result type, argument types)
+_FUNCTIONS = {
+    "solve": ("_Z17numba_cysolve_ivpPFvPddS_PcPFvS0_dS_S0_EEddS_m9ODEMethodmmS0_mmmbS_mS2_P5EventmS_mS_mddb", _POINTER,
+              # diffeq, t_start, t_end, y0, y0_len, method, expected_size, num_extra, args, args_len,
+              # max_num_steps, max_ram_MB, dense_output, t_eval, t_eval_len, pre_eval, events, events_len,
+              # rtols, rtols_len, atols, atols_len, max_step, first_step, keep_solver
+              [_POINTER, _DOUBLE, _DOUBLE, _POINTER, _SIZE, _INT, _SIZE, _SIZE, _POINTER, _SIZE, _SIZE, _SIZE, _BOOL,
+               _POINTER, _SIZE, _POINTER, _POINTER, _SIZE, _POINTER, _SIZE, _POINTER, _SIZE, _DOUBLE, _DOUBLE, _BOOL]),
+    "success": ("_Z20cysolver_get_successPv", _BOOL, [_POINTER]),
+    "size": ("_Z17cysolver_get_sizePv", _SIZE, [_POINTER]),
+    "num_dy": ("_Z19cysolver_get_num_dyPv", _SIZE, [_POINTER]),
+    "steps": ("_Z24cysolver_get_steps_takenPv", _SIZE, [_POINTER]),
+    "status": ("_Z19cysolver_get_statusPv", ctypes.c_int32, [_POINTER]),
+    "t": ("_Z18cysolver_get_t_ptrPv", _DOUBLES, [_POINTER]),
+    "y": ("_Z18cysolver_get_y_ptrPv", _DOUBLES, [_POINTER]),
+    "call_vectorized": ("_Z28cysolver_call_call_vectorizePvPKdmPd", None, [_POINTER, _POINTER, _SIZE, _POINTER]),
+    "free": ("_Z13cysolver_freePv", None, [_POINTER]),
+    "status_message": ("_Z34cysolver_get_status_message_bufferiPcm", None, [ctypes.c_int32, ctypes.c_char_p, _SIZE]),
+}
+
+
+class _Api:
+    """The functions of ``_FUNCTIONS`` as attributes, each a ctypes function (which
+    releases the GIL while it runs)."""
+
+    def __init__(self, library: ctypes.CDLL):
+        for name, (symbol, result, arguments) in _FUNCTIONS.items():
+            try:
+                function = library[symbol]
+            except AttributeError:
+                raise UsageError(f"backend 'cyrk': the installed CyRK has no {name} function of the C API "
+                                 f"driftlab was written for ({symbol}); use --backend scipy") from None
+            function.restype, function.argtypes = result, arguments
+            setattr(self, name, function)
+
+    def message(self, status: int) -> str:
+        """CyRK's words for a status code."""
+        text = ctypes.create_string_buffer(256)
+        self.status_message(status, text, len(text))
+        return text.value.decode(errors="replace")
+
+
+@cache
+def api() -> _Api:
+    """CyRK's C API, loaded once per process."""
+    spec = importlib.util.find_spec("CyRK")  # finds the package without importing it
+    libraries = sorted(Path(spec.submodule_search_locations[0], "nb").glob("numba_c_api*.so")) if spec else []
+    if not libraries:
+        raise UsageError("backend 'cyrk' needs CyRK's C API (CyRK/nb/numba_c_api); pip install 'driftlab[fast]'")
+    return _Api(ctypes.CDLL(str(libraries[0])))
+
+
+__all__ = ["METHOD_NUMBERS", "api"]

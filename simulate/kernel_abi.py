@@ -1,0 +1,36 @@
+"""What the compiled right-hand sides of ``--backend cyrk`` read, whichever compiler made
+them (``simulate.compiled_ir``, else numba's ``simulate.compiled``): no compiler here, so
+a run imports only the one it uses.
+
+A right-hand side is a C callback of the signature CyRK's C++ solvers call,
+``void(double* dy, double t, double* y, double* args)``. ``args`` carries ``p``, then the
+formulation's options, then the address of the backend's control block, three doubles
+that the callback reads and writes while CyRK runs: ``[stop, t, evaluations]``. It counts
+its evaluations there (CyRK reports steps, not evaluations), notes the latest ``t`` (for a
+progress bar), and when ``stop`` is set answers NaN, which ends the integration: that is
+how a run on another thread is interrupted. (CyRK copies ``args``, so the block itself
+cannot be in them.)
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta"), "velocity-naive": ()}  # those compiled, their args
+# projection's right-hand side and recorded rows are the acceleration level's (its loop is
+# simulate.compiled_projection's): compiled, and cached, once for both. So are the DAE
+# formulations' recorded rows (the index-1 reactions, formulations.dae's multipliers)
+COMPILED_AS = {"projection": "acceleration", "ggl": "acceleration", "velocity": "acceleration"}
+
+
+def control_block() -> np.ndarray:
+    """A fresh ``[stop, t, evaluations]`` for one run."""
+    return np.zeros(3)
+
+
+def kernel_args(formulation, control: np.ndarray) -> np.ndarray:
+    """The ``args`` vector for a formulation object: ``p``, its options, the address of
+    ``control`` (bit for bit in a double). ``control`` must outlive the integration."""
+    options = [formulation.settings[name] for name in OPTIONS[COMPILED_AS.get(formulation.name, formulation.name)]]
+    address = np.array([control.ctypes.data], dtype=np.int64).view(np.float64)[0]
+    return np.array([*formulation.p, *options, address], dtype=np.float64)

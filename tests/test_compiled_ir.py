@@ -1,0 +1,122 @@
+"""``simulate.compiled_ir``: the right-hand side and rows compiled by llvmlite from the
+model's generated functions, and CyRK's C API reached without importing CyRK.
+
+Its right-hand sides are checked bit for bit against the Python formulations on every
+built-in model in tests/test_compiled.py, and its rows in tests/test_block_rows.py; here:
+what the translation does with the rest of what the builder prints (conditionals,
+powers, atan2; a construct it does not know), its machine-code cache, and the C API."""
+
+import ctypes
+import os
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+pytest.importorskip("CyRK")  # the [fast] extra; the dev extra installs it, so CI runs these
+
+from simulate import Run, compiled, compiled_ir, simulate  # noqa: E402
+from simulate.backends import cyrk_api, cyrk_backend  # noqa: E402
+from simulate.errors import UsageError  # noqa: E402
+from simulate.formulations import FORMULATIONS  # noqa: E402
+from simulate.kernel_abi import control_block, kernel_args  # noqa: E402
+from simulate.models import loader  # noqa: E402
+
+RHS = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p)
+
+
+def _declaration(tmp_path, name: str, forces: str):
+    """A pendulum on a cable whose forces are ``forces`` (sympy, of x, y, vx, vy, mass, g)."""
+    path = tmp_path / f"{name}.py"
+    path.write_text(textwrap.dedent(f'''\
+        import sympy as sp
+        from simulate.models.builder import Mechanism
+        m = Mechanism("{name}", "a pendulum with odd forces")
+        l = m.parameter("length", 1.0, "cable length", positive=True)
+        mass = m.parameter("mass", 1.0, "mass", positive=True)
+        g = m.parameter("g", 9.81, "gravity")
+        x, vx = m.coordinate("x", "vx")
+        y, vy = m.coordinate("y", "vy")
+        m.mass_matrix(sp.diag(mass, mass))
+        m.forces({forces})
+        lam = m.holonomic("cable", (x**2 + y**2 - l**2) / 2, reaction="R")
+        m.reaction("R", -lam * l)
+        m.initial_state(x=0, y=l, vx=1, vy=0)
+        m.run_defaults(duration=3.0, rtol=1e-10, atol=1e-12)
+        m.draw(points={{"pivot": (0, 0), "mass": (x, y)}}, links=[("cable", "pivot", "mass")], size=l)
+        MODEL = m
+        '''))
+    return loader.load(path)
+
+
+def _rhs_mismatches(model, formulation_name: str, states: np.ndarray) -> int:
+    options = {"omega": 3.5, "zeta": 0.7} if formulation_name == "baumgarte" else {}
+    formulation = FORMULATIONS[formulation_name](model, model.parameter_vector({}), **options)
+    kernel, control = RHS(compiled_ir.rhs_address(model, formulation_name)), control_block()
+    args = kernel_args(formulation, control)
+    mismatches = 0
+    for t, y in zip(np.linspace(0, 5, len(states)), states):
+        y, dy = np.ascontiguousarray(y), np.empty(len(y))
+        kernel(dy.ctypes.data, t, y.ctypes.data, args.ctypes.data)
+        mismatches += int(np.sum(dy != formulation.rhs(t, y)))
+    assert control[2] == len(states)  # each evaluation counted, as the backend's progress needs
+    return mismatches
+
+
+def test_conditionals_powers_and_atan2_are_python_bit_for_bit(tmp_path):
+    # both branches of the conditional are taken (vx changes sign across the states), and
+    # y**5 and (x*x)**(3/2) are libm's pow, as in Python
+    model = _declaration(tmp_path, "odd-forces", "[sp.Piecewise((-vx, vx > 0), (-vy**5, True)), "
+                                                 "mass * g + sp.atan2(vy, vx) * (x**2 + 0.1)**sp.Rational(3, 2)]")
+    assert compiled_ir.compiles(model, "acceleration")
+    states = np.random.default_rng(3).normal(size=(40, 4))
+    assert _rhs_mismatches(model, "acceleration", states) == 0
+    assert _rhs_mismatches(model, "baumgarte", states) == 0
+
+
+def test_a_model_it_cannot_translate_runs_compiled_by_numba(tmp_path):
+    # max() is not among what the translation knows: the backend compiles that model
+    # with numba, and the run takes scipy's steps as every compiled run does
+    model = _declaration(tmp_path, "max-forces", "[-sp.Max(vx, 0), mass * g]")
+    assert not compiled_ir.compiles(model, "acceleration")
+    formulation = FORMULATIONS["acceleration"](model, model.parameter_vector({}))
+    assert cyrk_backend.compiler(formulation) is compiled
+    with pytest.raises(compiled_ir.Untranslatable, match="max"):
+        compiled_ir.rhs_address(model, "acceleration")
+    run = dict(model=str(tmp_path / "max-forces.py"), rtol=1e-10, atol=1e-12, duration=3.0)
+    reference, fast = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
+    assert fast.status == reference.status == "ok" and fast.stats["steps"] == reference.stats["steps"]
+    np.testing.assert_allclose(fast.rows[:, :5], reference.rows[:, :5], rtol=0, atol=1e-12)
+
+
+def _load_in_a_fresh_process(cache: str) -> str:
+    script = ("from simulate import compiled_ir; from simulate.models import MODELS;"
+              "compiled_ir.rhs_address(MODELS['vehicle'], 'baumgarte');"
+              "print(compiled_ir._kernels[('vehicle', 'baumgarte')].from_cache)")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                          env=os.environ | {loader.CACHE_ENV: cache})
+    return done.stdout.strip()
+
+
+def test_a_second_process_loads_the_machine_code_and_a_damaged_file_is_compiled_afresh(tmp_path):
+    cache = str(tmp_path / "cache")
+    assert [_load_in_a_fresh_process(cache) for _ in range(2)] == ["False", "True"]
+    (code,) = (tmp_path / "cache" / "kernels").glob("*.o")
+    size = code.stat().st_size
+    code.write_bytes(code.read_bytes()[:size // 2])  # cut short: loading it would abort the process
+    assert _load_in_a_fresh_process(cache) == "False"
+    assert code.stat().st_size == size  # written again, whole
+    assert _load_in_a_fresh_process(cache) == "True"
+
+
+def test_the_c_api_methods_are_cyrks_own_numbers():
+    from CyRK.cy.pyhelpers import find_ode_method_int  # CyRK's package, here only
+
+    assert cyrk_api.METHOD_NUMBERS == {name: int(find_ode_method_int(name)) for name in cyrk_api.METHOD_NUMBERS}
+
+
+def test_a_cyrk_without_the_c_api_is_refused_in_one_line():
+    with pytest.raises(UsageError, match=r"^backend 'cyrk': the installed CyRK has no solve function .*--backend scipy$"):
+        cyrk_api._Api(ctypes.CDLL(None))  # this process's own symbols: none of CyRK's
