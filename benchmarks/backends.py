@@ -1,6 +1,7 @@
 """The compiled backend (``cyrk``) against the scipy reference, on the same problems in
 the same run: time per step, and separately what the compiled backend costs once per
-process (importing numba and CyRK, compiling or loading the kernel), cold and cached.
+process (importing llvmlite and CyRK's C API, compiling or loading the kernel), cold and
+cached.
 
 Per-step times are steady state (the kernel already compiled; the best of a few runs)
 and include handing every step's state on, as a recording does. For context, CyRK's
@@ -28,11 +29,14 @@ PROBLEMS = {  # tight tolerances and long runs: the work the compiled backend is
 OVERHEAD = """
 import time
 import simulate.models
+model = simulate.models.MODELS["pendulum"]
 started = time.perf_counter()
-import numba, CyRK  # noqa
-from simulate.compiled import rhs_address
+from simulate import compiled_ir
+from simulate.backends.cyrk_api import api
+api()
+compiled_ir._llvm()
 imported = time.perf_counter()
-rhs_address(simulate.models.MODELS["pendulum"], "acceleration")
+compiled_ir.rhs_address(model, "acceleration")
 print(imported - started, time.perf_counter() - imported)
 """
 
@@ -61,8 +65,8 @@ def _pysolve_run(formulation, y0, settings, repeat: int) -> tuple[float, int]:
 
 
 def _overhead(cache_dir: str) -> tuple[float, float]:
-    """(import, compile) seconds in a fresh process, with numba's cache in ``cache_dir``."""
-    env = os.environ | {"NUMBA_CACHE_DIR": cache_dir}
+    """(import, compile) seconds in a fresh process, with driftlab's cache in ``cache_dir``."""
+    env = os.environ | {"DRIFTLAB_CACHE": cache_dir}
     done = subprocess.run([sys.executable, "-c", OVERHEAD], capture_output=True, text=True, check=True, cwd=ROOT,
                           env=env)
     imported, compiled = map(float, done.stdout.split())
@@ -113,5 +117,5 @@ def run(quick: bool = False) -> list[dict]:
         fast = _wall("pendulum", "--backend", "cyrk", "--out", f"{out}/cyrk.mcap")
         rows.append({"benchmark": "default pendulum run, cyrk, wall", "driftlab": fast, "baseline": default,
                      "unit": "s", "ratio": default / fast,
-                     "against": "the same run on backend scipy (kernel cached; why scipy stays the default)"})
+                     "against": "the same run on backend scipy (kernel cached)"})
     return rows

@@ -92,13 +92,14 @@ def help_time(repeat: int) -> dict:
 def per_step_against_nbsolve(duration: float, repeat: int) -> dict:
     from CyRK import nbsolve2_ivp
 
+    from simulate.backends.cyrk_backend import compiler
     from simulate.backends.first_step import first_step
-    from simulate.compiled import control_block, kernel_args, rhs_address
+    from simulate.kernel_abi import control_block, kernel_args
     from simulate.run import Run, _Prepared, execute
 
     prepared = _Prepared(Run(model="pendulum", backend="cyrk", duration=duration, rtol=1e-10, atol=1e-12))
-    formulation = prepared.formulation
-    address, control = rhs_address(prepared.model, formulation.name), control_block()
+    formulation = prepared.formulation  # the right-hand side the run uses (llvmlite's)
+    address, control = compiler(formulation).rhs_address(prepared.model, formulation.name), control_block()
     args = kernel_args(formulation, control)
     step = first_step(formulation.rhs, prepared.y0, duration, method="RK45", rtol=1e-10, atol=1e-12)
 

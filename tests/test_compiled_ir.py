@@ -11,6 +11,7 @@ import os
 import subprocess
 import sys
 import textwrap
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -120,3 +121,18 @@ def test_the_c_api_methods_are_cyrks_own_numbers():
 def test_a_cyrk_without_the_c_api_is_refused_in_one_line():
     with pytest.raises(UsageError, match=r"^backend 'cyrk': the installed CyRK has no solve function .*--backend scipy$"):
         cyrk_api._Api(ctypes.CDLL(None))  # this process's own symbols: none of CyRK's
+
+
+def test_cyrks_cpu_check_runs_and_its_refusal_is_one_line(tmp_path):
+    # CyRK's package checks for AVX2 on import; cyrk_api, which does not import it, runs the
+    # same check from its file: CyRK's own here, then one that refuses, as on a CPU without AVX2
+    import CyRK
+
+    cyrk_api.check_cpu(Path(CyRK.__file__).parent)  # this CPU has AVX2: no error
+    (tmp_path / "_cpu_check.py").write_text(
+        "def check_cpu():\n    raise ImportError('This build of CyRK is compiled for AVX2 but this CPU does not\\n"
+        "support it, so CyRK cannot run here.\\n\\nTo build a copy...')\n")
+    with pytest.raises(UsageError) as refused:
+        cyrk_api.check_cpu(tmp_path)
+    assert str(refused.value) == ("backend 'cyrk': This build of CyRK is compiled for AVX2 but this CPU does not "
+                                  "support it, so CyRK cannot run here. (use --backend scipy)")

@@ -6,7 +6,9 @@ extension is a shared library of plain C++ functions; this loads it with ctypes 
 its functions up by their C++ symbol names. Those names spell each function's parameter
 types, so a CyRK whose API changed fails here with the name of the function, not with a
 crash; ``cyrk_backend.refuse`` checks the version too. These are CyRK's internals: this is
-the one module that knows them.
+the one module that knows them. CyRK's own CPU check (its x86-64 wheels need AVX2 and FMA,
+which its package checks on import, so that a CPU without them gets an explanation rather
+than an illegal instruction) is run here before the library is loaded.
 """
 
 from __future__ import annotations
@@ -71,7 +73,23 @@ def api() -> _Api:
     libraries = sorted(Path(spec.submodule_search_locations[0], "nb").glob("numba_c_api*.so")) if spec else []
     if not libraries:
         raise UsageError("backend 'cyrk' needs CyRK's C API (CyRK/nb/numba_c_api); pip install 'driftlab[fast]'")
+    check_cpu(Path(spec.submodule_search_locations[0]))
     return _Api(ctypes.CDLL(str(libraries[0])))
 
 
-__all__ = ["METHOD_NUMBERS", "api"]
+def check_cpu(package: Path) -> None:
+    """Run CyRK's ``_cpu_check.check_cpu`` (a module of its own, loaded from its file: CyRK's
+    package would import numba) and raise its ``ImportError`` as a one-line ``UsageError``."""
+    spec = importlib.util.spec_from_file_location("driftlab_cyrk_cpu_check", package / "_cpu_check.py")
+    if spec is None or not (package / "_cpu_check.py").exists():
+        return  # a CyRK without the check
+    check = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(check)
+    try:
+        check.check_cpu()
+    except ImportError as error:
+        first_paragraph = " ".join(str(error).split("\n\n")[0].split())
+        raise UsageError(f"backend 'cyrk': {first_paragraph} (use --backend scipy)") from None
+
+
+__all__ = ["METHOD_NUMBERS", "api", "check_cpu"]
