@@ -113,9 +113,14 @@ def run(quick: bool = False) -> list[dict]:
     with tempfile.TemporaryDirectory() as out:
         default = _wall("pendulum", "--out", f"{out}/default.mcap")
         rows.append({"benchmark": "default pendulum run, wall", "driftlab": default, "baseline": 2.0, "unit": "s",
-                     "ratio": 2.0 / default, "against": "the 2 s target (fresh process, imports included)"})
-        fast = _wall("pendulum", "--backend", "cyrk", "--out", f"{out}/cyrk.mcap")
-        rows.append({"benchmark": "default pendulum run, cyrk, wall", "driftlab": fast, "baseline": default,
-                     "unit": "s", "ratio": default / fast,
-                     "against": "the same run on backend scipy (kernel cached)"})
+                     "ratio": 2.0 / default, "against": "the 2 s target (fresh process, imports included, the "
+                                                       "default backend)"})
+        walls: dict[str, list[float]] = {"cyrk": [], "scipy": []}
+        for i in range(repeat):  # alternated, the best of each: the rule of run.default_backend
+            for backend, times in walls.items():
+                times.append(_wall("pendulum", "--backend", backend, "--out", f"{out}/{backend}{i}.mcap"))
+        fast, reference = min(walls["cyrk"]), min(walls["scipy"])
+        rows.append({"benchmark": "default pendulum run, cyrk, wall", "driftlab": fast, "baseline": reference,
+                     "unit": "s", "ratio": reference / fast,
+                     "against": f"the same run on backend scipy (fresh processes, kernel cached, best of {repeat})"})
     return rows

@@ -118,11 +118,11 @@ def _add_run_options(sub, model) -> None:
                          type=str if opt.choices else float, choices=opt.choices or None,
                          metavar="|".join(opt.choices) or "VALUE", help=f"{opt.help} (default {opt.default})")
     daes = [name for name, cls in formulations.items() if cls.kind == "dae"]
-    run.add_argument("--backend", metavar="NAME", help="scipy (the reference; the default for the explicit "
-                     "formulations), cyrk (acceleration, baumgarte and velocity-naive compiled with numba, "
-                     "integrated by CyRK's C++ RK23/RK45/DOP853, projection on a compiled RK45 loop: for long "
-                     "or tight-tolerance runs; its first "
-                     "run on a machine compiles for a few seconds), ida (the DAEs' default) or ida-numba "
+    run.add_argument("--backend", metavar="NAME", help="scipy (the reference for the explicit formulations), "
+                     "cyrk (compiled, integrated by CyRK's C++ RK23/RK45/DOP853 in scipy's steps: acceleration "
+                     "and baumgarte by llvmlite, the default for them where the fast extra is installed; "
+                     "velocity-naive by numba, projection on a numba-compiled RK45 loop), ida (the DAEs' default) "
+                     "or ida-numba "
                      f"(IDA with the residual of {' and '.join(daes)} compiled with numba: several times faster)")
     run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "
                      f"formulations (default RK45, like ode45); IDA for the DAEs ({', '.join(daes)})")

@@ -73,17 +73,14 @@ class Kernels:
 
 
 _kernels: dict = {}  # (model, formulation) -> Kernels, kept alive: CyRK only holds an address
+_sources: dict = {}  # (model, formulation) -> the IR's text or the Untranslatable it raised
 
 
 def compiles(model: Model, formulation: str) -> bool:
-    """Whether this module compiles ``formulation`` on ``model`` (else numba does)."""
-    if COMPILED_AS.get(formulation, formulation) not in FORMULATIONS:
-        return False
-    try:
-        _kernels_for(model, COMPILED_AS.get(formulation, formulation))
-    except Untranslatable:
-        return False
-    return True
+    """Whether this module compiles ``formulation`` on ``model`` (else numba does): known
+    from the IR alone, before anything is compiled."""
+    name = COMPILED_AS.get(formulation, formulation)
+    return name in FORMULATIONS and not isinstance(_source(model, name), Untranslatable)
 
 
 def rhs_address(model: Model, formulation: str) -> int:
@@ -108,10 +105,24 @@ def sample_rows_function(model: Model, formulation) -> Callable[[np.ndarray, np.
 def _kernels_for(model: Model, formulation: str) -> Kernels:
     key = (model.name, formulation)
     if key not in _kernels:
-        engine, from_cache = _engine(str(_module(model, formulation)))
+        source = _source(model, formulation)
+        if isinstance(source, Untranslatable):
+            raise source
+        engine, from_cache = _engine(source)
         _kernels[key] = Kernels(engine, engine.get_function_address("rhs"), engine.get_function_address("rows"),
                                 from_cache)
     return _kernels[key]
+
+
+def _source(model: Model, formulation: str) -> str | Untranslatable:
+    """The IR of ``formulation`` on ``model`` as text, or the ``Untranslatable`` it met."""
+    key = (model.name, formulation)
+    if key not in _sources:
+        try:
+            _sources[key] = str(_module(model, formulation))
+        except Untranslatable as error:
+            _sources[key] = error
+    return _sources[key]
 
 
 # ---------------------------------------------------------------- translation of model functions

@@ -49,7 +49,7 @@ class _Backends(Mapping):
 
 
 BACKENDS = _Backends()
-DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida", "step": "python"}  # by the formulation's kind
+DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida", "step": "python"}  # the reference, by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
 # threads computing blocks' rows at once, where that is done without the GIL (compiled):
 # at 1 us a sample the rows are the longest part of a densely sampled run, and the thread
@@ -76,7 +76,7 @@ class Run:
     atol: float | None = None
     duration: float | None = None
     sample_dt: float | None = None  # None: record every accepted step
-    backend: str | None = None  # None: the one for the formulation's kind (scipy or ida)
+    backend: str | None = None  # None: default_backend's choice
 
     def base_filename(self) -> str:
         """Model, formulation, its options, method and rtol: ``pendulum_baumgarte-omega3_RK45_rtol1e-06.mcap``
@@ -113,9 +113,25 @@ class Run:
         return self.base_filename().removesuffix(".mcap") + extra + ".mcap"
 
     def backend_name(self, default: bool = False) -> str:
-        """The backend that integrates the run (``default``: the one for its formulation's kind)."""
-        fallback = DEFAULT_BACKEND[get_formulation(self.formulation).kind]
-        return fallback if default or self.backend is None else self.backend
+        """The backend that integrates the run (``default``: the one it gets without ``backend``)."""
+        if default or self.backend is None:
+            return default_backend(self.model, self.formulation, self.method)
+        return self.backend
+
+
+def default_backend(model: str, formulation: str, method: str | None) -> str:
+    """The backend of a run that names none: ``cyrk`` for the formulations it compiles with
+    llvmlite (acceleration and baumgarte, on a model whose functions it translates) by one
+    of its methods, where it can run (the fast extra installed, a CPU it was built for);
+    otherwise the reference for the formulation's kind (scipy, ida, python). The
+    benchmarked rule of docs/compiled.md#the-default-backend: such a run is faster on cyrk
+    from a process's first run on, and takes scipy's steps."""
+    kind = get_formulation(formulation).kind
+    fast = BACKENDS["cyrk"]
+    if kind == "ode" and (method is None or method in fast.METHODS) and fast.runs_by_default(get_model(model),
+                                                                                             formulation):
+        return "cyrk"
+    return DEFAULT_BACKEND[kind]
 
 
 @dataclass

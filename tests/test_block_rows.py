@@ -10,8 +10,9 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
+from simulate.formulations import get_formulation
 from simulate.models import MODELS
-from simulate.run import Run, _Prepared, simulate
+from simulate.run import DEFAULT_BACKEND, Run, _Prepared, simulate
 
 
 def _pendulum_batch():
@@ -108,10 +109,15 @@ def _parameters(model_name):  # away from the defaults, so that a parameter read
     return {prm.name: prm.default * 1.3 + 0.1 for prm in MODELS[model_name].parameters}
 
 
+def _reference(formulation: str) -> str:
+    """The reference backend of the formulation's kind (not cyrk, whose rows are compiled)."""
+    return DEFAULT_BACKEND[get_formulation(formulation).kind]
+
+
 @pytest.mark.parametrize("model_name,formulation,options", CASES)
 def test_block_wise_rows_from_batch_functions_equal_per_sample_rows(model_name, formulation, options):
     prepared = _Prepared(Run(model=model_name, formulation=formulation, formulation_options=options,
-                             parameters=_parameters(model_name)))
+                             parameters=_parameters(model_name), backend=_reference(formulation)))
     prepared.model = _WithBatch(prepared.model, BATCHES[model_name]())
     t, y = _states(model_name)
     block = prepared._batch_rows(prepared.model.batch, t, y)
@@ -131,7 +137,7 @@ def test_without_a_block_wise_form_the_rows_are_taken_one_by_one():
 def test_a_singular_block_falls_back_to_the_sample_that_says_where():
     from simulate.errors import NumericalFailure
 
-    prepared = _Prepared(Run())
+    prepared = _Prepared(Run(backend="scipy"))
     prepared.model = _WithBatch(prepared.model, _pendulum_batch())
     t, y = np.array([0.0, 0.5]), np.array([[0.0, 1.0, 1.0, 0.0], [0.0, 0.0, 1.0, 0.0]])  # the mass at the pivot
     with pytest.raises(NumericalFailure, match="singular at t=0.5"):

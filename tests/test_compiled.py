@@ -73,7 +73,7 @@ def test_same_steps_and_states_as_scipy(model_name, formulation_name):
     # outputs to 1e-10 (the steps are the same, test_identical_steps_on_both_backends)
     run = dict(model=model_name, formulation=formulation_name, sample_dt=0.25,
                formulation_options=OPTIONS.get(formulation_name, {}), **TIGHT)
-    reference, compiled = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
+    reference, compiled = simulate(Run(backend="scipy", **run)), simulate(Run(backend="cyrk", **run))
     assert compiled.status == reference.status == "ok"
     assert compiled.stats["steps"] == reference.stats["steps"]
     assert compiled.stats["nfev"] == reference.stats["nfev"]
@@ -99,7 +99,8 @@ def test_identical_steps_on_both_backends(model_name, method):
     The scipy backend's steppers do CyRK's floating-point operations and both right-hand
     sides do the same ones (docs/compiled.md)."""
     every_step = dict(model=model_name, method=method, **TIGHT)
-    reference, compiled = simulate(Run(**every_step)), simulate(Run(backend="cyrk", **every_step))
+    reference = simulate(Run(backend="scipy", **every_step))
+    compiled = simulate(Run(backend="cyrk", **every_step))
     assert compiled.status == reference.status == "ok"
     assert compiled.stats["steps"] == reference.stats["steps"] > 50
     assert compiled.stats["nfev"] == reference.stats["nfev"]
@@ -132,7 +133,7 @@ def test_the_first_step_rule_is_scipys(model_name, method):
 
 def test_every_step_is_recorded_like_scipy():
     run = dict(model="vehicle", rtol=1e-6, atol=1e-9, duration=30.0)
-    reference, compiled = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
+    reference, compiled = simulate(Run(backend="scipy", **run)), simulate(Run(backend="cyrk", **run))
     assert len(compiled.rows) == len(reference.rows) == reference.stats["steps"] + 1
     # 1e-9 of the value: the double pendulum's link tensions reach ~60 N, and it is chaotic
     np.testing.assert_allclose(compiled.rows, reference.rows, rtol=1e-9, atol=1e-9)
@@ -204,7 +205,7 @@ def test_other_backends_never_import_numba():
 
 
 def test_velocity_naive_stops_with_the_same_diagnosis_as_scipy():
-    reference = simulate(Run(formulation="velocity-naive"))
+    reference = simulate(Run(formulation="velocity-naive", backend="scipy"))
     compiled = simulate(Run(formulation="velocity-naive", backend="cyrk"))
     assert compiled.status == reference.status == "failed" and "is singular" in compiled.reason
     assert compiled.reason == reference.reason and compiled.stats == reference.stats

@@ -87,7 +87,7 @@ def test_a_model_it_cannot_translate_runs_compiled_by_numba(tmp_path):
     with pytest.raises(compiled_ir.Untranslatable, match="max"):
         compiled_ir.rhs_address(model, "acceleration")
     run = dict(model=str(tmp_path / "max-forces.py"), rtol=1e-10, atol=1e-12, duration=3.0)
-    reference, fast = simulate(Run(**run)), simulate(Run(backend="cyrk", **run))
+    reference, fast = simulate(Run(backend="scipy", **run)), simulate(Run(backend="cyrk", **run))
     assert fast.status == reference.status == "ok" and fast.stats["steps"] == reference.stats["steps"]
     np.testing.assert_allclose(fast.rows[:, :5], reference.rows[:, :5], rtol=0, atol=1e-12)
 

@@ -4,6 +4,8 @@ needs them (the time it takes is measured by benchmarks/cli.py, not here)."""
 import subprocess
 import sys
 
+import pytest
+
 HEAVY = ("scipy", "numba", "rerun", "pandas", "matplotlib", "dask", "sympy", "CyRK", "sksundae", "mcap", "tqdm")
 
 
@@ -25,7 +27,7 @@ def test_a_models_help_imports_no_heavy_package_either():
 
 
 def test_a_run_imports_what_it_needs(tmp_path):
-    imported = _imported_by(["pendulum", "--duration", "0.1", "--out", str(tmp_path / "r.mcap")])
+    imported = _imported_by(["pendulum", "--duration", "0.1", "--backend", "scipy", "--out", str(tmp_path / "r.mcap")])
     assert {"scipy", "mcap", "tqdm"} <= imported and imported.isdisjoint({"numba", "CyRK", "pandas", "matplotlib"})
 
 
@@ -34,10 +36,11 @@ def test_a_compiled_run_loads_neither_numba_nor_scipy(tmp_path):
     (simulate.compiled_ir) and reaches CyRK's solver through ctypes, so neither numba nor
     CyRK's package (which imports numba) nor scipy loads; velocity-naive's least squares
     is compiled by numba."""
-    run = ["pendulum", "--backend", "cyrk", "--duration", "0.1", "--out"]
+    pytest.importorskip("CyRK")
+    run = ["pendulum", "--duration", "0.1", "--out"]  # the default backend where CyRK is installed: cyrk
     imported = _imported_by([*run, str(tmp_path / "r.mcap")])
     assert "llvmlite" in imported and imported.isdisjoint({"numba", "CyRK", "scipy"}), imported
-    naive = _imported_by([*run, str(tmp_path / "naive.mcap"), "--formulation", "velocity-naive"])
+    naive = _imported_by([*run, str(tmp_path / "naive.mcap"), "--formulation", "velocity-naive", "--backend", "cyrk"])
     assert "numba" in naive and "CyRK" not in naive and (tmp_path / "naive.mcap").exists()
 
 

@@ -96,7 +96,7 @@ def test_a_signal_is_honoured_within_a_second_whatever_the_solver_does(tmp_path)
             return plain(self, t, y)
         Acceleration.rhs = stuck
         print("started", flush=True)
-        sys.exit(cli.main(["pendulum", "--duration", "10", "--out", {str(out)!r}]))
+        sys.exit(cli.main(["pendulum", "--duration", "10", "--backend", "scipy", "--out", {str(out)!r}]))
     """
     process = subprocess.Popen([sys.executable, "-c", textwrap.dedent(script)], stdout=subprocess.PIPE,
                                stderr=subprocess.PIPE, text=True)
@@ -195,7 +195,8 @@ def test_a_replay_onto_a_full_disk_is_a_one_line_error_and_leaves_nothing(tmp_pa
 # -- item 15: Ctrl-C at any moment --------------------------------------------------------------------
 
 @pytest.mark.parametrize("program, argv, module", [
-    ("simulate.cli", ["pendulum", "--duration", "1"], "scipy"),
+    ("simulate.cli", ["pendulum", "--duration", "1", "--backend", "scipy"], "scipy"),
+    ("simulate.cli", ["pendulum", "--duration", "1"], "llvmlite.binding"),  # the default backend's compiler
     ("simulate.cli", ["study"], "scipy.integrate"),
     ("simulate.cli", ["pendulum", "--duration", "1"], "google.protobuf"),
 ])
@@ -375,11 +376,12 @@ def test_default_file_names_name_every_setting_that_differs_from_the_defaults(tm
     assert listing(tmp_path / "recordings") == [
         "pendulum_acceleration_RK45_rtol1e-03_duration=1.mcap",
         "pendulum_acceleration_RK45_rtol1e-08_v0=2_atol=1e-09_duration=1_sample_dt=0.01.mcap"]
+    other = "scipy" if Run(model="vehicle").backend_name() == "cyrk" else "cyrk"  # not the default backend
     names = {Run(model="vehicle", parameters={"steer_amplitude": 0.4}, sample_dt=0.05).default_filename(),
-             Run(model="vehicle").default_filename(), Run(model="vehicle", backend="cyrk").default_filename(),
+             Run(model="vehicle").default_filename(), Run(model="vehicle", backend=other).default_filename(),
              Run(model="vehicle", initial_state={"vx": 0.0}).default_filename()}  # vx0 = 0 is the default
     assert names == {"vehicle_acceleration_RK45_rtol1e-05_steer_amplitude=0.4_sample_dt=0.05.mcap",
-                     "vehicle_acceleration_RK45_rtol1e-05.mcap", "vehicle_acceleration_RK45_rtol1e-05_backend=cyrk.mcap"}
+                     "vehicle_acceleration_RK45_rtol1e-05.mcap", f"vehicle_acceleration_RK45_rtol1e-05_backend={other}.mcap"}
     assert simulate_cli.build_parser().parse_args(["study"]).out.as_posix() == "recordings/study"
 
 

@@ -30,13 +30,16 @@ from __future__ import annotations
 import importlib.util
 import threading
 from collections.abc import Callable
+from functools import cache
 
 import numpy as np
 
 from simulate.backends import Outcome, grid_points, require_tested_version
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
+from simulate.formulations import get_formulation
 from simulate.formulations.base import Formulation
+from simulate.models.base import Model
 
 KIND = "ode"
 METHODS = ("RK45", "RK23", "DOP853")  # the explicit methods of CyRK that are also scipy's
@@ -64,6 +67,28 @@ def refuse(formulation_class: type[Formulation], method: str) -> None:
     if importlib.util.find_spec("CyRK") is None or importlib.util.find_spec("numba") is None:
         raise UsageError("backend 'cyrk' needs CyRK and numba: pip install 'driftlab[fast]'")
     require_tested_version("CyRK", INTERNALS_TESTED, "backend 'cyrk'")
+
+
+def runs_by_default(model: Model, formulation_name: str) -> bool:
+    """Whether a run of ``formulation_name`` on ``model`` that names no backend gets this one
+    (``run.default_backend``): where llvmlite compiles it (no numba to load, which a short
+    run would not recoup) and CyRK can run (installed in a tested version, on a CPU it was
+    built for)."""
+    from simulate import compiled_ir
+
+    return _can_run() and compiled_ir.compiles(model, formulation_name) and formulation_name in compiled_ir.FORMULATIONS
+
+
+@cache
+def _can_run() -> bool:
+    from simulate.backends.cyrk_api import api
+
+    try:
+        refuse(get_formulation("acceleration"), DEFAULT_METHOD)
+        api()
+    except UsageError:
+        return False
+    return True
 
 
 def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
