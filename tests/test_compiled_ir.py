@@ -112,10 +112,13 @@ def test_a_second_process_loads_the_machine_code_and_a_damaged_file_is_compiled_
     assert _load_in_a_fresh_process(cache) == "True"
 
 
-def test_the_c_api_methods_are_cyrks_own_numbers():
-    from CyRK.cy.pyhelpers import find_ode_method_int  # CyRK's package, here only
+def test_the_c_api_methods_and_messages_are_cyrks_own():
+    from CyRK import get_error_message  # CyRK's package, here only
+    from CyRK.cy.pyhelpers import find_ode_method_int
 
     assert cyrk_api.METHOD_NUMBERS == {name: int(find_ode_method_int(name)) for name in cyrk_api.METHOD_NUMBERS}
+    for status in (-8, -2, -1, 0, 1):
+        assert cyrk_api.api().message(status) == get_error_message(status)
 
 
 def test_a_cyrk_without_the_c_api_is_refused_in_one_line():
@@ -136,3 +139,17 @@ def test_cyrks_cpu_check_runs_and_its_refusal_is_one_line(tmp_path):
         cyrk_api.check_cpu(tmp_path)
     assert str(refused.value) == ("backend 'cyrk': This build of CyRK is compiled for AVX2 but this CPU does not "
                                   "support it, so CyRK cannot run here. (use --backend scipy)")
+
+
+def test_the_default_backend_is_cyrk_where_llvmlite_compiles_the_run(tmp_path, monkeypatch):
+    # run.default_backend's rule (docs/compiled.md#the-default-backend)
+    _declaration(tmp_path, "max-default", "[-sp.Max(vx, 0), mass * g]")  # untranslatable: numba's on cyrk
+    cases = [("pendulum", "acceleration", None, "cyrk"), ("vehicle", "baumgarte", "DOP853", "cyrk"),
+             ("knife-edge", "acceleration", "RK23", "cyrk"), ("pendulum", "acceleration", "Radau", "scipy"),
+             ("pendulum", "velocity-naive", None, "scipy"), ("pendulum", "projection", None, "scipy"),
+             ("pendulum", "ggl", None, "ida"), ("pendulum", "rattle", None, "python"),
+             (str(tmp_path / "max-default.py"), "acceleration", None, "scipy")]
+    for model, formulation, method, backend in cases:
+        assert Run(model=model, formulation=formulation, method=method).backend_name() == backend, (model, formulation)
+    monkeypatch.setattr(cyrk_backend, "_can_run", lambda: False)  # CyRK missing, untested, or the CPU without AVX2
+    assert Run().backend_name() == "scipy"

@@ -76,7 +76,7 @@ def runs_by_default(model: Model, formulation_name: str) -> bool:
     built for)."""
     from simulate import compiled_ir
 
-    return _can_run() and compiled_ir.compiles(model, formulation_name) and formulation_name in compiled_ir.FORMULATIONS
+    return formulation_name in compiled_ir.FORMULATIONS and _can_run() and compiled_ir.compiles(model, formulation_name)
 
 
 @cache
