@@ -42,6 +42,9 @@ from simulate.kernel_abi import COMPILED_AS, OPTIONS, control_block, kernel_args
 from simulate.models.base import Model
 
 FORMULATIONS = ("acceleration", "baumgarte")  # those compiled here (velocity-naive's least squares is numba's)
+# the largest augmented system whose elimination is unrolled: its code grows as the cube of
+# the size, and LLVM's time with it; numba's loops take larger ones (the built-in models': 4 to 6)
+MAX_SYSTEM = 16
 DOUBLE, INDEX, FLAG = ir.DoubleType(), ir.IntType(64), ir.IntType(1)
 POINTER = DOUBLE.as_pointer()
 RHS_TYPE = ir.FunctionType(ir.VoidType(), [POINTER, DOUBLE, POINTER, POINTER])  # CyRK's callback
@@ -151,6 +154,8 @@ class _Translation:
         self.arguments = [a.arg for a in definition.args.args]
 
     def emit(self, builder: ir.IRBuilder, arguments: dict) -> list:
+        if not set(self.arguments) <= set(arguments):
+            raise Untranslatable(f"arguments {', '.join(self.arguments)}")
         names = {name: arguments[name] for name in self.arguments}
         for assignment in self.assignments:
             names[assignment.targets[0].id] = _Expression(builder, names).value(assignment.value)
@@ -213,12 +218,10 @@ class _Expression:
             case ast.Call(func=ast.Name(id="abs"), args=[arg], keywords=[]) if "abs" not in self.names:
                 operand = self.value(arg)
                 return abs(operand) if _folds(operand) else self._call("llvm.fabs.f64", [operand])
-            case ast.IfExp():
+            case ast.IfExp():  # Python evaluates one branch; both are pure, so select is the same
                 condition = self._condition(node.test)
-                chosen, other = self.value(node.body), self.value(node.orelse)
-                if isinstance(condition, bool):
-                    return chosen if condition else other
-                return self.builder.select(condition, self._double(chosen), self._double(other))
+                return self.builder.select(condition, self._double(self.value(node.body)),
+                                           self._double(self.value(node.orelse)))
         raise Untranslatable(f"the expression {ast.unparse(node)}")
 
     def _binary(self, op, left, right):
@@ -244,8 +247,6 @@ class _Expression:
         match node:
             case ast.Compare(left=left, ops=[op], comparators=[right]) if type(op) in COMPARE:
                 a, b = self.value(left), self.value(right)
-                if _folds(a) and _folds(b):
-                    return bool(ast.literal_eval(f"{a!r} {COMPARE[type(op)][0]} {b!r}"))
                 symbol, ordered = COMPARE[type(op)]
                 compare = self.builder.fcmp_ordered if ordered else self.builder.fcmp_unordered
                 return compare(symbol, self._double(a), self._double(b))
@@ -285,13 +286,15 @@ def _module(model: Model, formulation: str) -> ir.Module:
     if feedback and model.phi is not None:
         functions["phi"] = _Translation(model.phi)
     n, k, n_p = len(model.coordinates), len(model.reactions), len(model.parameters)
+    if n + k > MAX_SYSTEM:
+        raise Untranslatable(f"an augmented system of {n + k} rows (at most {MAX_SYSTEM} are unrolled)")
     n_args = n_p + len(OPTIONS[formulation]) + 1
     module = ir.Module(name=f"{model.name}_{formulation}")
-    solve = _solve_function(module, n + k)
-
     size = n + k
+    solve = _solve_function(module, size)
 
-    def stack_arrays(builder):  # in the entry block, before any branch: then they live in registers
+    def stack_arrays(builder):
+        # in the entry block, before any branch: one stack frame a call, not an array a sample
         return builder.alloca(DOUBLE, size * size), builder.alloca(DOUBLE, size)
 
     def solution(builder, t, q, v, args, A, b) -> None:
@@ -330,6 +333,13 @@ def _module(model: Model, formulation: str) -> ir.Module:
             for i in range(size):
                 _store(builder, b, i, math.nan)
 
+    _emit_rhs(module, n, n_args, solution, stack_arrays)
+    _emit_rows(module, model, functions, solution, stack_arrays)
+    return module
+
+
+def _emit_rhs(module: ir.Module, n: int, n_args: int, solution, stack_arrays) -> None:
+    """``rhs(dy, t, y, args)``: CyRK's callback, with the control block's stop and counts."""
     rhs = ir.Function(module, RHS_TYPE, "rhs")
     dy, t, y, args = rhs.args
     builder = ir.IRBuilder(rhs.append_basic_block("entry"))
@@ -350,6 +360,11 @@ def _module(model: Model, formulation: str) -> ir.Module:
                 _store(builder, dy, n + i, _load(builder, b, i))
     builder.ret_void()
 
+
+def _emit_rows(module: ir.Module, model: Model, functions: dict, solution, stack_arrays) -> None:
+    """``rows(t, Y, count, args, out)``: each sample's recorded columns, ``model.fields``:
+    t, the state, the reactions from the solution's multipliers, residuals, extras."""
+    n, k, n_p, width = len(model.coordinates), len(model.reactions), len(model.parameters), len(model.fields)
     rows = ir.Function(module, ROWS_TYPE, "rows")
     times, states, count, args, out = rows.args
     entry = rows.append_basic_block("entry")
@@ -360,7 +375,6 @@ def _module(model: Model, formulation: str) -> ir.Module:
     builder.position_at_end(sample)
     s = builder.phi(INDEX)
     s.add_incoming(ir.Constant(INDEX, 0), entry)
-    width = len(model.fields)
     t = builder.load(builder.gep(times, [s]))
     state = builder.gep(states, [builder.mul(s, ir.Constant(INDEX, 2 * n))])
     row = builder.gep(out, [builder.mul(s, ir.Constant(INDEX, width))])
@@ -380,7 +394,6 @@ def _module(model: Model, formulation: str) -> ir.Module:
     builder.cbranch(builder.icmp_signed("<", following, count), sample, done)
     builder.position_at_end(done)
     builder.ret_void()
-    return module
 
 
 def _solve_function(module: ir.Module, size: int) -> ir.Function:
