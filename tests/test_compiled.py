@@ -237,6 +237,43 @@ def test_a_run_is_interrupted_part_way_and_keeps_its_steps():
     assert len(t) <= outcome.stats["steps"] + 1 and outcome.stats["nfev"] >= 6 * (len(t) - 1)
 
 
+def test_an_interrupted_run_on_a_grid_records_the_grid_up_to_the_stop():
+    # CyRK keeps no dense output of a stopped solve: the backend solves again to the last
+    # grid time passed. The samples are on the grid and on the pendulum's circle (np.empty's
+    # zeros were recorded before)
+    from simulate.errors import Interrupted
+
+    model = MODELS["pendulum"]
+    formulation = FORMULATIONS["acceleration"](model, model.parameter_vector({}))
+    samples = []
+
+    def on_progress(t):
+        if t > 0:
+            raise Interrupted("SIGINT")
+
+    outcome = cyrk_backend.integrate(formulation, model.consistent_initial_state(model.parameter_vector({}), {}),
+                                     1e5, method="RK45", rtol=1e-10, atol=1e-13, on_progress=on_progress,
+                                     sample_dt=0.1, on_samples=lambda t, y: samples.append((t, y)))
+    t = np.concatenate([block for block, _ in samples])
+    y = np.concatenate([block for _, block in samples])
+    assert outcome.status == "interrupted" and len(t) > 10
+    np.testing.assert_array_equal(t, np.arange(len(t)) * 0.1)
+    np.testing.assert_allclose(y[:, 0] ** 2 + y[:, 1] ** 2, 1.0, atol=1e-5)  # acceleration drifts ~1e-6
+
+
+def test_a_failed_run_on_a_grid_records_scipys_grid_up_to_the_failure():
+    # the pendulum at a loose atol drifts into its pivot and the step size collapses at
+    # t = 331 s on both backends: the same grid, equal to round-off but in the solve's last
+    # (cut) step, whose point is within the integration error
+    run = dict(model="pendulum", rtol=1e-11, atol=1e-2, duration=400.0, sample_dt=0.5)
+    reference, compiled = simulate(Run(backend="scipy", **run)), simulate(Run(backend="cyrk", **run))
+    assert compiled.status == reference.status == "failed"
+    assert compiled.rows.shape == reference.rows.shape and compiled.rows[-1, 0] == reference.rows[-1, 0] == 331.0
+    states = slice(1, 5)
+    assert np.max(np.abs(compiled.rows[:-1, states] - reference.rows[:-1, states])) < 1e-12
+    assert np.max(np.abs(compiled.rows[-1, states] - reference.rows[-1, states])) < 1e-2
+
+
 @pytest.mark.parametrize("package,version,run", [
     ("CyRK", "0.21.0", dict(backend="cyrk")),
     ("scipy", "1.16.2", dict(formulation="projection")),

@@ -39,7 +39,8 @@ _FUNCTIONS = {
     "status": ("_Z19cysolver_get_statusPv", ctypes.c_int32, [_POINTER]),
     "t": ("_Z18cysolver_get_t_ptrPv", _DOUBLES, [_POINTER]),
     "y": ("_Z18cysolver_get_y_ptrPv", _DOUBLES, [_POINTER]),
-    "call_vectorized": ("_Z28cysolver_call_call_vectorizePvPKdmPd", None, [_POINTER, _POINTER, _SIZE, _POINTER]),
+    "call_vectorized": ("_Z28cysolver_call_call_vectorizePvPKdmPd", ctypes.c_int32,  # a CyrkErrorCodes
+                        [_POINTER, _POINTER, _SIZE, _POINTER]),
     "free": ("_Z13cysolver_freePv", None, [_POINTER]),
     "status_message": ("_Z34cysolver_get_status_message_bufferiPcm", None, [ctypes.c_int32, ctypes.c_char_p, _SIZE]),
 }
@@ -48,6 +49,8 @@ _FUNCTIONS = {
 class _Api:
     """The functions of ``_FUNCTIONS`` as attributes, each a ctypes function (which
     releases the GIL while it runs)."""
+
+    NO_ERROR = 0  # CyrkErrorCodes::NO_ERROR, what call_vectorized returns when it interpolated
 
     def __init__(self, library: ctypes.CDLL):
         for name, (symbol, result, arguments) in _FUNCTIONS.items():

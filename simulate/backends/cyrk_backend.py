@@ -139,10 +139,22 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         if sample_dt is None:
             blocks = ((t[start:start + BLOCK], y[start:start + BLOCK]) for start in range(0, t.size, BLOCK))
         else:
-            blocks = _dense_blocks(cyrk, result, y0, sample_dt, float(t[-1]), finished=not reason)
+            sampled_to = float(t[-1])
+            if not cyrk.success(result):
+                # CyRK keeps no dense output of a solve that failed or was stopped: solve again
+                # to the last grid time the first one passed. It takes the same steps (they
+                # depend on the states only) but its last, cut to end there, so the grid is
+                # scipy's to round-off but in that last step (to the integration error)
+                cyrk.free(result)
+                result = 0  # freed: not again below, whatever _solve_again does
+                grid = grid_points(max(1, int(sampled_to / sample_dt) - 1), sample_dt, sampled_to, finished=False)
+                sampled_to = float(grid[-1]) if grid.size else 0.0
+                result = _solve_again(cyrk, address, formulation, y0, sampled_to, method, rtol, atol, step)
+            blocks = _dense_blocks(cyrk, result, y0, sample_dt, sampled_to, finished=not reason)
         late = _hand_on(blocks, on_samples, on_progress if stop is None else None)
     finally:
-        cyrk.free(result)
+        if result:
+            cyrk.free(result)
     if late is not None:
         return Outcome("interrupted", late, stats)
     if stop is not None:
@@ -150,16 +162,41 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     return Outcome("failed", reason, stats) if reason else Outcome("ok", stats=stats)
 
 
+def _solve_again(cyrk, address: int, formulation: Formulation, y0: np.ndarray, end: float, method: str,
+                 rtol: float, atol: float, step: float) -> int:
+    """A second solve from 0 to ``end`` with the same first step (at most half the span, as
+    CyRK accepts), kept for its dense output: its result, or 0 if it did not succeed either
+    (then the grid has only the initial state). It takes as long as the first took to get
+    there; a second Ctrl-C stops it (``_solve_watched``)."""
+    from simulate.kernel_abi import control_block, kernel_args
+
+    if end <= 0.0:
+        return 0
+    control = control_block()  # the first one's stop is set
+    args = kernel_args(formulation, control)
+    result, stop = _solve_watched(lambda: _solve(cyrk, address, y0, end, method, args, rtol, atol,
+                                                 min(step, end / 2), dense=True), control, None)
+    if result and (stop is not None or not cyrk.success(result)):
+        cyrk.free(result)
+        return 0
+    return result or 0
+
+
 def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, finished: bool):
     """The initial state, then the ``sample_dt`` grid up to ``t_end`` from CyRK's dense
-    output, ``BLOCK`` points at a time: a 10^7-sample run never holds more than a block."""
+    output, ``BLOCK`` points at a time: a 10^7-sample run never holds more than a block.
+    Without a result (``_solve_again``'s 0), the initial state only."""
     yield np.array([0.0]), y0[None, :]
+    if not result:
+        return
     first = max(1, int(t_end / sample_dt) - 1)  # the grid's last points, to count it without making it
     count = first - 1 + grid_points(first, sample_dt, t_end, finished).size
     for start in range(1, count + 1, BLOCK):
         times = np.arange(start, min(start + BLOCK, count + 1)) * sample_dt  # as grid_points computes them
         states = np.empty((times.size, y0.size))
-        api.call_vectorized(result, times.ctypes.data, times.size, states.ctypes.data)
+        status = api.call_vectorized(result, times.ctypes.data, times.size, states.ctypes.data)
+        if status != api.NO_ERROR:  # states would hold whatever memory np.empty gave
+            raise RuntimeError(f"CyRK's dense output at t={times[0]!r}..{times[-1]!r}: {api.message(status)}")
         yield times, states
 
 
