@@ -261,6 +261,15 @@ def test_an_interrupted_run_on_a_grid_records_the_grid_up_to_the_stop():
     np.testing.assert_allclose(y[:, 0] ** 2 + y[:, 1] ** 2, 1.0, atol=1e-5)  # acceleration drifts ~1e-6
 
 
+def test_the_grids_last_point_past_the_end_by_a_rounding_is_sampled():
+    # 9 * 1e-3 is 0.009000000000000001, past the run's end 0.009: CyRK's dense output refuses
+    # it, so it is taken at the end (np.empty's memory was recorded there before)
+    run = dict(duration=0.009, sample_dt=1e-3)
+    reference, compiled = simulate(Run(backend="scipy", **run)), simulate(Run(backend="cyrk", **run))
+    assert compiled.rows.shape == reference.rows.shape == (10, len(reference.fields))
+    np.testing.assert_allclose(compiled.rows[:, 1:5], reference.rows[:, 1:5], rtol=0, atol=1e-13)
+
+
 def test_a_failed_run_on_a_grid_records_scipys_grid_up_to_the_failure():
     # the pendulum at a loose atol drifts into its pivot and the step size collapses at
     # t = 331 s on both backends: the same grid, equal to round-off but in the solve's last

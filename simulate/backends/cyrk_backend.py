@@ -194,7 +194,10 @@ def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, f
     for start in range(1, count + 1, BLOCK):
         times = np.arange(start, min(start + BLOCK, count + 1)) * sample_dt  # as grid_points computes them
         states = np.empty((times.size, y0.size))
-        status = api.call_vectorized(result, times.ctypes.data, times.size, states.ctypes.data)
+        # the last k * dt may pass t_end by a rounding (grid_blocks leaves it room): CyRK's
+        # dense output refuses a t outside the solve, so that one is taken at t_end itself
+        queried = np.minimum(times, t_end)
+        status = api.call_vectorized(result, queried.ctypes.data, times.size, states.ctypes.data)
         if status != api.NO_ERROR:  # states would hold whatever memory np.empty gave
             raise RuntimeError(f"CyRK's dense output at t={times[0]!r}..{times[-1]!r}: {api.message(status)}")
         yield times, states
