@@ -120,7 +120,7 @@ def _add_run_options(sub, model) -> None:
     daes = [name for name, cls in formulations.items() if cls.kind == "dae"]
     run.add_argument("--backend", metavar="NAME", help="scipy (the reference for the explicit formulations), "
                      "cyrk (compiled, integrated by CyRK's C++ RK23/RK45/DOP853 in scipy's steps: acceleration "
-                     "and baumgarte by llvmlite, the default for them where the fast extra is installed; "
+                     "and baumgarte by llvmlite, the default for them where CyRK runs; "
                      "velocity-naive by numba, projection on a numba-compiled RK45 loop), ida (the DAEs' default) "
                      "or ida-numba "
                      f"(IDA with the residual of {' and '.join(daes)} compiled with numba: several times faster)")

@@ -36,8 +36,8 @@ def _backend(formulation: str) -> str | None:
 
 
 def _have(module: str) -> bool:
-    import importlib.util
-    return importlib.util.find_spec(module) is not None
+    from simulate.backends import installed
+    return installed(module)
 
 
 def matched_rtol(model: str, formulation: str, rate: float, probe_duration: float) -> float:

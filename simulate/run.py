@@ -122,7 +122,7 @@ class Run:
 def default_backend(model: str, formulation: str, method: str | None) -> str:
     """The backend of a run that names none: ``cyrk`` for the formulations it compiles with
     llvmlite (acceleration and baumgarte, on a model whose functions it translates) by one
-    of its methods, where it can run (the fast extra installed, a CPU it was built for);
+    of its methods, where it can run (CyRK and llvmlite installed, a CPU CyRK was built for);
     otherwise the reference for the formulation's kind (scipy, ida, python). The
     benchmarked rule of docs/compiled.md#the-default-backend: such a run is faster on cyrk
     from a process's first run on, and takes scipy's steps."""

@@ -12,7 +12,7 @@ import sys
 import numpy as np
 import pytest
 
-pytest.importorskip("CyRK")  # the [fast] extra; the dev extra installs it, so CI runs these
+pytest.importorskip("CyRK")  # a dependency where CyRK has wheels (x86-64 Linux: CI runs these)
 
 from simulate import Run, compiled, compiled_ir, simulate  # noqa: E402
 from simulate.backends import cyrk_backend, scipy_ivp  # noqa: E402

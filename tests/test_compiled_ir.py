@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("CyRK")  # the [fast] extra; the dev extra installs it, so CI runs these
+pytest.importorskip("CyRK")  # a dependency where CyRK has wheels (x86-64 Linux: CI runs these)
 
 from simulate import Run, compiled, compiled_ir, simulate  # noqa: E402
 from simulate.backends import cyrk_api, cyrk_backend  # noqa: E402

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-pytest.importorskip("numba")  # the [fast] extra; the dev extra installs it, so CI runs these
+pytest.importorskip("numba")  # a dependency of driftlab (CI runs these)
 
 from simulate import Run, simulate  # noqa: E402
 from simulate.backends import ida_numba  # noqa: E402

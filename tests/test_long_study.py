@@ -12,13 +12,13 @@ def test_duration_goes_with_long(cli, tmp_path):
 
 
 def test_each_kind_of_formulation_runs_on_its_fast_backend():
-    """What the fast backends take, where they are installed (driftlab[fast], as in the dev setup)."""
+    """What the fast backends take, where they are installed (CyRK, numba: dependencies where wheels exist)."""
     import importlib.util
 
     from simulate.long_study import _backend
 
     if importlib.util.find_spec("CyRK") is None or importlib.util.find_spec("numba") is None:
-        pytest.skip("needs driftlab[fast]")
+        pytest.skip("needs CyRK and numba")
     assert _backend("acceleration") == _backend("baumgarte") == _backend("projection") == "cyrk"
     assert _backend("rattle") == _backend("lagrange-dalembert") == "numba"
     assert _backend("ggl") == _backend("velocity") == "ida-numba"

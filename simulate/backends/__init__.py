@@ -28,6 +28,18 @@ class Outcome:
     path: Path | None = None  # where the recording went, if one was written
 
 
+def installed(module: str) -> bool:
+    """Whether ``module`` can be imported, found without importing it. A package that is
+    missing (or hidden from the import system) is absent, never an error: every backend
+    that needs one refuses with a line naming the extra, and the default rule passes it by."""
+    import importlib.util
+
+    try:
+        return importlib.util.find_spec(module) is not None
+    except (ImportError, ValueError):
+        return False
+
+
 def require_tested_version(package: str, tested: tuple[tuple[int, int], tuple[int, int]], needed_for: str) -> None:
     """Raise ``UsageError`` unless ``package``'s installed version is within ``tested``
     (``[low, high)`` as (major, minor)): for the few places that rely on a package's

@@ -18,6 +18,7 @@ import importlib.util
 from functools import cache
 from pathlib import Path
 
+from simulate.backends import installed
 from simulate.errors import UsageError
 
 # CyRK's ODEMethod enumeration (cy/cysolver_api.pxd): the methods driftlab runs on CyRK
@@ -72,10 +73,10 @@ class _Api:
 @cache
 def api() -> _Api:
     """CyRK's C API, loaded once per process."""
-    spec = importlib.util.find_spec("CyRK")  # finds the package without importing it
+    spec = importlib.util.find_spec("CyRK") if installed("CyRK") else None  # found, not imported
     libraries = sorted(Path(spec.submodule_search_locations[0], "nb").glob("numba_c_api*.so")) if spec else []
     if not libraries:
-        raise UsageError("backend 'cyrk' needs CyRK's C API (CyRK/nb/numba_c_api); pip install 'driftlab[fast]'")
+        raise UsageError("backend 'cyrk' needs CyRK's C API (CyRK/nb/numba_c_api); driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere)")
     check_cpu(Path(spec.submodule_search_locations[0]))
     return _Api(ctypes.CDLL(str(libraries[0])))
 

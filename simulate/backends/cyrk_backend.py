@@ -27,14 +27,13 @@ choosing another backend costs nothing.
 
 from __future__ import annotations
 
-import importlib.util
 import threading
 from collections.abc import Callable
 from functools import cache
 
 import numpy as np
 
-from simulate.backends import Outcome, grid_points, require_tested_version
+from simulate.backends import Outcome, grid_points, installed, require_tested_version
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations import get_formulation
@@ -58,14 +57,14 @@ def refuse(formulation_class: type[Formulation], method: str) -> None:
             raise UsageError(f"backend 'cyrk' runs formulation 'projection' with RK45 only, not {method!r}: "
                              "CyRK has no hook after each step, so the projection runs on a compiled RK45 "
                              "loop of driftlab's own (use --method RK45, or --backend scipy)")
-        if importlib.util.find_spec("numba") is None:
-            raise UsageError("backend 'cyrk' needs numba for formulation 'projection': pip install 'driftlab[fast]'")
+        if not installed("numba"):
+            raise UsageError("backend 'cyrk' needs numba for formulation 'projection': driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere)")
         return
     if formulation_name not in FORMULATIONS:
         raise UsageError(f"backend 'cyrk' has no compiled formulation {formulation_name!r} "
                          f"(it has: {', '.join(FORMULATIONS)}; use --backend scipy)")
-    if importlib.util.find_spec("CyRK") is None or importlib.util.find_spec("numba") is None:
-        raise UsageError("backend 'cyrk' needs CyRK and numba: pip install 'driftlab[fast]'")
+    if not (installed("CyRK") and installed("numba")):
+        raise UsageError("backend 'cyrk' needs CyRK and numba: driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere)")
     require_tested_version("CyRK", INTERNALS_TESTED, "backend 'cyrk'")
 
 
@@ -74,15 +73,19 @@ def runs_by_default(model: Model, formulation_name: str) -> bool:
     (``run.default_backend``): where llvmlite compiles it (no numba to load, which a short
     run would not recoup) and CyRK can run (installed in a tested version, on a CPU it was
     built for)."""
+    if not _can_run():  # first: without llvmlite, simulate.compiled_ir cannot even be imported
+        return False
     from simulate import compiled_ir
 
-    return formulation_name in compiled_ir.FORMULATIONS and _can_run() and compiled_ir.compiles(model, formulation_name)
+    return formulation_name in compiled_ir.FORMULATIONS and compiled_ir.compiles(model, formulation_name)
 
 
 @cache
 def _can_run() -> bool:
     from simulate.backends.cyrk_api import api
 
+    if not installed("llvmlite"):
+        return False
     try:
         refuse(get_formulation("acceleration"), DEFAULT_METHOD)
         api()

@@ -12,12 +12,11 @@ numba is imported on the first run, so choosing another backend costs nothing.
 
 from __future__ import annotations
 
-import importlib.util
 from collections.abc import Callable
 
 import numpy as np
 
-from simulate.backends import Outcome, ida
+from simulate.backends import Outcome, ida, installed
 from simulate.backends.ida import ATOL_RANGE, DEFAULT_METHOD, KIND, METHODS  # noqa: F401 (the backend's contract)
 from simulate.errors import UsageError
 from simulate.formulations.base import Formulation
@@ -31,8 +30,8 @@ def refuse(formulation_class: type[Formulation], method: str) -> None:
     if formulation_class.name not in FORMULATIONS:
         raise UsageError(f"backend 'ida-numba' has no compiled formulation {formulation_class.name!r} "
                          f"(it has: {', '.join(FORMULATIONS)}; use --backend ida)")
-    if importlib.util.find_spec("numba") is None:
-        raise UsageError("backend 'ida-numba' needs numba: pip install 'driftlab[fast]' (or use --backend ida)")
+    if not installed("numba"):
+        raise UsageError("backend 'ida-numba' needs numba: driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere) (or use --backend ida)")
 
 
 def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, **settings) -> Outcome:
