@@ -22,7 +22,7 @@ import signal
 import sys
 from pathlib import Path
 
-from simulate.backends import SCIPY_METHODS as METHODS
+from simulate.backends import BACKENDS, REFERENCE
 from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS, get_model, loader
@@ -117,15 +117,8 @@ def _add_run_options(sub, model) -> None:
         run.add_argument(f"--{opt.name.replace('_', '-')}", dest=f"option.{opt.name}",
                          type=str if opt.choices else float, choices=opt.choices or None,
                          metavar="|".join(opt.choices) or "VALUE", help=f"{opt.help} (default {opt.default})")
-    daes = [name for name, cls in formulations.items() if cls.kind == "dae"]
-    run.add_argument("--backend", metavar="NAME", help="scipy (the reference for the explicit formulations), "
-                     "cyrk (compiled, integrated by CyRK's C++ RK23/RK45/DOP853 in scipy's steps: acceleration "
-                     "and baumgarte by llvmlite, the default for them where CyRK runs; "
-                     "velocity-naive by numba, projection on a numba-compiled RK45 loop), ida (the DAEs' default) "
-                     "or ida-numba "
-                     f"(IDA with the residual of {' and '.join(daes)} compiled with numba: several times faster)")
-    run.add_argument("--method", metavar="NAME", help=f"integrator: {', '.join(METHODS)} for the explicit "
-                     f"formulations (default RK45, like ode45); IDA for the DAEs ({', '.join(daes)})")
+    run.add_argument("--backend", metavar="NAME", help=_backends_help(formulations))
+    run.add_argument("--method", metavar="NAME", help=_methods_help(formulations))
     run.add_argument("--rtol", type=float, metavar="VALUE", help=f"relative tolerance (default {model.default_rtol:g})")
     run.add_argument("--atol", type=float, metavar="VALUE", help=f"absolute tolerance (default: rtol x {ATOL_PER_RTOL:g} "
                      f"when --rtol is given, else {model.default_atol:g}; see docs/tolerances.md)")
@@ -144,6 +137,33 @@ def _add_run_options(sub, model) -> None:
                      help="also stream the run live to a spawned Rerun viewer as it is computed")
     out.add_argument("--timing", action="store_true",
                      help="record the wall time too (the file then differs between identical runs)")
+
+
+def _backends_help(formulations: dict) -> str:
+    """Every registered backend that runs one of ``formulations``: its name, what it is, and
+    which of them it runs where that is not all of its kind."""
+    kinds = {cls.kind for cls in formulations.values()}
+    entries = []
+    for name, backend in BACKENDS.items():
+        if backend.kind not in kinds:
+            continue
+        runs = [formulation for formulation, cls in formulations.items() if cls.kind == backend.kind and
+                (backend.formulations is None or formulation in backend.formulations)]
+        if runs:
+            which = "" if backend.formulations is None else f"; runs {', '.join(runs)}"
+            entries.append(f"{name} ({backend.summary}{which})")
+    return "; ".join(entries)
+
+
+def _methods_help(formulations: dict) -> str:
+    """The reference backends' methods (the others' are among them), by the formulations' kind."""
+    entries = []
+    for kind in REFERENCE:
+        names = [formulation for formulation, cls in formulations.items() if cls.kind == kind]
+        if names:
+            backend = BACKENDS[REFERENCE[kind]]
+            entries.append(f"{', '.join(backend.methods)} for {', '.join(names)} (default {backend.default_method})")
+    return "integrator: " + "; ".join(entries)
 
 
 def _run_from_args(args) -> Run:

@@ -5,8 +5,8 @@ at matched cost, to see which one wins at which horizon.
 formulation: RATTLE's and Lagrange-d'Alembert's at their default step (2 per step of 0.01 s)
 sets the budget; a fixed-step formulation gets the step that spends it, an adaptive one
 the tolerance that does, found by bisection over short probe runs. atol follows rtol as in the study. The fast backends are used where they
-exist (cyrk for the explicit formulations, projection included, numba for the fixed-step
-ones, ida-numba for the DAEs).
+run (a compiled backend that takes the formulation: cyrk for the explicit formulations,
+projection included, numba for the fixed-step ones, ida-numba for the DAEs).
 """
 
 from __future__ import annotations
@@ -26,18 +26,11 @@ PROBES = 7  # bisection steps: the rtol found to within a factor of 10^(9/2^7) =
 LEFT_OUT = ("velocity-naive",)  # fails at its first evaluation: nothing to compare over time
 
 
-def _backend(formulation: str) -> str | None:
-    cls = FORMULATIONS[formulation]
-    if cls.kind == "step":
-        return "numba" if _have("numba") else "python"
-    if cls.kind == "ode":  # projection runs on a compiled loop of driftlab's own, the others on CyRK
-        return "cyrk" if _have("numba" if cls.corrects_state else "CyRK") else None  # (import names)
-    return "ida-numba" if _have("numba") else None  # the DAEs; without numba, ida: the default
+def _backend(formulation: str) -> str:
+    """The fastest backend that takes the formulation (``backends.fastest_backend``)."""
+    from simulate.backends import fastest_backend
 
-
-def _have(module: str) -> bool:
-    from simulate.backends import installed
-    return installed(module)
+    return fastest_backend(FORMULATIONS[formulation])
 
 
 def matched_rtol(model: str, formulation: str, rate: float, probe_duration: float) -> float:

@@ -6,12 +6,11 @@ Both go through ``execute``, which validates everything before any work is done.
 
 from __future__ import annotations
 
-import importlib
 import json
 import platform
 import time
 from collections import deque
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from functools import cached_property
@@ -20,6 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from simulate import backends
 from simulate.errors import UsageError, positive_number
 from simulate.formulations import get_formulation
 from simulate.models import Model, get_model
@@ -28,35 +28,14 @@ if TYPE_CHECKING:
     from simulate.backends import Outcome
 
 
-class _Backends(Mapping):
-    """name -> backend module, each imported when first looked up: scipy's integrators,
-    SUNDIALS and (on its first run) numba load only in a process that runs them, and
-    ``simulate --help`` none of them."""
-
-    MODULES = {"scipy": "simulate.backends.scipy_ivp", "ida": "simulate.backends.ida",
-               "cyrk": "simulate.backends.cyrk_backend", "python": "simulate.backends.fixed_step",
-               "numba": "simulate.backends.fixed_step_numba",
-               "ida-numba": "simulate.backends.ida_numba"}
-
-    def __getitem__(self, name: str):
-        return importlib.import_module(self.MODULES[name])
-
-    def __iter__(self) -> Iterator[str]:
-        return iter(self.MODULES)
-
-    def __len__(self) -> int:
-        return len(self.MODULES)
-
-
-BACKENDS = _Backends()
-DEFAULT_BACKEND = {"ode": "scipy", "dae": "ida", "step": "python"}  # the reference, by the formulation's kind
+BACKENDS = backends.BACKENDS
+DEFAULT_BACKEND = backends.REFERENCE  # the reference, by the formulation's kind
 FLUSH_ROWS = 4096  # samples buffered before a block is handed on
 # threads computing blocks' rows at once, where that is done without the GIL (compiled):
 # at 1 us a sample the rows are the longest part of a densely sampled run, and the thread
 # handing them on mostly waits for them
 ROWS_THREADS = 2
 RTOL_RANGE = (1e-13, 0.1)  # below ~100 machine epsilons no integrator can deliver; above, nothing is controlled
-ATOL_RANGE = (1e-300, 1e3)
 DURATION_RANGE = (1e-9, 1e7)
 MAX_SAMPLES = 1e8  # a uniform grid of more samples than this is surely a typo in --sample-dt
 # atol when only rtol is given: the source's own ratio (ode45's defaults 1e-3/1e-6, the
@@ -85,7 +64,7 @@ class Run:
         rtol = self.rtol if self.rtol is not None else model.default_rtol
         options = "".join(f"-{name}{value:g}" if isinstance(value, float) else f"-{value}"
                           for name, value in sorted(self.formulation_options.items()))
-        method = self.method or BACKENDS[self.backend_name()].DEFAULT_METHOD
+        method = self.method or backends.get_backend(self.backend_name()).default_method
         if get_formulation(self.formulation).kind == "step":
             return f"{model.name}_{self.formulation}{options}_{method}.mcap"
         return f"{model.name}_{self.formulation}{options}_{method}_rtol{rtol:.0e}.mcap"
@@ -120,18 +99,13 @@ class Run:
 
 
 def default_backend(model: str, formulation: str, method: str | None) -> str:
-    """The backend of a run that names none: ``cyrk`` for the formulations it compiles with
-    llvmlite (acceleration and baumgarte, on a model whose functions it translates) by one
-    of its methods, where it can run (CyRK and llvmlite installed, a CPU CyRK was built for);
-    otherwise the reference for the formulation's kind (scipy, ida, python). The
-    benchmarked rule of docs/compiled.md#the-default-backend: such a run is faster on cyrk
-    from a process's first run on, and takes scipy's steps."""
-    kind = get_formulation(formulation).kind
-    fast = BACKENDS["cyrk"]
-    if kind == "ode" and (method is None or method in fast.METHODS) and fast.runs_by_default(get_model(model),
-                                                                                             formulation):
-        return "cyrk"
-    return DEFAULT_BACKEND[kind]
+    """The backend of a run that names none (``backends.default_backend``): ``cyrk`` for the
+    formulations it compiles with llvmlite (acceleration and baumgarte, on a model whose
+    functions it translates) by one of its methods, where it can run (CyRK and llvmlite
+    installed, a CPU CyRK was built for); otherwise the reference for the formulation's kind
+    (scipy, ida, python). The benchmarked rule of docs/compiled.md#the-default-backend:
+    such a run is faster on cyrk from a process's first run on, and takes scipy's steps."""
+    return backends.default_backend(get_model(model), get_formulation(formulation), method)
 
 
 @dataclass
@@ -158,20 +132,10 @@ class _Prepared:
         formulation_class = get_formulation(run.formulation)
         kind = formulation_class.kind
         self.backend_name = run.backend_name()
-        if self.backend_name not in BACKENDS:
-            raise UsageError(f"unknown backend {self.backend_name!r} (known: {', '.join(BACKENDS)})")
-        self.backend = BACKENDS[self.backend_name]
-        if self.backend.KIND != kind:
-            what = {"dae": "a DAE", "ode": "an explicit ODE", "step": "a fixed-step method"}[kind]
-            raise UsageError(f"formulation {run.formulation!r} is {what}, "
-                             f"which backend {self.backend_name!r} does not integrate "
-                             f"(use {DEFAULT_BACKEND[kind]!r})")
-        self.method = run.method or self.backend.DEFAULT_METHOD
-        if self.method not in self.backend.METHODS:
-            raise UsageError(f"unknown method {self.method!r} for formulation {run.formulation!r} "
-                             f"(known: {', '.join(self.backend.METHODS)})")
-        if hasattr(self.backend, "refuse"):  # combinations of its kind that a backend cannot integrate
-            self.backend.refuse(formulation_class, self.method)
+        self.backend = backends.get_backend(self.backend_name)
+        self.method = run.method or self.backend.default_method
+        self.backend.refuse(formulation_class, self.method)
+        self.backend.load()
         if kind == "step":  # a fixed step (the formulation's option), no error control
             for name in ("rtol", "atol"):
                 if getattr(run, name) is not None:
@@ -180,17 +144,15 @@ class _Prepared:
             self.rtol = self.atol = None
         else:
             self.rtol = _positive("rtol", run.rtol, self.model.default_rtol, RTOL_RANGE)
-            atol_range = getattr(self.backend, "ATOL_RANGE", ATOL_RANGE)  # IDA's is narrower
             default_atol = self.model.default_atol if run.rtol is None else self.rtol * ATOL_PER_RTOL
-            self.atol = _positive("atol", run.atol, default_atol, atol_range)
+            self.atol = _positive("atol", run.atol, default_atol, self.backend.atol_range)
         self.duration = _positive("duration", run.duration, self.model.default_duration, DURATION_RANGE)
         self.sample_dt = None if run.sample_dt is None else _positive("sample_dt", run.sample_dt, None,
                                                                      (self.duration / MAX_SAMPLES, self.duration))
         self.p = self.model.parameter_vector(run.parameters)
         self.y0 = self.model.consistent_initial_state(self.p, run.initial_state)
         self.formulation = formulation_class(self.model, self.p, **run.formulation_options)
-        if kind == "step":
-            self.backend.step_plan(self.duration, self.formulation.step_size, self.sample_dt)
+        self.backend.check_plan(self.formulation, self.duration, self.sample_dt)
 
     def sample_rows(self, t: np.ndarray, y: np.ndarray) -> np.ndarray:
         """The recorded columns for states ``y`` at times ``t``, computed over the whole
@@ -213,8 +175,7 @@ class _Prepared:
     def _compiled_rows(self) -> Callable[[np.ndarray, np.ndarray], np.ndarray] | None:
         """The backend's compiled ``rows(t, y)`` (cyrk's, ida-numba's), or None; made on first use, so
         that validating a run (``check``) loads no compiler."""
-        block_rows = getattr(self.backend, "block_rows", None)
-        return block_rows(self.formulation) if block_rows is not None else None
+        return self.backend.block_rows(self.formulation)
 
     def _batch_rows(self, batch, t: np.ndarray, y: np.ndarray) -> np.ndarray | None:
         """The rows from the model's batch functions, or None where the formulation has no

@@ -31,5 +31,5 @@ def test_without_numba_the_daes_run_on_ida(monkeypatch):
 
     real = importlib.util.find_spec
     monkeypatch.setattr(importlib.util, "find_spec", lambda name, *a: None if name == "numba" else real(name, *a))
-    assert long_study._backend("ggl") is None and long_study._backend("velocity") is None  # ida, the default
-    assert long_study._backend("rattle") == "python" and long_study._backend("projection") is None  # scipy
+    assert long_study._backend("ggl") == long_study._backend("velocity") == "ida"  # the references
+    assert long_study._backend("rattle") == "python" and long_study._backend("projection") == "scipy"

@@ -1,31 +1,123 @@
-"""Integrators. A backend steps a formulation and hands the samples to a sink; what every
-backend shares is here: the ``Outcome`` of an integration and the sampling grid (so that a
-backend imports no other backend, and the compiled one no scipy)."""
+"""Integrators. A backend steps a formulation and hands the samples to a sink
+(``base.Backend``, the contract); what every backend shares is here: the registry, the
+sampling grid and the package checks (so that a backend imports no other backend, and
+the compiled one no scipy)."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from pathlib import Path
+import importlib
+from collections.abc import Iterator, Mapping
 
 import numpy as np
 
+from simulate.backends.base import Backend, Outcome
 from simulate.errors import UsageError
 
-# scipy's integrators that backends.scipy_ivp steps, by name (here, so that the command
-# line can list them without importing scipy)
-SCIPY_METHODS = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
 GRID_BLOCK = 4096  # grid points evaluated from one step's dense output at a time (bounded memory)
 
 
-@dataclass
-class Outcome:
-    status: str  # "ok", "failed" or "interrupted"
-    reason: str = ""
-    stats: dict[str, int] = field(default_factory=dict)
-    diagnosis: str = ""  # what the formulation found (e.g. a singular system it carried on with)
-    warnings: list[str] = field(default_factory=list)  # e.g. a cable that would have gone slack
-    sign_intervals: dict[str, list] = field(default_factory=dict)  # [[t0, t1], ...] per one-sided reaction
-    path: Path | None = None  # where the recording went, if one was written
+class Registry(Mapping):
+    """name -> backend (a ``base.Backend`` instance), each module imported when first looked
+    up: the declarations are light, and the integrators load inside ``solve``."""
+
+    def __init__(self, entries: dict[str, str]):
+        self._entries: dict[str, str | type[Backend]] = dict(entries)  # name -> "module:Class", or the class
+        self._loaded: dict[str, Backend] = {}
+
+    def register(self, name: str, where: str | type[Backend]) -> None:
+        """Add a backend: ``where`` is ``"package.module:ClassName"`` (imported when first
+        looked up) or the class itself."""
+        self._entries[name] = where
+        self._loaded.pop(name, None)
+
+    def unregister(self, name: str) -> None:
+        del self._entries[name]
+        self._loaded.pop(name, None)
+
+    def __getitem__(self, name: str) -> Backend:
+        if name not in self._loaded:
+            where = self._entries[name]
+            if isinstance(where, str):
+                module, cls = where.split(":")
+                where = getattr(importlib.import_module(module), cls)
+            backend = where()
+            if backend.name != name:
+                raise ValueError(f"{where.__name__} declares the name {backend.name!r}, registered as {name!r}")
+            self._loaded[name] = backend
+        return self._loaded[name]
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self._entries)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def of_kind(self, kind: str) -> list[Backend]:
+        return [backend for backend in self.values() if backend.kind == kind]
+
+
+BACKENDS = Registry({
+    "scipy": "simulate.backends.scipy_ivp:Scipy",
+    "ida": "simulate.backends.ida:Ida",
+    "cyrk": "simulate.backends.cyrk_backend:Cyrk",
+    "python": "simulate.backends.fixed_step:FixedStep",
+    "numba": "simulate.backends.fixed_step_numba:NumbaFixedStep",
+    "ida-numba": "simulate.backends.ida_numba:IdaNumba",
+})
+
+
+def get_backend(name: str) -> Backend:
+    if name not in BACKENDS:
+        raise UsageError(f"unknown backend {name!r} (known: {', '.join(BACKENDS)})")
+    return BACKENDS[name]
+
+
+def reference_backend(kind: str) -> str:
+    """The reference backend of a formulation kind: the default where no faster one runs."""
+    return next(backend.name for backend in BACKENDS.of_kind(kind) if backend.reference)
+
+
+class _References(Mapping):
+    """kind -> the reference backend's name, read from the registry when asked."""
+
+    KINDS = ("ode", "dae", "step")
+
+    def __getitem__(self, kind: str) -> str:
+        if kind not in self.KINDS:
+            raise KeyError(kind)
+        return reference_backend(kind)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(self.KINDS)
+
+    def __len__(self) -> int:
+        return len(self.KINDS)
+
+
+REFERENCE = _References()
+
+
+def default_backend(model, formulation_class, method: str | None) -> str:
+    """The backend of a run that names none: the first of its kind that says it runs it by
+    default (``Backend.runs_by_default``: cyrk, where it compiles the run with llvmlite),
+    otherwise the kind's reference."""
+    for backend in BACKENDS.of_kind(formulation_class.kind):
+        if not backend.reference and backend.runs_by_default(model, formulation_class.name, method):
+            return backend.name
+    return reference_backend(formulation_class.kind)
+
+
+def fastest_backend(formulation_class) -> str:
+    """The long study's choice: the first compiled backend of the formulation's kind that
+    takes it by its default method (installed, and running it), otherwise the reference."""
+    for backend in BACKENDS.of_kind(formulation_class.kind):
+        if backend.compiled:
+            try:
+                backend.refuse(formulation_class, backend.default_method)
+            except UsageError:
+                continue
+            return backend.name
+    return reference_backend(formulation_class.kind)
 
 
 def installed(module: str) -> bool:

@@ -33,51 +33,70 @@ from functools import cache
 
 import numpy as np
 
-from simulate.backends import Outcome, grid_points, installed, require_tested_version
+from simulate.backends import grid_points, installed, require_tested_version
+from simulate.backends.base import Backend, Integration
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations import get_formulation
 from simulate.formulations.base import Formulation
 from simulate.models.base import Model
 
-KIND = "ode"
-METHODS = ("RK45", "RK23", "DOP853")  # the explicit methods of CyRK that are also scipy's
-DEFAULT_METHOD = "RK45"
 FORMULATIONS = ("acceleration", "baumgarte", "velocity-naive")  # those simulate.compiled compiles for CyRK
 BLOCK = 4096  # samples handed on at a time, with a progress report after each block
 PROGRESS_S = 0.1  # while CyRK runs, the t it has reached is reported this often
 INTERNALS_TESTED = ((0, 20), (0, 21))  # the CyRK versions whose C API _solve was tested with
+NO_COUNTS = {"steps": 0, "corrections": 0, "nfev": 0, "njev": 0, "nlu": 0}
 
 
-def refuse(formulation_class: type[Formulation], method: str) -> None:
-    """Raise ``UsageError`` for a formulation this backend cannot integrate."""
-    formulation_name = formulation_class.name
-    if formulation_name == "projection":  # driftlab's own compiled loop (cyrk_projection): numba only
-        if method != "RK45":
-            raise UsageError(f"backend 'cyrk' runs formulation 'projection' with RK45 only, not {method!r}: "
-                             "CyRK has no hook after each step, so the projection runs on a compiled RK45 "
-                             "loop of driftlab's own (use --method RK45, or --backend scipy)")
-        if not installed("numba"):
-            raise UsageError("backend 'cyrk' needs numba for formulation 'projection': driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere)")
-        return
-    if formulation_name not in FORMULATIONS:
-        raise UsageError(f"backend 'cyrk' has no compiled formulation {formulation_name!r} "
-                         f"(it has: {', '.join(FORMULATIONS)}; use --backend scipy)")
-    if not (installed("CyRK") and installed("numba")):
-        raise UsageError("backend 'cyrk' needs CyRK and numba: driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere)")
-    require_tested_version("CyRK", INTERNALS_TESTED, "backend 'cyrk'")
+class Cyrk(Backend):
+    name = "cyrk"
+    summary = ("compiled (by llvmlite, else numba) and integrated by CyRK's C++ solvers in scipy's steps; the "
+               "default where llvmlite compiles the run and CyRK runs")
+    kind = "ode"
+    methods = ("RK45", "RK23", "DOP853")  # the explicit methods of CyRK that are also scipy's
+    default_method = "RK45"
+    formulations = (*FORMULATIONS, "projection")
+    compiled = True
+    packages = ("CyRK", "numba")
+    formulation_packages = {"projection": ("numba",)}  # driftlab's own compiled loop (cyrk_projection)
 
+    def refuse(self, formulation_class: type[Formulation], method: str) -> None:
+        super().refuse(formulation_class, method)
+        if formulation_class.name == "projection":
+            if method != "RK45":
+                raise UsageError(f"backend 'cyrk' runs formulation 'projection' with RK45 only, not {method!r}: "
+                                 "CyRK has no hook after each step, so the projection runs on a compiled RK45 "
+                                 "loop of driftlab's own (use --method RK45, or --backend scipy)")
+            return
+        require_tested_version("CyRK", INTERNALS_TESTED, "backend 'cyrk'")
 
-def runs_by_default(model: Model, formulation_name: str) -> bool:
-    """Whether a run of ``formulation_name`` on ``model`` that names no backend gets this one
-    (``run.default_backend``): where llvmlite compiles it (no numba to load, which a short
-    run would not recoup) and CyRK can run (installed in a tested version, on a CPU it was
-    built for)."""
-    if not _can_run():  # first: without llvmlite, simulate.compiled_ir cannot even be imported
-        return False
-    from simulate import compiled_ir
+    def runs_by_default(self, model: Model, formulation_name: str, method: str | None) -> bool:
+        """Where llvmlite compiles the run (no numba to load, which a short run would not
+        recoup) by one of its methods and CyRK can run (installed in a tested version, on a
+        CPU it was built for)."""
+        if method not in (None, *self.methods) or not _can_run():  # first: without llvmlite, no compiled_ir
+            return False
+        from simulate import compiled_ir
 
-    return formulation_name in compiled_ir.FORMULATIONS and compiled_ir.compiles(model, formulation_name)
+        return formulation_name in compiled_ir.FORMULATIONS and compiled_ir.compiles(model, formulation_name)
+
+    def block_rows(self, formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """The recorded columns of a block of samples, computed by the compiled formulation."""
+        return compiler(formulation).sample_rows_function(formulation.model, formulation)
+
+    def solve(self, run: Integration) -> None:
+        """The initial state and every accepted step (or the ``sample_dt`` grid, from dense
+        output) to ``on_samples``, after the solve; ``on_progress(t)`` during the solve too."""
+        if run.formulation.corrects_state:
+            from simulate.backends import cyrk_projection
+            return cyrk_projection.solve(run)
+        _solve_compiled(run)
+
+    def statistics(self, run: Integration) -> dict:
+        if run.formulation.corrects_state:  # the projection loop's counts
+            from simulate.backends import cyrk_projection
+            return cyrk_projection.statistics(run.stats)
+        return dict(run.stats)
 
 
 @cache
@@ -87,57 +106,47 @@ def _can_run() -> bool:
     if not installed("llvmlite"):
         return False
     try:
-        refuse(get_formulation("acceleration"), DEFAULT_METHOD)
+        BACKEND.refuse(get_formulation("acceleration"), BACKEND.default_method)
         api()
     except UsageError:
         return False
     return True
 
 
-def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
-              atol: float, on_samples: Callable[[np.ndarray, np.ndarray], None],
-              sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None) -> Outcome:
-    """As ``scipy_ivp.integrate``: the initial state and every accepted step (or the
-    ``sample_dt`` grid, from dense output) go to ``on_samples``, after the solve;
-    ``on_progress(t)`` is called during the solve too, and may raise ``Interrupted``."""
-    refuse(type(formulation), method)
-    if formulation.corrects_state:
-        from simulate.backends import cyrk_projection
-        return cyrk_projection.integrate(formulation, y0, duration, method=method, rtol=rtol, atol=atol,
-                                         on_samples=on_samples, sample_dt=sample_dt, on_progress=on_progress)
+def _solve_compiled(run: Integration) -> None:
     from simulate.backends.cyrk_api import api
     from simulate.kernel_abi import control_block, kernel_args
 
-    try:
-        formulation.check_start(0.0, y0)
-        step = first_step(formulation.rhs, y0, duration, method=method, rtol=rtol, atol=atol)
-    except NumericalFailure as failure:  # as on scipy: the run fails before its first sample
-        return Outcome("failed", str(failure), {"steps": 0, "corrections": 0, "nfev": 0, "njev": 0, "nlu": 0})
+    formulation, y0, duration, method, rtol, atol, sample_dt = (run.formulation, run.y0, run.duration, run.method,
+                                                                run.rtol, run.atol, run.sample_dt)
+    run.stats = NO_COUNTS
+    formulation.check_start(0.0, y0)  # as on scipy: a failure here fails the run before its first sample
+    step = first_step(formulation.rhs, y0, duration, method=method, rtol=rtol, atol=atol)
     y0 = np.ascontiguousarray(y0, dtype=np.float64)
     control = control_block()
     args = kernel_args(formulation, control)
     address = compiler(formulation).rhs_address(formulation.model, formulation.name)
     cyrk = api()
     result, stop = _solve_watched(lambda: _solve(cyrk, address, y0, float(duration), method, args, rtol, atol, step,
-                                                 dense=sample_dt is not None), control, on_progress)
+                                                 dense=sample_dt is not None), control, run.on_progress)
     if not result:
         raise MemoryError("CyRK could not allocate its solver")
     try:
         size, steps = cyrk.size(result), cyrk.steps(result)
         t = np.ctypeslib.as_array(cyrk.t(result), (size,)).copy()
         y = np.ctypeslib.as_array(cyrk.y(result), (size, cyrk.num_dy(result))).copy()
-        stats = {"steps": int(steps), "corrections": 0, "nfev": int(control[2]) + EVALUATIONS, "njev": 0, "nlu": 0}
+        run.stats = {"steps": int(steps), "corrections": 0, "nfev": int(control[2]) + EVALUATIONS, "njev": 0,
+                     "nlu": 0}
         # CyRK may store the step it failed on (NaN from a singular system, say): keep the
         # states before the first non-finite one (y0 is finite, so at least y0)
         finite = np.all(np.isfinite(y), axis=1)
         kept = size if finite.all() else int(np.argmin(finite))
         t, y = t[:kept], y[:kept]
+        run.t = float(t[-1])  # where a stop during the solve is reported
         reason = ""
-        if stop is not None:
-            reason = f"interrupted by {stop} at t={float(t[-1])!r}"
-        elif not cyrk.success(result):
+        if stop is None and not cyrk.success(result):
             reason = f"CyRK {method} gave up after t={float(t[-1])!r}: {cyrk.message(cyrk.status(result))}"
-        elif kept < size:
+        elif stop is None and kept < size:
             reason = f"the state is not finite after t={float(t[-1])!r}"
         if sample_dt is None:
             blocks = ((t[start:start + BLOCK], y[start:start + BLOCK]) for start in range(0, t.size, BLOCK))
@@ -153,16 +162,15 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
                 grid = grid_points(max(1, int(sampled_to / sample_dt) - 1), sample_dt, sampled_to, finished=False)
                 sampled_to = float(grid[-1]) if grid.size else 0.0
                 result = _solve_again(cyrk, address, formulation, y0, sampled_to, method, rtol, atol, step)
-            blocks = _dense_blocks(cyrk, result, y0, sample_dt, sampled_to, finished=not reason)
-        late = _hand_on(blocks, on_samples, on_progress if stop is None else None)
+            blocks = _dense_blocks(cyrk, result, y0, sample_dt, sampled_to, finished=not reason and stop is None)
+        _hand_on(blocks, run, report=stop is None)
     finally:
         if result:
             cyrk.free(result)
-    if late is not None:
-        return Outcome("interrupted", late, stats)
     if stop is not None:
-        return Outcome("interrupted", reason, stats)
-    return Outcome("failed", reason, stats) if reason else Outcome("ok", stats=stats)
+        raise stop
+    if reason:
+        raise NumericalFailure(reason)
 
 
 def _solve_again(cyrk, address: int, formulation: Formulation, y0: np.ndarray, end: float, method: str,
@@ -206,23 +214,14 @@ def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, f
         yield times, states
 
 
-def _hand_on(blocks, on_samples, on_progress) -> str | None:
-    """Each block to ``on_samples``, with a progress report after it; an ``Interrupted``
-    from the report drops the rest: then the reason, else None."""
+def _hand_on(blocks, run: Integration, report: bool) -> None:
+    """Each block to ``on_samples``, with a progress report after it (``report``); an
+    ``Interrupted`` from the report drops the rest (``run.t``: that block's end)."""
     for times, states in blocks:
-        on_samples(times, states)
-        if on_progress is not None:
-            try:
-                on_progress(float(times[-1]))
-            except Interrupted as late:
-                return f"interrupted by {late} at t={float(times[-1])!r}"
-    return None
-
-
-def block_rows(formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """``rows(t, y)``: the recorded columns of a block of samples, computed by the
-    compiled formulation instead of sample by sample in Python."""
-    return compiler(formulation).sample_rows_function(formulation.model, formulation)
+        run.on_samples(times, states)
+        if report:
+            run.t = float(times[-1])
+            run.progress(run.t)
 
 
 def compiler(formulation: Formulation):
@@ -279,3 +278,7 @@ def _solve_watched(solve: Callable[[], int], control: np.ndarray,
         control[0] = 1.0  # a no-op once the solve is over; otherwise it ends the solve
         worker.join()
     return out["result"], stop
+
+
+BACKEND = Cyrk()
+integrate = BACKEND.integrate  # the module's entry point, for callers that hold the module

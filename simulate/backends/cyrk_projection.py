@@ -11,33 +11,29 @@ one after each correction).
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
-from simulate.backends import Outcome
+from simulate.backends.base import Integration
 from simulate.backends.first_step import EVALUATIONS, first_step
-from simulate.errors import Interrupted, NumericalFailure
-from simulate.formulations.base import Formulation
+from simulate.errors import NumericalFailure
 
 BLOCK_STEPS = 20_000  # steps per kernel call: a few ms, so that a stop is honoured at once
 BLOCK_SAMPLES = 4096  # recorded samples per kernel call at most
 MIN_RTOL = 100 * float(np.finfo(np.float64).eps)  # as scipy's and CyRK's solvers
 
 
-def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
-              atol: float, on_samples: Callable[[np.ndarray, np.ndarray], None],
-              sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None) -> Outcome:
+def solve(run: Integration) -> None:
+    """``Cyrk.solve`` for a formulation that corrects the state: ``run.stats`` are the
+    kernel's counts ``[evaluations, steps, corrections]`` (``statistics``)."""
     from simulate import compiled_projection as kernels  # numba only when this runs
 
-    counts = np.zeros(3)  # [evaluations, steps, corrections]
-    try:
-        formulation.check_start(0.0, y0)
-        y = np.array(formulation.project(0.0, y0), dtype=np.float64)
-        step = first_step(formulation.rhs, y, duration, method=method, rtol=rtol, atol=atol)
-        counts[0] = EVALUATIONS
-    except NumericalFailure as failure:  # as on scipy: the run fails before its first sample
-        return Outcome("failed", str(failure), _stats(counts))
+    formulation, duration, method, rtol, atol, sample_dt = (run.formulation, run.duration, run.method, run.rtol,
+                                                            run.atol, run.sample_dt)
+    counts = run.stats = np.zeros(3)  # [evaluations, steps, corrections]
+    formulation.check_start(0.0, run.y0)
+    y = np.array(formulation.project(0.0, run.y0), dtype=np.float64)
+    step = first_step(formulation.rhs, y, duration, method=method, rtol=rtol, atol=atol)
+    counts[0] = EVALUATIONS
     run_blocks = kernels.kernel(formulation.model)
     p = np.array(formulation.p, dtype=np.float64)
     f = np.empty_like(y)
@@ -49,23 +45,17 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
                 kernels.NOT_FINITE: "the state is not finite at t={t!r}",
                 kernels.NOT_CONVERGED: "projection onto phi = 0 did not converge at t={t!r}",
                 kernels.SINGULAR: "the projection's linear system is singular at t={t!r}"}
-    try:
-        _first_derivative(formulation, y, f, counts)
-        on_samples(np.array([0.0]), y[None, :].copy())
-        while clock[0] < duration or clock[3]:
-            recorded, failure, t = run_blocks(y, f, clock, stages, y_old, span, p, max(rtol, MIN_RTOL), atol,
-                                              duration, sample_dt or 0.0, BLOCK_STEPS, out_t, out_y, counts)
-            if recorded:
-                on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
-            if failure:
-                raise NumericalFailure(messages[failure].format(t=float(t)))
-            if on_progress is not None:
-                on_progress(float(clock[0]))
-        return Outcome("ok", stats=_stats(counts))
-    except NumericalFailure as failure:
-        return Outcome("failed", str(failure), _stats(counts))
-    except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={float(clock[0])!r}", _stats(counts))
+    _first_derivative(formulation, y, f, counts)
+    run.on_samples(np.array([0.0]), y[None, :].copy())
+    while clock[0] < duration or clock[3]:
+        recorded, failure, t = run_blocks(y, f, clock, stages, y_old, span, p, max(rtol, MIN_RTOL), atol,
+                                          duration, sample_dt or 0.0, BLOCK_STEPS, out_t, out_y, counts)
+        run.t = float(clock[0])
+        if recorded:
+            run.on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
+        if failure:
+            raise NumericalFailure(messages[failure].format(t=float(t)))
+        run.progress(float(clock[0]))
 
 
 def _first_derivative(formulation, y, f, counts) -> None:
@@ -76,5 +66,5 @@ def _first_derivative(formulation, y, f, counts) -> None:
         raise NumericalFailure(f"the derivative is not finite at t=0: {f.tolist()}")
 
 
-def _stats(counts) -> dict:
+def statistics(counts) -> dict:
     return {"steps": int(counts[1]), "corrections": int(counts[2]), "nfev": int(counts[0]), "njev": 0, "nlu": 0}

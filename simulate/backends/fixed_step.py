@@ -10,19 +10,50 @@ its own, and an interpolant would not keep the constraints).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
-
 import numpy as np
 
-from simulate.backends import Outcome
-from simulate.errors import Interrupted, NumericalFailure, UsageError
+from simulate.backends.base import Backend, Integration
+from simulate.errors import NumericalFailure, UsageError
 from simulate.formulations.one_step import OneStepFormulation
 
-KIND = "step"
-METHODS = ("fixed-step",)
-DEFAULT_METHOD = "fixed-step"
 PROGRESS_EVERY = 1000  # steps between progress calls (each a safe point to stop at)
 MAX_STEPS = 1e9  # more steps than this is surely a typo in --step
+
+
+class FixedStep(Backend):
+    name = "python"
+    summary = "the fixed-step formulations' reference: their one-step map in Python"
+    kind = "step"
+    methods = ("fixed-step",)
+    default_method = "fixed-step"
+    reference = True
+
+    def check_plan(self, formulation: OneStepFormulation, duration: float, sample_dt: float | None) -> None:
+        step_plan(duration, formulation.step_size, sample_dt)
+
+    def solve(self, run: Integration) -> None:
+        formulation, duration = run.formulation, run.duration
+        h = formulation.step_size
+        steps, every = step_plan(duration, h, run.sample_dt)
+        n = formulation.n
+        q, v = run.y0[:n].astype(float), run.y0[n:].astype(float)
+        stats = run.stats = {"steps": 0}
+        formulation.check_start(0.0, run.y0)
+        run.on_samples(np.array([0.0]), run.y0[None, :])
+        for index in range(steps):
+            start, t = step_times(index, steps, duration, h)
+            run.t = t
+            q, v = formulation.step(start, t, q, v)
+            stats["steps"] += 1
+            if not (np.isfinite(q).all() and np.isfinite(v).all()):
+                raise NumericalFailure(f"the state is not finite at t={t!r}")
+            if (index + 1) % every == 0 or index == steps - 1:
+                run.on_samples(np.array([t]), np.concatenate((q, v))[None, :])
+            if (index + 1) % PROGRESS_EVERY == 0:
+                run.progress(t)
+
+    def statistics(self, run: Integration) -> dict:
+        return run.stats | {"nfev": int(getattr(run.formulation, "force_evaluations", 0)), "njev": 0, "nlu": 0}
 
 
 def step_plan(duration: float, h: float, sample_dt: float | None) -> tuple[int, int]:
@@ -40,36 +71,3 @@ def step_times(index: int, steps: int, duration: float, h: float) -> tuple[float
     """(start, end) of step ``index``: ``k h``, not a running sum (which would drift by
     round-off over millions of steps); the last one ends at ``duration``."""
     return index * h, (duration if index == steps - 1 else (index + 1) * h)
-
-
-def integrate(formulation: OneStepFormulation, y0: np.ndarray, duration: float, *, method: str, rtol: float | None,
-              atol: float | None, on_samples: Callable[[np.ndarray, np.ndarray], None],
-              sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None) -> Outcome:
-    h = formulation.step_size
-    steps, every = step_plan(duration, h, sample_dt)
-    n = formulation.n
-    q, v = y0[:n].astype(float), y0[n:].astype(float)
-    stats = {"steps": 0}
-    t = 0.0
-    try:
-        formulation.check_start(0.0, y0)
-        on_samples(np.array([0.0]), y0[None, :])
-        for index in range(steps):
-            start, t = step_times(index, steps, duration, h)
-            q, v = formulation.step(start, t, q, v)
-            stats["steps"] += 1
-            if not (np.isfinite(q).all() and np.isfinite(v).all()):
-                raise NumericalFailure(f"the state is not finite at t={t!r}")
-            if (index + 1) % every == 0 or index == steps - 1:
-                on_samples(np.array([t]), np.concatenate((q, v))[None, :])
-            if on_progress is not None and (index + 1) % PROGRESS_EVERY == 0:
-                on_progress(t)
-        return Outcome("ok", stats=_counted(stats, formulation))
-    except NumericalFailure as failure:
-        return Outcome("failed", str(failure), _counted(stats, formulation))
-    except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={t!r}", _counted(stats, formulation))
-
-
-def _counted(stats: dict, formulation) -> dict:
-    return stats | {"nfev": int(getattr(formulation, "force_evaluations", 0)), "njev": 0, "nlu": 0}

@@ -11,14 +11,12 @@ here with the same messages as in Python.
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
 
-from simulate.backends.fixed_step import DEFAULT_METHOD, KIND, METHODS, step_plan  # noqa: F401 (the backend's contract)
-from simulate.backends import Outcome
-from simulate.errors import Interrupted, NumericalFailure
-from simulate.formulations.one_step import NEWTON_ITERATIONS, OneStepFormulation
+from simulate.backends.base import Integration
+from simulate.backends.fixed_step import FixedStep, step_plan
+from simulate.errors import NumericalFailure
+from simulate.formulations.one_step import NEWTON_ITERATIONS
 
 BLOCK_STEPS = 20_000  # steps per kernel call: a few ms, so that a stop is honoured at once
 FAILURES = {"rattle": {1: "RATTLE's position stage did not converge", 2: "RATTLE's velocity stage did not converge"},
@@ -26,42 +24,41 @@ FAILURES = {"rattle": {1: "RATTLE's position stage did not converge", 2: "RATTLE
 FAILED = {3: "a linear system of the step is singular", 4: "the state is not finite"}
 
 
-def integrate(formulation: OneStepFormulation, y0: np.ndarray, duration: float, *, method: str, rtol, atol,
-              on_samples: Callable[[np.ndarray, np.ndarray], None], sample_dt: float | None = None,
-              on_progress: Callable[[float], None] | None = None) -> Outcome:
-    from simulate.compiled_steps import kernel  # numba only when this backend runs
+class NumbaFixedStep(FixedStep):
+    name = "numba"
+    summary = "the fixed-step formulations compiled with numba, for long runs"
+    formulations = tuple(FAILURES)  # those simulate.compiled_steps has kernels of
+    compiled = True
+    reference = False
+    packages = ("numba",)
 
-    h = formulation.step_size
-    steps, every = step_plan(duration, h, sample_dt)
-    run_blocks = kernel(formulation.model, formulation.name)
-    n = formulation.n
-    state = y0.astype(float).copy()
-    p = np.array(formulation.p, dtype=float)
-    counts = np.zeros(2)  # [force evaluations, steps]
-    carry = np.zeros(1 + formulation.n)  # [valid, the last force of a block]: the next block starts with it
-    out_t = np.empty(BLOCK_STEPS // every + 2)
-    out_y = np.empty((out_t.size, 2 * n))
-    t = 0.0
-    try:
-        on_samples(np.array([0.0]), y0[None, :])
+    def solve(self, run: Integration) -> None:
+        from simulate.compiled_steps import kernel  # numba only when this backend runs
+
+        formulation, duration = run.formulation, run.duration
+        h = formulation.step_size
+        steps, every = step_plan(duration, h, run.sample_dt)
+        run_blocks = kernel(formulation.model, formulation.name)
+        n = formulation.n
+        state = run.y0.astype(float).copy()
+        p = np.array(formulation.p, dtype=float)
+        counts = run.stats = np.zeros(2)  # [force evaluations, steps]
+        carry = np.zeros(1 + formulation.n)  # [valid, the last force of a block]: the next block starts with it
+        out_t = np.empty(BLOCK_STEPS // every + 2)
+        out_y = np.empty((out_t.size, 2 * n))
+        run.on_samples(np.array([0.0]), run.y0[None, :])
         for first in range(0, steps, BLOCK_STEPS):
             last = min(first + BLOCK_STEPS, steps)
             recorded, failure, t = run_blocks(state, p, h, duration, first, last, steps, every, NEWTON_ITERATIONS,
-                                          out_t, out_y, counts, carry)
+                                              out_t, out_y, counts, carry)
+            run.t = t
             if recorded:
-                on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
+                run.on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
             if failure:
                 what = FAILURES[formulation.name].get(failure) or FAILED[failure]
-                raise NumericalFailure(f"{what} at t={t!r}"
-                                       + (f" (step {h!r} too large?)" if failure < 3 else ""))
-            if on_progress is not None:
-                on_progress(t)
-        return Outcome("ok", stats=_stats(counts))
-    except NumericalFailure as error:
-        return Outcome("failed", str(error), _stats(counts))
-    except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={t!r}", _stats(counts))
+                raise NumericalFailure(f"{what} at t={t!r}" + (f" (step {h!r} too large?)" if failure < 3 else ""))
+            run.progress(t)
 
-
-def _stats(counts) -> dict:
-    return {"steps": int(counts[1]), "nfev": int(counts[0]), "njev": 0, "nlu": 0}
+    def statistics(self, run: Integration) -> dict:
+        counts = run.stats
+        return {"steps": int(counts[1]), "nfev": int(counts[0]), "njev": 0, "nlu": 0}

@@ -6,8 +6,8 @@ the points of a uniform grid), samples handed on as they are computed. scikit-su
 reports no step counts, and its ``nfev`` leaves out the residual calls of IDA's
 finite-difference Jacobian, so evaluations are counted here.
 
-The residual is the formulation's own (Python) unless the caller gives another:
-``backends.ida_numba`` runs this same loop with its compiled residual.
+The residual is the formulation's own (Python) unless a subclass gives another
+(``Ida.residual``): ``backends.ida_numba`` runs this same loop with its compiled residual.
 """
 
 from __future__ import annotations
@@ -15,71 +15,77 @@ from __future__ import annotations
 from collections.abc import Callable
 
 import numpy as np
-from sksundae.ida import IDA
 
-from simulate.backends import Outcome
-from simulate.errors import Interrupted, NumericalFailure
+from simulate.backends.base import Backend, Integration
+from simulate.errors import NumericalFailure
 from simulate.formulations.dae import DaeFormulation
 
-KIND = "dae"
-METHODS = ("IDA",)
-DEFAULT_METHOD = "IDA"
 MAX_STEPS = 10_000_000  # a run this long has stalled: stop it rather than hang
-# IDA's error norm squares error / atol: for errors up to 1e6 (the largest state allowed) that
-# stays finite only for atol > 1e6 / sqrt(max float) ~ 1e-148 (below, IDA fails at t = 0 with
-# a message about tstop); 1e-140 leaves a margin
-ATOL_RANGE = (1e-140, 1e3)
 
 
-def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
-              atol: float, on_samples: Callable[[np.ndarray, np.ndarray], None],
-              sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None,
-              residual: Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool] | None = None) -> Outcome:
-    """As ``scipy_ivp.integrate``. ``residual(t, Y, Yp, res)`` fills ``res`` with the
-    formulation's residual and says whether it is finite (by default
-    ``formulation.residual``, checked here)."""
-    stats = {"nfev": 0}
-    state_size = 2 * formulation.n
-    fill = residual or _with_finite_check(formulation.residual)
+class Ida(Backend):
+    name = "ida"
+    summary = "the DAEs' default: SUNDIALS IDA through scikit-sundae"
+    kind = "dae"
+    methods = ("IDA",)
+    default_method = "IDA"
+    reference = True
+    # IDA's error norm squares error / atol: for errors up to 1e6 (the largest state allowed)
+    # that stays finite only for atol > 1e6 / sqrt(max float) ~ 1e-148 (below, IDA fails at
+    # t = 0 with a message about tstop); 1e-140 leaves a margin
+    atol_range = (1e-140, 1e3)
 
-    def counted(t, Y, Yp, res):
-        stats["nfev"] += 1
-        if not fill(t, Y, Yp, res):  # IDA would shrink its step on NaN for ever: stop here
-            raise NumericalFailure(f"the residual is not finite at t={float(t)!r}")
+    def residual(self, formulation: DaeFormulation) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool]:
+        """``residual(t, Y, Yp, res)``: fills ``res`` with the formulation's residual and
+        says whether it is finite (here the formulation's own, in Python)."""
+        return _with_finite_check(formulation.residual)
 
-    try:
-        formulation.check_start(0.0, y0)
-        Y0, Yp0 = formulation.consistent_start(0.0, y0)
-        solver = IDA(counted, rtol=rtol, atol=formulation.absolute_tolerances(atol),
-                     algebraic_idx=formulation.algebraic_indices, max_num_steps=100_000)
-        result = _checked(solver.init_step(0.0, Y0, Yp0))
-        on_samples(np.array([0.0]), y0[None, :])
-        if sample_dt is None:  # IDA's one-step mode: every internal step, counted here
-            stats["steps"] = 0
-            t = 0.0
-            while t < duration:
-                result = _checked(solver.step(duration, method="onestep", tstop=duration))
-                t = float(result.t)
-                stats["steps"] += 1
-                if stats["steps"] > MAX_STEPS:
-                    raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={t!r}")
-                on_samples(np.array([t]), result.y[None, :state_size])
-                if on_progress is not None:
-                    on_progress(t)
-        else:  # IDA's interpolation at each grid point (its step count is not reported)
-            for t in np.arange(1, int(duration / sample_dt * (1 + 1e-12)) + 1) * sample_dt:
-                result = _checked(solver.step(min(t, duration)))
-                on_samples(np.array([result.t]), result.y[None, :state_size])
-                if on_progress is not None:
-                    on_progress(float(result.t))
-        stats["njev"] = int(result.njev)
-        return Outcome("ok", stats=stats)
-    except NumericalFailure as failure:
-        return Outcome("failed", str(failure), stats)
-    except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={float(result.t)!r}", stats)
-    except RuntimeError as error:  # scikit-sundae raises these from IDA's setup
-        return Outcome("failed", f"IDA: {error}", stats)
+    def load(self) -> None:
+        import sksundae.ida  # noqa: F401
+
+    def solve(self, run: Integration) -> None:
+        """Every internal step of IDA's (or its interpolation at the ``sample_dt`` grid) to
+        ``on_samples``, a progress report after each."""
+        from sksundae.ida import IDA
+
+        formulation, duration, sample_dt = run.formulation, run.duration, run.sample_dt
+        stats = run.stats = {"nfev": 0}
+        state_size = 2 * formulation.n
+        fill = self.residual(formulation)
+
+        def counted(t, Y, Yp, res):
+            stats["nfev"] += 1
+            if not fill(t, Y, Yp, res):  # IDA would shrink its step on NaN for ever: stop here
+                raise NumericalFailure(f"the residual is not finite at t={float(t)!r}")
+
+        try:
+            formulation.check_start(0.0, run.y0)
+            Y0, Yp0 = formulation.consistent_start(0.0, run.y0)
+            solver = IDA(counted, rtol=run.rtol, atol=formulation.absolute_tolerances(run.atol),
+                         algebraic_idx=formulation.algebraic_indices, max_num_steps=100_000)
+            result = _checked(solver.init_step(0.0, Y0, Yp0), run)
+            run.on_samples(np.array([0.0]), run.y0[None, :])
+            if sample_dt is None:  # IDA's one-step mode: every internal step, counted here
+                stats["steps"] = 0
+                t = 0.0
+                while t < duration:
+                    result = _checked(solver.step(duration, method="onestep", tstop=duration), run)
+                    t = float(result.t)
+                    stats["steps"] += 1
+                    if stats["steps"] > MAX_STEPS:
+                        raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={t!r}")
+                    run.on_samples(np.array([t]), result.y[None, :state_size])
+                    run.progress(t)
+            else:  # IDA's interpolation at each grid point (its step count is not reported)
+                for t in np.arange(1, int(duration / sample_dt * (1 + 1e-12)) + 1) * sample_dt:
+                    result = _checked(solver.step(min(t, duration)), run)
+                    run.on_samples(np.array([result.t]), result.y[None, :state_size])
+                    run.progress(float(result.t))
+            stats["njev"] = int(result.njev)
+        except NumericalFailure:
+            raise
+        except RuntimeError as error:  # scikit-sundae raises these from IDA's setup
+            raise NumericalFailure(f"IDA: {error}") from None
 
 
 def _with_finite_check(residual: Callable[[float, np.ndarray, np.ndarray, np.ndarray], None]):
@@ -90,9 +96,13 @@ def _with_finite_check(residual: Callable[[float, np.ndarray, np.ndarray, np.nda
     return checked
 
 
-def _checked(result):
+def _checked(result, run: Integration):
+    run.t = float(result.t)  # where an interruption is reported
     if not result.success:
         raise NumericalFailure(f"IDA failed at t={float(result.t)!r}: {result.message}")
     if not np.all(np.isfinite(result.y)):
         raise NumericalFailure(f"the state is not finite at t={float(result.t)!r}")
     return result
+
+
+integrate = Ida().integrate  # the module's entry point, for callers that hold the module

@@ -16,34 +16,32 @@ from collections.abc import Callable
 
 import numpy as np
 
-from simulate.backends import Outcome, ida, installed
-from simulate.backends.ida import ATOL_RANGE, DEFAULT_METHOD, KIND, METHODS  # noqa: F401 (the backend's contract)
-from simulate.errors import UsageError
+from simulate.backends.ida import Ida
 from simulate.formulations.base import Formulation
 from simulate.formulations.dae import DaeFormulation
 
 FORMULATIONS = ("ggl", "velocity")  # simulate.compiled.DAE_FORMULATIONS, named without importing numba
 
 
-def refuse(formulation_class: type[Formulation], method: str) -> None:
-    """Raise ``UsageError`` for a formulation this backend cannot integrate."""
-    if formulation_class.name not in FORMULATIONS:
-        raise UsageError(f"backend 'ida-numba' has no compiled formulation {formulation_class.name!r} "
-                         f"(it has: {', '.join(FORMULATIONS)}; use --backend ida)")
-    if not installed("numba"):
-        raise UsageError("backend 'ida-numba' needs numba: driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere) (or use --backend ida)")
+class IdaNumba(Ida):
+    name = "ida-numba"
+    summary = "IDA with the DAEs' residual compiled with numba: several times faster"
+    formulations = FORMULATIONS
+    compiled = True
+    reference = False
+    packages = ("numba",)
+
+    def residual(self, formulation: DaeFormulation) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool]:
+        from simulate.compiled import dae_residual_function
+
+        return dae_residual_function(formulation)
+
+    def block_rows(self, formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
+        """The recorded columns of a block of samples, compiled (``simulate.compiled``)."""
+        from simulate.compiled import sample_rows_function
+
+        return sample_rows_function(formulation.model, formulation)
 
 
-def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, **settings) -> Outcome:
-    """``ida.integrate`` (the same keyword arguments) with the compiled residual."""
-    refuse(type(formulation), settings.get("method"))
-    from simulate.compiled import dae_residual_function
-
-    return ida.integrate(formulation, y0, duration, residual=dae_residual_function(formulation), **settings)
-
-
-def block_rows(formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-    """``rows(t, y)``: the recorded columns of a block of samples, compiled (``simulate.compiled``)."""
-    from simulate.compiled import sample_rows_function
-
-    return sample_rows_function(formulation.model, formulation)
+BACKEND = IdaNumba()
+integrate, refuse = BACKEND.integrate, BACKEND.refuse  # the module's entry points, for callers that hold the module

@@ -12,59 +12,58 @@ backend take the same steps bit for bit; Radau, BDF and LSODA are scipy's own cl
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
 import numpy as np
-import scipy.integrate
-from scipy.integrate import BDF, Radau
 
-from simulate.backends import GRID_BLOCK, SCIPY_METHODS, Outcome, explicit_rk, grid_blocks, require_tested_version
+from simulate.backends import GRID_BLOCK, grid_blocks, require_tested_version
+from simulate.backends.base import Backend, Integration
 from simulate.backends.first_step import ERROR_ESTIMATOR_ORDER, EVALUATIONS, first_step
-from simulate.errors import Interrupted, NumericalFailure, UsageError
+from simulate.errors import NumericalFailure, UsageError
 from simulate.formulations.base import Formulation
 
-KIND = "ode"
-METHODS = {name: explicit_rk.METHODS.get(name) or getattr(scipy.integrate, name) for name in SCIPY_METHODS}
-DEFAULT_METHOD = "RK45"  # Dormand-Prince, as MATLAB's ode45
 # methods that can go on from a state a formulation corrected (projection): LSODA keeps its
 # history in Fortran, and a restart from scratch after every step would creep along at
 # first order with tiny steps
 CORRECTABLE = ("RK45", "RK23", "DOP853", "Radau", "BDF")
-
-
 # scipy has no public way to go on from a corrected state (see _continue_from), so that
 # one place writes solver attributes: the scipy versions it was tested with
 INTERNALS_TESTED = ((1, 17), (1, 18))
 
 
-def refuse(formulation_class: type[Formulation], method: str) -> None:
-    """Raise ``UsageError`` for a combination this backend cannot integrate."""
-    if formulation_class.corrects_state and method not in CORRECTABLE:
-        raise UsageError(f"method {method!r} cannot continue from the states formulation "
-                         f"{formulation_class.name!r} corrects (use one of {', '.join(CORRECTABLE)})")
-    if formulation_class.corrects_state:
-        require_tested_version("scipy", INTERNALS_TESTED, f"formulation {formulation_class.name!r}")
+class Scipy(Backend):
+    name = "scipy"
+    summary = "the reference for the explicit formulations: scipy's integrators, stepped one step at a time"
+    kind = "ode"
+    methods = ("RK45", "RK23", "DOP853", "Radau", "BDF", "LSODA")
+    default_method = "RK45"  # Dormand-Prince, as MATLAB's ode45
+    reference = True
 
+    def refuse(self, formulation_class: type[Formulation], method: str) -> None:
+        super().refuse(formulation_class, method)
+        if formulation_class.corrects_state and method not in CORRECTABLE:
+            raise UsageError(f"method {method!r} cannot continue from the states formulation "
+                             f"{formulation_class.name!r} corrects (use one of {', '.join(CORRECTABLE)})")
+        if formulation_class.corrects_state:
+            require_tested_version("scipy", INTERNALS_TESTED, f"formulation {formulation_class.name!r}")
 
-def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
-              atol: float, on_samples: Callable[[np.ndarray, np.ndarray], None],
-              sample_dt: float | None = None, on_progress: Callable[[float], None] | None = None) -> Outcome:
-    """Integrate from t = 0 to ``duration``. ``on_samples(t, y)`` receives the initial
-    state, then every accepted step (or, with ``sample_dt``, the uniform grid points the
-    step covered, from the solver's dense output). ``on_progress(t)`` is called after
-    every step, a safe point: it may raise ``Interrupted`` to end the run there."""
-    stats = {"steps": 0, "corrections": 0}
-    solver = None
-    try:
-        formulation.check_start(0.0, y0)
-        y0 = _on_manifold(formulation, np.array([0.0]), y0[None, :])[0]
-        solver = METHODS[method](formulation.rhs, 0.0, y0, duration, rtol=rtol, atol=atol,
-                                 **_shared_first_step(formulation, y0, duration, method, rtol, atol, stats))
+    def load(self) -> None:
+        _solver_class(self.default_method)
+
+    def solve(self, run: Integration) -> None:
+        """Every accepted step (or the ``sample_dt`` grid points it covered, from the
+        solver's dense output) to ``on_samples``; a progress report after every step."""
+        formulation, duration, method, sample_dt = run.formulation, run.duration, run.method, run.sample_dt
+        stats = run.stats = {"steps": 0, "corrections": 0}
+        formulation.check_start(0.0, run.y0)
+        y0 = _on_manifold(formulation, np.array([0.0]), run.y0[None, :])[0]
+        solver = run.solver = _solver_class(method)(
+            formulation.rhs, 0.0, y0, duration, rtol=run.rtol, atol=run.atol,
+            **_shared_first_step(formulation, y0, duration, method, run.rtol, run.atol, stats))
         _check_finite_start(formulation, solver, y0)
-        on_samples(np.array([0.0]), y0[None, :])
+        run.on_samples(np.array([0.0]), y0[None, :])
         grid_index = 1  # the next grid point t = grid_index * sample_dt still to emit
         while solver.status == "running":
             message = solver.step()
+            run.t = float(solver.t)
             if solver.status == "failed":
                 raise NumericalFailure(f"{method} gave up at t={float(solver.t)!r}: {message}")
             stats["steps"] += 1
@@ -75,24 +74,31 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
                 dense = None  # built only for a step that covers grid points
                 for grid in grid_blocks(grid_index, sample_dt, t, finished=solver.status == "finished"):
                     dense = dense or solver.dense_output()
-                    on_samples(grid, _on_manifold(formulation, grid, dense(grid).T))
+                    run.on_samples(grid, _on_manifold(formulation, grid, dense(grid).T))
                     grid_index += grid.size
-                    if on_progress is not None and grid.size == GRID_BLOCK:  # a long step: a safe point within
-                        on_progress(float(grid[-1]))
+                    if grid.size == GRID_BLOCK:  # a long step: a safe point within
+                        run.progress(float(grid[-1]))
             corrected = formulation.project(t, y)
             if corrected is not None:
                 y = corrected
                 stats["corrections"] += 1
                 _continue_from(solver, t, y)
             if sample_dt is None:
-                on_samples(np.array([t]), y[None, :])
-            if on_progress is not None:
-                on_progress(t)
-        return Outcome("ok", stats=_with_counts(stats, solver))
-    except NumericalFailure as failure:
-        return Outcome("failed", str(failure), _with_counts(stats, solver))
-    except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={float(solver.t)!r}", _with_counts(stats, solver))
+                run.on_samples(np.array([t]), y[None, :])
+            run.progress(t)
+
+    def statistics(self, run: Integration) -> dict:
+        return _with_counts(run.stats, run.solver)
+
+
+def _solver_class(method: str):
+    """The ``OdeSolver`` class of ``method``: ``explicit_rk``'s for the explicit Runge-Kutta
+    methods, scipy's own for the others (imported here: a compiled run loads no scipy)."""
+    import scipy.integrate
+
+    from simulate.backends import explicit_rk
+
+    return explicit_rk.METHODS.get(method) or getattr(scipy.integrate, method)
 
 
 def _shared_first_step(formulation: Formulation, y0: np.ndarray, duration: float, method: str,
@@ -134,6 +140,10 @@ def _continue_from(solver, t, y) -> None:
     again from a first step of its own choosing, and BDF from first order), so this is
     the one place that writes solver internals; ``refuse`` checks that the installed
     scipy is one it was tested with (``INTERNALS_TESTED``)."""
+    from scipy.integrate import BDF, Radau
+
+    from simulate.backends import explicit_rk
+
     if isinstance(solver, (*explicit_rk.METHODS.values(), Radau)):
         solver.y = y
         solver.f = solver.fun(t, y)
@@ -153,3 +163,6 @@ def _check_finite_start(formulation: Formulation, solver, y0: np.ndarray) -> Non
     step_size = getattr(solver, "h_abs", 1.0)  # (LSODA chooses its own, in Fortran)
     if not np.isfinite(step_size):
         raise NumericalFailure(f"{type(solver).__name__} chose a non-finite first step size ({step_size!r})")
+
+
+integrate = Scipy().integrate  # the module's entry point, for callers that hold the module
