@@ -5,7 +5,7 @@ and extra as a parsed formula, and how to draw the mechanism (docs/model-descrip
     >>> model = describe(json_text_or_dict, fields=["t", "x", "y", ...])
     >>> model.residuals[0].name, model.residuals[0].expression.text
     ('position_residual', 'x**2 + y**2 - length**2')
-    >>> model.geometry.points["mass"]            # (Expression, Expression)
+    >>> model.geometry.points["mass"]            # (Expression, Expression): x, y (three in 3D)
 
 This is all the analysis knows of a model: nothing in ``analyze`` is written for a model by
 name. Whatever a description gets wrong (an unknown schema, a formula outside the
@@ -23,7 +23,7 @@ from dataclasses import dataclass
 from analyze.expressions import Expression, ExpressionError, parse
 
 SCHEMA = "driftlab.model/1"
-LEVELS = ("position", "velocity")
+LEVELS = ("position", "velocity", "norm")  # phi, G v, or a unit-norm condition (|e|^2 - 1 of a quaternion)
 
 
 class DescriptionError(ValueError):
@@ -55,7 +55,7 @@ class Residual:
     name: str
     expression: Expression  # the exact value the channel records
     scale: Expression  # the size it is measured against
-    level: str  # "position" (phi) or "velocity" (G v)
+    level: str  # "position" (phi), "velocity" (G v) or "norm" (a unit-norm condition)
 
 
 @dataclass(frozen=True)
@@ -80,18 +80,23 @@ class Link:
 class Arrow:
     name: str
     at: str  # a point name
-    vector: tuple[Expression, Expression]  # in the units of a force
+    vector: tuple[Expression, ...]  # in the units of a force; as many as a point's formulas
 
 
 @dataclass(frozen=True)
 class Geometry:
-    points: dict[str, tuple[Expression, Expression]]
+    points: dict[str, tuple[Expression, ...]]  # (x, y) in the plane, (x, y, z) in space (z up)
     links: tuple[Link, ...]
     bodies: tuple[str, ...]
     arrows: tuple[Arrow, ...]
     trails: tuple[str, ...]
     size: Expression
-    y_down: bool
+    y_down: bool  # of a planar geometry: its y axis points down
+
+    @property
+    def dimensions(self) -> int:
+        """2 for a mechanism drawn in the plane, 3 for one drawn in space."""
+        return len(next(iter(self.points.values())))
 
     def fixed(self, name: str) -> bool:
         """A point that never moves (a support, a pivot): its formulas name nothing."""
@@ -110,11 +115,13 @@ class Description:
     extras: tuple[Extra, ...]
     units: dict[str, str]
     geometry: Geometry
+    measured: tuple[str, ...] = ()  # recorded fields with no formula (a simulator's own world positions)
+    mechanism: str = ""  # runs of one mechanism described differently (other simulators) share it
 
     @property
     def fields(self) -> tuple[str, ...]:
         """The state topic's fields, in the order the roles give them."""
-        return ("t", *self.coordinates, *self.velocities, *(r.name for r in self.reactions),
+        return ("t", *self.coordinates, *self.velocities, *(r.name for r in self.reactions), *self.measured,
                 *(r.name for r in self.residuals), *(e.name for e in self.extras))
 
     @property
@@ -145,13 +152,12 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
                        for item in reader.items("parameters"))
     reactions = tuple(Reaction(item.name("name"), item.text("help", ""), item.text("one_sided", ""))
                       for item in reader.items("reactions"))
+    # as many velocities as coordinates or not: a quaternion's four coordinates have three rates
     coordinates, velocities = reader.names("coordinates"), reader.names("velocities")
-    if len(coordinates) != len(velocities):
-        raise DescriptionError("description.velocities",
-                               f"{len(velocities)} velocities for {len(coordinates)} coordinates")
+    measured = reader.names("measured", required=False)
     residuals = [(item, item.name("name")) for item in reader.items("residuals")]
     extras = [(item, item.name("name")) for item in reader.items("extras")]
-    expected = ("t", *coordinates, *velocities, *(r.name for r in reactions), *(n for _, n in residuals),
+    expected = ("t", *coordinates, *velocities, *(r.name for r in reactions), *measured, *(n for _, n in residuals),
                 *(n for _, n in extras))
     if tuple(fields) != expected:
         raise DescriptionError("description", f"the recorded fields ({', '.join(fields)}) are not the described "
@@ -176,15 +182,17 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
         extras=tuple(Extra(name, formula(item, "expression", name), item.flag("conserved")) for item, name in extras),
         units=reader.mapping("units"),
         geometry=_geometry(reader.child("geometry"), known),
+        measured=measured, mechanism=reader.text("mechanism", ""),
     )
 
 
 def _geometry(reader: _Reader, known: Sequence[str]) -> Geometry:
     points = {}
     for name, item in reader.child("points").entries():
-        points[name] = item.pair(known)
+        points[name] = item.pair(known, len(next(iter(points.values()))) if points else None)
     if not points:
         raise DescriptionError(reader.key("points"), "no point to draw")
+    dimensions = len(next(iter(points.values())))
 
     def point(item: _Reader, key: str) -> str:
         name = item.text(key)
@@ -204,7 +212,7 @@ def _geometry(reader: _Reader, known: Sequence[str]) -> Geometry:
         links=tuple(Link(item.name("name"), point(item, "from"), point(item, "to"))
                     for item in reader.items("links", required=False)),
         bodies=point_list("bodies"),
-        arrows=tuple(Arrow(item.name("name"), point(item, "at"), item.child("vector").pair(known))
+        arrows=tuple(Arrow(item.name("name"), point(item, "at"), item.child("vector").pair(known, dimensions))
                      for item in reader.items("arrows", required=False)),
         trails=point_list("trails"),
         size=reader.formula("size", known),
@@ -290,9 +298,13 @@ class _Reader:
     def formula(self, key: str, known: Sequence[str]) -> Expression:
         return _parse(self.text(key), known, self.key(key))
 
-    def pair(self, known: Sequence[str]) -> tuple[Expression, Expression]:
-        if not (isinstance(self.value, list) and len(self.value) == 2):
-            raise DescriptionError(self.path, f"must be [x, y], two formulas; got {_short(self.value)}")
+    def pair(self, known: Sequence[str], dimensions: int | None = None) -> tuple[Expression, ...]:
+        """[x, y] or [x, y, z] formulas; ``dimensions``: as many as the geometry's first point has."""
+        allowed = (2, 3) if dimensions is None else (dimensions,)
+        if not (isinstance(self.value, list) and len(self.value) in allowed):
+            want = " or ".join({2: "[x, y], two formulas", 3: "[x, y, z], three formulas"}[n] for n in allowed)
+            raise DescriptionError(self.path, f"must be {want} (as every point of the geometry); "
+                                              f"got {_short(self.value)}")
         return tuple(_parse(text, known, f"{self.path}[{i}]") for i, text in enumerate(self.value))
 
 

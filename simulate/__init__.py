@@ -9,6 +9,7 @@ formulations, every run recorded to MCAP.
 from simulate.errors import NumericalFailure, UsageError
 
 _FROM_RUN = ("Run", "Trajectory", "record", "simulate")
+_FROM_LOG = ("Description", "Simulator", "open_recording")  # the logging API (docs/logging.md)
 
 
 def __getattr__(name: str):
@@ -18,7 +19,11 @@ def __getattr__(name: str):
         from simulate import run
 
         return getattr(run, name)
+    if name in _FROM_LOG:
+        from simulate import log
+
+        return getattr(log, name)
     raise AttributeError(f"module 'simulate' has no attribute {name!r}")
 
 
-__all__ = ["Run", "Trajectory", "simulate", "record", "UsageError", "NumericalFailure"]
+__all__ = ["Run", "Trajectory", "simulate", "record", "UsageError", "NumericalFailure", *_FROM_LOG]

@@ -65,7 +65,9 @@ def test_the_described_formulas_are_the_equations_written_by_hand():
 BAD = {
     "unknown schema": (lambda d: d.update(schema="driftlab.model/9"), "description.schema", "unknown schema"),
     "no coordinates": (lambda d: d.pop("coordinates"), "description.coordinates", "missing"),
-    "velocities": (lambda d: d.update(velocities=["vx"]), "description.velocities", "1 velocities for 2"),
+    "velocities": (lambda d: d.update(velocities=["vx"]), "description", "are not the described roles"),
+    "measured": (lambda d: d.update(measured=["tip"]), "description", "are not the described roles"),
+    "mechanism": (lambda d: d.update(mechanism=3), "description.mechanism", "must be a string"),
     "roles": (lambda d: d["extras"].append({"name": "power", "expression": "0"}), "description",
               "are not the described roles"),
     "unknown name": (lambda d: d["residuals"][0].update(expression="x**2 + z**2"),
@@ -76,11 +78,15 @@ BAD = {
     "itself": (lambda d: d["residuals"][0].update(expression="position_residual"),
                "description.residuals[0].expression", "names 'position_residual' itself"),
     "level": (lambda d: d["residuals"][0].update(level="acceleration"), "description.residuals[0].level",
-              "not one of position, velocity"),
+              "not one of position, velocity, norm"),
     "point": (lambda d: d["geometry"]["links"][0].update(to="bob"), "description.geometry.links[0].to",
               "no point 'bob'"),
     "pair": (lambda d: d["geometry"]["points"].update(mass=["x"]), "description.geometry.points.mass",
              "must be [x, y]"),
+    "3D point in a planar geometry": (lambda d: d["geometry"]["points"].update(mass=["x", "y", "0"]),
+                                      "description.geometry.points.mass", "must be [x, y], two formulas"),
+    "2D arrow in a spatial geometry": (lambda d: d["geometry"]["points"].update(pivot=["0", "0", "0"], mass=["x", "y", "0"]),
+                                       "description.geometry.arrows[0].vector", "must be [x, y, z], three formulas"),
     "number": (lambda d: d["parameters"][0].update(default="one"), "description.parameters[0].default",
                "must be a number"),
     "parameter is a field": (lambda d: d["parameters"][0].update(name="x"), "description.parameters",
@@ -103,3 +109,25 @@ def test_not_json_and_not_an_object_are_refused():
         describe("{'schema': ", PENDULUM.fields)
     with pytest.raises(DescriptionError, match=r"^description: must be a JSON object"):
         describe("[1, 2]", PENDULUM.fields)
+
+
+def test_measured_fields_fewer_velocities_a_norm_level_and_3d_points_read():
+    """What other simulators record: a quaternion's four coordinates and three rates, a
+    measured world position with no formula, a unit-norm residual, points in space."""
+    fields = ["t", "qw", "qx", "qy", "qz", "wx", "wy", "wz", "tip_z", "unit_residual", "height"]
+    source = {"schema": "driftlab.model/1", "name": "spinner", "mechanism": "top", "parameters": [],
+              "coordinates": ["qw", "qx", "qy", "qz"], "velocities": ["wx", "wy", "wz"], "reactions": [],
+              "measured": ["tip_z"],
+              "residuals": [{"name": "unit_residual", "expression": "qw**2 + qx**2 + qy**2 + qz**2 - 1", "scale": "1",
+                             "level": "norm"}],
+              "extras": [{"name": "height", "expression": "tip_z"}],
+              "geometry": {"size": "1", "points": {"o": ["0", "0", "0"], "tip": ["2*(qx*qz + qw*qy)",
+                                                                                "2*(qy*qz - qw*qx)", "tip_z"]},
+                           "links": [{"name": "axis", "from": "o", "to": "tip"}],
+                           "arrows": [{"name": "spin", "at": "tip", "vector": ["wx", "wy", "wz"]}]}}
+    model = describe(source, fields)
+    assert model.fields == tuple(fields) and model.measured == ("tip_z",) and model.mechanism == "top"
+    assert model.residuals[0].level == "norm" and model.geometry.dimensions == 3
+    assert not model.geometry.fixed("tip") and model.geometry.fixed("o")
+    assert describe(PENDULUM.description, PENDULUM.fields).geometry.dimensions == 2
+    assert describe(PENDULUM.description, PENDULUM.fields).mechanism == ""  # old recordings: no key
