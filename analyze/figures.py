@@ -63,7 +63,8 @@ def view(recording: Recording, drift: Drift, label: str | None = None) -> RunVie
                    t_end=float(recording.data["t"].iloc[-1]) if len(recording.data) else 0.0,
                    residuals=drift.curves, tension_error=drift.tension_curve,
                    coordinates={c: recording.data[c].to_numpy()[rows].copy() for c in columns},
-                   paths={point: tuple(evaluate(recording, xy, rows) for xy in geometry.points[point])
+                   # a spatial model's path as seen from above (x, y; z is up)
+                   paths={point: tuple(evaluate(recording, xy, rows) for xy in geometry.points[point][:2])
                           for point in geometry.trails},
                    units=dict(description.units), y_down=geometry.y_down)
 

@@ -20,8 +20,12 @@ duration timeline, a block of samples per call (never one ``log`` per row); styl
 radii, series names) is logged once, statically. The same functions serve the live stream of
 ``simulate ... --rerun`` (``simulate/live.py``), block by block as the run is computed.
 
-Rerun's 2D view draws y downwards: a model whose y axis points up (``y_down`` false) is
-drawn with y negated, so that its picture is not mirrored.
+A scene view per mechanism (``mechanism_key``): a planar model is drawn with the 2D
+archetypes in a 2D view, a spatial one (points of three formulas, z up) with Points3D,
+LineStrips3D and Arrows3D in a 3D view; runs of one mechanism share a view, 3D if any is
+spatial (the planar ones at z = 0). The geometry is evaluated by ``analyze.geometry``, the
+reader the Foxglove scene uses too. Rerun's 2D view draws y downwards: a model whose y axis
+points up (``y_down`` false) is drawn with y negated, so that its picture is not mirrored.
 """
 
 from __future__ import annotations
@@ -41,7 +45,7 @@ import rerun.blueprint as rrb
 from analyze.description import Description
 from analyze.locked_files import LockedTemporary, remove_stale_temporaries
 from analyze.recordings import Recording
-from analyze.recomputed import evaluate_columns
+from analyze.geometry import OVERVIEW_SAMPLES, arrow_scale, extent, mechanism_size, positions, typical_force, world
 
 APPLICATION_ID = "driftlab"
 TIMELINE = "sim_time"
@@ -52,9 +56,7 @@ BLOCK_ROWS = 1024
 # A fixed palette (Tableau 10): run i of a replay gets colour i, whatever the runs are.
 PALETTE = ((31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 103, 189),
            (140, 86, 75), (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207))
-ARROW_FRACTION = 0.5  # a typical force's arrow is this fraction of the mechanism's size long
 MARGIN_FRACTION = 0.6  # the scene's margin around every drawn point, in mechanism sizes (room for arrows)
-OVERVIEW_SAMPLES = 100_000  # samples at a time for a run's extent and typical force
 # A long run's size, typical force and extent come from an even spread of at most this many
 # of its samples (``load(path, most=...)``): they set the drawing's scales and frame, and a
 # spread this dense misses no excursion that the frame's margin does not cover.
@@ -102,65 +104,55 @@ def scene_entities(description: Description) -> dict[str, bool]:
             **{f"trails/{t}": True for t in geometry.trails}}
 
 
-def _xy(description: Description, pair, columns: Mapping[str, np.ndarray], parameters: Mapping[str, float],
-        size: int) -> np.ndarray:
-    """A point's (or a vector's) formulas over the columns, as drawn: (size, 2), y flipped
-    for a y-up model."""
-    x, y = (evaluate_columns(e, columns, parameters, size) for e in pair)
-    return np.column_stack([x, y if description.geometry.y_down else -y])
+def view_dimensions(descriptions: Iterable[Description]) -> int:
+    """3 if any of the descriptions (runs of one mechanism, drawn in one view) is spatial, else 2."""
+    return max(d.geometry.dimensions for d in descriptions)
 
 
-def mechanism_size(description: Description, parameters: Mapping[str, float], data: Mapping[str, np.ndarray]) -> float:
-    """The geometry's ``size`` (its median over ``data``), 1 where it is not a positive number."""
-    formula, n = description.geometry.size, len(data["t"])
-    if n == 0 and formula.names - parameters.keys():
-        return 1.0
-    size = float(np.median(np.abs(evaluate_columns(formula, data, parameters, max(n, 1)))))
-    return size if np.isfinite(size) and size > 0 else 1.0
+def mechanism_key(description: Description) -> str:
+    """What runs drawn in one scene view share: the description's ``mechanism``, else its name."""
+    return description.mechanism or description.name
 
 
-def typical_force(description: Description, parameters: Mapping[str, float], data: Mapping[str, np.ndarray]) -> float:
-    """The 95th percentile of a run's arrow lengths in force units (0 without samples), over
-    at most OVERVIEW_SAMPLES evenly spread samples: it sets a drawing scale, not a result."""
-    every = max(1, len(data["t"]) // OVERVIEW_SAMPLES)
-    data = {name: np.asarray(values)[::every] for name, values in data.items()}
-    n = len(data["t"])
-    forces = [np.hypot(*_xy(description, arrow.vector, data, parameters, n).T) for arrow in description.geometry.arrows]
-    forces = np.concatenate(forces) if forces else np.empty(0)
-    forces = forces[np.isfinite(forces)]
-    return float(np.percentile(forces, 95)) if forces.size else 0.0
+def _drawn(description: Description, formulas, columns: Mapping[str, np.ndarray], parameters: Mapping[str, float],
+           size: int, dimensions: int) -> np.ndarray:
+    """A point's (or a vector's) formulas over the columns as the view draws them: (size, 2)
+    with y down (Rerun's 2D view), or (size, 3) with z up."""
+    xyz = world(description, formulas, columns, parameters, size, dimensions)
+    if dimensions == 2:
+        xyz[:, 1] = -xyz[:, 1]
+    return xyz
 
 
-def arrow_scale(size: float, typical: float) -> float:
-    """Length of arrow per unit of force: a ``typical`` force (``typical_force``; the largest
-    of a model's runs, so that their arrows compare) is drawn ARROW_FRACTION of the
-    mechanism's ``size`` long."""
-    return ARROW_FRACTION * size / (typical if np.isfinite(typical) and typical > 0 else 1.0)
+# each archetype in the plane and in space
+_ARCHETYPES = {2: (rr.Points2D, rr.LineStrips2D, rr.Arrows2D), 3: (rr.Points3D, rr.LineStrips3D, rr.Arrows3D)}
 
 
 def log_run_style(rec: rr.RecordingStream, description: Description, name: str, rgb,
-                  parameters: Mapping[str, float], scale: float, metadata: Mapping[str, str], title: str) -> None:
+                  parameters: Mapping[str, float], scale: float, metadata: Mapping[str, str], title: str,
+                  dimensions: int | None = None) -> None:
     """The static part of a run: colours, radii, draw order, series names, the fixed points,
-    the metadata document."""
+    the metadata document. ``dimensions``: of the view the run is drawn in (3 lifts a planar
+    run into a spatial view; default: the description's own)."""
     scene, geometry = f"scene/{name}", description.geometry
+    d = dimensions or geometry.dimensions
+    points, strips, arrows = _ARCHETYPES[d]
+    order = (lambda value: {"draw_order": value}) if d == 2 else (lambda value: {})  # noqa: E731 (2D only)
     faint = tuple(int(0.55 * c + 0.45 * 255) for c in rgb)
     for point in geometry.points:
         if geometry.fixed(point):
-            rec.log(f"{scene}/points/{point}", rr.Points2D(_xy(description, geometry.points[point], {}, parameters, 1),
-                                                          colors=[(200, 200, 200)], radii=UI(4.0), draw_order=20),
+            rec.log(f"{scene}/points/{point}", points(_drawn(description, geometry.points[point], {}, parameters, 1, d),
+                                                      colors=[(200, 200, 200)], radii=UI(4.0), **order(20)),
                     static=True)
     for link in geometry.links:
-        rec.log(f"{scene}/links/{link.name}", rr.LineStrips2D.from_fields(colors=[rgb], radii=UI(2.0), draw_order=10),
-                static=True)
+        rec.log(f"{scene}/links/{link.name}", strips.from_fields(colors=[rgb], radii=UI(2.0), **order(10)), static=True)
     for body in geometry.bodies:
-        rec.log(f"{scene}/bodies/{body}", rr.Points2D.from_fields(colors=[rgb], radii=UI(7.0), draw_order=25),
-                static=True)
+        rec.log(f"{scene}/bodies/{body}", points.from_fields(colors=[rgb], radii=UI(7.0), **order(25)), static=True)
     for arrow in geometry.arrows:
-        rec.log(f"{scene}/arrows/{arrow.name}", rr.Arrows2D.from_fields(colors=[(230, 60, 60)], radii=UI(1.5),
-                                                                       draw_order=30), static=True)
-    for trail in geometry.trails:
-        rec.log(f"{scene}/trails/{trail}", rr.LineStrips2D.from_fields(colors=[faint], radii=UI(1.0), draw_order=5),
+        rec.log(f"{scene}/arrows/{arrow.name}", arrows.from_fields(colors=[(230, 60, 60)], radii=UI(1.5), **order(30)),
                 static=True)
+    for trail in geometry.trails:
+        rec.log(f"{scene}/trails/{trail}", strips.from_fields(colors=[faint], radii=UI(1.0), **order(5)), static=True)
     for quantity in plotted(description):
         rec.log(f"plots/{quantity}/{name}", rr.SeriesLines(colors=[rgb], names=name, widths=1.5), static=True)
     rows = "\n".join(f"| `{key}` | {value} |" for key, value in metadata.items())
@@ -172,24 +164,26 @@ def log_run_style(rec: rr.RecordingStream, description: Description, name: str, 
 
 def send_block(rec: rr.RecordingStream, description: Description, name: str, data: Mapping[str, np.ndarray],
                parameters: Mapping[str, float], scale: float,
-               previous: Mapping[str, np.ndarray] | None = None) -> dict[str, np.ndarray]:
+               previous: Mapping[str, np.ndarray] | None = None, dimensions: int | None = None) -> dict[str, np.ndarray]:
     """Send one block of samples of a run (``data``: column -> array, ``t`` included) with one
     ``send_columns`` per entity. ``previous`` holds each trail's last position in the block
-    before (its first segment starts there); returns this block's."""
+    before (its first segment starts there); returns this block's. ``dimensions``: as for
+    ``log_run_style``."""
     col = {key: np.asarray(value, dtype=float) for key, value in data.items()}
     t = col["t"]
     if len(t) == 0:
         return dict(previous or {})
     n, geometry = len(t), description.geometry
+    d = dimensions or geometry.dimensions
+    points, _, arrows = _ARCHETYPES[d]
     index = [rr.TimeColumn(TIMELINE, duration=t)]
-    at = {point: _xy(description, geometry.points[point], col, parameters, n) for point in geometry.points
-          if not geometry.fixed(point)}
-    at |= {point: np.broadcast_to(_xy(description, geometry.points[point], {}, parameters, 1), (n, 2))
-           for point in geometry.points if geometry.fixed(point)}
+    at = positions(description, col, parameters, n, d)
+    if d == 2:  # Rerun's 2D view draws y downwards
+        at = {point: xy * [1.0, -1.0] for point, xy in at.items()}
     scene = {f"links/{link.name}": segments(at[link.start], at[link.end]) for link in geometry.links}
-    scene |= {f"bodies/{body}": rr.Points2D.columns(positions=at[body]) for body in geometry.bodies}
-    scene |= {f"arrows/{arrow.name}": rr.Arrows2D.columns(
-        origins=at[arrow.at], vectors=scale * _xy(description, arrow.vector, col, parameters, n))
+    scene |= {f"bodies/{body}": points.columns(positions=at[body]) for body in geometry.bodies}
+    scene |= {f"arrows/{arrow.name}": arrows.columns(
+        origins=at[arrow.at], vectors=scale * _drawn(description, arrow.vector, col, parameters, n, d))
         for arrow in geometry.arrows}
     last = {}
     for trail in geometry.trails:
@@ -204,39 +198,51 @@ def send_block(rec: rr.RecordingStream, description: Description, name: str, dat
     return last
 
 
-# list<fixed_size_list<float32>[2]>, as Rerun's public API builds it (not its private _ARROW_DATATYPE)
-_STRIP_TYPE = rr.components.LineStrip2DBatch([[[0.0, 0.0], [1.0, 1.0]]]).as_arrow_array().type
+# list<fixed_size_list<float32>[d]>, as Rerun's public API builds it (not its private _ARROW_DATATYPE)
+_STRIPS = {2: (rr.components.LineStrip2DBatch, rr.LineStrips2D.descriptor_strips()),
+           3: (rr.components.LineStrip3DBatch, rr.LineStrips3D.descriptor_strips())}
+_STRIP_TYPES = {d: batch([[[0.0] * d, [1.0] * d]]).as_arrow_array().type for d, (batch, _) in _STRIPS.items()}
 
 
 def segments(start: np.ndarray, end: np.ndarray) -> list[rr.ComponentColumn]:
-    """A LineStrips2D column of one segment per row, ``start[i] -> end[i]``. The arrow array is
-    built with numpy: ``LineStrips2D.columns`` converts strip by strip in Python, which is most of
-    a replay's time otherwise."""
-    strip_type = _STRIP_TYPE
+    """A LineStrips2D (or, for 3 columns, LineStrips3D) column of one segment per row, ``start[i]
+    -> end[i]``. The arrow array is built with numpy: ``LineStrips2D.columns`` converts strip by
+    strip in Python, which is most of a replay's time otherwise."""
+    d = start.shape[1]
+    (batch, descriptor), strip_type = _STRIPS[d], _STRIP_TYPES[d]
     points = pa.FixedSizeListArray.from_arrays(np.stack([start, end], axis=1).astype(np.float32).reshape(-1),
                                                type=strip_type.value_type)
     strips = pa.ListArray.from_arrays(np.arange(0, 2 * len(start) + 1, 2, dtype=np.int32), points, type=strip_type)
-    return [rr.ComponentColumn(rr.LineStrips2D.descriptor_strips(), rr.components.LineStrip2DBatch(strips))]
+    return [rr.ComponentColumn(descriptor, batch(strips))]
 
 
 def blueprint(runs: Sequence[tuple[Description, str]],
-              bounds: Mapping[str, tuple[float, float, float, float]] | None = None,
+              bounds: Mapping[str, tuple[np.ndarray, np.ndarray]] | None = None,
               *, play_state: str | None = None) -> rrb.Blueprint:
-    """The default layout for ``runs`` ((description, name) pairs): per model a 2D scene with
-    every run overlaid (framing ``bounds[model]`` = (xmin, xmax, ymin, ymax) if given), the
-    metadata as tabs below; on the right one time-series view per quantity."""
-    models = {description.name: description for description, _ in runs}
+    """The default layout for ``runs`` ((description, name) pairs): per mechanism (``mechanism_key``)
+    a scene with every run overlaid, 2D for planar runs, 3D (z up) where any is spatial, framing
+    ``bounds[key]`` = (low, high) corners if given; the metadata as tabs below; on the right
+    one time-series view per quantity."""
+    groups = {}
+    for description, name in runs:
+        groups.setdefault(mechanism_key(description), []).append((description, name))
     bounds = bounds or {}
     to_cursor = rrb.VisibleTimeRanges(timeline=TIMELINE, start=rrb.TimeRangeBoundary.infinite(),
                                       end=rrb.TimeRangeBoundary.cursor_relative())
-    scenes = [rrb.Spatial2DView(
-        origin="/scene", name=f"{model} scene",
-        contents=[f"/scene/{name}/**" for d, name in runs if d.name == model],
-        overrides={f"/scene/{name}/trails/{trail}": [to_cursor] for d, name in runs if d.name == model
-                   for trail in d.geometry.trails},
-        visual_bounds=rrb.VisualBounds2D(x_range=bounds[model][:2], y_range=bounds[model][2:]) if model in bounds else None)
-        for model in models]
-    quantities = dict.fromkeys(q for description in models.values() for q in plotted(description))
+    scenes = []
+    for key, members in groups.items():
+        contents = [f"/scene/{name}/**" for _, name in members]
+        overrides = {f"/scene/{name}/trails/{trail}": [to_cursor] for d, name in members for trail in d.geometry.trails}
+        frame = bounds.get(key)
+        if view_dimensions(d for d, _ in members) == 2:
+            scenes.append(rrb.Spatial2DView(
+                origin="/scene", name=f"{key} scene", contents=contents, overrides=overrides,
+                visual_bounds=None if frame is None else rrb.VisualBounds2D(
+                    x_range=(frame[0][0], frame[1][0]), y_range=(frame[0][1], frame[1][1]))))
+        else:
+            scenes.append(rrb.Spatial3DView(origin="/scene", name=f"{key} scene", contents=contents,
+                                            overrides=overrides, eye_controls=_eye(frame)))
+    quantities = dict.fromkeys(q for description, _ in runs for q in plotted(description))
     plots = [rrb.TimeSeriesView(origin=f"/plots/{quantity}", name=quantity,
                                 plot_legend=rrb.PlotLegend(corner="LeftTop", visible=True))
              for quantity in quantities]
@@ -248,29 +254,22 @@ def blueprint(runs: Sequence[tuple[Description, str]],
         rrb.TimePanel(state="collapsed", timeline=TIMELINE, play_state=play_state))
 
 
-def extent(description: Description, parameters: Mapping[str, float],
-           data: Mapping[str, np.ndarray]) -> tuple[float, float, float, float]:
-    """(xmin, xmax, ymin, ymax) of every drawn point's finite positions over a run (and the
-    origin), a block of samples at a time: what it allocates stays a block's size."""
-    low, high = np.zeros(2), np.zeros(2)
-    total = len(data["t"])
-    for start in range(0, max(total, 1), OVERVIEW_SAMPLES):
-        block = {name: np.asarray(values)[start:start + OVERVIEW_SAMPLES] for name, values in data.items()}
-        n = len(block["t"])
-        for pair in description.geometry.points.values():
-            xy = _xy(description, pair, block, parameters, n if pair[0].names or pair[1].names else 1)
-            with np.errstate(invalid="ignore"):
-                low = np.fmin(low, np.nanmin(np.where(np.isfinite(xy), xy, np.nan), axis=0, initial=np.inf))
-                high = np.fmax(high, np.nanmax(np.where(np.isfinite(xy), xy, np.nan), axis=0, initial=-np.inf))
-    return (float(low[0]), float(high[0]), float(low[1]), float(high[1]))
+def _eye(frame) -> rrb.EyeControls3D:
+    """A 3D view's eye, z up: looking at the middle of ``frame`` (low, high corners) from the
+    front, a little to the side and above, far enough to see all of it."""
+    if frame is None:
+        return rrb.EyeControls3D(eye_up=[0.0, 0.0, 1.0])
+    low, high = np.asarray(frame[0], dtype=float), np.asarray(frame[1], dtype=float)
+    middle, radius = (low + high) / 2, max(float(np.linalg.norm(high - low)) / 2, 1e-9)
+    return rrb.EyeControls3D(position=(middle + radius * np.array([0.9, -2.2, 1.0])).tolist(),
+                             look_target=middle.tolist(), eye_up=[0.0, 0.0, 1.0])
 
 
-def scene_bounds(size: float, extents) -> tuple[float, float, float, float]:
-    """What the 2D scene frames: every run's ``extent``, with a margin of MARGIN_FRACTION of
-    the mechanism's ``size``."""
+def scene_bounds(size: float, extents) -> tuple[np.ndarray, np.ndarray]:
+    """What a scene frames: every run's ``extent`` (low, high corners, one dimension count), with
+    a margin of MARGIN_FRACTION of the mechanism's ``size``."""
     margin = MARGIN_FRACTION * size
-    low_x, high_x, low_y, high_y = zip(*extents)
-    return (min(low_x) - margin, max(high_x) + margin, min(low_y) - margin, max(high_y) + margin)
+    return (np.min([low for low, _ in extents], axis=0) - margin, np.max([high for _, high in extents], axis=0) + margin)
 
 
 def send_recordings(rec: rr.RecordingStream, recordings: Iterable[Recording]) -> int:
@@ -279,11 +278,12 @@ def send_recordings(rec: rr.RecordingStream, recordings: Iterable[Recording]) ->
     need of every run (``_overview``), then to send them. With ``load_each(paths,
     most=PREVIEW_SAMPLES)`` memory holds one run's preview at a time, and the samples of a
     long run are read from its file a chunk at a time as they are sent."""
-    names, scales, bounds, runs = _overview(recordings)
+    names, scales, bounds, runs, dimensions = _overview(recordings)
     rec.send_blueprint(blueprint(runs, bounds))
     samples, i = 0, 0
     for recording in recordings:  # (zip and enumerate would keep the run before alive while the next is read)
-        samples += _send_run(rec, recording, names[i], color(i), scales[recording.description.name])
+        key = mechanism_key(recording.description)
+        samples += _send_run(rec, recording, names[i], color(i), scales[key], dimensions[key])
         i += 1
         del recording
     return samples
@@ -293,38 +293,49 @@ def _columns(recording: Recording) -> dict[str, np.ndarray]:
     return {key: recording.data[key].to_numpy(dtype=float) for key in recording.data.columns}
 
 
-def _send_run(rec: rr.RecordingStream, recording: Recording, name: str, rgb, scale: float) -> int:
+def _send_run(rec: rr.RecordingStream, recording: Recording, name: str, rgb, scale: float, dimensions: int) -> int:
     """Send every sample of ``recording`` (a preview's are read from its file again, block by block)."""
     description = recording.description
     log_run_style(rec, description, name, rgb, recording.parameters, scale, recording.metadata,
-                  f"`{recording.path}`: {recording.label}, status {recording.status or '?'}")
+                  f"`{recording.path}`: {recording.label}, status {recording.status or '?'}", dimensions)
     previous, samples = None, 0
     for block in recording.blocks(BLOCK_ROWS):
-        previous = send_block(rec, description, name, block, recording.parameters, scale, previous)
+        previous = send_block(rec, description, name, block, recording.parameters, scale, previous, dimensions)
         samples += len(block["t"])
     return samples
 
 
 def _overview(recordings: Iterable[Recording]):
-    """Names, arrow scales and scene bounds (per model) and (description, name) pairs of the
-    runs, from one pass that keeps none of their samples."""
+    """Names, and per mechanism (``mechanism_key``) the arrow scale, scene bounds and view
+    dimensions, and the (description, name) pairs of the runs, from one pass that keeps none
+    of their samples."""
     seen = []  # per run: the recording without its samples, its size, its typical force, its extent
     for recording in recordings:
         description, columns = recording.description, _columns(recording)
         seen.append((replace(recording, data=recording.data.iloc[:0]),
                      mechanism_size(description, recording.parameters, columns),
                      typical_force(description, recording.parameters, columns),
-                     extent(description, recording.parameters, columns)))
+                     extent(description, recording.parameters, columns, dimensions=3)))
         del recording, columns  # before the next file is read
     if not seen:
         raise ReplayError("no recording to replay")
     names = run_names([r for r, *_ in seen])
-    models = dict.fromkeys(r.description.name for r, *_ in seen)
-    ours = {model: [run for run in seen if run[0].description.name == model] for model in models}
-    size = {model: max(s for _, s, _, _ in runs) for model, runs in ours.items()}
-    scales = {model: arrow_scale(size[model], max(f for _, _, f, _ in runs)) for model, runs in ours.items()}
-    bounds = {model: scene_bounds(size[model], [e for *_, e in runs]) for model, runs in ours.items()}
-    return names, scales, bounds, [(r.description, name) for (r, *_), name in zip(seen, names)]
+    keys = dict.fromkeys(mechanism_key(r.description) for r, *_ in seen)
+    ours = {key: [run for run in seen if mechanism_key(run[0].description) == key] for key in keys}
+    dimensions = {key: view_dimensions(r.description for r, *_ in runs) for key, runs in ours.items()}
+    size = {key: max(s for _, s, _, _ in runs) for key, runs in ours.items()}
+    scales = {key: arrow_scale(size[key], max(f for _, _, f, _ in runs)) for key, runs in ours.items()}
+    bounds = {key: _flat_or_not(scene_bounds(size[key], [e for *_, e in runs]), dimensions[key])
+              for key, runs in ours.items()}
+    return names, scales, bounds, [(r.description, name) for (r, *_), name in zip(seen, names)], dimensions
+
+
+def _flat_or_not(bounds: tuple[np.ndarray, np.ndarray], dimensions: int) -> tuple[np.ndarray, np.ndarray]:
+    """A 3D extent's corners as the view frames them: (x, y) drawn with y down in 2D."""
+    low, high = bounds
+    if dimensions == 3:
+        return low, high
+    return np.array([low[0], -high[1]]), np.array([high[0], -low[1]])
 
 
 def write_rrd(recordings: Iterable[Recording], path: str | Path) -> int:
@@ -416,4 +427,4 @@ def safe_name(name: str) -> str:
 
 __all__ = ["write_rrd", "send_recordings", "send_block", "log_run_style", "blueprint", "run_names", "plotted",
            "scene_entities", "mechanism_size", "typical_force", "arrow_scale", "safe_name", "ReplayError", "TIMELINE",
-           "PREVIEW_SAMPLES"]
+           "PREVIEW_SAMPLES", "mechanism_key", "view_dimensions"]

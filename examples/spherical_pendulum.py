@@ -17,6 +17,6 @@ m.reaction("tension", -lam * l, help="pull of the rod on the mass", unit="N")  #
 m.extra("energy", mass * (vx**2 + vy**2 + vz**2) / 2 + mass * g * z, unit="J", conserved=True)
 m.initial_state(x=l, y=0, z=0, vx=0, vy=1, vz=0)  # numbers or formulas of the parameters
 m.run_defaults(duration=10.0, rtol=1e-6, atol=1e-9)
-m.draw(points={"pivot": (0, 0), "bob": (x, z)}, links=[("rod", "pivot", "bob")], bodies=["bob"],
-       arrows={"tension": ("bob", (lam * x, lam * z))}, trails=["bob"], size=l, y_down=False)
+m.draw(points={"pivot": (0, 0, 0), "bob": (x, y, z)}, links=[("rod", "pivot", "bob")], bodies=["bob"],
+       arrows={"tension": ("bob", (lam * x, lam * y, lam * z))}, trails=["bob"], size=l)  # in 3D, z up
 MODEL = m

@@ -2,14 +2,15 @@
 that Foxglove's 3D panel plays it beside the state topic's plots (docs/foxglove.md).
 
 Everything drawn comes from the model's described geometry (docs/model-description.md),
-evaluated with the recording's own formulas by ``analyze.expressions``: nothing here knows
-a model by name. Each message holds one entity per drawn thing, replaced by the next message
+read and evaluated with the recording's own formulas by ``analyze.geometry`` (the reader
+``analyze replay`` uses): nothing here knows a model by name. Each message holds one entity per drawn thing, replaced by the next message
 (same ids): ``links/<link>`` (a line), ``bodies/<point>`` (a sphere), ``fixed/<point>`` (a
 small sphere for a point that never moves, such as a pivot), ``arrows/<arrow>`` (an arrow)
 and ``trails/<point>`` (the point's path from the start up to now).
 
-The mechanism's plane is the 3D scene's x-y plane (z = 0), with y flipped for a y-down
-model so that "down" is down in Foxglove's top-down view. Arrows are in force units in the
+A planar mechanism's plane is the 3D scene's x-y plane (z = 0), with y flipped for a y-down
+model so that "down" is down in Foxglove's top-down view; a spatial one (points of three
+formulas) is drawn as described, z up, its arrows turned in space. Arrows are in force units in the
 description: a typical force (the 95th percentile of every arrow's magnitude over the run)
 is drawn ARROW_FRACTION of the geometry's ``size`` long, so the scale is known only once the
 run is done; the sampled states are kept (at most MAX_MESSAGES rows) and the messages are
@@ -33,13 +34,13 @@ from foxglove_schemas_protobuf.LinePrimitive_pb2 import LinePrimitive
 from foxglove_schemas_protobuf.Point3_pb2 import Point3
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 
-from analyze.expressions import ExpressionError, parse
+from analyze import geometry as drawing
+from analyze.description import DescriptionError, describe
 from simulate.errors import UsageError
 
 RATE = 30.0  # scene messages per simulated second, at most: a smooth playback, not every step
 MAX_MESSAGES = 10_000
 TRAIL_POINTS = 120
-ARROW_FRACTION = 0.5  # a typical force's arrow, as a fraction of the mechanism's size (as analyze replay draws it)
 FRAME = "world"
 BODY_DIAMETER, FIXED_DIAMETER = 0.12, 0.06  # of the mechanism's size
 SHAFT_DIAMETER, HEAD_DIAMETER, HEAD_LENGTH = 0.02, 0.06, 0.12  # of the size; a head is at most 30% of an arrow
@@ -54,61 +55,39 @@ def topic(model_name: str) -> str:
 
 
 class SceneGeometry:
-    """A model description's ``geometry``, its formulas parsed against the recorded fields and
-    the run's parameters; ``positions`` and ``vectors`` evaluate them over columns of samples,
-    as drawn (x, y or x, -y)."""
+    """A model description's ``geometry``, read by ``analyze.description`` against the recorded
+    fields, and evaluated over columns of samples by ``analyze.geometry`` (the replay's own
+    reader), in the scene's frame: x, y (and z) with up up."""
 
     def __init__(self, description: Mapping | None, fields: Sequence[str], parameters: Mapping[str, float]):
-        geometry = (description or {}).get("geometry")
         model = (description or {}).get("name", "this model")
-        if not geometry:
+        if not (description or {}).get("geometry"):
             raise UsageError(f"--scene needs the model's described geometry, which {model} does not have")
-        self.parameters = dict(parameters)
-        names = (*fields, *self.parameters)
         try:
-            pair = lambda texts: tuple(parse(text, names) for text in texts)  # noqa: E731
-            self.points = {name: pair(xy) for name, xy in geometry["points"].items()}
-            self.links = [(link["name"], link["from"], link["to"]) for link in geometry.get("links", [])]
-            self.bodies = list(geometry.get("bodies", []))
-            self.arrows = [(arrow["name"], arrow["at"], pair(arrow["vector"])) for arrow in geometry.get("arrows", [])]
-            self.trails = list(geometry.get("trails", []))
-            self.size = parse(geometry["size"], names)
-        except (ExpressionError, KeyError, TypeError) as error:
+            self.description = describe(description, fields)
+        except DescriptionError as error:
             raise UsageError(f"the geometry of {model} cannot be drawn: {error}") from None
-        named = [*(point for _, start, end in self.links for point in (start, end)), *self.bodies,
-                 *(at for _, at, _ in self.arrows), *self.trails]
-        unknown = sorted(set(named) - self.points.keys())
-        if unknown:
-            raise UsageError(f"the geometry of {model} cannot be drawn: no point {', '.join(map(repr, unknown))}")
-        self.y_sign = -1.0 if geometry.get("y_down") else 1.0
+        geometry = self.description.geometry
+        self.parameters = {p.name: p.default for p in self.description.parameters} | dict(parameters)
+        self.links = [(link.name, link.start, link.end) for link in geometry.links]
+        self.bodies = list(geometry.bodies)
+        self.arrows = [(arrow.name, arrow.at) for arrow in geometry.arrows]
+        self.trails = list(geometry.trails)
         # points that never move (a pivot): drawn small, unless they are drawn as bodies already
-        self.fixed = [name for name, xy in self.points.items()
-                      if not any(e.names - self.parameters.keys() for e in xy) and name not in self.bodies]
-
-    def _xy(self, pair, columns: Mapping[str, np.ndarray], n: int) -> np.ndarray:
-        values = {**self.parameters, **columns}
-        x, y = (expression.evaluate(values, size=n) for expression in pair)
-        return np.column_stack([x, self.y_sign * y])
+        self.fixed = [name for name in geometry.points if geometry.fixed(name) and name not in self.bodies]
 
     def positions(self, columns: Mapping[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
-        return {name: self._xy(pair, columns, n) for name, pair in self.points.items()}
+        return drawing.positions(self.description, columns, self.parameters, n, dimensions=3)
 
     def vectors(self, columns: Mapping[str, np.ndarray], n: int) -> dict[str, np.ndarray]:
-        return {name: self._xy(pair, columns, n) for name, _, pair in self.arrows}
+        return drawing.vectors(self.description, columns, self.parameters, n, dimensions=3)
 
-    def mechanism_size(self, columns: Mapping[str, np.ndarray], n: int) -> float:
-        """The median of ``|size|`` over the samples; 1 where that is not a positive number."""
-        size = float(np.median(np.abs(self.size.evaluate({**self.parameters, **columns}, size=n)))) if n else 1.0
-        return size if math.isfinite(size) and size > 0 else 1.0
+    def mechanism_size(self, columns: Mapping[str, np.ndarray]) -> float:
+        return drawing.mechanism_size(self.description, self.parameters, columns)
 
-
-def arrow_scale(vectors: Mapping[str, np.ndarray], size: float) -> float:
-    """Length drawn per unit of force: a typical force (95th percentile of every arrow's
-    magnitude) is drawn ARROW_FRACTION * size long."""
-    magnitudes = np.concatenate([np.hypot(v[:, 0], v[:, 1]) for v in vectors.values()]) if vectors else np.empty(0)
-    magnitudes = magnitudes[np.isfinite(magnitudes)]
-    typical = float(np.percentile(magnitudes, 95)) if magnitudes.size else 0.0
-    return ARROW_FRACTION * size / (typical if typical > 0 else 1.0)
+    def arrow_scale(self, columns: Mapping[str, np.ndarray], size: float) -> float:
+        """Length drawn per unit of force, as ``analyze replay`` draws it."""
+        return drawing.arrow_scale(size, drawing.typical_force(self.description, self.parameters, columns))
 
 
 class Decimator:
@@ -164,8 +143,8 @@ class SceneStream:
         geometry = self.geometry
         points = geometry.positions(columns, n)
         vectors = geometry.vectors(columns, n)
-        size = geometry.mechanism_size(columns, n)
-        scale = arrow_scale(vectors, size)
+        size = geometry.mechanism_size(columns)
+        scale = geometry.arrow_scale(columns, size)
         scale_note = [KeyValuePair(key="scale", value=f"1 unit of force is drawn {scale:.4g} long")]
         trails = {name: _Trail(points[name]) for name in geometry.trails}
         log_times = np.rint(rows[:, 0] * 1e9).astype(np.int64).tolist()
@@ -180,7 +159,7 @@ class SceneStream:
                     sphere = entity(kind, name).spheres.add(color=COLORS[kind])
                     _place(sphere.pose, points[name][i])
                     sphere.size.x = sphere.size.y = sphere.size.z = diameter * size
-            for name, at, _ in geometry.arrows:
+            for name, at in geometry.arrows:
                 arrow_entity = entity("arrows", name)
                 arrow_entity.metadata.extend(scale_note)
                 _arrow(arrow_entity, points[at][i], vectors[name][i] * scale, size)
@@ -206,13 +185,13 @@ class _Trail:
         if stride != self.stride:
             self.stride = stride
             del self.line.points[:]
-            for x, y in self.points[:i + 1:stride].tolist():
-                self.line.points.add(x=x, y=y)
+            for x, y, z in self.points[:i + 1:stride].tolist():
+                self.line.points.add(x=x, y=y, z=z)
         elif i % stride == 0:
-            self.line.points.add(x=float(self.points[i, 0]), y=float(self.points[i, 1]))
+            self.line.points.append(_point(self.points[i]))
         line.CopyFrom(self.line)
         if i % stride:
-            line.points.add(x=float(self.points[i, 0]), y=float(self.points[i, 1]))
+            line.points.append(_point(self.points[i]))
 
 
 def _entity(update: SceneUpdate, kind: str, name: str, log_time: int):
@@ -221,14 +200,27 @@ def _entity(update: SceneUpdate, kind: str, name: str, log_time: int):
     return entity
 
 
-def _point(xy) -> Point3:
-    return Point3(x=float(xy[0]), y=float(xy[1]))
+def _point(xyz) -> Point3:
+    return Point3(x=float(xyz[0]), y=float(xyz[1]), z=float(xyz[2]))
 
 
-def _place(pose, xy, angle: float = 0.0) -> None:
-    """A pose at ``xy`` in the plane, turned by ``angle`` about z (a primitive's x axis along it)."""
-    pose.position.x, pose.position.y = float(xy[0]), float(xy[1])
-    pose.orientation.z, pose.orientation.w = math.sin(angle / 2), math.cos(angle / 2)
+def _place(pose, xyz, direction=None) -> None:
+    """A pose at ``xyz``, turned so that a primitive's x axis points along ``direction`` (a
+    unit vector; None: not turned)."""
+    pose.position.x, pose.position.y, pose.position.z = (float(c) for c in xyz)
+    w, x, y, z = _turn_x_to(direction) if direction is not None else (1.0, 0.0, 0.0, 0.0)
+    pose.orientation.w, pose.orientation.x, pose.orientation.y, pose.orientation.z = w, x, y, z
+
+
+def _turn_x_to(u) -> tuple[float, float, float, float]:
+    """The unit quaternion (w, x, y, z) of the shortest rotation taking the x axis to the unit
+    vector ``u``: half-way between them, about their cross product (1 + u.x, 0, -u.z, u.y),
+    normalized; about z by pi when u is -x."""
+    w, x, y, z = 1.0 + float(u[0]), 0.0, -float(u[2]), float(u[1])
+    norm = math.sqrt(w * w + y * y + z * z)
+    if norm < 1e-12:
+        return 0.0, 0.0, 0.0, 1.0
+    return w / norm, x, y / norm, z / norm
 
 
 def _link(entity, start, end) -> None:
@@ -239,12 +231,12 @@ def _link(entity, start, end) -> None:
 
 def _arrow(entity, at, drawn, size: float) -> None:
     """An arrow from ``at`` along ``drawn`` (already scaled to lengths); a zero force has length 0."""
-    length = float(np.hypot(drawn[0], drawn[1]))
+    length = float(np.linalg.norm(drawn))
     length = length if math.isfinite(length) else 0.0
     head = min(0.3 * length, HEAD_LENGTH * size)
     arrow = entity.arrows.add(shaft_length=length - head, head_length=head, shaft_diameter=SHAFT_DIAMETER * size,
                               head_diameter=HEAD_DIAMETER * size, color=COLORS["arrows"])
-    _place(arrow.pose, at, math.atan2(drawn[1], drawn[0]) if length > 0 else 0.0)
+    _place(arrow.pose, at, np.asarray(drawn, dtype=float) / length if length > 0 else None)
 
 
-__all__ = ["SceneStream", "SceneGeometry", "Decimator", "arrow_scale", "topic", "RATE", "MAX_MESSAGES"]
+__all__ = ["SceneStream", "SceneGeometry", "Decimator", "topic", "RATE", "MAX_MESSAGES"]

@@ -255,6 +255,10 @@ MISTAKES = {
     "a symbol that is not declared": (("-mass * g]", '-mass * sp.Symbol("k")]'), "forces: uses k"),
     "no MODEL": (("MODEL = m", "model = m"), "defines no MODEL"),
     "a syntax error": (("m.run_defaults(", "m.run_defaults(("), "syntax error"),
+    "a planar point in a spatial drawing": (('"bob": (x, y, z)', '"bob": (x, z)'),
+                                            "draw: point 'bob' needs three formulas (x, y, z), as the first point has"),
+    "a planar arrow in a spatial drawing": (("(lam * x, lam * y, lam * z)", "(lam * x, lam * z)"),
+                                            "draw: arrow 'tension' needs three formulas (x, y, z)"),
 }
 
 

@@ -146,7 +146,7 @@ def test_summary_report_replay_check_and_the_plugin_take_it(recorded, tmp_path, 
     assert "rod_rate_residual" in done.stdout
 
 
-def test_fewer_velocities_than_coordinates_and_a_norm_residual(tmp_path, capsys):
+def test_fewer_velocities_than_coordinates_and_a_norm_residual(tmp_path, capsys, rerun_cli):
     """A body spinning freely about a fixed axis, its orientation a quaternion (four
     coordinates) and its angular velocity three rates, the quaternion stepped by explicit
     Euler: its unit norm drifts, by (1 + (h w / 2)^2) per step."""
@@ -174,6 +174,15 @@ def test_fewer_velocities_than_coordinates_and_a_norm_residual(tmp_path, capsys)
     assert analyze.run_summary(run)["recorded_residuals_agree"]
     assert analyze_main(["summary", str(path)]) == 0 and "spinner:" in capsys.readouterr().out
     assert analyze_main(["report", str(path), "--out", str(tmp_path / "report")]) == 0
+    assert analyze_main(["replay", str(path), "--rrd", str(tmp_path / "spin.rrd")]) == 0  # drawn in 3D
+    assert subprocess.run([rerun_cli, "rrd", "verify", str(tmp_path / "spin.rrd")], timeout=120).returncode == 0
+    from rerun.chunk import RrdReader
+
+    tip = [chunk.to_record_batch() for chunk in RrdReader(tmp_path / "spin.rrd").stream()
+           if chunk.entity_path == "/scene/euler-quaternion/bodies/tip" and not chunk.is_static]
+    drawn = np.array([row[0] for batch in tip for row in batch.column("Points3D:positions").to_pylist()])
+    qw, qz = np.array(Q)[:, 0], np.array(Q)[:, 3]  # qx = qy = 0: the tip is (1 - 2 qz², 2 qw qz, 0)
+    np.testing.assert_allclose(drawn, np.column_stack([1 - 2 * qz**2, 2 * qw * qz, 0 * qw]), rtol=1e-6, atol=1e-6)
 
 
 def test_an_existing_file_is_refused_without_overwrite(recorded, tmp_path):

@@ -4,6 +4,7 @@ has ``rerun rrd verify`` check it, and reads it back with rerun's own reader
 
 import subprocess
 from collections import defaultdict
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
@@ -13,7 +14,7 @@ from rerun.chunk import RrdReader
 import analyze
 from analyze.cli import main
 from analyze.description import describe
-from analyze.replay import plotted, scene_entities, write_rrd
+from analyze.replay import plotted, run_names, scene_entities, write_rrd
 from simulate import Run, record, simulate
 from simulate.live import LiveRerun
 from simulate.models import MODELS
@@ -295,3 +296,65 @@ def test_the_viewer_options_stream_the_replay_through_rerun_script_setup(viewer,
     assert {path: (e["rows"], e["static"]) for path, e in streamed.items()} == \
         {path: (e["rows"], e["static"]) for path, e in written.items()}
     check_run(streamed, "pendulum", "acceleration", 201)
+
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples/spherical_pendulum.py"
+
+
+def views(path) -> dict[str, str]:
+    """The replay blueprint's views: display name -> kind ("2D", "3D", "TimeSeries", ...)."""
+    reader = RrdReader(path)
+    (store,) = reader.blueprints()
+    found = {}
+    for chunk in reader.stream(store=store):
+        batch = chunk.to_record_batch()
+        if "ViewBlueprint:class_identifier" in batch.schema.names:
+            for name, kind in zip(batch.column("ViewBlueprint:display_name").to_pylist(),
+                                  batch.column("ViewBlueprint:class_identifier").to_pylist()):
+                found[name[0]] = kind[0]
+    return found
+
+
+def rows_of(entity: dict, name: str) -> np.ndarray:
+    """A component column of single-instance rows (points, strips, vectors) as an array."""
+    return np.array([row[0] for row in pa.concat_arrays(entity["columns"][name]).to_pylist()], dtype=float)
+
+
+def test_a_spatial_model_replays_in_3d_beside_a_planar_one_in_2d(tmp_path, rerun_cli):
+    """The spherical pendulum (points of three formulas) in Rerun's 3D archetypes and a 3D view,
+    where its recorded states put it; the planar pendulum in the same replay stays 2D."""
+    record(Run(model=str(EXAMPLE), duration=2.0, sample_dt=0.01), tmp_path / "sphere.mcap")
+    record(RUNS["pendulum"], tmp_path / "pendulum.mcap")
+    runs = [analyze.load(tmp_path / "sphere.mcap"), analyze.load(tmp_path / "pendulum.mcap")]
+    samples = write_rrd(runs, tmp_path / "replay.rrd")
+    verify(rerun_cli, tmp_path / "replay.rrd")
+    sphere, pendulum = run_names(runs)
+    entities = contents(tmp_path / "replay.rrd")
+    assert samples == len(runs[0].data) + len(runs[1].data)
+    shown = views(tmp_path / "replay.rrd")
+    assert (shown["spherical-pendulum scene"], shown["pendulum scene"]) == ("3D", "2D")
+    ours = {path: e for path, e in entities.items() if path.startswith(f"/scene/{sphere}/")}
+    theirs = {path: e for path, e in entities.items() if path.startswith(f"/scene/{pendulum}/")}
+    assert set(ours) == {f"/scene/{sphere}/{p}" for p in ("points/pivot", "links/rod", "bodies/bob", "arrows/tension",
+                                                          "trails/bob")}
+    archetypes = lambda group: {c.split(":")[0] for e in group.values() for c in e["columns"] if ":" in c}  # noqa: E731
+    assert archetypes(ours) == {"Points3D", "LineStrips3D", "Arrows3D"}
+    assert archetypes(theirs) == {"Points2D", "LineStrips2D", "Arrows2D"}
+    data = runs[0].data
+    bob = data[["x", "y", "z"]].to_numpy()
+    assert np.ptp(bob[:, 1]) > 0.3 and np.ptp(bob[:, 2]) > 0.3  # it swings out of every plane
+    np.testing.assert_allclose(rows_of(ours[f"/scene/{sphere}/bodies/bob"], "Points3D:positions"), bob,
+                               rtol=1e-6, atol=1e-6)  # float32
+    strips = rows_of(ours[f"/scene/{sphere}/links/rod"], "LineStrips3D:strips")
+    np.testing.assert_allclose(strips[:, 0], 0, atol=1e-7)
+    np.testing.assert_allclose(strips[:, 1], bob, rtol=1e-6, atol=1e-6)
+    pivot = [row for row in pa.concat_arrays(ours[f"/scene/{sphere}/points/pivot"]["columns"]["Points3D:positions"])
+             .to_pylist() if row]
+    assert pivot == [[[0.0, 0.0, 0.0]]]
+    vectors = rows_of(ours[f"/scene/{sphere}/arrows/tension"], "Arrows3D:vectors")
+    pull = -bob * data["tension"].to_numpy()[:, None]  # the rod's pull on the bob, tension * (-r / l), l = 1
+    ratio = np.linalg.norm(vectors, axis=1) / np.linalg.norm(pull, axis=1)
+    np.testing.assert_allclose(vectors, pull * ratio[0], rtol=1e-4, atol=1e-6)
+    trail = rows_of(ours[f"/scene/{sphere}/trails/bob"], "LineStrips3D:strips")
+    np.testing.assert_allclose(trail[:, 1], bob, rtol=1e-6, atol=1e-6)
+    np.testing.assert_allclose(trail[1:, 0], bob[:-1], rtol=1e-6, atol=1e-6)  # each segment from the sample before

@@ -6,6 +6,7 @@ formulas written here from the mechanisms, not by the description the writer dre
 import math
 import struct
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -22,6 +23,7 @@ from simulate.errors import UsageError
 from simulate.models import MODELS
 from simulate.scene import MAX_MESSAGES, RATE, TRAIL_POINTS, Decimator, SceneGeometry
 
+EXAMPLE = Path(__file__).resolve().parents[1] / "examples/spherical_pendulum.py"
 # sample_dt is no divisor of 1/30 s: no sample falls on a slot boundary, so which sample
 # starts each slot is unambiguous
 RUNS = {
@@ -295,3 +297,49 @@ def test_the_scene_option_on_the_command_line(cli, tmp_path):
     assert result.returncode == 0, result.stderr
     assert RATE <= len(_scene(out, "pendulum")) <= RATE + 2  # 101 samples, one per 1/30 s slot and the last
     assert len(analyze.load(out).data) == 101
+
+
+def _xyz(point):
+    return np.array([point.x, point.y, point.z])
+
+
+def _x_axis(orientation):
+    """Where a pose's orientation (a unit quaternion) turns the x axis: its rotation matrix's
+    first column."""
+    w, x, y, z = orientation.w, orientation.x, orientation.y, orientation.z
+    return np.array([1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)])
+
+
+def test_the_spherical_pendulum_scene_is_drawn_in_3d(tmp_path):
+    """examples/spherical_pendulum.py, declared with points (x, y, z): the bob, the rod, the
+    rod's pull and the trail where the recorded state puts them, z included."""
+    run = Run(model=str(EXAMPLE), duration=2.0, sample_dt=0.0061, rtol=1e-8, atol=1e-10)
+    path = _record(run, tmp_path / "sphere.mcap")
+    names, rows, log_times = _states(path, "spherical-pendulum")
+    state = _row_at(names, rows, log_times)
+    scene = _scene(path, "spherical-pendulum")
+    # the rod's pull on the bob is tension * (-r / l), l = 1: half the rod long for a typical pull
+    pulls = [state(t)["tension"] * np.linalg.norm([state(t)[c] for c in "xyz"]) for t, _ in scene]
+    scale = 0.5 * 1.0 / np.percentile(np.abs(pulls), 95)
+    bobs = []
+    for t, entities in scene:
+        s = state(t)
+        bob = np.array([s["x"], s["y"], s["z"]])
+        (sphere,) = entities["bodies/bob"].spheres
+        np.testing.assert_allclose(_xyz(sphere.pose.position), bob, rtol=0, atol=1e-12)
+        (pivot,) = entities["fixed/pivot"].spheres
+        np.testing.assert_allclose(_xyz(pivot.pose.position), [0, 0, 0], atol=1e-15)
+        (rod,) = entities["links/rod"].lines
+        np.testing.assert_allclose([_xyz(p) for p in rod.points], [[0, 0, 0], bob], rtol=0, atol=1e-12)
+        (arrow,) = entities["arrows/tension"].arrows
+        np.testing.assert_allclose(_xyz(arrow.pose.position), bob, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(arrow.shaft_length + arrow.head_length,
+                                   abs(s["tension"]) * np.linalg.norm(bob) * scale, rtol=1e-9)
+        if s["tension"] != 0:  # a positive tension pulls the bob towards the pivot, in space
+            np.testing.assert_allclose(_x_axis(arrow.pose.orientation),
+                                       -np.sign(s["tension"]) * bob / np.linalg.norm(bob), atol=1e-9)
+        (trail,) = entities["trails/bob"].lines
+        np.testing.assert_allclose(_xyz(trail.points[-1]), bob, rtol=0, atol=1e-12)
+        bobs.append(bob)
+    bobs = np.array(bobs)
+    assert len(scene) > 50 and np.ptp(bobs[:, 1]) > 0.3 and np.ptp(bobs[:, 2]) > 0.3  # it swings out of every plane

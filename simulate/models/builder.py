@@ -293,14 +293,19 @@ class Mechanism:
     def draw(self, *, points: Mapping[str, Sequence], links: Sequence[Sequence[str]] = (),
              bodies: Sequence[str] = (), arrows: Mapping[str, tuple] | None = None, trails: Sequence[str] = (),
              size=1, y_down: bool = False) -> None:
-        """The drawing, in the plane: ``points`` name -> (x, y) formulas; ``links``
-        (name, from, to); ``bodies`` and ``trails`` point names; ``arrows`` name -> (point,
-        (x, y) force formulas); ``size`` the mechanism's size. Formulas may use every
-        recorded field and the multipliers."""
+        """The drawing, in the plane or in space: ``points`` name -> (x, y) formulas, or (x, y,
+        z) with z up, every point alike; ``links`` (name, from, to); ``bodies`` and ``trails``
+        point names; ``arrows`` name -> (point, force formulas, as many as a point's); ``size``
+        the mechanism's size; ``y_down`` (planar) the y axis points down. Formulas may use
+        every recorded field and the multipliers."""
         allowed = self._state_symbols(time=True) | {c.multiplier for c in self.constraints} \
             | {r.symbol for r in self.reactions.values()} | set(self._extra_definitions)
-        points = {name: self._pair(f"point {name!r}", xy, allowed) for name, xy in points.items()}
-        arrows = {name: (at, self._pair(f"arrow {name!r}", vector, allowed)) for name, (at, vector) in (arrows or {}).items()}
+        if not points:
+            raise UsageError("draw: needs at least one point")
+        dimensions = len(next(iter(points.values())))
+        points = {name: self._pair(f"point {name!r}", xy, allowed, dimensions) for name, xy in points.items()}
+        arrows = {name: (at, self._pair(f"arrow {name!r}", vector, allowed, dimensions))
+                  for name, (at, vector) in (arrows or {}).items()}
         links = [tuple(link) for link in links]
         named = [(f"link {link[0]!r}", p) for link in links for p in link[1:]] + [("bodies", p) for p in bodies] \
             + [("trails", p) for p in trails] + [(f"arrow {name!r}", at) for name, (at, _) in arrows.items()]
@@ -364,9 +369,11 @@ class Mechanism:
         """Extras used in a formula stand for their definitions."""
         return [sp.sympify(e).xreplace(self._extra_definitions) for e in expressions]
 
-    def _pair(self, where: str, xy, allowed: set) -> tuple:
-        if len(xy) != 2:
-            raise UsageError(f"draw: {where} needs two formulas (x, y), got {len(xy)}")
+    def _pair(self, where: str, xy, allowed: set, dimensions: int) -> tuple:
+        if dimensions not in (2, 3) or len(xy) != dimensions:
+            want = "two formulas (x, y)" if dimensions == 2 else "three formulas (x, y, z)" if dimensions == 3 else \
+                "two formulas (x, y) or three (x, y, z)"
+            raise UsageError(f"draw: {where} needs {want}, as the first point has, got {len(xy)}")
         xy = tuple(sp.sympify(e) for e in xy)
         self._check_symbols(f"draw: {where}", xy, allowed)
         return xy
@@ -483,10 +490,11 @@ def _geometry(m: Mechanism) -> dict:
     return {
         "y_down": drawing.y_down,
         "size": formula(drawing.size),
-        "points": {name: [formula(x), formula(y)] for name, (x, y) in drawing.points.items()},
+        "points": {name: [formula(e) for e in xyz] for name, xyz in drawing.points.items()},
         "links": [{"name": name, "from": a, "to": b} for name, a, b in drawing.links],
         "bodies": drawing.bodies,
-        "arrows": [{"name": name, "at": at, "vector": [formula(x), formula(y)]} for name, (at, (x, y)) in drawing.arrows.items()],
+        "arrows": [{"name": name, "at": at, "vector": [formula(e) for e in vector]}
+                   for name, (at, vector) in drawing.arrows.items()],
         "trails": drawing.trails,
     }
 
