@@ -203,7 +203,7 @@ class Recorder:
         self.samples = 0
         self.fields = fields_of(description)
         self._first_row: np.ndarray | None = None
-        self._last_t = -math.inf
+        self._last_t = 0.0  # the first sample's t is >= 0
         self._closed = False
         roles = {role: len(description.get(role, ())) for role in ("coordinates", "velocities", "reactions", "measured")}
         self._widths = roles
@@ -214,6 +214,8 @@ class Recorder:
         self._t = np.empty(BLOCK_ROWS)
         self._buffers = {role: np.empty((BLOCK_ROWS, width)) for role, width in roles.items()}
         self._filled = 0
+        self._nq, self._nv, self._nr, self._nm = roles.values()  # append's checks, without a lookup
+        self._q, self._v, self._r, self._m = self._buffers.values()
         record = {"description": json.dumps(description, sort_keys=True)} | _parameter_entries(parameters)
         self._recorder = McapRecorder(path, description["name"], self.fields, record)
         self.path = path
@@ -223,27 +225,39 @@ class Recorder:
     def append(self, t, q, v, reactions=None, measured=None) -> None:
         """One sample: time ``t`` (s, not before the last one), coordinates ``q``, velocities
         ``v`` and, where the description has them, ``reactions`` and ``measured`` values."""
-        self._open()
+        # written out role by role, without a loop: this runs once per simulator step
+        if self._closed:
+            self._open()
         t = float(t)
-        if not t >= self._last_t or t < 0 or t == math.inf:
+        if not self._last_t <= t < math.inf:
             raise UsageError(f"append: t = {t!r} must be finite, >= 0 and not before the last sample's "
                              f"t = {self._last_t!r}")
         i = self._filled
+        if len(q) != self._nq:
+            self._wrong("coordinates", q)
+        if len(v) != self._nv:
+            self._wrong("velocities", v)
+        if (len(reactions) != self._nr) if reactions is not None else self._nr:
+            self._wrong("reactions", reactions)
+        if (len(measured) != self._nm) if measured is not None else self._nm:
+            self._wrong("measured", measured)
         self._t[i] = t
-        for role, values in (("coordinates", q), ("velocities", v), ("reactions", reactions), ("measured", measured)):
-            width = self._widths[role]
-            if values is None:
-                if width:
-                    raise UsageError(f"append: no {role} given, the description has {width}")
-                continue
-            if len(values) != width:
-                raise UsageError(f"append: {len(values)} {role} given, the description has {width} "
-                                 f"({', '.join(self._names[role]) or 'none'})")
-            self._buffers[role][i] = values
+        self._q[i] = q
+        self._v[i] = v
+        if reactions is not None:
+            self._r[i] = reactions
+        if measured is not None:
+            self._m[i] = measured
         self._last_t = t
         self._filled = i + 1
-        if self._filled == BLOCK_ROWS:
+        if i + 1 == BLOCK_ROWS:
             self._flush()
+
+    def _wrong(self, role: str, values) -> None:
+        width = self._widths[role]
+        given = "no" if values is None else len(values)
+        raise UsageError(f"append: {given} {role} given, the description has {width} "
+                         f"({', '.join(self._names[role]) or 'none'})")
 
     def append_block(self, T, Q, V, reactions=None, measured=None) -> None:
         """Many samples: ``T`` (n,) times, ``Q`` (n, coordinates), ``V`` (n, velocities), and
@@ -268,7 +282,7 @@ class Recorder:
             blocks[role] = values
         if n == 0:
             return
-        bad = ~np.isfinite(T) | (T < 0) | (np.diff(T, prepend=self._last_t if self.samples else T[0]) < 0)
+        bad = ~np.isfinite(T) | (T < 0) | (np.diff(T, prepend=self._last_t) < 0)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise UsageError(f"append_block: T[{i}] = {T[i]!r} must be finite, >= 0 and not before the sample "
