@@ -482,20 +482,22 @@ def _llvm():
 
 def _engine(source: str):
     """An execution engine with ``source`` (IR) compiled in, and whether its code came from
-    the cache. A cache file is the object code after its SHA-256: one that does not match
-    (cut short, say) is compiled afresh, since LLVM would abort the process on it."""
+    the cache. A cache file ``KEY.o`` is the object code after the SHA-256 of its name's key
+    and the code: one that does not match (cut short, or another kernel's file put in its
+    place) is compiled afresh, since LLVM would abort the process on it; nor is a file used
+    that someone else could have written (``loader.trusted_file``)."""
     llvm, machine, target = _llvm()
     from analyze.locked_files import write_atomically
-    from simulate.models.loader import cache_dir
+    from simulate.models.loader import cache_dir, trusted_file
 
     key = hashlib.sha256(f"{target}\n{source}".encode()).hexdigest()[:32]
     path = cache_dir("kernels") / f"{key}.o"
     try:
-        stored = path.read_bytes()
+        stored = path.read_bytes() if trusted_file(path) else b""
     except OSError:
         stored = b""
     digest, code = stored[:32], stored[32:]
-    if code and hashlib.sha256(code).digest() == digest:
+    if code and hashlib.sha256(key.encode() + code).digest() == digest:
         engine = llvm.create_mcjit_compiler(llvm.parse_assembly(""), machine)
         engine.add_object_file(llvm.ObjectFileRef.from_data(code))
         engine.finalize_object()
@@ -505,8 +507,9 @@ def _engine(source: str):
     passes = llvm.create_pass_builder(machine, llvm.create_pipeline_tuning_options(speed_level=3))
     passes.getModulePassManager().run(module, passes)
     engine = llvm.create_mcjit_compiler(module, machine)
-    engine.set_object_cache(lambda _module, code: write_atomically(path, hashlib.sha256(code).digest() + code),
-                            lambda _module: None)
+    engine.set_object_cache(
+        lambda _module, code: write_atomically(path, hashlib.sha256(key.encode() + code).digest() + code),
+        lambda _module: None)
     engine.finalize_object()
     return engine, False
 

@@ -192,14 +192,18 @@ def run_python(code: str, cache: Path | str) -> subprocess.CompletedProcess:
 
 
 def test_a_cached_model_loads_without_sympy(tmp_path):
-    code = "import sys; import simulate.models; print('sympy' in sys.modules)"
-    first = run_python(code, tmp_path)
-    assert first.returncode == 0, first.stderr
-    generated = sorted(p.stem.rsplit("_", 1)[0] for p in (tmp_path / "models").glob("*.py"))
-    assert generated == sorted(Path(file).stem for file in BUILT_IN)  # one module per built-in model
-    assert not list((tmp_path / "models").glob(".*.tmp"))  # written under a temporary name, then renamed
-    second = run_python(code, tmp_path)
+    declaration = tmp_path / "model.py"
+    declaration.write_text(EXAMPLE_TEXT)
+    code = f"import sys; from simulate.models import loader; loader.load({str(declaration)!r}); print('sympy' in sys.modules)"
+    first = run_python(code, tmp_path / "cache")
+    assert first.returncode == 0 and first.stdout.strip() == "True", first.stderr
+    assert len(list((tmp_path / "cache/models").glob("model_*.py"))) == 1
+    assert not list((tmp_path / "cache/models").glob(".*.tmp"))  # written under a temporary name, then renamed
+    second = run_python(code, tmp_path / "cache")
     assert second.returncode == 0 and second.stdout.strip() == "False", second.stderr
+    # the built-in models: one module each beside their declarations, never in the cache
+    generated = sorted(p.stem.rsplit("_", 1)[0] for p in (ROOT / "simulate/models/__generated__").glob("*.py"))
+    assert set(generated) >= {Path(file).stem for file in BUILT_IN}
 
 
 def test_a_changed_declaration_is_generated_anew(tmp_path, monkeypatch):

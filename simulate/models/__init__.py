@@ -17,7 +17,7 @@ BUILT_IN = [
     "knife_edge.py",
 ]
 MODELS: dict[str, Model] = {model.name: model for model in
-                            (loader.load(Path(__file__).with_name(file)) for file in BUILT_IN)}
+                            (loader.load(Path(__file__).with_name(file), built_in=True) for file in BUILT_IN)}
 
 
 def is_model_file(name: str) -> bool:

@@ -8,8 +8,14 @@ not even imported; numba's ``cache=True`` works on the generated functions since
 live in a file of their own.
 
 The cache folder is ``$DRIFTLAB_CACHE``, else the user's cache folder
-(``$XDG_CACHE_HOME/driftlab`` or ``~/.cache/driftlab``), else (when neither can be written)
-a folder in the system's temporary directory. Entries are written under a temporary
+(``$XDG_CACHE_HOME/driftlab`` or ``~/.cache/driftlab``), else (when neither can be used)
+``driftlab-UID`` in the system's temporary directory, else a new private folder there for
+this process alone. A folder is used only when it is owned by the user and nobody else may
+write to it (created 0700); a module is imported from it only when it too is the user's
+and writable by nobody else: whoever could write there could run code as the user. The
+built-in models' modules are never taken from a cache: they are generated beside their
+declarations (``__generated__``, trusted as the package is), or, where the package cannot
+be written, into this process's private folder. Entries are written under a temporary
 name and renamed, so concurrent processes never see half a module.
 
 Installed packages provide models through the entry point group ``driftlab.models``: each
@@ -23,6 +29,7 @@ import hashlib
 import importlib.util
 import os
 import re
+import stat
 import sys
 import tempfile
 import traceback
@@ -44,8 +51,9 @@ BUILDER_SOURCE = Path(__file__).with_name("builder.py")
 _loaded: dict[Path, Model] = {}  # one Model per generated module and process
 
 
-def load(path: str | Path) -> Model:
-    """The model declared in the file ``path``; ``UsageError`` naming the file if it has a mistake."""
+def load(path: str | Path, *, built_in: bool = False) -> Model:
+    """The model declared in the file ``path``; ``UsageError`` naming the file if it has a
+    mistake. A ``built_in`` model's module is kept beside its declaration, not in the cache."""
     path = Path(path)
     try:
         declaration = path.read_bytes()
@@ -53,9 +61,9 @@ def load(path: str | Path) -> Model:
         raise UsageError(f"{path}: cannot read the model file: {error.strerror}") from None
     key = hashlib.sha256(declaration + b"\0" + BUILDER_SOURCE.read_bytes()).hexdigest()[:24]
     stem = re.sub(r"[^0-9a-zA-Z_]", "_", path.stem)
-    generated = cache_dir() / f"{stem}_{key}.py"
+    generated = (_built_in_dir(path.parent) if built_in else cache_dir()) / f"{stem}_{key}.py"
     if generated not in _loaded:
-        if not generated.exists():
+        if not trusted_file(generated):
             _write_atomically(generated, generate(path, declaration))
         _loaded[generated] = _import(stem, generated).MODEL
     return _loaded[generated]
@@ -94,26 +102,72 @@ def _line_in(path: Path, error: BaseException) -> str:
 
 @cache
 def cache_dir(kind: str = "models") -> Path:
-    """The first of the cache folders that can be written, its subfolder ``kind``: the
+    """The first of the cache folders that is safe to use, its subfolder ``kind``: the
     generated ``models``, or the ``kernels`` that ``simulate.compiled_ir`` compiles."""
     home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "driftlab"
     candidates = [Path(os.environ[CACHE_ENV])] if os.environ.get(CACHE_ENV) else [home]
     candidates.append(Path(tempfile.gettempdir()) / f"driftlab-{os.getuid()}")
     for folder in candidates:
-        folder = folder / kind
-        try:
-            folder.mkdir(parents=True, exist_ok=True)
-        except OSError:
-            continue
-        if os.access(folder, os.W_OK | os.X_OK):
-            return folder
-    raise UsageError(f"no writable cache folder for {kind} (tried {', '.join(map(str, candidates))})")
+        if _private_folder(folder) and _private_folder(folder / kind):
+            return folder / kind
+    return _process_dir() / kind  # every candidate is someone else's, or open to others
+
+
+def _private_folder(folder: Path) -> bool:
+    """``folder`` exists (made 0700 if it did not) and is the user's alone to write."""
+    try:
+        folder.mkdir(mode=0o700, parents=True, exist_ok=True)
+        status = folder.stat()
+    except OSError:
+        return False
+    return (stat.S_ISDIR(status.st_mode) and status.st_uid == os.getuid() and not status.st_mode & 0o022
+            and os.access(folder, os.W_OK | os.X_OK))
+
+
+def trusted_file(path: Path) -> bool:
+    """``path`` is a regular file of the user's (or root's) that nobody else may write."""
+    try:
+        status = path.lstat()
+    except OSError:
+        return False
+    return stat.S_ISREG(status.st_mode) and status.st_uid in (os.getuid(), 0) and not status.st_mode & 0o022
+
+
+@cache
+def _process_dir() -> Path:
+    """A new folder of this process's own (0700, a random name), removed at exit."""
+    import atexit
+    import shutil
+
+    folder = Path(tempfile.mkdtemp(prefix="driftlab-"))
+    for kind in ("models", "kernels", "built-in"):
+        (folder / kind).mkdir(mode=0o700)
+    atexit.register(shutil.rmtree, folder, ignore_errors=True)
+    return folder
+
+
+@cache
+def _built_in_dir(package: Path) -> Path:
+    """Where the built-in models' modules are kept: ``__generated__`` beside their
+    declarations if the package may be written there, else this process's own folder."""
+    folder = package / "__generated__"
+    try:
+        folder.mkdir(mode=0o755, exist_ok=True)
+        status = folder.stat()
+    except OSError:
+        return _process_dir() / "built-in"
+    if (status.st_uid in (os.getuid(), 0) and not status.st_mode & 0o022
+            and os.access(folder, os.W_OK | os.X_OK)):
+        return folder
+    return _process_dir() / "built-in"
 
 
 def _write_atomically(path: Path, text: str) -> None:
     temporary = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        temporary.write_text(text)
+        temporary.unlink(missing_ok=True)
+        with open(os.open(temporary, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o644), "w") as file:
+            file.write(text)
         os.replace(temporary, path)
     finally:
         temporary.unlink(missing_ok=True)
@@ -159,4 +213,4 @@ def load_entry_point(point: EntryPoint) -> Model:
     return load(spec.origin)
 
 
-__all__ = ["ENTRY_POINT_GROUP", "cache_dir", "entry_points", "load", "load_entry_point"]
+__all__ = ["ENTRY_POINT_GROUP", "cache_dir", "entry_points", "load", "load_entry_point", "trusted_file"]

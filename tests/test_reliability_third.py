@@ -1,0 +1,99 @@
+"""Reliability, third round (issue 26): planted code, files replaced, names that collide,
+control characters, formulas too deep to evaluate, bounds that match nothing, and the
+Python API's rough edges. Each test failed on the code before the fix it names."""
+
+import os
+import stat
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from simulate.models import loader
+
+ROOT = Path(__file__).resolve().parents[1]
+MODEL_TEXT = (ROOT / "simulate/models/pendulum.py").read_text().replace('"pendulum"', '"my-pendulum"')
+
+
+def python(code: str, **env) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)} | env)
+
+
+# -- 3: planted code from the cache ------------------------------------------------------------
+
+
+def _plant(generated: Path, marker: Path) -> None:
+    """Replace a generated module by one that leaves ``marker`` when it is imported."""
+    generated.write_text(f"open({str(marker)!r}, 'w').close()\n" + generated.read_text())
+
+
+LOAD = "from simulate.models import loader; print(loader.load({path!r}).name)"
+
+
+def test_a_cache_folder_others_may_write_is_not_used(tmp_path):
+    model, marker, cache = tmp_path / "model.py", tmp_path / "planted-code-ran", tmp_path / "shared"
+    model.write_text(MODEL_TEXT)
+    first = python(LOAD.format(path=str(model)), DRIFTLAB_CACHE=str(cache))
+    assert first.returncode == 0, first.stderr
+    assert stat.S_IMODE(cache.stat().st_mode) == 0o700 and stat.S_IMODE((cache / "models").stat().st_mode) == 0o700
+    (generated,) = (cache / "models").glob("model_*.py")
+    _plant(generated, marker)
+    for folder in (cache, cache / "models"):
+        folder.chmod(0o777)  # as a fallback folder under /tmp that someone else made
+    second = python(LOAD.format(path=str(model)), DRIFTLAB_CACHE=str(cache))
+    assert second.returncode == 0 and second.stdout.strip() == "my-pendulum", second.stderr
+    assert not marker.exists(), "a module from a folder that others may write was imported"
+
+
+@pytest.mark.skipif(os.getuid() != 0, reason="giving a folder to another user takes root")
+def test_a_cache_folder_of_another_user_is_not_used(tmp_path):
+    model, marker, fake_tmp = tmp_path / "model.py", tmp_path / "planted-code-ran", tmp_path / "tmp"
+    model.write_text(MODEL_TEXT)
+    fallback = fake_tmp / f"driftlab-{os.getuid()}"  # the predictable fallback's name
+    blocked = tmp_path / "a-file"
+    blocked.write_text("")  # the home cache cannot be made: the fallback is tried
+    env = {"DRIFTLAB_CACHE": str(blocked / "cache"), "TMPDIR": str(fake_tmp)}
+    fake_tmp.mkdir()
+    assert python(LOAD.format(path=str(model)), **env).returncode == 0
+    (generated,) = (fallback / "models").glob("model_*.py")
+    _plant(generated, marker)
+    for path in (fallback, fallback / "models", generated):
+        os.chown(path, 65534, 65534)  # nobody's, as if planted before the user's first run
+    where = "; used = loader.cache_dir(); print(used, used.stat().st_uid, oct(used.parent.stat().st_mode & 0o777))"
+    second = python(LOAD.format(path=str(model)) + where, **env)
+    assert second.returncode == 0, second.stderr
+    assert not marker.exists(), "a module from another user's folder was imported"
+    used, owner, mode = second.stdout.split()[-3:]
+    assert Path(used).parent != fallback and int(owner) == os.getuid() and mode == "0o700"
+
+
+def test_built_in_models_are_never_imported_from_the_cache(tmp_path):
+    code = ("import sys; from simulate.models import MODELS, loader;"
+            "print(sys.modules[MODELS['pendulum'].mass_matrix.__module__].__file__)")
+    done = python(code, DRIFTLAB_CACHE=str(tmp_path))
+    assert done.returncode == 0, done.stderr
+    assert not list(tmp_path.rglob("pendulum_*.py"))
+    assert not Path(done.stdout.strip()).is_relative_to(tmp_path)
+
+
+def test_a_kernel_file_put_in_anothers_place_is_not_loaded(tmp_path):
+    """Each kernel's file is checked against a hash of its own name's key and its code: the
+    machine code of another kernel (valid in itself) under a kernel's name is compiled afresh."""
+    pytest.importorskip("llvmlite")
+    script = ("from simulate import compiled_ir; from simulate.models import MODELS;"
+              "compiled_ir.rhs_address(MODELS['pendulum'], {formulation!r});"
+              "print(compiled_ir._kernels[('pendulum', {formulation!r})].from_cache)")
+    cache = tmp_path / "cache"
+    for formulation in ("baumgarte", "acceleration"):
+        done = python(script.format(formulation=formulation), DRIFTLAB_CACHE=str(cache))
+        assert done.stdout.strip() == "False", done.stderr
+    first, second = sorted((cache / "kernels").glob("*.o"), key=lambda path: path.stat().st_mtime)
+    first.write_bytes(second.read_bytes())
+    assert python(script.format(formulation="baumgarte"), DRIFTLAB_CACHE=str(cache)).stdout.strip() == "False"
+    assert python(script.format(formulation="baumgarte"), DRIFTLAB_CACHE=str(cache)).stdout.strip() == "True"
+    (cache / "kernels").chmod(0o777)
+    (tmp_path / "tmp").mkdir()  # the fallback, new
+    bypassed = python(script.format(formulation="baumgarte"), DRIFTLAB_CACHE=str(cache), TMPDIR=str(tmp_path / "tmp"))
+    assert bypassed.stdout.strip() == "False"
