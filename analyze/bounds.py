@@ -26,6 +26,9 @@ evaluator (``analyze.expressions``): a bounds file is data, never code.
 from __future__ import annotations
 
 import math
+import os
+import stat
+import sys
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
@@ -433,9 +436,41 @@ def checks_table(checks: list[Check]) -> str:
     return pd.DataFrame(rows).to_string(index=False)
 
 
-def write_junit_xml(checks: list[Check], path: str | Path) -> None:
-    """The checks as a JUnit XML test suite (one test case per check), written atomically."""
+JUNIT_HEAD = b"<?xml version='1.0' encoding='utf-8'?>\n<testsuites><testsuite name=\"analyze check\""
+
+
+def junit_target(path: str | Path) -> str:
+    """How ``write_junit_xml`` will write to ``path``: ``"stdout"`` (``-``), ``"stream"`` (a
+    character device or a FIFO, written in place) or ``"file"`` (new, or a JUnit file this
+    command wrote before, replaced atomically). Anything else there is refused
+    (``OutputError``): a forgotten option value would otherwise turn a recording into XML."""
+    if str(path) == "-":
+        return "stdout"
     path = Path(path)
+    try:
+        status = path.stat()
+    except FileNotFoundError:
+        if not path.parent.is_dir():
+            raise OutputError(f"{path}: cannot write the JUnit XML: no such folder {path.parent}") from None
+        return "file"
+    except OSError as error:
+        raise OutputError(f"{path}: cannot write the JUnit XML: {error.strerror or error}") from None
+    if stat.S_ISCHR(status.st_mode) or stat.S_ISFIFO(status.st_mode):
+        return "stream"
+    if stat.S_ISREG(status.st_mode):
+        try:
+            with path.open("rb") as file:
+                if file.read(len(JUNIT_HEAD)) == JUNIT_HEAD:
+                    return "file"
+        except OSError as error:
+            raise OutputError(f"{path}: cannot write the JUnit XML: {error.strerror or error}") from None
+    raise OutputError(f"{path}: exists and is not a JUnit file written by analyze check: not replaced")
+
+
+def write_junit_xml(checks: list[Check], path: str | Path) -> None:
+    """The checks as a JUnit XML test suite (one test case per check), written atomically
+    to a file, as a stream to stdout (``-``), a character device or a FIFO (``junit_target``)."""
+    target = junit_target(path)
     suite = ET.Element("testsuite", name="analyze check", tests=str(len(checks)),
                        failures=str(sum(not check.holds for check in checks)), errors="0", skipped="0")
     for check in checks:
@@ -445,8 +480,17 @@ def write_junit_xml(checks: list[Check], path: str | Path) -> None:
             ET.SubElement(case, "failure", message=check.describe()).text = check.describe()
     document = ET.Element("testsuites")
     document.append(suite)
+    data = ET.tostring(document, encoding="utf-8", xml_declaration=True) + b"\n"
     try:
-        write_atomic(path, ET.tostring(document, encoding="utf-8", xml_declaration=True))
+        if target == "stdout":
+            sys.stdout.flush()
+            sys.stdout.buffer.write(data)
+            sys.stdout.flush()
+        elif target == "stream":
+            with open(os.open(path, os.O_WRONLY | os.O_CLOEXEC), "wb") as stream:
+                stream.write(data)
+        else:
+            write_atomic(Path(path), data)
     except OSError as error:
         raise OutputError(f"{path}: cannot write the JUnit XML: {error.strerror or error}") from None
 

@@ -22,7 +22,7 @@ import json
 import sys
 from pathlib import Path
 
-from analyze.bounds import BoundsError, check, checks_table, load_bounds, write_junit_xml
+from analyze.bounds import BoundsError, check, checks_table, junit_target, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
 from analyze.output import OutputError
 from analyze.summary import run_summaries, terminal_table
@@ -56,30 +56,35 @@ def build_parser() -> argparse.ArgumentParser:
     bounds.add_argument("paths", nargs="+", help="recordings, or folders of them")
     bounds.add_argument("--bounds", type=Path, required=True, metavar="FILE", help="the bounds file (TOML)")
     bounds.add_argument("--json", action="store_true", help="print the checks as JSON instead of a table")
-    bounds.add_argument("--junit-xml", type=Path, metavar="OUT", help="also write the checks as JUnit XML")
+    bounds.add_argument("--junit-xml", metavar="OUT",
+                        help="also write the checks as JUnit XML (a new file or one it wrote before; - for stdout)")
     return parser
 
 
 def _check(args) -> int:
     bounds = load_bounds(args.bounds)  # a bad file is reported before any recording is read
+    # an existing file it would replace is refused before any work
+    if args.junit_xml is not None and junit_target(args.junit_xml) == "stdout" and args.json:
+        raise OutputError("--json and --junit-xml - would both write to stdout")
     recordings = load_each(args.paths)
     if not len(recordings):
         raise RecordingError(f"no recordings in {' '.join(args.paths)}")
     checks = check(recordings, bounds)
-    if args.junit_xml:
+    if args.junit_xml is not None:
         write_junit_xml(checks, args.junit_xml)
     exceeded = [c for c in checks if not c.holds]
+    out = sys.stderr if args.junit_xml is not None and str(args.junit_xml) == "-" else sys.stdout
     if args.json:
         print(json.dumps({"bounds": str(args.bounds), "recordings": len(recordings), "checks": len(checks),
                           "exceeded": len(exceeded), "results": [c.as_dict() for c in checks]},
                          indent=2, allow_nan=False))
     else:
         checked = len({c.path for c in checks})
-        print(checks_table(checks))
+        print(checks_table(checks), file=out)
         print(f"\n{len(checks)} checks on {checked} of {len(recordings)} recordings: "
-              + (f"{len(exceeded)} exceeded" if exceeded else "all hold"))
+              + (f"{len(exceeded)} exceeded" if exceeded else "all hold"), file=out)
         for c in exceeded:
-            print(f"EXCEEDED {c.describe()}")
+            print(f"EXCEEDED {c.describe()}", file=out)
     return EXIT_EXCEEDED if exceeded else 0
 
 

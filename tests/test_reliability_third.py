@@ -97,3 +97,75 @@ def test_a_kernel_file_put_in_anothers_place_is_not_loaded(tmp_path):
     (tmp_path / "tmp").mkdir()  # the fallback, new
     bypassed = python(script.format(formulation="baumgarte"), DRIFTLAB_CACHE=str(cache), TMPDIR=str(tmp_path / "tmp"))
     assert bypassed.stdout.strip() == "False"
+
+
+# -- 1: --junit-xml never replaces what is not its own --------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory) -> Path:
+    """A folder with two short pendulum runs."""
+    from simulate import Run, record
+
+    folder = tmp_path_factory.mktemp("recordings")
+    for formulation in ("baumgarte", "projection"):
+        outcome = record(Run(model="pendulum", formulation=formulation, duration=0.5, backend="scipy"),
+                         folder / f"p-{formulation}.mcap")
+        assert outcome.status == "ok"
+    return folder
+
+
+def analyze_main(capsys, *argv) -> tuple[int, str, str]:
+    from analyze import cli
+
+    try:
+        code = cli.main([str(arg) for arg in argv])
+    except SystemExit as stop:
+        code = stop.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+BOUNDS = '[[bound]]\nmodel = "pendulum"\nresidual = "*"\nmax = "1"\n'
+
+
+@pytest.fixture
+def bounds(tmp_path) -> Path:
+    path = tmp_path / "b.toml"
+    path.write_text(BOUNDS)
+    return path
+
+
+def test_junit_xml_refuses_to_replace_a_recording_or_any_file_not_its_own(recordings, bounds, tmp_path, capsys):
+    victim = tmp_path / "a.mcap"
+    victim.write_bytes((recordings / "p-baumgarte.mcap").read_bytes())
+    before = victim.read_bytes()
+    code, out, err = analyze_main(capsys, "check", recordings, "--bounds", bounds, "--junit-xml", victim)
+    assert code == 2 and err.startswith(f"analyze: error: {victim}: exists and is not a JUnit file") and out == ""
+    assert victim.read_bytes() == before
+    # a JUnit file it wrote itself is replaced
+    junit = tmp_path / "check.xml"
+    assert analyze_main(capsys, "check", recordings, "--bounds", bounds, "--junit-xml", junit)[0] == 0
+    first = junit.read_bytes()
+    assert analyze_main(capsys, "check", recordings, "--bounds", bounds, "--junit-xml", junit)[0] == 0
+    assert junit.read_bytes() == first and first.startswith(b"<?xml")
+
+
+def test_junit_xml_to_stdout_a_fifo_or_a_device_is_written_as_a_stream(recordings, bounds, tmp_path, capsys):
+    import threading
+    import xml.etree.ElementTree as ET
+
+    code, out, err = analyze_main(capsys, "check", recordings, "--bounds", bounds, "--junit-xml", "-")
+    cases = ET.fromstring(out).find("testsuite").findall("testcase")
+    assert code == 0 and {case.get("classname") for case in cases} == {"p-baumgarte.mcap", "p-projection.mcap"}
+    assert "all hold" in err  # the table goes to stderr, the XML alone to stdout
+    fifo = tmp_path / "pipe"
+    os.mkfifo(fifo)
+    received = []
+    reader = threading.Thread(target=lambda: received.append(fifo.read_bytes()))
+    reader.start()
+    assert analyze_main(capsys, "check", recordings, "--bounds", bounds, "--junit-xml", fifo)[0] == 0
+    reader.join(10)
+    assert stat.S_ISFIFO(fifo.stat().st_mode) and ET.fromstring(received[0]).find("testsuite") is not None
+    assert analyze_main(capsys, "check", recordings, "--bounds", bounds, "--junit-xml", "/dev/null")[0] == 0
+    assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
