@@ -16,7 +16,7 @@ from pathlib import Path
 from analyze.locked_files import FOLDER_LOCK, create_locked_folder, remove_stale_temporary_folders
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
-from simulate.models import MODELS, get_model
+from simulate.models import MODELS, distinct_models
 from simulate.run import Run
 
 RECORDINGS_DIR = "recordings"  # where single runs go by default
@@ -44,8 +44,8 @@ def study_runs(models: list[str] | None = None) -> list[tuple[Run, str]]:
     with its file name (``Run.base_filename``: every run of the study has its model's horizon,
     so the folder needs no ``_duration=``); atol follows rtol."""
     runs = []
-    for model_name in models or list(MODELS):
-        model = get_model(model_name)
+    names = models or list(MODELS)
+    for model_name, model in zip(names, distinct_models(names, "--models")):
         duration = HORIZONS.get(model.name, model.default_duration)
         for formulation, options in VARIANTS:
             if FORMULATIONS[formulation].refusal(model):

@@ -50,7 +50,7 @@ from tqdm import tqdm
 from analyze.locked_files import write_atomically
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
-from simulate.models import MODELS, get_model, is_model_file
+from simulate.models import MODELS, distinct_models, get_model, is_model_file
 from simulate.run import Run, _Prepared, record
 
 INDEX = "sweep.json"
@@ -103,7 +103,8 @@ def _points(config: dict, folder: Path) -> list[Point]:
     for value in axes.get("formulations", ()):
         if value not in FORMULATIONS:
             raise UsageError(f"[sweep] formulations: unknown formulation {value!r} (known: {', '.join(FORMULATIONS)})")
-    models = {get_model(model).name: model for model in (_model(name, folder) for name in axes.pop("models"))}
+    names = [_model(name, folder) for name in axes.pop("models")]
+    models = {model.name: name for name, model in zip(names, distinct_models(names, "[sweep] models"))}
     formulations = axes.pop("formulations", ["acceleration"])
     for name in config:
         if name != "sweep" and name not in models:

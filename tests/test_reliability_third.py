@@ -169,3 +169,31 @@ def test_junit_xml_to_stdout_a_fifo_or_a_device_is_written_as_a_stream(recording
     assert stat.S_ISFIFO(fifo.stat().st_mode) and ET.fromstring(received[0]).find("testsuite") is not None
     assert analyze_main(capsys, "check", recordings, "--bounds", bounds, "--junit-xml", "/dev/null")[0] == 0
     assert stat.S_ISCHR(os.stat("/dev/null").st_mode)
+
+
+# -- 2: two models of one name in a study or a sweep ---------------------------------------------
+
+
+def simulate_main(capsys, *argv) -> tuple[int, str, str]:
+    from simulate import cli
+
+    try:
+        code = cli.main([str(arg) for arg in argv])
+    except SystemExit as stop:
+        code = stop.code
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_two_models_of_one_name_in_a_study_or_a_sweep_are_refused_naming_both(tmp_path, capsys):
+    fake = tmp_path / "fake_knife.py"
+    fake.write_text((ROOT / "simulate/models/knife_edge.py").read_text())  # still named knife-edge
+    code, _, err = simulate_main(capsys, "study", "--models", f"knife-edge,{fake}", "--out", tmp_path / "study")
+    assert code == 2 and len(err.splitlines()) == 1, err
+    assert "two models named 'knife-edge'" in err and str(fake) in err and "knife-edge and" in err
+    assert not (tmp_path / "study").exists()
+    sweep = tmp_path / "sweep.toml"
+    sweep.write_text('[sweep]\nmodels = ["knife-edge", "fake_knife.py"]\nrtol = [1e-4, 1e-6]\n')
+    code, _, err = simulate_main(capsys, "sweep", sweep, "--out", tmp_path / "swept")
+    assert code == 2 and "two models named 'knife-edge'" in err and "fake_knife.py" in err, err
+    assert not (tmp_path / "swept").exists()

@@ -39,4 +39,19 @@ def get_model(name: str) -> Model:
     raise UsageError(f"unknown model {name!r} (known: {', '.join(known)}; or the path of a model file, *.py)")
 
 
-__all__ = ["MODELS", "Model", "Parameter", "get_model", "is_model_file"]
+def distinct_models(names: list[str], where: str) -> list[Model]:
+    """The models ``names`` give, each name and file once: two of one model name would write
+    their runs to the same files, one set silently lost. ``UsageError`` naming both sources."""
+    seen: dict[str, str] = {}
+    models = []
+    for name in names:
+        model = get_model(name)
+        if model.name in seen:
+            raise UsageError(f"{where}: two models named {model.name!r}: {seen[model.name]} and {name} "
+                             "(their runs would have the same file names; rename one)")
+        seen[model.name] = name
+        models.append(model)
+    return models
+
+
+__all__ = ["MODELS", "Model", "Parameter", "distinct_models", "get_model", "is_model_file"]
