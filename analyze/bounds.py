@@ -40,7 +40,7 @@ import pandas as pd
 
 from analyze.drift import Drift, measure, residuals
 from analyze.expressions import Expression, ExpressionError, parse
-from analyze.output import OutputError, write_atomic
+from analyze.output import OutputError, printable, write_atomic
 from analyze.recordings import Recording, load
 
 SELECTORS = ("model", "formulation", "method", "backend")  # each: a value of the run record, or "*"
@@ -433,6 +433,7 @@ def checks_table(checks: list[Check]) -> str:
              "expression": check.expression if _number(check.expression) is None else "",
              "measured": _shown(check.measured), "margin": _shown_margin(check),
              "result": "holds" if check.holds else "EXCEEDED"} for check in checks]
+    rows = [{key: printable(value) for key, value in row.items()} for row in rows]
     return pd.DataFrame(rows).to_string(index=False)
 
 
@@ -474,10 +475,10 @@ def write_junit_xml(checks: list[Check], path: str | Path) -> None:
     suite = ET.Element("testsuite", name="analyze check", tests=str(len(checks)),
                        failures=str(sum(not check.holds for check in checks)), errors="0", skipped="0")
     for check in checks:
-        case = ET.SubElement(suite, "testcase", classname=check.path.name,
-                             name=f"bound[{check.bound.number}] {check.residual} {check.quantity}")
+        case = ET.SubElement(suite, "testcase", classname=printable(check.path.name),
+                             name=printable(f"bound[{check.bound.number}] {check.residual} {check.quantity}"))
         if not check.holds:
-            ET.SubElement(case, "failure", message=check.describe()).text = check.describe()
+            ET.SubElement(case, "failure", message=printable(check.describe())).text = printable(check.describe())
     document = ET.Element("testsuites")
     document.append(suite)
     data = ET.tostring(document, encoding="utf-8", xml_declaration=True) + b"\n"

@@ -4,8 +4,21 @@ into place, so that a reader never sees one half-written."""
 from __future__ import annotations
 
 import os
+import re
 import tempfile
 from pathlib import Path
+
+# C0 (newlines and tabs included: each string is one cell or one line), DEL, C1, the
+# bidirectional overrides, and the lone surrogates that undecodable file names become
+_CONTROL = re.compile("[\x00-\x1f\x7f-\x9f\u200e\u200f\u202a-\u202e\u2066-\u2069\ud800-\udfff]")
+
+
+def printable(text: object) -> str:
+    """``text`` with its control characters written as escapes (``\\x1b``, ``\\u202e``): a
+    terminal acts on them (a new window title, a cleared screen), XML 1.0 cannot hold most of
+    them at all, and a lone surrogate cannot even be encoded. For every string that leaves
+    the program as text: tables, messages, JUnit XML."""
+    return _CONTROL.sub(lambda m: f"\\x{ord(m[0]):02x}" if ord(m[0]) < 0x100 else f"\\u{ord(m[0]):04x}", str(text))
 
 
 class OutputError(ValueError):

@@ -19,6 +19,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from analyze.drift import AGREEMENT, ROUND_OFF, Drift, cost, measure
+from analyze.output import printable
 from analyze.recordings import Recording
 
 REASON_WIDTH = 80  # characters of a failed run's reason in the terminal table
@@ -175,6 +176,6 @@ def terminal_table(entries: list[dict]) -> str:
             if any(x["tension_error"] for x in ours):
                 row["tension err"] = _g((e["tension_error"] or {}).get("max"))
             row["check"] = "ok" if e["recorded_residuals_agree"] else "DISAGREES"
-            rows.append(row)
-        blocks.append(f"{model}:\n{pd.DataFrame(rows).to_string(index=False)}\n")
+            rows.append({key: printable(value) if isinstance(value, str) else value for key, value in row.items()})
+        blocks.append(f"{printable(model)}:\n{pd.DataFrame(rows).to_string(index=False)}\n")
     return "\n".join(blocks)

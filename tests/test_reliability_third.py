@@ -8,7 +8,9 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
+from test_any_model import DESCRIPTION, RUN, crafted, dumbbell, write
 
 from simulate.models import loader
 
@@ -197,3 +199,31 @@ def test_two_models_of_one_name_in_a_study_or_a_sweep_are_refused_naming_both(tm
     code, _, err = simulate_main(capsys, "sweep", sweep, "--out", tmp_path / "swept")
     assert code == 2 and "two models named 'knife-edge'" in err and "fake_knife.py" in err, err
     assert not (tmp_path / "swept").exists()
+
+
+# -- 4: control characters never reach a terminal or the XML raw ----------------------------------
+
+HOSTILE = "\x1b]0;pwned\x07\x1b[2J\u202e"  # a new window title, a cleared screen, right-to-left
+
+
+def test_control_characters_are_escaped_in_tables_messages_and_junit_xml(tmp_path, capsys):
+    import xml.etree.ElementTree as ET
+
+    folder = tmp_path / "in"
+    folder.mkdir()
+    failed = RUN | {"status": "failed", "reason": f"step size underflow{HOSTILE}", "formulation": f"exact{HOSTILE}"}
+    write(folder / f"run{HOSTILE}.mcap", dumbbell(np.linspace(0, 4, 41), 1e-6), run=failed)
+    (folder / f"bad{HOSTILE}.mcap").write_bytes(b"not a recording")
+    code, out, err = analyze_main(capsys, "summary", folder)
+    assert code == 4 and "pwned" in out and "pwned" in err
+    bounds = tmp_path / "b.toml"
+    bounds.write_text('[[bound]]\nmodel = "dumbbell"\nresidual = "*"\nmax = "1e-30"\n')
+    junit = tmp_path / "check.xml"
+    code, check_out, check_err = analyze_main(capsys, "check", folder / f"run{HOSTILE}.mcap", "--bounds", bounds,
+                                              "--junit-xml", junit)
+    assert code == 1 and "EXCEEDED" in check_out
+    for text in (out, err, check_out, check_err):
+        assert not any(ord(c) < 32 and c != "\n" or 0x7f <= ord(c) < 0xa0 or c == "\u202e" for c in text), text
+    assert "\\x1b]0;pwned\\x07" in out  # shown, escaped
+    suite = ET.parse(junit).getroot().find("testsuite")  # well-formed
+    assert all("\\x1b" in case.get("classname") for case in suite.findall("testcase"))
