@@ -74,7 +74,7 @@ QUANTITIES = {
     "last_quarter_min": Quantity("max |r| in the last quarter", upper=False, scaled=True, ratio=True),
 }
 REACTION_QUANTITIES = ("max", "final")  # the reaction error has no growth law and no quarters
-KEYS = (*SELECTORS, "options", "rtol", "residual", *QUANTITIES, "expect", "why")
+KEYS = (*SELECTORS, "options", "rtol", "residual", *QUANTITIES, "expect", "why", "may_match_nothing")
 
 
 class BoundsError(ValueError):
@@ -94,6 +94,7 @@ class Bound:
     limits: tuple[tuple[str, Expression | float], ...]  # (a key of QUANTITIES, its expression or number)
     expect: str  # "ok"; or "failed" for a run that must fail (nothing measured then)
     why: str
+    may_match_nothing: bool = False  # else a bound that selects no recording is an error (a typo, most likely)
 
     def applies_to(self, recording: Recording) -> bool:
         described = _described(recording)
@@ -164,6 +165,8 @@ def parse_bound(row: Mapping, source: str, number: int) -> Bound:
             raise BoundsError(f"{where}.{key}: must be a non-empty string, got {row[key]!r}")
     if "model" not in row:
         raise BoundsError(f"{where}: no 'model' (a model's name, or \"*\" for any)")
+    if not isinstance(row.get("may_match_nothing", False), bool):
+        raise BoundsError(f"{where}.may_match_nothing: must be true or false, got {row['may_match_nothing']!r}")
     expect = row.get("expect", "ok")
     if expect not in ("ok", "failed"):
         raise BoundsError(f"{where}.expect: must be \"ok\" or \"failed\", got {expect!r}")
@@ -174,7 +177,8 @@ def parse_bound(row: Mapping, source: str, number: int) -> Bound:
     return Bound(where=where, number=number, select=select,
                  options=_options(row.get("options", {}), f"{where}.options"),
                  rtols=_rtols(row["rtol"], f"{where}.rtol") if "rtol" in row else None,
-                 residual=residual or ANY, limits=limits, expect=expect, why=row.get("why", ""))
+                 residual=residual or ANY, limits=limits, expect=expect, why=row.get("why", ""),
+                 may_match_nothing=row.get("may_match_nothing", False))
 
 
 def _check_limits(where: str, expect: str, residual: str | None, keys: list[str]) -> None:
@@ -299,13 +303,18 @@ class Check:
                 "measured": finite(self.measured), "margin": finite(self.margin), "holds": self.holds}
 
 
-def check(recordings: Iterable[Recording], bounds: list[Bound]) -> list[Check]:
+def check(recordings: Iterable[Recording], bounds: list[Bound],
+          unmatched: list[tuple[Bound, str]] | None = None) -> list[Check]:
     """Every recording against every bound that applies to it, one run in memory at a
     time (``load_each``). ``BoundsError`` for a bound whose residual none of the runs it
-    applies to has (a typo, most likely), or a limit that cannot be evaluated for a run."""
+    applies to has, or that selects no recording at all (a typo, most likely; unless it
+    says ``may_match_nothing``), or a limit that cannot be evaluated for a run. Given a
+    list ``unmatched``, the bounds that select nothing go there instead, with their messages."""
     checks: list[Check] = []
     found: dict[str, set[str]] = {}  # per bound that applied to some run: the residuals those runs have
+    models: set[str] = set()
     for recording in recordings:
+        models.add(recording.model)
         applicable = [bound for bound in bounds if bound.applies_to(recording)]
         if not applicable:
             continue
@@ -319,7 +328,21 @@ def check(recordings: Iterable[Recording], bounds: list[Bound]) -> list[Check]:
         if names is not None and bound.expect == "ok" and bound.residual != ANY and bound.residual not in names:
             raise BoundsError(f"{bound.where}.residual: no recording it applies to has {bound.residual!r}"
                               f" (they have: {', '.join(sorted(names)) or 'none'})")
+    nothing = [(bound, _selects_nothing(bound, models)) for bound in bounds
+               if bound.where not in found and not bound.may_match_nothing]
+    if nothing and unmatched is None:
+        raise BoundsError(nothing[0][1])
+    if unmatched is not None:
+        unmatched.extend(nothing)
     return checks
+
+
+def _selects_nothing(bound: Bound, models: set[str]) -> str:
+    selectors = [f"{key} = {value!r}" for key, value in bound.select] + \
+        [f"options.{name} = {value!r}" for name, value in bound.options] + \
+        ([f"rtol = {list(bound.rtols)}"] if bound.rtols is not None else [])
+    return (f"{bound.where}: selects no recording ({', '.join(selectors) or 'any run'}; the recordings' models: "
+            f"{', '.join(sorted(models)) or 'none'}); add may_match_nothing = true if it may")
 
 
 def check_run(recording: Recording, bounds: list[Bound], drift: Drift | None = None) -> list[Check]:

@@ -38,8 +38,10 @@ def pytest_configure(config: pytest.Config) -> None:
     bounds, recordings = config.getoption("driftlab_bounds"), config.getoption("driftlab_recordings")
     if bounds is None and recordings is None:
         return
-    if bounds is None or recordings is None:
-        raise pytest.UsageError("--driftlab-bounds and --driftlab-recordings are given together")
+    if recordings is None:
+        raise pytest.UsageError("--driftlab-bounds needs --driftlab-recordings (the recordings to check)")
+    if bounds is None:
+        raise pytest.UsageError("--driftlab-recordings needs --driftlab-bounds (the bounds to check them against)")
     path = Path(os.path.abspath(bounds))  # as pytest spells the paths it collects (symlinks kept)
     if not path.is_file():
         raise pytest.UsageError(f"--driftlab-bounds {bounds}: no such file")
@@ -58,7 +60,10 @@ class BoundsFile(pytest.File):
 
     def collect(self):
         bounds = load_bounds(self.config.getoption("driftlab_bounds"))  # as given: messages name it so
-        checks = check(load_each(self.config.getoption("driftlab_recordings")), bounds)
+        unmatched = []
+        checks = check(load_each(self.config.getoption("driftlab_recordings")), bounds, unmatched)
+        for bound, message in unmatched:
+            yield SelectsNothing.from_parent(self, name=f"bound{bound.number}-{bound.label}", message=message)
         per_recording = defaultdict(list)
         for one in checks:
             per_recording[one.path].append(one)
@@ -90,6 +95,23 @@ class RecordingChecks(pytest.Collector):
 
 class BoundExceeded(AssertionError):
     """A run that did not keep its bound; the message lists each limit exceeded."""
+
+
+class SelectsNothing(pytest.Item):
+    """A bound that selects no recording (a typo in its model, say): a failure, not a silent pass."""
+
+    def __init__(self, *, message, **kwargs):
+        super().__init__(**kwargs)
+        self.message = message
+
+    def runtest(self) -> None:
+        raise BoundExceeded(self.message)
+
+    def repr_failure(self, excinfo, style=None):
+        return str(excinfo.value)
+
+    def reportinfo(self):
+        return self.path, None, self.message
 
 
 class BoundItem(pytest.Item):

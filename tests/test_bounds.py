@@ -22,6 +22,8 @@ from analyze.cli import main as analyze_main
 from simulate.study import study_runs
 
 SHIPPED = Path(__file__).resolve().with_name("bounds.toml")
+# the shipped bounds on a handful of the study's runs: most of its bounds select none of them
+ON_A_HANDFUL = SHIPPED.read_text().replace("[[bound]]\n", "[[bound]]\nmay_match_nothing = true\n")
 HANDFUL = ["pendulum_acceleration_RK45_rtol1e-04.mcap", "pendulum_projection_RK45_rtol1e-03.mcap",
            "pendulum_velocity_IDA_rtol1e-04.mcap", "pendulum_velocity-naive_RK45_rtol1e-03.mcap",
            "vehicle_baumgarte_RK45_rtol1e-04.mcap", "vehicle_velocity_IDA_rtol1e-04.mcap",
@@ -60,11 +62,18 @@ def check_json(check_cli):
     return run
 
 
-def test_a_handful_of_study_runs_keep_the_shipped_bounds(cli, check_json, runs):
-    result = cli("analyze", "check", *map(str, runs.values()), "--bounds", str(SHIPPED))
+@pytest.fixture
+def shipped(tmp_path) -> Path:
+    path = tmp_path / "shipped.toml"
+    path.write_text(ON_A_HANDFUL)
+    return path
+
+
+def test_a_handful_of_study_runs_keep_the_shipped_bounds(cli, check_json, runs, shipped):
+    result = cli("analyze", "check", *map(str, runs.values()), "--bounds", str(shipped))
     assert result.returncode == 0, result.stdout[-3000:] + result.stderr
     assert "EXCEEDED" not in result.stdout
-    code, report = check_json(runs.values(), SHIPPED)
+    code, report = check_json(runs.values(), shipped)
     # as many checks as the file's rows say, read here on their own: per selected run, one per
     # limit key, or the status for an expected failure
     rows = tomllib.loads(SHIPPED.read_text())["bound"]
@@ -89,7 +98,7 @@ def test_a_handful_of_study_runs_keep_the_shipped_bounds(cli, check_json, runs):
 
 def tightened(tmp_path: Path, limit: float) -> Path:
     """The shipped file with bound[1]'s max (pendulum, acceleration, position_residual) set to ``limit``."""
-    text = SHIPPED.read_text()
+    text = ON_A_HANDFUL
     first_max = 'max = "100 * rtol * T"'
     assert text.index(first_max) < text.index("[[bound]]", text.index("[[bound]]") + 1)  # it is bound[1]'s
     path = tmp_path / "tightened.toml"
@@ -224,7 +233,8 @@ def test_selectors_pick_the_runs_by_method_rtol_and_options(check_json, runs, tm
     bounds = tmp_path / "bounds.toml"
     bounds.write_text('[[bound]]\nmodel = "*"\nmethod = "IDA"\nresidual = "*"\nmax = "1"\n\n'
                       '[[bound]]\nmodel = "pendulum"\nrtol = [1e-5, 1e-3]\nresidual = "*"\nmax = "1"\n\n'
-                      '[[bound]]\nmodel = "*"\noptions = { on_singular = "lstsq" }\nresidual = "*"\nmax = "1"\n')
+                      '[[bound]]\nmodel = "*"\noptions = { on_singular = "lstsq" }\nresidual = "*"\nmax = "1"\n'
+                      "may_match_nothing = true\n")  # none of the runs has it
     code, report = check_json(runs.values(), bounds)
     picked = {(r["bound"][-8:], Path(r["file"]).name) for r in report["results"]}
     assert picked == {("bound[1]", "pendulum_velocity_IDA_rtol1e-04.mcap"),

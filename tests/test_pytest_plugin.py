@@ -114,7 +114,7 @@ def test_without_its_options_the_plugin_is_inert(project):
     assert result.returncode == 0, result.stdout + result.stderr
     assert [line for line in result.stdout.splitlines() if "::" in line] == ["test_own.py::test_own"]
     half = pytest_in(project, "--driftlab-bounds", "bounds.toml")
-    assert half.returncode == 4 and "--driftlab-bounds and --driftlab-recordings are given together" in half.stderr
+    assert half.returncode == 4 and "--driftlab-bounds needs --driftlab-recordings" in half.stderr
 
 
 def test_a_malformed_bounds_file_is_a_collection_error_naming_file_and_key(project, tmp_path):

@@ -227,3 +227,36 @@ def test_control_characters_are_escaped_in_tables_messages_and_junit_xml(tmp_pat
     assert "\\x1b]0;pwned\\x07" in out  # shown, escaped
     suite = ET.parse(junit).getroot().find("testsuite")  # well-formed
     assert all("\\x1b" in case.get("classname") for case in suite.findall("testcase"))
+
+
+# -- 14 (and issue 25's item 4): a bound that selects no recording ---------------------------------
+
+
+@pytest.mark.parametrize("model", ["pendulm", "pend*"])
+def test_a_bound_that_selects_no_recording_is_an_error_naming_it(model, recordings, tmp_path, capsys):
+    bounds = tmp_path / "b.toml"
+    bounds.write_text(BOUNDS + f'\n[[bound]]\nmodel = "{model}"\nresidual = "*"\nmax = "1"\n')
+    code, out, err = analyze_main(capsys, "check", recordings, "--bounds", bounds)
+    assert code == 2 and out == "" and len(err.splitlines()) == 1, err
+    assert err.startswith(f"analyze: error: {bounds}: bound[2]: selects no recording (model = '{model}'")
+    assert "models: pendulum" in err
+    bounds.write_text(bounds.read_text() + "may_match_nothing = true\n")
+    code, out, err = analyze_main(capsys, "check", recordings, "--bounds", bounds)
+    assert code == 0 and "all hold" in out, err
+
+
+def pytest_in(folder: Path, *args: str) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "analyze.pytest_plugin", "-p", "no:cacheprovider",
+                           "-o", "addopts=", *map(str, args)], capture_output=True, text=True, cwd=folder, env=env,
+                          timeout=300)
+
+
+def test_under_the_plugin_a_bound_that_selects_nothing_is_a_failing_item(recordings, tmp_path):
+    bounds = tmp_path / "b.toml"
+    bounds.write_text(BOUNDS + '\n[[bound]]\nmodel = "pendulm"\nresidual = "*"\nmax = "1"\n')
+    result = pytest_in(tmp_path, "--driftlab-bounds", bounds, "--driftlab-recordings", recordings, "-q")
+    assert result.returncode == 1, result.stdout + result.stderr
+    assert "1 failed, 2 passed" in result.stdout and "bound[2]: selects no recording (model = 'pendulm'" in result.stdout
+    missing = pytest_in(tmp_path, "--driftlab-bounds", bounds)
+    assert missing.returncode == 4 and "--driftlab-bounds needs --driftlab-recordings" in missing.stderr
