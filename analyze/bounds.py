@@ -26,6 +26,9 @@ evaluator (``analyze.expressions``): a bounds file is data, never code.
 from __future__ import annotations
 
 import math
+import os
+import stat
+import sys
 import tomllib
 import xml.etree.ElementTree as ET
 from collections.abc import Iterable, Mapping
@@ -37,7 +40,7 @@ import pandas as pd
 
 from analyze.drift import Drift, measure, residuals
 from analyze.expressions import Expression, ExpressionError, parse
-from analyze.output import OutputError, write_atomic
+from analyze.output import OutputError, printable, write_atomic
 from analyze.recordings import Recording, load
 
 SELECTORS = ("model", "formulation", "method", "backend")  # each: a value of the run record, or "*"
@@ -71,7 +74,7 @@ QUANTITIES = {
     "last_quarter_min": Quantity("max |r| in the last quarter", upper=False, scaled=True, ratio=True),
 }
 REACTION_QUANTITIES = ("max", "final")  # the reaction error has no growth law and no quarters
-KEYS = (*SELECTORS, "options", "rtol", "residual", *QUANTITIES, "expect", "why")
+KEYS = (*SELECTORS, "options", "rtol", "residual", *QUANTITIES, "expect", "why", "may_match_nothing")
 
 
 class BoundsError(ValueError):
@@ -91,6 +94,7 @@ class Bound:
     limits: tuple[tuple[str, Expression | float], ...]  # (a key of QUANTITIES, its expression or number)
     expect: str  # "ok"; or "failed" for a run that must fail (nothing measured then)
     why: str
+    may_match_nothing: bool = False  # else a bound that selects no recording is an error (a typo, most likely)
 
     def applies_to(self, recording: Recording) -> bool:
         described = _described(recording)
@@ -161,6 +165,8 @@ def parse_bound(row: Mapping, source: str, number: int) -> Bound:
             raise BoundsError(f"{where}.{key}: must be a non-empty string, got {row[key]!r}")
     if "model" not in row:
         raise BoundsError(f"{where}: no 'model' (a model's name, or \"*\" for any)")
+    if not isinstance(row.get("may_match_nothing", False), bool):
+        raise BoundsError(f"{where}.may_match_nothing: must be true or false, got {row['may_match_nothing']!r}")
     expect = row.get("expect", "ok")
     if expect not in ("ok", "failed"):
         raise BoundsError(f"{where}.expect: must be \"ok\" or \"failed\", got {expect!r}")
@@ -171,7 +177,8 @@ def parse_bound(row: Mapping, source: str, number: int) -> Bound:
     return Bound(where=where, number=number, select=select,
                  options=_options(row.get("options", {}), f"{where}.options"),
                  rtols=_rtols(row["rtol"], f"{where}.rtol") if "rtol" in row else None,
-                 residual=residual or ANY, limits=limits, expect=expect, why=row.get("why", ""))
+                 residual=residual or ANY, limits=limits, expect=expect, why=row.get("why", ""),
+                 may_match_nothing=row.get("may_match_nothing", False))
 
 
 def _check_limits(where: str, expect: str, residual: str | None, keys: list[str]) -> None:
@@ -296,13 +303,18 @@ class Check:
                 "measured": finite(self.measured), "margin": finite(self.margin), "holds": self.holds}
 
 
-def check(recordings: Iterable[Recording], bounds: list[Bound]) -> list[Check]:
+def check(recordings: Iterable[Recording], bounds: list[Bound],
+          unmatched: list[tuple[Bound, str]] | None = None) -> list[Check]:
     """Every recording against every bound that applies to it, one run in memory at a
     time (``load_each``). ``BoundsError`` for a bound whose residual none of the runs it
-    applies to has (a typo, most likely), or a limit that cannot be evaluated for a run."""
+    applies to has, or that selects no recording at all (a typo, most likely; unless it
+    says ``may_match_nothing``), or a limit that cannot be evaluated for a run. Given a
+    list ``unmatched``, the bounds that select nothing go there instead, with their messages."""
     checks: list[Check] = []
     found: dict[str, set[str]] = {}  # per bound that applied to some run: the residuals those runs have
+    models: set[str] = set()
     for recording in recordings:
+        models.add(recording.model)
         applicable = [bound for bound in bounds if bound.applies_to(recording)]
         if not applicable:
             continue
@@ -316,7 +328,21 @@ def check(recordings: Iterable[Recording], bounds: list[Bound]) -> list[Check]:
         if names is not None and bound.expect == "ok" and bound.residual != ANY and bound.residual not in names:
             raise BoundsError(f"{bound.where}.residual: no recording it applies to has {bound.residual!r}"
                               f" (they have: {', '.join(sorted(names)) or 'none'})")
+    nothing = [(bound, _selects_nothing(bound, models)) for bound in bounds
+               if bound.where not in found and not bound.may_match_nothing]
+    if nothing and unmatched is None:
+        raise BoundsError(nothing[0][1])
+    if unmatched is not None:
+        unmatched.extend(nothing)
     return checks
+
+
+def _selects_nothing(bound: Bound, models: set[str]) -> str:
+    selectors = [f"{key} = {value!r}" for key, value in bound.select] + \
+        [f"options.{name} = {value!r}" for name, value in bound.options] + \
+        ([f"rtol = {list(bound.rtols)}"] if bound.rtols is not None else [])
+    return (f"{bound.where}: selects no recording ({', '.join(selectors) or 'any run'}; the recordings' models: "
+            f"{', '.join(sorted(models)) or 'none'}); add may_match_nothing = true if it may")
 
 
 def check_run(recording: Recording, bounds: list[Bound], drift: Drift | None = None) -> list[Check]:
@@ -430,23 +456,65 @@ def checks_table(checks: list[Check]) -> str:
              "expression": check.expression if _number(check.expression) is None else "",
              "measured": _shown(check.measured), "margin": _shown_margin(check),
              "result": "holds" if check.holds else "EXCEEDED"} for check in checks]
+    rows = [{key: printable(value) for key, value in row.items()} for row in rows]
     return pd.DataFrame(rows).to_string(index=False)
 
 
-def write_junit_xml(checks: list[Check], path: str | Path) -> None:
-    """The checks as a JUnit XML test suite (one test case per check), written atomically."""
+JUNIT_HEAD = b"<?xml version='1.0' encoding='utf-8'?>\n<testsuites><testsuite name=\"analyze check\""
+
+
+def junit_target(path: str | Path) -> str:
+    """How ``write_junit_xml`` will write to ``path``: ``"stdout"`` (``-``), ``"stream"`` (a
+    character device or a FIFO, written in place) or ``"file"`` (new, or a JUnit file this
+    command wrote before, replaced atomically). Anything else there is refused
+    (``OutputError``): a forgotten option value would otherwise turn a recording into XML."""
+    if str(path) == "-":
+        return "stdout"
     path = Path(path)
+    try:
+        status = path.stat()
+    except FileNotFoundError:
+        if not path.parent.is_dir():
+            raise OutputError(f"{path}: cannot write the JUnit XML: no such folder {path.parent}") from None
+        return "file"
+    except OSError as error:
+        raise OutputError(f"{path}: cannot write the JUnit XML: {error.strerror or error}") from None
+    if stat.S_ISCHR(status.st_mode) or stat.S_ISFIFO(status.st_mode):
+        return "stream"
+    if stat.S_ISREG(status.st_mode):
+        try:
+            with path.open("rb") as file:
+                if file.read(len(JUNIT_HEAD)) == JUNIT_HEAD:
+                    return "file"
+        except OSError as error:
+            raise OutputError(f"{path}: cannot write the JUnit XML: {error.strerror or error}") from None
+    raise OutputError(f"{path}: exists and is not a JUnit file written by analyze check: not replaced")
+
+
+def write_junit_xml(checks: list[Check], path: str | Path) -> None:
+    """The checks as a JUnit XML test suite (one test case per check), written atomically
+    to a file, as a stream to stdout (``-``), a character device or a FIFO (``junit_target``)."""
+    target = junit_target(path)
     suite = ET.Element("testsuite", name="analyze check", tests=str(len(checks)),
                        failures=str(sum(not check.holds for check in checks)), errors="0", skipped="0")
     for check in checks:
-        case = ET.SubElement(suite, "testcase", classname=check.path.name,
-                             name=f"bound[{check.bound.number}] {check.residual} {check.quantity}")
+        case = ET.SubElement(suite, "testcase", classname=printable(check.path.name),
+                             name=printable(f"bound[{check.bound.number}] {check.residual} {check.quantity}"))
         if not check.holds:
-            ET.SubElement(case, "failure", message=check.describe()).text = check.describe()
+            ET.SubElement(case, "failure", message=printable(check.describe())).text = printable(check.describe())
     document = ET.Element("testsuites")
     document.append(suite)
+    data = ET.tostring(document, encoding="utf-8", xml_declaration=True) + b"\n"
     try:
-        write_atomic(path, ET.tostring(document, encoding="utf-8", xml_declaration=True))
+        if target == "stdout":
+            sys.stdout.flush()
+            sys.stdout.buffer.write(data)
+            sys.stdout.flush()
+        elif target == "stream":
+            with open(os.open(path, os.O_WRONLY | os.O_CLOEXEC), "wb") as stream:
+                stream.write(data)
+        else:
+            write_atomic(Path(path), data)
     except OSError as error:
         raise OutputError(f"{path}: cannot write the JUnit XML: {error.strerror or error}") from None
 
