@@ -39,20 +39,19 @@ from numba import carray, cfunc, njit
 from numba.extending import intrinsic
 from numba.types import CPointer, float64, void
 
-from simulate.kernel_abi import COMPILED_AS, OPTIONS, control_block, kernel_args
+from simulate.formulations.base import Kernels
+from simulate.kernel_abi import control_block, kernel_args, kernels_of
 from simulate.models.base import Model
 
 SIGNATURE = void(CPointer(float64), float64, CPointer(float64), CPointer(float64))
-# the DAE formulations' residual (_dae_residual) is compiled beside acceleration's functions
-DAE_FORMULATIONS = ("ggl", "velocity")  # those whose residual _dae_residual computes
 
 # the model's functions the templates call (phi first: a non-holonomic model has none)
 MODEL_FUNCTIONS = ("phi", "mass_matrix", "forces", "constraint_matrix", "gamma", "physical_reactions",
                    "residual_values", "extra_values")
 
 _compiled: dict = {}  # one dispatcher per Python function: numba compiles each once per process
-_kernels: dict = {}  # (model, formulation) -> the cfunc, kept alive: CyRK only holds its address
-_row_kernels: dict = {}  # (model, formulation) -> the compiled _sample_rows
+_kernels: dict = {}  # (model, kernels' name) -> the cfunc, kept alive: CyRK only holds its address
+_row_kernels: dict = {}  # (model, kernels' name) -> the compiled _sample_rows
 _residual_kernels: dict = {}  # (model, formulation) -> the compiled _dae_residual
 
 
@@ -109,9 +108,11 @@ def solve_in_place(A, b) -> bool:
 
 def rhs_address(model: Model, formulation: str) -> int:
     """The address of the compiled ``dy/dt`` of ``formulation`` on ``model``."""
-    key = (model.name, formulation)
+    kernels = kernels_of(formulation)
+    key = (model.name, kernels.name)
     if key not in _kernels:
-        _kernels[key] = _build(model, formulation)
+        _kernels[key] = instantiate(_rhs, model_namespace(model, kernels), model, kernels.name,
+                                    lambda **options: cfunc(SIGNATURE, **options))
     return _kernels[key].address
 
 
@@ -136,11 +137,12 @@ def go_on(t, bits) -> bool:
 def sample_rows_function(model: Model, formulation):
     """``rows(t, Y)``: the recorded columns (``model.fields``) of the samples ``t``, ``Y``
     of a run of ``formulation`` (an object), computed compiled over the whole block."""
-    name = COMPILED_AS.get(formulation.name, formulation.name)
+    kernels = formulation.kernels
+    name = kernels.name
     if (model.name, name) not in _row_kernels:
         # nogil: the run computes a block's rows on a thread while it records the last block's
-        _row_kernels[model.name, name] = _copy(_sample_rows, _namespace(model, name), model, name,
-                                               lambda **options: njit(nogil=True, **options))
+        _row_kernels[model.name, name] = instantiate(_sample_rows, model_namespace(model, kernels), model, name,
+                                                     lambda **options: njit(nogil=True, **options))
     kernel, args, width = _row_kernels[model.name, name], kernel_args(formulation, control_block()), len(model.fields)
 
     def rows(t: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -157,8 +159,9 @@ def dae_residual_function(formulation) -> Callable[[float, np.ndarray, np.ndarra
     model = formulation.model
     key = (model.name, formulation.name)
     if key not in _residual_kernels:
-        namespace = _namespace(model, COMPILED_AS[formulation.name]) | {"STABILIZED": formulation.name == "ggl"}
-        _residual_kernels[key] = _copy(_dae_residual, namespace, model, formulation.name, njit)
+        namespace = model_namespace(model, formulation.kernels) | {
+            "STABILIZED": formulation.kernels.residual == "stabilized"}
+        _residual_kernels[key] = instantiate(_dae_residual, namespace, model, formulation.name, njit)
     kernel, p = _residual_kernels[key], np.array(formulation.p, dtype=np.float64)
 
     def residual(t: float, Y: np.ndarray, Yp: np.ndarray, res: np.ndarray) -> bool:
@@ -166,37 +169,37 @@ def dae_residual_function(formulation) -> Callable[[float, np.ndarray, np.ndarra
     return residual
 
 
-def _build(model: Model, formulation: str):
-    return _copy(_rhs, _namespace(model, formulation), model, formulation, lambda **kw: cfunc(SIGNATURE, **kw))
-
-
-def _namespace(model: Model, formulation: str) -> dict:
-    """The globals of the templates' copies for ``model`` and ``formulation``: sizes,
-    switches, the compiled model functions and SOLUTION, the formulation's system."""
+def model_namespace(model: Model, kernels: Kernels, base: dict | None = None) -> dict:
+    """The globals of the templates' copies for ``model`` and a formulation's ``kernels``
+    (``base``: another template module's globals, by default this one's): sizes, switches,
+    the compiled model functions and SOLUTION, the formulation's system."""
     n_p, n = len(model.parameters), len(model.coordinates)
-    namespace = globals() | {
+    least_squares = kernels.system == "least-squares"
+    namespace = (globals() if base is None else base) | {
         "N": n, "K": len(model.reactions), "N_P": n_p,
-        "N_ARGS": n_p + len(OPTIONS[formulation]) + 1,
-        "FEEDBACK": formulation == "baumgarte", "HOLONOMIC": model.phi is not None,
-        "SOLVES_DQ": formulation == "velocity-naive", "MULTIPLIERS": 2 * n if formulation == "velocity-naive" else n,
-        "phi": compiled(model.phi) if model.phi is not None else _no_phi,
+        "N_ARGS": n_p + len(kernels.options) + 1,
+        "FEEDBACK": kernels.feedback, "HOLONOMIC": model.phi is not None,
+        "SOLVES_DQ": least_squares, "MULTIPLIERS": 2 * n if least_squares else n,
+        "phi": compiled(model.phi) if model.phi is not None else _no_phi, "solve_in_place": solve_in_place,
     }
     for name in MODEL_FUNCTIONS[1:]:
         namespace[name] = compiled(getattr(model, name))
-    solution = _velocity_naive_solution if formulation == "velocity-naive" else _augmented_solution
-    namespace["SOLUTION"] = _copy(solution, namespace, model, formulation, njit)
+    solution = _velocity_naive_solution if least_squares else _augmented_solution
+    namespace["SOLUTION"] = instantiate(solution, namespace, model, kernels.name, njit)
     return namespace
 
 
-def _copy(template, namespace: dict, model: Model, formulation: str, compile_with):
+def instantiate(template, namespace: dict, model: Model, name: str, compile_with):
     """``template`` with ``namespace`` as its globals, compiled (cached) under a name of
-    its own: the model, the formulation, the template and a hash of the model's source
-    (every file its functions come from: a model may take some from elsewhere)."""
+    its own: the model, ``name`` (the formulation's code), the template and a hash of the
+    model's source (every file its functions come from: a model may take some from elsewhere).
+    The one template mechanism of the numba kernels (here, simulate.compiled_projection,
+    simulate.compiled_steps)."""
     functions = [getattr(model, name) for name in MODEL_FUNCTIONS if getattr(model, name) is not None]
     files = sorted({inspect.getsourcefile(fn) for fn in functions})
     tag = hashlib.sha256(b"\0".join(Path(file).read_bytes() for file in files)).hexdigest()[:16]
     copy = types.FunctionType(template.__code__, namespace, template.__name__)
-    copy.__qualname__ = f"{model.name}_{formulation}{template.__name__}_{tag}".replace("-", "_")
+    copy.__qualname__ = f"{model.name}_{name}{template.__name__}_{tag}".replace("-", "_")
     return compile_with(cache=True)(copy)
 
 
@@ -206,7 +209,7 @@ def _no_phi(q, p):  # stands in for a non-holonomic model's phi, which HOLONOMIC
 
 
 # N, K, N_P, N_ARGS, FEEDBACK, HOLONOMIC, SOLVES_DQ, MULTIPLIERS, STABILIZED, SOLUTION and the model
-# functions are the globals _namespace gives each copy; numba takes globals as
+# functions are the globals model_namespace gives each copy; numba takes globals as
 # compile-time constants.
 # Explicit loops, not slice assignments: numba takes seconds to compile a 2-d slice
 # assignment and a fraction of one for the loops, which run no slower.
@@ -329,5 +332,5 @@ def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
                 column += 1
 
 
-__all__ = ["SIGNATURE", "OPTIONS", "DAE_FORMULATIONS", "compiled", "rhs_address", "kernel_args", "control_block",
+__all__ = ["SIGNATURE", "compiled", "instantiate", "model_namespace", "rhs_address", "kernel_args", "control_block",
            "solve_in_place", "sample_rows_function", "dae_residual_function"]

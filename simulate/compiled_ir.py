@@ -38,10 +38,15 @@ from functools import cache
 import numpy as np
 from llvmlite import ir
 
-from simulate.kernel_abi import COMPILED_AS, OPTIONS, control_block, kernel_args
+from simulate.formulations import FORMULATIONS as ALL_FORMULATIONS
+from simulate.formulations.base import Kernels
+from simulate.kernel_abi import control_block, kernel_args, kernels_of
 from simulate.models.base import Model
 
-FORMULATIONS = ("acceleration", "baumgarte")  # those compiled here (velocity-naive's least squares is numba's)
+# the built-in formulations whose right-hand side is compiled here (velocity-naive's least
+# squares is numba's; projection's loop too)
+FORMULATIONS = tuple(name for name, cls in ALL_FORMULATIONS.items()
+                     if cls.kind == "ode" and cls.kernels is not None and cls.kernels.translated and not cls.kernels.loop)
 # the largest augmented system whose elimination is unrolled: its code grows as the cube of
 # the size, and LLVM's time with it; numba's loops take larger ones (the built-in models': 4 to 6)
 MAX_SYSTEM = 16
@@ -66,7 +71,7 @@ class Untranslatable(Exception):
 
 
 @dataclass
-class Kernels:
+class Compiled:
     """A (model, formulation)'s compiled functions and the engine that holds their code."""
 
     engine: object
@@ -75,26 +80,26 @@ class Kernels:
     from_cache: bool  # the machine code was loaded, not compiled
 
 
-_kernels: dict = {}  # (model, formulation) -> Kernels, kept alive: CyRK only holds an address
-_sources: dict = {}  # (model, formulation) -> the IR's text or the Untranslatable it raised
+_kernels: dict = {}  # (model, kernels' name) -> Compiled, kept alive: CyRK only holds an address
+_sources: dict = {}  # (model, kernels' name) -> the IR's text or the Untranslatable it raised
 
 
 def compiles(model: Model, formulation: str) -> bool:
     """Whether this module compiles ``formulation`` on ``model`` (else numba does): known
     from the IR alone, before anything is compiled."""
-    name = COMPILED_AS.get(formulation, formulation)
-    return name in FORMULATIONS and not isinstance(_source(model, name), Untranslatable)
+    kernels = kernels_of(formulation)
+    return kernels.translated and not isinstance(_source(model, kernels), Untranslatable)
 
 
 def rhs_address(model: Model, formulation: str) -> int:
     """The address of the compiled ``dy/dt`` of ``formulation`` on ``model``."""
-    return _kernels_for(model, formulation).rhs_address
+    return _kernels_for(model, kernels_of(formulation)).rhs_address
 
 
 def sample_rows_function(model: Model, formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
     """``rows(t, Y)``: the recorded columns (``model.fields``) of the samples ``t``, ``Y`` of a
     run of ``formulation`` (an object), computed compiled over the whole block."""
-    kernel = ROWS_C_TYPE(_kernels_for(model, COMPILED_AS.get(formulation.name, formulation.name)).rows_address)
+    kernel = ROWS_C_TYPE(_kernels_for(model, formulation.kernels).rows_address)
     args, width = kernel_args(formulation, control_block()), len(model.fields)
 
     def rows(t: np.ndarray, Y: np.ndarray) -> np.ndarray:
@@ -105,24 +110,24 @@ def sample_rows_function(model: Model, formulation) -> Callable[[np.ndarray, np.
     return rows
 
 
-def _kernels_for(model: Model, formulation: str) -> Kernels:
-    key = (model.name, formulation)
+def _kernels_for(model: Model, kernels: Kernels) -> Compiled:
+    key = (model.name, kernels.name)
     if key not in _kernels:
-        source = _source(model, formulation)
+        source = _source(model, kernels)
         if isinstance(source, Untranslatable):
             raise source
         engine, from_cache = _engine(source)
-        _kernels[key] = Kernels(engine, engine.get_function_address("rhs"), engine.get_function_address("rows"),
+        _kernels[key] = Compiled(engine, engine.get_function_address("rhs"), engine.get_function_address("rows"),
                                 from_cache)
     return _kernels[key]
 
 
-def _source(model: Model, formulation: str) -> str | Untranslatable:
-    """The IR of ``formulation`` on ``model`` as text, or the ``Untranslatable`` it met."""
-    key = (model.name, formulation)
+def _source(model: Model, kernels: Kernels) -> str | Untranslatable:
+    """The IR of ``kernels`` on ``model`` as text, or the ``Untranslatable`` it met."""
+    key = (model.name, kernels.name)
     if key not in _sources:
         try:
-            _sources[key] = str(_module(model, formulation))
+            _sources[key] = str(_module(model, kernels))
         except Untranslatable as error:
             _sources[key] = error
     return _sources[key]
@@ -277,19 +282,21 @@ def _function(module: ir.Module, name: str, arity: int) -> ir.Function:
 # ---------------------------------------------------------------- the kernels' IR
 
 
-def _module(model: Model, formulation: str) -> ir.Module:
+def _module(model: Model, kernels: Kernels) -> ir.Module:
     """The IR of ``rhs`` (CyRK's callback) and ``rows`` (a block's recorded columns)."""
     functions = {name: _Translation(getattr(model, name)) for name in
                  ("mass_matrix", "forces", "constraint_matrix", "gamma", "physical_reactions", "residual_values",
                   "extra_values")}
-    feedback = formulation == "baumgarte"
+    if kernels.system != "augmented":
+        raise Untranslatable(f"the {kernels.system} system")
+    feedback = kernels.feedback
     if feedback and model.phi is not None:
         functions["phi"] = _Translation(model.phi)
     n, k, n_p = len(model.coordinates), len(model.reactions), len(model.parameters)
     if n + k > MAX_SYSTEM:
         raise Untranslatable(f"an augmented system of {n + k} rows (at most {MAX_SYSTEM} are unrolled)")
-    n_args = n_p + len(OPTIONS[formulation]) + 1
-    module = ir.Module(name=f"{model.name}_{formulation}")
+    n_args = n_p + len(kernels.options) + 1
+    module = ir.Module(name=f"{model.name}_{kernels.name}")
     size = n + k
     solve = _solve_function(module, size)
 

@@ -24,7 +24,8 @@ import numpy as np
 from numba import njit
 
 from simulate.backends import dormand_prince
-from simulate.compiled import COMPILED_AS, _copy, _namespace, solve_in_place
+from simulate.compiled import instantiate, model_namespace, solve_in_place
+from simulate.kernel_abi import kernels_of
 
 MAX_ITERATIONS = 10  # formulations.projection's
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # scipy's and CyRK's controller
@@ -36,20 +37,22 @@ TOO_SMALL_STEP, NOT_FINITE, NOT_CONVERGED, SINGULAR = 1, 2, 3, 4
 _kernels: dict = {}
 
 
-def kernel(model):
-    """The compiled block loop of ``projection`` on ``model`` (built once per process,
-    cached on disk)."""
-    if model.name not in _kernels:
-        namespace = _namespace(model, COMPILED_AS["projection"]) | {name: value for name, value in globals().items()
-                                                        if name.isupper()}
+def kernel(model, formulation: str = "projection"):
+    """The compiled block loop of ``formulation`` (a formulation whose kernels declare this
+    ``loop``) on ``model``, built once per process, cached on disk."""
+    kernels = kernels_of(formulation)
+    key = (model.name, kernels.loop)
+    if key not in _kernels:
+        namespace = model_namespace(model, kernels) | {name: value for name, value in globals().items()
+                                                       if name.isupper()}
         for name in ("_derivative", "_least_change", "_project", "_emit"):
-            namespace[name] = _copy(globals()[name], namespace, model, "projection", njit)
-        _kernels[model.name] = _copy(_projection_blocks, namespace, model, "projection", njit)
-    return _kernels[model.name]
+            namespace[name] = instantiate(globals()[name], namespace, model, kernels.loop, njit)
+        _kernels[key] = instantiate(_projection_blocks, namespace, model, kernels.loop, njit)
+    return _kernels[key]
 
 
 # N, K, N_P, HOLONOMIC, SOLUTION (the acceleration level's augmented solution) and the
-# model functions are the globals ``kernel`` gives each copy (see simulate.compiled).
+# model functions are the globals ``kernel`` gives each copy (simulate.compiled.model_namespace).
 def _derivative(t, y, p, dy):  # pragma: no cover (runs compiled)
     """dy/dt of the acceleration level at ``(t, y)`` into ``dy`` (NaN where its system is singular)."""
     x = SOLUTION(t, y[:N], y[N:], p)  # noqa: F821

@@ -1,21 +1,18 @@
 """numba kernels of the fixed-step formulations (``backends.fixed_step_numba`` runs them).
 
 Each kernel is a template copied once per model with the model's compiled functions and
-sizes as its globals (as ``simulate.compiled`` does for the right-hand sides), named after
-the model and a hash of its source, and cached on disk.
+sizes as its globals, by ``simulate.compiled``'s template mechanism (``instantiate``): named
+after the model and a hash of its source, and cached on disk. Which template a formulation
+uses is its kernels' ``step`` (``formulations.base.Kernels``).
 """
 
 from __future__ import annotations
 
-import hashlib
-import inspect
-import types
-from pathlib import Path
-
 import numpy as np
 from numba import njit
 
-from simulate.compiled import compiled, solve_in_place
+from simulate.compiled import instantiate, model_namespace, solve_in_place
+from simulate.kernel_abi import kernels_of
 
 _kernels: dict = {}
 
@@ -23,25 +20,12 @@ _kernels: dict = {}
 def kernel(model, formulation: str):
     """The compiled block loop of ``formulation`` for ``model`` (built once per process,
     cached on disk)."""
-    key = (model.name, formulation)
+    kernels = kernels_of(formulation)
+    key = (model.name, kernels.name)
     if key not in _kernels:
-        source = Path(inspect.getsourcefile(model.mass_matrix)).read_bytes()
-        namespace = globals() | {
-            "N": len(model.coordinates), "K": len(model.reactions),
-            "mass_matrix": compiled(model.mass_matrix), "forces": compiled(model.forces),
-            "constraint_matrix": compiled(model.constraint_matrix),
-            "phi": compiled(model.phi) if model.phi is not None else _no_phi,
-        }
-        template = TEMPLATES[formulation]
-        copy = types.FunctionType(template.__code__, namespace, template.__name__)
-        copy.__qualname__ = f"{model.name}_{formulation}_{hashlib.sha256(source).hexdigest()[:16]}".replace("-", "_")
-        _kernels[key] = njit(cache=True)(copy)
+        _kernels[key] = instantiate(TEMPLATES[kernels.step], model_namespace(model, kernels, base=globals()), model,
+                                    kernels.name, njit)
     return _kernels[key]
-
-
-@njit(cache=True)
-def _no_phi(q, p):  # stands in for a non-holonomic model's phi, which its kernel never calls
-    return np.zeros(0)
 
 
 @njit(cache=True)

@@ -16,11 +16,16 @@ from __future__ import annotations
 
 import numpy as np
 
-OPTIONS = {"acceleration": (), "baumgarte": ("omega", "zeta"), "velocity-naive": ()}  # those compiled, their args
-# projection's right-hand side and recorded rows are the acceleration level's (its loop is
-# simulate.compiled_projection's): compiled, and cached, once for both. So are the DAE
-# formulations' recorded rows (the index-1 reactions, formulations.dae's multipliers)
-COMPILED_AS = {"projection": "acceleration", "ggl": "acceleration", "velocity": "acceleration"}
+from simulate.formulations import get_formulation
+from simulate.formulations.base import Kernels
+
+
+def kernels_of(formulation: str) -> Kernels:
+    """The compiled version that formulation ``formulation`` declares (``Formulation.kernels``)."""
+    kernels = get_formulation(formulation).kernels
+    if kernels is None:
+        raise ValueError(f"formulation {formulation!r} declares no compiled version")
+    return kernels
 
 
 def control_block() -> np.ndarray:
@@ -31,6 +36,6 @@ def control_block() -> np.ndarray:
 def kernel_args(formulation, control: np.ndarray) -> np.ndarray:
     """The ``args`` vector for a formulation object: ``p``, its options, the address of
     ``control`` (bit for bit in a double). ``control`` must outlive the integration."""
-    options = [formulation.settings[name] for name in OPTIONS[COMPILED_AS.get(formulation.name, formulation.name)]]
+    options = [formulation.settings[name] for name in formulation.kernels.options]
     address = np.array([control.ctypes.data], dtype=np.int64).view(np.float64)[0]
     return np.array([*formulation.p, *options, address], dtype=np.float64)

@@ -71,11 +71,12 @@ class Backend:
     kind: ClassVar[str]  # the formulations' kind it integrates: "ode", "dae" or "step"
     methods: ClassVar[tuple[str, ...]]
     default_method: ClassVar[str]
-    formulations: ClassVar[tuple[str, ...] | None] = None  # the formulations it runs; None: every one of its kind
+    # the formulations it runs (None: every one of its kind); a compiled backend reads them
+    # from the formulations' declared kernels (formulations.base.Kernels), as a property
+    formulations: ClassVar[tuple[str, ...] | None] = None
     compiled: ClassVar[bool] = False  # compiled kernels: the long study's choice where one takes the formulation
     reference: ClassVar[bool] = False  # the default for its kind (one per kind)
     packages: ClassVar[tuple[str, ...]] = ()  # the packages (import names) it needs, checked without importing them
-    formulation_packages: ClassVar[dict[str, tuple[str, ...]]] = {}  # other needs of a formulation of its
     atol_range: ClassVar[tuple[float, float]] = ATOL_RANGE
 
     def refuse(self, formulation_class, method: str) -> None:
@@ -93,10 +94,12 @@ class Backend:
         if self.formulations is not None and name not in self.formulations:
             raise UsageError(f"backend {self.name!r} has no {'compiled ' if self.compiled else ''}formulation {name!r} "
                              f"(it has: {', '.join(self.formulations)}; use --backend {reference_backend(kind)})")
-        if name in self.formulation_packages:
-            self.require(self.formulation_packages[name], f" for formulation {name!r}")
-        else:
-            self.require(self.packages, "")
+        needed = self.needs(formulation_class)
+        self.require(needed, "" if needed == self.packages else f" for formulation {name!r}")
+
+    def needs(self, formulation_class) -> tuple[str, ...]:
+        """The packages a run of ``formulation_class`` needs: ``packages``, unless a backend knows better."""
+        return self.packages
 
     def require(self, packages: tuple[str, ...], what: str) -> None:
         """Raise ``UsageError`` unless every one of ``packages`` is installed (``what``: for

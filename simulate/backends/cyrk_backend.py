@@ -37,11 +37,11 @@ from simulate.backends import grid_points, installed, require_tested_version
 from simulate.backends.base import Backend, Integration
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
+from simulate.formulations import FORMULATIONS as ALL_FORMULATIONS
 from simulate.formulations import get_formulation
 from simulate.formulations.base import Formulation
 from simulate.models.base import Model
 
-FORMULATIONS = ("acceleration", "baumgarte", "velocity-naive")  # those simulate.compiled compiles for CyRK
 BLOCK = 4096  # samples handed on at a time, with a progress report after each block
 PROGRESS_S = 0.1  # while CyRK runs, the t it has reached is reported this often
 INTERNALS_TESTED = ((0, 20), (0, 21))  # the CyRK versions whose C API _solve was tested with
@@ -55,18 +55,26 @@ class Cyrk(Backend):
     kind = "ode"
     methods = ("RK45", "RK23", "DOP853")  # the explicit methods of CyRK that are also scipy's
     default_method = "RK45"
-    formulations = (*FORMULATIONS, "projection")
     compiled = True
     packages = ("CyRK", "numba")
-    formulation_packages = {"projection": ("numba",)}  # driftlab's own compiled loop (cyrk_projection)
+
+    @property
+    def formulations(self) -> tuple[str, ...]:
+        """The explicit formulations with a compiled right-hand side, and those that correct
+        the state with a compiled loop of their own (CyRK has no hook between steps)."""
+        return tuple(sorted(name for name, cls in ALL_FORMULATIONS.items() if cls.kind == "ode" and cls.kernels is not None
+                     and (cls.kernels.loop is not None if cls.corrects_state else cls.kernels.loop is None)))
+
+    def needs(self, formulation_class: type[Formulation]) -> tuple[str, ...]:
+        return ("numba",) if formulation_class.corrects_state else self.packages  # a loop of driftlab's: no CyRK
 
     def refuse(self, formulation_class: type[Formulation], method: str) -> None:
         super().refuse(formulation_class, method)
-        if formulation_class.name == "projection":
+        if formulation_class.corrects_state:
             if method != "RK45":
-                raise UsageError(f"backend 'cyrk' runs formulation 'projection' with RK45 only, not {method!r}: "
-                                 "CyRK has no hook after each step, so the projection runs on a compiled RK45 "
-                                 "loop of driftlab's own (use --method RK45, or --backend scipy)")
+                raise UsageError(f"backend 'cyrk' runs formulation {formulation_class.name!r} with RK45 only, not "
+                                 f"{method!r}: CyRK has no hook after each step, so the correction runs on a "
+                                 "compiled RK45 loop of driftlab's own (use --method RK45, or --backend scipy)")
             return
         require_tested_version("CyRK", INTERNALS_TESTED, "backend 'cyrk'")
 
@@ -74,11 +82,14 @@ class Cyrk(Backend):
         """Where llvmlite compiles the run (no numba to load, which a short run would not
         recoup) by one of its methods and CyRK can run (installed in a tested version, on a
         CPU it was built for)."""
-        if method not in (None, *self.methods) or not _can_run():  # first: without llvmlite, no compiled_ir
+        kernels = get_formulation(formulation_name).kernels
+        if kernels is None or not kernels.translated or kernels.loop is not None or method not in (None, *self.methods):
+            return False
+        if not _can_run():  # first: without llvmlite, simulate.compiled_ir cannot even be imported
             return False
         from simulate import compiled_ir
 
-        return formulation_name in compiled_ir.FORMULATIONS and compiled_ir.compiles(model, formulation_name)
+        return compiled_ir.compiles(model, formulation_name)
 
     def block_rows(self, formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         """The recorded columns of a block of samples, computed by the compiled formulation."""
@@ -281,4 +292,6 @@ def _solve_watched(solve: Callable[[], int], control: np.ndarray,
 
 
 BACKEND = Cyrk()
+# the formulations whose right-hand side CyRK integrates (projection: its own loop)
+FORMULATIONS = tuple(name for name in BACKEND.formulations if not get_formulation(name).corrects_state)
 integrate = BACKEND.integrate  # the module's entry point, for callers that hold the module

@@ -34,7 +34,7 @@ def solve(run: Integration) -> None:
     y = np.array(formulation.project(0.0, run.y0), dtype=np.float64)
     step = first_step(formulation.rhs, y, duration, method=method, rtol=rtol, atol=atol)
     counts[0] = EVALUATIONS
-    run_blocks = kernels.kernel(formulation.model)
+    run_blocks = kernels.kernel(formulation.model, formulation.name)
     p = np.array(formulation.p, dtype=np.float64)
     f = np.empty_like(y)
     clock = np.array([0.0, step, 1.0, 0.0])  # [t, next step size, next grid index, grid points pending]

@@ -16,21 +16,26 @@ import numpy as np
 from simulate.backends.base import Integration
 from simulate.backends.fixed_step import FixedStep, step_plan
 from simulate.errors import NumericalFailure
+from simulate.formulations import FORMULATIONS
 from simulate.formulations.one_step import NEWTON_ITERATIONS
 
 BLOCK_STEPS = 20_000  # steps per kernel call: a few ms, so that a stop is honoured at once
-FAILURES = {"rattle": {1: "RATTLE's position stage did not converge", 2: "RATTLE's velocity stage did not converge"},
-            "lagrange-dalembert": {1: "the first kick did not converge", 2: "the second kick did not converge"}}
+# the kernels' failure codes after the formulation's own (its kernels' failures: 1, 2)
 FAILED = {3: "a linear system of the step is singular", 4: "the state is not finite"}
 
 
 class NumbaFixedStep(FixedStep):
     name = "numba"
     summary = "the fixed-step formulations compiled with numba, for long runs"
-    formulations = tuple(FAILURES)  # those simulate.compiled_steps has kernels of
     compiled = True
     reference = False
     packages = ("numba",)
+
+    @property
+    def formulations(self) -> tuple[str, ...]:
+        """The fixed-step formulations whose kernels declare a step template (``simulate.compiled_steps``)."""
+        return tuple(sorted(name for name, cls in FORMULATIONS.items()
+                     if cls.kind == "step" and cls.kernels is not None and cls.kernels.step is not None))
 
     def solve(self, run: Integration) -> None:
         from simulate.compiled_steps import kernel  # numba only when this backend runs
@@ -55,7 +60,8 @@ class NumbaFixedStep(FixedStep):
             if recorded:
                 run.on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
             if failure:
-                what = FAILURES[formulation.name].get(failure) or FAILED[failure]
+                failures = formulation.kernels.failures
+                what = failures[failure - 1] if failure <= len(failures) else FAILED[failure]
                 raise NumericalFailure(f"{what} at t={t!r}" + (f" (step {h!r} too large?)" if failure < 3 else ""))
             run.progress(t)
 

@@ -17,19 +17,23 @@ from collections.abc import Callable
 import numpy as np
 
 from simulate.backends.ida import Ida
+from simulate.formulations import FORMULATIONS as ALL_FORMULATIONS
 from simulate.formulations.base import Formulation
 from simulate.formulations.dae import DaeFormulation
-
-FORMULATIONS = ("ggl", "velocity")  # simulate.compiled.DAE_FORMULATIONS, named without importing numba
 
 
 class IdaNumba(Ida):
     name = "ida-numba"
     summary = "IDA with the DAEs' residual compiled with numba: several times faster"
-    formulations = FORMULATIONS
     compiled = True
     reference = False
     packages = ("numba",)
+
+    @property
+    def formulations(self) -> tuple[str, ...]:
+        """The DAEs whose kernels declare a compiled residual (``simulate.compiled._dae_residual``)."""
+        return tuple(sorted(name for name, cls in ALL_FORMULATIONS.items()
+                     if cls.kind == "dae" and cls.kernels is not None and cls.kernels.residual is not None))
 
     def residual(self, formulation: DaeFormulation) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool]:
         from simulate.compiled import dae_residual_function
@@ -44,4 +48,5 @@ class IdaNumba(Ida):
 
 
 BACKEND = IdaNumba()
+FORMULATIONS = BACKEND.formulations  # the built-in ones
 integrate, refuse = BACKEND.integrate, BACKEND.refuse  # the module's entry points, for callers that hold the module

@@ -6,9 +6,10 @@ itself is then only implied: the integrator's errors in ``q`` and ``v`` are neve
 back, so ``phi`` and ``G v`` drift.
 """
 
-from simulate.formulations.base import AugmentedFormulation
+from simulate.formulations.base import ACCELERATION_KERNELS, AugmentedFormulation
 
 
 class Acceleration(AugmentedFormulation):
     name = "acceleration"
     summary = "index 1: Newton + the differentiated constraint G dv/dt = gamma (the source's); drifts"
+    kernels = ACCELERATION_KERNELS

@@ -37,6 +37,27 @@ class Option:
         return positive_number(self.name, value, self.limits)
 
 
+@dataclass(frozen=True)
+class Kernels:
+    """What a formulation's compiled code is made of, declared beside its Python (the
+    compiled backends read it: which formulations they take, and how to build them).
+    Formulations that declare the same ``name`` share their compiled code (projection and
+    the DAEs record acceleration's rows)."""
+
+    name: str  # the compiled code's (and its cache files') name
+    system: str = "augmented"  # the right-hand side's: "augmented" [M -G^T; G 0], or "least-squares" (singular)
+    options: tuple[str, ...] = ()  # the settings the kernels read after p, in this order
+    feedback: bool = False  # Baumgarte's feedback on the constraint rows
+    translated: bool = False  # by llvmlite (simulate.compiled_ir) where the model translates; else by numba
+    loop: str | None = None  # an integration loop of its own (projection's, simulate.compiled_projection)
+    residual: str | None = None  # a DAE's residual: "index-2" or "stabilized" (ggl's mu and phi rows)
+    step: str | None = None  # a fixed-step map's template (simulate.compiled_steps.TEMPLATES)
+    failures: tuple[str, ...] = ()  # the step kernel's failure codes 1, 2, ... as messages
+
+
+ACCELERATION_KERNELS = Kernels("acceleration", translated=True)
+
+
 class Formulation:
     name: ClassVar[str]
     summary: ClassVar[str]
@@ -44,6 +65,7 @@ class Formulation:
     kind: ClassVar[str] = "ode"  # "ode": rhs(t, y) for scipy's solvers; "dae": see formulations.dae
     needs_position_constraint: ClassVar[bool] = False
     corrects_state: ClassVar[bool] = False  # True where ``project`` changes the state
+    kernels: ClassVar[Kernels | None] = None  # its compiled version, if it has one
 
     @classmethod
     def refusal(cls, model: Model) -> str | None:

@@ -18,7 +18,7 @@ feedback adds modes decaying at ``-omega`` that the error control must then reso
 
 import numpy as np
 
-from simulate.formulations.base import AugmentedFormulation, Option
+from simulate.formulations.base import AugmentedFormulation, Kernels, Option
 
 
 class Baumgarte(AugmentedFormulation):
@@ -28,6 +28,7 @@ class Baumgarte(AugmentedFormulation):
         Option("omega", 2.0, "Baumgarte's natural frequency omega [1/s]"),
         Option("zeta", 1.0, "Baumgarte's damping ratio zeta (1: critical damping)"),
     )
+    kernels = Kernels("baumgarte", options=("omega", "zeta"), feedback=True, translated=True)
 
     def constraint_rhs(self, t, q, v):
         # term by term, in the order of simulate.compiled's, so that both backends' right-hand

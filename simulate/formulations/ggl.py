@@ -8,6 +8,9 @@ the position constraint (on the exact solution ``mu = 0``: it only absorbs the
 integrator's errors, pushing ``q`` back onto ``phi = 0``).
 """
 
+from dataclasses import replace
+
+from simulate.formulations.base import ACCELERATION_KERNELS
 from simulate.formulations.dae import DaeFormulation
 
 
@@ -16,6 +19,7 @@ class GGL(DaeFormulation):
     summary = "stabilized index 2 DAE (Gear-Gupta-Leimkuhler): G v = 0 and phi = 0 both held (IDA)"
     needs_position_constraint = True
     multiplier_sets = 2
+    kernels = replace(ACCELERATION_KERNELS, residual="stabilized")  # the recorded rows are acceleration's
 
     def residual(self, t, Y, Yp, res):
         n, k = self.n, self.k

@@ -29,12 +29,15 @@ from __future__ import annotations
 import numpy as np
 
 from simulate.errors import NumericalFailure
+from simulate.formulations.base import Kernels
 from simulate.formulations.one_step import NEWTON_ITERATIONS, FixedPoint, OneStepFormulation
 
 
 class LagrangeDAlembert(OneStepFormulation):
     name = "lagrange-dalembert"
     summary = "discrete Lagrange-d'Alembert: fixed-step, second order, A v = 0 held at every step (--step H)"
+    kernels = Kernels("lagrange-dalembert", step="lagrange-dalembert",
+                      failures=("the first kick did not converge", "the second kick did not converge"))
 
     @classmethod
     def refusal(cls, model):

@@ -14,6 +14,8 @@ chassis too (there the heading rate is fixed by the constraints alone). The inte
 then goes on from the corrected state (see ``backends.scipy_ivp``).
 """
 
+from dataclasses import replace
+
 import numpy as np
 
 from simulate.errors import NumericalFailure
@@ -26,6 +28,7 @@ class Projection(Acceleration):
     name = "projection"
     summary = "acceleration level + projection onto phi = 0 and G v = 0 after every step; no drift"
     corrects_state = True
+    kernels = replace(Acceleration.kernels, loop="projection")  # acceleration's rows, a compiled loop of its own
 
     def _least_change(self, t, q, rhs):
         """The correction ``d`` of least ``d^T M d`` with ``G d = rhs``, on the first

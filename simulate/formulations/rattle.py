@@ -23,6 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from simulate.errors import NumericalFailure
+from simulate.formulations.base import Kernels
 from simulate.formulations.one_step import NEWTON_ITERATIONS, OneStepFormulation, converged
 
 
@@ -30,6 +31,8 @@ class Rattle(OneStepFormulation):
     name = "rattle"
     summary = "RATTLE: symplectic fixed-step velocity Verlet on phi = 0 and G v = 0 (--step H)"
     needs_position_constraint = True
+    kernels = Kernels("rattle", step="rattle", failures=("RATTLE's position stage did not converge",
+                                                         "RATTLE's velocity stage did not converge"))
 
     @classmethod
     def refusal(cls, model):

@@ -9,12 +9,16 @@ the Newton tolerance; the position constraint is not part of the system, so for 
 pendulum ``phi`` still drifts, slowly (its derivative is held at zero, not its value).
 """
 
+from dataclasses import replace
+
+from simulate.formulations.base import ACCELERATION_KERNELS
 from simulate.formulations.dae import DaeFormulation
 
 
 class Velocity(DaeFormulation):
     name = "velocity"
     summary = "index 2 DAE: Newton + G v = 0 with the reactions as unknowns (IDA); G v held, phi drifts"
+    kernels = replace(ACCELERATION_KERNELS, residual="index-2")  # the recorded rows are acceleration's
 
     def residual(self, t, Y, Yp, res):
         n = self.n

@@ -18,7 +18,7 @@ on with the least-squares solution so that the damage can be watched.
 import numpy as np
 
 from simulate.errors import NumericalFailure
-from simulate.formulations.base import Formulation, Option
+from simulate.formulations.base import Formulation, Kernels, Option
 
 
 class VelocityNaive(Formulation):
@@ -26,6 +26,7 @@ class VelocityNaive(Formulation):
     summary = "the source's failed attempt: G dq/dt = 0 as the last rows of the explicit system; singular"
     options = (Option("on_singular", "stop", "what to do with the singular system: stop with the diagnosis, "
                       "or carry on with a least-squares solve as MATLAB/Octave do", choices=("stop", "lstsq")),)
+    kernels = Kernels("velocity-naive", system="least-squares")  # numpy's lstsq compiled by numba
 
     def _system(self, t, y):
         n, k, model, p = self.n, self.k, self.model, self.p
