@@ -31,12 +31,12 @@ import time
 import simulate.models
 model = simulate.models.MODELS["pendulum"]
 started = time.perf_counter()
-from simulate import compiled_ir
+from simulate.kernels import llvm
 from simulate.backends.cyrk_api import api
 api()
-compiled_ir._llvm()
+llvm._llvm()
 imported = time.perf_counter()
-compiled_ir.rhs_address(model, "acceleration")
+llvm.rhs_address(model, "acceleration")
 print(imported - started, time.perf_counter() - imported)
 """
 

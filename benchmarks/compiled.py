@@ -94,7 +94,7 @@ def per_step_against_nbsolve(duration: float, repeat: int) -> dict:
 
     from simulate.backends.cyrk_backend import compiler
     from simulate.backends.first_step import first_step
-    from simulate.kernel_abi import control_block, kernel_args
+    from simulate.kernels.abi import control_block, kernel_args
     from simulate.run import Run, _Prepared, execute
 
     prepared = _Prepared(Run(model="pendulum", backend="cyrk", duration=duration, rtol=1e-10, atol=1e-12))

@@ -1,7 +1,7 @@
 """CyRK's C API (its ``numba_c_api`` extension) through ctypes, without importing CyRK.
 
 CyRK's package imports numba on import (its ``nbsolve_ivp``), 0.3 to 0.6 s, which a run
-whose right-hand side llvmlite compiled (``simulate.compiled_ir``) has no use for. The
+whose right-hand side llvmlite compiled (``simulate.kernels.llvm``) has no use for. The
 extension is a shared library of plain C++ functions; this loads it with ctypes and looks
 its functions up by their C++ symbol names. Those names spell each function's parameter
 types, so a CyRK whose API changed fails here with the name of the function, not with a

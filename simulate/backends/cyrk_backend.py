@@ -2,8 +2,8 @@
 integrated by CyRK's C++ Runge-Kutta solvers.
 
 The right-hand side of ``acceleration`` and ``baumgarte`` is compiled by llvmlite from the
-model's own functions (``simulate.compiled_ir``), that of ``velocity-naive`` (and of a
-model whose functions that translation does not know) by numba (``simulate.compiled``).
+model's own functions (``simulate.kernels.llvm``), that of ``velocity-naive`` (and of a
+model whose functions that translation does not know) by numba (``simulate.kernels.templates``).
 CyRK's RK23, RK45 and DOP853 are scipy's: the same tableaux, error norms and step-size
 control. The two backends take the same steps bit for bit: the first step is computed
 once by driftlab's rule (``first_step``) and given to both, the scipy backend steps these
@@ -13,7 +13,7 @@ The whole integration is one C++ call, which is what makes it fast and also why
 ``projection`` cannot run on CyRK: there is no hook between steps to correct the state, so
 it runs on a compiled RK45 loop of driftlab's own instead (``cyrk_projection``). The call
 runs on a thread of its own, so that this one reports progress and takes Ctrl-C; a stop
-reaches the solver through the compiled right-hand side (``simulate.kernel_abi``).
+reaches the solver through the compiled right-hand side (``simulate.kernels.abi``).
 
 The solver is called through CyRK's C API with ctypes (``cyrk_api``), rather than through
 its public ``nbsolve2_ivp``: that function is itself numba-compiled with the API's
@@ -85,11 +85,11 @@ class Cyrk(Backend):
         kernels = get_formulation(formulation_name).kernels
         if kernels is None or not kernels.translated or kernels.loop is not None or method not in (None, *self.methods):
             return False
-        if not _can_run():  # first: without llvmlite, simulate.compiled_ir cannot even be imported
+        if not _can_run():  # first: without llvmlite, simulate.kernels.llvm cannot even be imported
             return False
-        from simulate import compiled_ir
+        from simulate.kernels import llvm
 
-        return compiled_ir.compiles(model, formulation_name)
+        return llvm.compiles(model, formulation_name)
 
     def block_rows(self, formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         """The recorded columns of a block of samples, computed by the compiled formulation."""
@@ -126,7 +126,7 @@ def _can_run() -> bool:
 
 def _solve_compiled(run: Integration) -> None:
     from simulate.backends.cyrk_api import api
-    from simulate.kernel_abi import control_block, kernel_args
+    from simulate.kernels.abi import control_block, kernel_args
 
     formulation, y0, duration, method, rtol, atol, sample_dt = (run.formulation, run.y0, run.duration, run.method,
                                                                 run.rtol, run.atol, run.sample_dt)
@@ -190,7 +190,7 @@ def _solve_again(cyrk, address: int, formulation: Formulation, y0: np.ndarray, e
     CyRK accepts), kept for its dense output: its result, or 0 if it did not succeed either
     (then the grid has only the initial state). It takes as long as the first took to get
     there; a second Ctrl-C stops it (``_solve_watched``)."""
-    from simulate.kernel_abi import control_block, kernel_args
+    from simulate.kernels.abi import control_block, kernel_args
 
     if end <= 0.0:
         return 0
@@ -236,16 +236,16 @@ def _hand_on(blocks, run: Integration, report: bool) -> None:
 
 
 def compiler(formulation: Formulation):
-    """The module that compiles ``formulation`` on its model: ``simulate.compiled_ir``
-    where it can (no numba to load), else numba's ``simulate.compiled``. Both have
+    """The module that compiles ``formulation`` on its model: ``simulate.kernels.llvm``
+    where it can (no numba to load), else numba's ``simulate.kernels.templates``. Both have
     ``rhs_address`` and ``sample_rows_function``."""
-    from simulate import compiled_ir
+    from simulate.kernels import llvm
 
-    if compiled_ir.compiles(formulation.model, formulation.name):
-        return compiled_ir
-    from simulate import compiled
+    if llvm.compiles(formulation.model, formulation.name):
+        return llvm
+    from simulate.kernels import templates
 
-    return compiled
+    return templates
 
 
 def _solve(api, address: int, y0: np.ndarray, duration: float, method: str, args: np.ndarray,

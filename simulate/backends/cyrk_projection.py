@@ -1,5 +1,5 @@
 """``projection`` on the compiled backend (``--backend cyrk``): CyRK has no hook between
-steps, so the run is driftlab's own compiled RK45 loop (``simulate.compiled_projection``),
+steps, so the run is driftlab's own compiled RK45 loop (``simulate.kernels.projection``),
 a block of steps at a time, with Python handing the samples on, reporting progress and
 taking a stop between blocks. Only numba is needed, not CyRK.
 
@@ -25,7 +25,7 @@ MIN_RTOL = 100 * float(np.finfo(np.float64).eps)  # as scipy's and CyRK's solver
 def solve(run: Integration) -> None:
     """``Cyrk.solve`` for a formulation that corrects the state: ``run.stats`` are the
     kernel's counts ``[evaluations, steps, corrections]`` (``statistics``)."""
-    from simulate import compiled_projection as kernels  # numba only when this runs
+    from simulate.kernels import projection as kernels  # numba only when this runs
 
     formulation, duration, method, rtol, atol, sample_dt = (run.formulation, run.duration, run.method, run.rtol,
                                                             run.atol, run.sample_dt)

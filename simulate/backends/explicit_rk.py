@@ -40,7 +40,7 @@ import math
 import numpy as np
 from scipy.integrate import DenseOutput, OdeSolver
 
-from simulate.backends import dormand_prince
+from simulate.kernels import dormand_prince
 
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # CyRK's (and scipy's) controller constants

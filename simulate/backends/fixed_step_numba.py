@@ -1,7 +1,7 @@
 """The fixed-step formulations compiled with numba: ``--backend numba``.
 
 The same steps as ``backends.fixed_step`` (the formulation's Python ``step``), written once
-more as a numba kernel over the model's own compiled functions (``simulate.compiled``): a
+more as a numba kernel over the model's own compiled functions (``simulate.kernels.templates``): a
 model needs no compiled code of its own. The kernel runs a block of steps at a time and
 writes the recorded samples into arrays; between blocks Python hands them on, reports
 progress and may stop the run, so a run of millions of steps can still be interrupted.
@@ -33,12 +33,12 @@ class NumbaFixedStep(FixedStep):
 
     @property
     def formulations(self) -> tuple[str, ...]:
-        """The fixed-step formulations whose kernels declare a step template (``simulate.compiled_steps``)."""
+        """The fixed-step formulations whose kernels declare a step template (``simulate.kernels.steps``)."""
         return tuple(sorted(name for name, cls in FORMULATIONS.items()
                      if cls.kind == "step" and cls.kernels is not None and cls.kernels.step is not None))
 
     def solve(self, run: Integration) -> None:
-        from simulate.compiled_steps import kernel  # numba only when this backend runs
+        from simulate.kernels.steps import kernel  # numba only when this backend runs
 
         formulation, duration = run.formulation, run.duration
         h = formulation.step_size

@@ -2,7 +2,7 @@
 
 The same loop as ``backends.ida`` (the same IDA settings, evaluation count, progress
 reports, interruption and failures); only the residual differs: ``ggl``'s or
-``velocity``'s, compiled from the model's own functions (``simulate.compiled``), which
+``velocity``'s, compiled from the model's own functions (``simulate.kernels.templates``), which
 is where a run on ``ida`` spends most of its time. It is the same equations, so the runs
 agree to within the tolerance, not bit for bit (numpy's matrix products there, loops
 here). The recorded rows are compiled too: the index-1 reactions that the DAE
@@ -31,18 +31,18 @@ class IdaNumba(Ida):
 
     @property
     def formulations(self) -> tuple[str, ...]:
-        """The DAEs whose kernels declare a compiled residual (``simulate.compiled._dae_residual``)."""
+        """The DAEs whose kernels declare a compiled residual (``simulate.kernels.templates._dae_residual``)."""
         return tuple(sorted(name for name, cls in ALL_FORMULATIONS.items()
                      if cls.kind == "dae" and cls.kernels is not None and cls.kernels.residual is not None))
 
     def residual(self, formulation: DaeFormulation) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool]:
-        from simulate.compiled import dae_residual_function
+        from simulate.kernels.templates import dae_residual_function
 
         return dae_residual_function(formulation)
 
     def block_rows(self, formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
-        """The recorded columns of a block of samples, compiled (``simulate.compiled``)."""
-        from simulate.compiled import sample_rows_function
+        """The recorded columns of a block of samples, compiled (``simulate.kernels.templates``)."""
+        from simulate.kernels.templates import sample_rows_function
 
         return sample_rows_function(formulation.model, formulation)
 

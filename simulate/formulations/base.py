@@ -48,10 +48,10 @@ class Kernels:
     system: str = "augmented"  # the right-hand side's: "augmented" [M -G^T; G 0], or "least-squares" (singular)
     options: tuple[str, ...] = ()  # the settings the kernels read after p, in this order
     feedback: bool = False  # Baumgarte's feedback on the constraint rows
-    translated: bool = False  # by llvmlite (simulate.compiled_ir) where the model translates; else by numba
-    loop: str | None = None  # an integration loop of its own (projection's, simulate.compiled_projection)
+    translated: bool = False  # by llvmlite (simulate.kernels.llvm) where the model translates; else by numba
+    loop: str | None = None  # an integration loop of its own (projection's, simulate.kernels.projection)
     residual: str | None = None  # a DAE's residual: "index-2" or "stabilized" (ggl's mu and phi rows)
-    step: str | None = None  # a fixed-step map's template (simulate.compiled_steps.TEMPLATES)
+    step: str | None = None  # a fixed-step map's template (simulate.kernels.steps.TEMPLATES)
     failures: tuple[str, ...] = ()  # the step kernel's failure codes 1, 2, ... as messages
 
 
@@ -127,7 +127,7 @@ class Formulation:
         """``solve_augmented``'s solution as a list."""
         model, p, k = self.model, self.p, self.k
         G = model.constraint_matrix(t, q, p).tolist()
-        # the system as simulate.compiled builds it, solved by the same elimination, so that
+        # the system as simulate.kernels.templates builds it, solved by the same elimination, so that
         # both backends' right-hand sides are equal bit for bit (docs/compiled.md)
         A = [row + [-G[i][j] for i in range(k)] for j, row in enumerate(model.mass_matrix(q, p).tolist())]
         A += [row + [0.0] * k for row in G]
@@ -152,7 +152,7 @@ class Formulation:
 
 def solve_in_place(A: list[list[float]], b: list[float]) -> bool:
     """Solve ``A x = b`` by Gaussian elimination with partial pivoting; ``b`` becomes ``x``;
-    False if ``A`` is singular. The operations of ``simulate.compiled.solve_in_place`` in
+    False if ``A`` is singular. The operations of ``simulate.kernels.templates.solve_in_place`` in
     the same order, in Python floats (which round as the compiled code does: numba does
     not fuse multiply-adds), so that the Python and compiled right-hand sides agree bit for
     bit. (With it, a right-hand side costs 1 to 1.5 times what it did with LAPACK's dgesv.)"""

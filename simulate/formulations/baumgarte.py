@@ -31,7 +31,7 @@ class Baumgarte(AugmentedFormulation):
     kernels = Kernels("baumgarte", options=("omega", "zeta"), feedback=True, translated=True)
 
     def constraint_rhs(self, t, q, v):
-        # term by term, in the order of simulate.compiled's, so that both backends' right-hand
+        # term by term, in the order of simulate.kernels.templates's, so that both backends' right-hand
         # sides are equal bit for bit (docs/compiled.md)
         model, p = self.model, self.p
         omega, zeta = self.settings["omega"], self.settings["zeta"]

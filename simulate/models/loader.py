@@ -103,7 +103,7 @@ def _line_in(path: Path, error: BaseException) -> str:
 @cache
 def cache_dir(kind: str = "models") -> Path:
     """The first of the cache folders that is safe to use, its subfolder ``kind``: the
-    generated ``models``, or the ``kernels`` that ``simulate.compiled_ir`` compiles."""
+    generated ``models``, or the ``kernels`` that ``simulate.kernels.llvm`` compiles."""
     home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "driftlab"
     candidates = [Path(os.environ[CACHE_ENV])] if os.environ.get(CACHE_ENV) else [home]
     candidates.append(Path(tempfile.gettempdir()) / f"driftlab-{os.getuid()}")

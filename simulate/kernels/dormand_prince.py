@@ -2,7 +2,7 @@
 ``C``, the stage coefficients ``A``, the solution's weights ``B``, the error estimate's
 ``E`` over the seven stages (the derivative at the step's end, FSAL, last) and the dense
 output's ``P``. Both ``explicit_rk.RK45`` and the compiled projection loop
-(``simulate.compiled_projection``) step with these numbers. numpy only: the compiled path
+(``simulate.kernels.projection``) step with these numbers. numpy only: the compiled path
 imports no scipy for them."""
 
 import numpy as np

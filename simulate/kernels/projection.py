@@ -23,9 +23,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from simulate.backends import dormand_prince
-from simulate.compiled import instantiate, model_namespace, solve_in_place
-from simulate.kernel_abi import kernels_of
+from simulate.kernels import dormand_prince
+from simulate.kernels.templates import instantiate, model_namespace, solve_in_place
+from simulate.kernels.abi import kernels_of
 
 MAX_ITERATIONS = 10  # formulations.projection's
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # scipy's and CyRK's controller
@@ -52,7 +52,7 @@ def kernel(model, formulation: str = "projection"):
 
 
 # N, K, N_P, HOLONOMIC, SOLUTION (the acceleration level's augmented solution) and the
-# model functions are the globals ``kernel`` gives each copy (simulate.compiled.model_namespace).
+# model functions are the globals ``kernel`` gives each copy (simulate.kernels.templates.model_namespace).
 def _derivative(t, y, p, dy):  # pragma: no cover (runs compiled)
     """dy/dt of the acceleration level at ``(t, y)`` into ``dy`` (NaN where its system is singular)."""
     x = SOLUTION(t, y[:N], y[N:], p)  # noqa: F821

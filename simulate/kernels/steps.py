@@ -1,7 +1,7 @@
 """numba kernels of the fixed-step formulations (``backends.fixed_step_numba`` runs them).
 
 Each kernel is a template copied once per model with the model's compiled functions and
-sizes as its globals, by ``simulate.compiled``'s template mechanism (``instantiate``): named
+sizes as its globals, by ``simulate.kernels.templates``'s template mechanism (``instantiate``): named
 after the model and a hash of its source, and cached on disk. Which template a formulation
 uses is its kernels' ``step`` (``formulations.base.Kernels``).
 """
@@ -11,8 +11,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from simulate.compiled import instantiate, model_namespace, solve_in_place
-from simulate.kernel_abi import kernels_of
+from simulate.kernels.templates import instantiate, model_namespace, solve_in_place
+from simulate.kernels.abi import kernels_of
 
 _kernels: dict = {}
 
