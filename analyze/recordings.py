@@ -36,6 +36,7 @@ from mcap.opcode import Opcode
 from mcap.records import Channel, DataEnd, Footer, Message, Metadata, Schema, Statistics
 
 from analyze.description import Description, DescriptionError, describe
+from analyze.mcap_wire import fixed_layout
 
 STATE_TOPIC_SUFFIX = "/state"
 RUN_METADATA = "run"
@@ -519,25 +520,12 @@ class _Decoder:
                     and f.number == i
                     for i, f in enumerate(descriptor.fields, start=1))
         if fixed and descriptor.fields:
-            self._fixed_layout([_varint((n << 3) | 1) for n in range(1, len(descriptor.fields) + 1)], channel_id)
-
-    def _fixed_layout(self, tags: list[bytes], channel_id: int) -> None:
-        offsets, position = [], 31  # the message record's header: opcode, length, channel, sequence, two times
-        for tag in tags:
-            offsets.append(position + len(tag))
-            position += len(tag) + 8
-        template = bytearray(position)
-        template[:11] = struct.pack("<BQH", Opcode.MESSAGE, position - 9, channel_id)
-        mask = np.zeros(position, dtype=bool)
-        mask[:11] = True
-        for tag, offset in zip(tags, offsets):
-            template[offset - len(tag):offset] = tag
-            mask[offset - len(tag):offset] = True
-        self.record_size = position
-        self.mask = mask
-        self.constant = np.frombuffer(bytes(template), dtype=np.uint8)[mask]
-        self.dtype = np.dtype({"names": self.columns, "formats": ["<f8"] * len(tags), "offsets": offsets,
-                               "itemsize": position})
+            layout = fixed_layout(len(descriptor.fields), channel_id)  # driftlab's own (analyze.mcap_wire)
+            self.record_size = layout.record_size
+            self.mask = layout.constant
+            self.constant = layout.template[layout.constant]
+            self.dtype = np.dtype({"names": self.columns, "formats": ["<f8"] * len(self.columns),
+                                   "offsets": list(layout.offsets), "itemsize": layout.record_size})
 
     def fast(self, records: bytes, partial: bool) -> np.ndarray | None:
         if self.dtype is None:
@@ -617,15 +605,6 @@ def _why_missing(path: Path) -> str:
 
 def _data(content: bytes) -> ReadDataStream:
     return ReadDataStream(BytesIO(content))
-
-
-def _varint(value: int) -> bytes:
-    out = bytearray()
-    while True:
-        byte, value = value & 0x7F, value >> 7
-        out.append(byte | (0x80 if value else 0))
-        if not value:
-            return bytes(out)
 
 
 def _name(opcode: int) -> str:

@@ -36,14 +36,13 @@ from mcap.writer import MCAP0_MAGIC as MCAP_MAGIC
 from mcap_protobuf.schema import register_schema
 
 from analyze.locked_files import LockedTemporary, remove_stale_temporaries
+from analyze.mcap_wire import HEADER_FIELDS, MESSAGE_HEADER, fixed_layout
 
 from simulate.errors import UsageError
 
 SCHEMA_PACKAGE = "driftlab"
 RUN_METADATA = "run"
 MODEL_METADATA = "model"  # the model's description (docs/model-description.md), written before the samples
-OPCODE_MESSAGE = 0x05
-MESSAGE_HEADER = 1 + 8 + 2 + 4 + 8 + 8  # opcode, length, channel id, sequence, log time, publish time
 
 
 def topic(model_name: str) -> str:
@@ -68,27 +67,20 @@ def message_class(model_name: str, fields: tuple[str, ...]):
 class PayloadEncoder:
     """Encodes rows of doubles as MCAP message records, protobuf payloads with every field present.
 
-    A message record (opcode, length, channel, sequence, log_time, publish_time, payload) of
-    such a payload has a fixed size, so a block of them is one numpy structured array: the
-    constant bytes (opcode, length, channel id, field tags) come from a template row, and
-    only the times, sequence numbers and doubles are written per block.
+    The records' layout (``analyze.mcap_wire``, which the reader's fast path shares) has a
+    fixed size, so a block of them is one numpy structured array: the constant bytes come
+    from a template row, and only the times, sequence numbers and doubles are written.
     """
 
     def __init__(self, field_count: int, channel_id: int = 1):
-        tags = [_varint((number << 3) | 1) for number in range(1, field_count + 1)]  # wire type 1: 64-bit
-        offsets, position = [], MESSAGE_HEADER
-        for tag in tags:
-            offsets.append(position + len(tag))
-            position += len(tag) + 8
-        self.size = position - MESSAGE_HEADER  # of one payload
-        self.record_size = position
-        self.dtype = np.dtype({"names": ["sequence", "log_time", "publish_time", *(f"f{i}" for i in range(field_count))],
-                               "formats": ["<u4", "<u8", "<u8", *["<f8"] * field_count],
-                               "offsets": [11, 15, 23, *offsets], "itemsize": position})
-        self.template = np.zeros(position, dtype=np.uint8)
-        self.template[:11] = np.frombuffer(struct.pack("<BQH", OPCODE_MESSAGE, position - 9, channel_id), np.uint8)
-        for tag, offset in zip(tags, offsets):
-            self.template[offset - len(tag):offset] = np.frombuffer(tag, dtype=np.uint8)
+        layout = fixed_layout(field_count, channel_id)
+        self.size = layout.payload_size  # of one payload
+        self.record_size = layout.record_size
+        self.dtype = np.dtype({"names": [*HEADER_FIELDS, *(f"f{i}" for i in range(field_count))],
+                               "formats": [kind for kind, _ in HEADER_FIELDS.values()] + ["<f8"] * field_count,
+                               "offsets": [offset for _, offset in HEADER_FIELDS.values()] + list(layout.offsets),
+                               "itemsize": layout.record_size})
+        self.template = layout.template
 
     def empty(self, count: int) -> np.ndarray:
         """``count`` records with their constant bytes set: only ``fill`` is left to do."""
@@ -111,15 +103,6 @@ class PayloadEncoder:
         records = self.empty(len(rows))
         self.fill(records, rows, 0)
         return records.view(np.uint8).reshape(len(rows), self.record_size)[:, MESSAGE_HEADER:].tobytes()
-
-
-def _varint(value: int) -> bytes:
-    out = bytearray()
-    while True:
-        byte, value = value & 0x7F, value >> 7
-        out.append(byte | (0x80 if value else 0))
-        if not value:
-            return bytes(out)
 
 
 def check_writable(path: Path) -> None:
