@@ -37,8 +37,7 @@ from simulate.backends import grid_points, installed, require_tested_version
 from simulate.backends.base import Backend, Integration
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
-from simulate.formulations import FORMULATIONS as ALL_FORMULATIONS
-from simulate.formulations import get_formulation
+from simulate.formulations import compiled_formulations, get_formulation
 from simulate.formulations.base import Formulation
 from simulate.models.base import Model
 
@@ -62,8 +61,8 @@ class Cyrk(Backend):
     def formulations(self) -> tuple[str, ...]:
         """The explicit formulations with a compiled right-hand side, and those that correct
         the state with a compiled loop of their own (CyRK has no hook between steps)."""
-        return tuple(sorted(name for name, cls in ALL_FORMULATIONS.items() if cls.kind == "ode" and cls.kernels is not None
-                     and (cls.kernels.loop is not None if cls.corrects_state else cls.kernels.loop is None)))
+        return compiled_formulations(lambda cls: cls.kind == "ode" and (
+            cls.kernels.loop is not None if cls.corrects_state else cls.kernels.loop is None))
 
     def needs(self, formulation_class: type[Formulation]) -> tuple[str, ...]:
         return ("numba",) if formulation_class.corrects_state else self.packages  # a loop of driftlab's: no CyRK

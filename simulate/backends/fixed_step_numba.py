@@ -16,7 +16,7 @@ import numpy as np
 from simulate.backends.base import Integration
 from simulate.backends.fixed_step import FixedStep, step_plan
 from simulate.errors import NumericalFailure
-from simulate.formulations import FORMULATIONS
+from simulate.formulations import compiled_formulations
 from simulate.formulations.one_step import NEWTON_ITERATIONS
 
 BLOCK_STEPS = 20_000  # steps per kernel call: a few ms, so that a stop is honoured at once
@@ -34,8 +34,7 @@ class NumbaFixedStep(FixedStep):
     @property
     def formulations(self) -> tuple[str, ...]:
         """The fixed-step formulations whose kernels declare a step template (``simulate.kernels.steps``)."""
-        return tuple(sorted(name for name, cls in FORMULATIONS.items()
-                     if cls.kind == "step" and cls.kernels is not None and cls.kernels.step is not None))
+        return compiled_formulations(lambda cls: cls.kind == "step" and cls.kernels.step is not None)
 
     def solve(self, run: Integration) -> None:
         from simulate.kernels.steps import kernel  # numba only when this backend runs

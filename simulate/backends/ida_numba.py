@@ -17,7 +17,7 @@ from collections.abc import Callable
 import numpy as np
 
 from simulate.backends.ida import Ida
-from simulate.formulations import FORMULATIONS as ALL_FORMULATIONS
+from simulate.formulations import compiled_formulations
 from simulate.formulations.base import Formulation
 from simulate.formulations.dae import DaeFormulation
 
@@ -32,8 +32,7 @@ class IdaNumba(Ida):
     @property
     def formulations(self) -> tuple[str, ...]:
         """The DAEs whose kernels declare a compiled residual (``simulate.kernels.templates._dae_residual``)."""
-        return tuple(sorted(name for name, cls in ALL_FORMULATIONS.items()
-                     if cls.kind == "dae" and cls.kernels is not None and cls.kernels.residual is not None))
+        return compiled_formulations(lambda cls: cls.kind == "dae" and cls.kernels.residual is not None)
 
     def residual(self, formulation: DaeFormulation) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool]:
         from simulate.kernels.templates import dae_residual_function

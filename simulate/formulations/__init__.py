@@ -15,6 +15,12 @@ FORMULATIONS: dict[str, type[Formulation]] = {cls.name: cls for cls in (Accelera
                                                                      Rattle, LagrangeDAlembert)}
 
 
+def compiled_formulations(accepts) -> tuple[str, ...]:
+    """The names, sorted, of the registered formulations with a compiled version
+    (``Formulation.kernels``) that ``accepts(cls)``: what a compiled backend takes."""
+    return tuple(sorted(name for name, cls in FORMULATIONS.items() if cls.kernels is not None and accepts(cls)))
+
+
 def get_formulation(name: str) -> type[Formulation]:
     try:
         return FORMULATIONS[name]
@@ -22,4 +28,4 @@ def get_formulation(name: str) -> type[Formulation]:
         raise UsageError(f"unknown formulation {name!r} (known: {', '.join(FORMULATIONS)})") from None
 
 
-__all__ = ["FORMULATIONS", "Formulation", "Option", "get_formulation"]
+__all__ = ["FORMULATIONS", "Formulation", "Option", "compiled_formulations", "get_formulation"]
