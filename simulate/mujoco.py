@@ -1,0 +1,660 @@
+"""MuJoCo runs recorded through the logging API (``simulate/log.py``; docs/mujoco.md).
+
+    >>> from simulate.mujoco import MujocoRecorder, load_model
+    >>> model = load_model("examples/four-bar.xml"); data = mujoco.MjData(model)
+    >>> with MujocoRecorder(model, data, "runs/four-bar.mcap") as rec:   # records the state now
+    ...     for _ in range(10_000):
+    ...         data.ctrl[:] = my_controller(data)
+    ...         mujoco.mj_step(model, data)
+    ...         rec.sample()                                          # after every step
+
+Any MJCF model is described from its own structure: ``qpos`` and ``qvel`` as coordinates and
+velocities, the world positions of its bodies and sites (and the quaternions and tendon
+lengths its equalities use) as measured fields, every equality's violation as residual
+formulas of those fields (the arithmetic of MuJoCo's ``mj_instantiateEquality``), the
+equality rows' ``efc_force`` as reactions, ``|e|^2 - 1`` of every free and ball joint's
+quaternion, and the energy where the model enables it. ``mujoco`` is imported when a model
+is loaded, never by ``simulate --help``.
+
+Cost: after an Euler, implicit or implicitfast ``mj_step``, MuJoCo's derived quantities
+(positions, constraint forces, energy, ``qacc``) are those of the state *before* the step,
+so ``sample()`` copies three memory spans (the state and kinematics, the time/energy/warning
+counters, the equality rows' forces) and each row's derived quantities are taken from the
+next sample: no MuJoCo call per step. RK4 leaves its last stage's quantities, and a loop
+that does not sample after every single step cannot be paired that way: those record the
+integration state per sample and recompute each row with ``mj_forward`` when written
+(exact, several times dearer).
+"""
+
+from __future__ import annotations
+
+import ctypes
+import keyword
+import math
+import re
+from pathlib import Path
+
+import numpy as np
+
+from simulate.errors import UsageError
+
+EXTRA = "driftlab[mujoco]"
+BLOCK_ROWS = 4096
+BAD_STATE_WARNINGS = ("mjWARN_BADQPOS", "mjWARN_BADQVEL", "mjWARN_BADQACC")
+_RESERVED = {"t", "pi", "E"}  # names the formulas already mean something by
+
+
+def import_mujoco():
+    """``mujoco``, or a one-line ``UsageError`` naming the extra that installs it."""
+    try:
+        import mujoco
+    except ImportError:
+        raise UsageError(f"MuJoCo is not installed: pip install '{EXTRA}' (or pip install mujoco)") from None
+    return mujoco
+
+
+def load_model(path):
+    """The ``MjModel`` of an MJCF file; a missing file or MuJoCo's complaint as one line."""
+    mujoco = import_mujoco()
+    path = Path(path)
+    if not path.is_file():
+        raise UsageError(f"{str(path)!r}: no such file")
+    try:
+        return mujoco.MjModel.from_xml_path(str(path))
+    except ValueError as error:
+        raise UsageError(f"{str(path)!r}: {' '.join(str(error).split())}") from None
+
+
+INTEGRATORS = {"Euler": "mjINT_EULER", "RK4": "mjINT_RK4", "implicit": "mjINT_IMPLICIT",
+               "implicitfast": "mjINT_IMPLICITFAST"}  # MJCF's names -> mjtIntegrator
+
+
+def integrator_name(model) -> str:
+    value = import_mujoco().mjtIntegrator(model.opt.integrator).name
+    return next(name for name, enum in INTEGRATORS.items() if enum == value)
+
+
+class _Names:
+    """Field names from MuJoCo's names: identifiers for the formulas, unique, stable (an
+    unnamed object is ``<kind><index>``; a clash gets ``_2``, ``_3``... in model order)."""
+
+    def __init__(self):
+        from analyze.expressions import FUNCTIONS
+
+        self.taken = set(_RESERVED) | set(FUNCTIONS)
+
+    def __call__(self, text: str) -> str:
+        name = re.sub(r"\W", "_", text) or "_"
+        if name[0].isdigit() or keyword.iskeyword(name):
+            name = f"_{name}"
+        unique, n = name, 1
+        while unique in self.taken:
+            n += 1
+            unique = f"{name}_{n}"
+        self.taken.add(unique)
+        return unique
+
+
+def _object_name(mujoco, model, kind, index: int, prefix: str) -> str:
+    return mujoco.mj_id2name(model, kind, index) or f"{prefix}{index}"
+
+
+def _num(value: float) -> str:
+    return repr(float(value))
+
+
+def _quat_mul(a: list[str], b: list[str]) -> list[str]:
+    """The Hamilton product (w, x, y, z) of two quaternions given as formulas (mju_mulQuat)."""
+    (aw, ax, ay, az), (bw, bx, by, bz) = a, b
+    terms = [((aw, bw, 1), (ax, bx, -1), (ay, by, -1), (az, bz, -1)),
+             ((aw, bx, 1), (ax, bw, 1), (ay, bz, 1), (az, by, -1)),
+             ((aw, by, 1), (ax, bz, -1), (ay, bw, 1), (az, bx, 1)),
+             ((aw, bz, 1), (ax, by, 1), (ay, bx, -1), (az, bw, 1))]
+    return [_sum(_product(p, q, sign) for p, q, sign in row) for row in terms]
+
+
+def _product(p: str, q: str, sign: int) -> str | None:
+    if p == "0" or q == "0":
+        return None
+    if p == "1" or q == "1":
+        factor = q if p == "1" else p
+        return factor if sign > 0 else f"-({factor})"
+    return f"({p})*({q})" if sign > 0 else f"-({p})*({q})"
+
+
+def _sum(parts) -> str:
+    parts = [p for p in parts if p is not None]
+    return " + ".join(parts) if parts else "0"
+
+
+def _constant_quat(values) -> list[str]:
+    return [{1.0: "1", 0.0: "0"}.get(float(v), _num(v)) for v in values]
+
+
+def _rotate(q: list[str], a) -> list[str]:
+    """R(q) a for a constant vector a, with MuJoCo's quat2Mat (q of unit norm)."""
+    w, x, y, z = (f"({e})" for e in q)
+    rows = [(f"{w}**2 + {x}**2 - {y}**2 - {z}**2", f"2*({x}*{y} - {w}*{z})", f"2*({x}*{z} + {w}*{y})"),
+            (f"2*({x}*{y} + {w}*{z})", f"{w}**2 - {x}**2 + {y}**2 - {z}**2", f"2*({y}*{z} - {w}*{x})"),
+            (f"2*({x}*{z} - {w}*{y})", f"2*({y}*{z} + {w}*{x})", f"{w}**2 - {x}**2 - {y}**2 + {z}**2")]
+    return [_sum(f"({m})*{_num(c)}" if c != 1 else f"({m})" for m, c in zip(row, a) if c != 0) for row in rows]
+
+
+class Layout:
+    """What a model's recording holds, and where each field comes from in ``MjData``."""
+
+    def __init__(self, model, name: str | None = None, mechanism: str | None = None):
+        mujoco = self.mujoco = import_mujoco()
+        self.model = m = model
+        names = _Names()
+        obj = mujoco.mjtObj
+        self.name = name or (bytes(m.names).split(b"\0")[0].decode() or "mujoco-model")
+        self.mechanism = mechanism or self.name
+        coordinates, velocities = {}, {}
+        self.norm_residuals = []
+        free, ball, slide = (int(mujoco.mjtJoint.mjJNT_FREE), int(mujoco.mjtJoint.mjJNT_BALL),
+                             int(mujoco.mjtJoint.mjJNT_SLIDE))
+        self.joint_coordinate = {}
+        for j in range(m.njnt):
+            joint = _object_name(mujoco, m, obj.mjOBJ_JOINT, j, "joint")
+            kind = int(m.jnt_type[j])
+            if kind == free:
+                parts = ([(f"{joint}_{a}", "m") for a in "xyz"] + [(f"{joint}_q{a}", "1") for a in "wxyz"],
+                         [(f"{joint}_v{a}", "m/s") for a in "xyz"] + [(f"{joint}_w{a}", "rad/s") for a in "xyz"])
+            elif kind == ball:
+                parts = ([(f"{joint}_q{a}", "1") for a in "wxyz"], [(f"{joint}_w{a}", "rad/s") for a in "xyz"])
+            else:
+                unit = "m" if kind == slide else "rad"
+                parts = ([(joint, unit)], [(f"{joint}_dot", f"{unit}/s")])
+            q_names = [names(n) for n, _ in parts[0]]
+            coordinates |= {n: unit for n, (_, unit) in zip(q_names, parts[0])}
+            velocities |= {names(n): unit for n, unit in parts[1]}
+            self.joint_coordinate[j] = q_names[0]
+            if kind in (free, ball):
+                quat = q_names[-4:]
+                self.norm_residuals.append((names(f"{joint}_quat_norm"), " + ".join(f"{e}**2" for e in quat) + " - 1",
+                                            "1", "norm"))
+        self.coordinates, self.velocities = coordinates, velocities
+
+        # measured: every body's and site's world position (the geometry and the residuals),
+        # the world quaternions and tendon lengths the equalities need, the energy
+        self.measured: dict[str, str] = {}
+        self.sources: list[tuple[str, int, int]] = []  # (MjData field, object index, component)
+        self.body_point, self.site_point = {}, {}
+        points = self.point_names = _Names()  # the drawing's points: a namespace of their own
+        points("world")
+        self.point_of = {}
+        for b in range(1, m.nbody):
+            base = _object_name(mujoco, m, obj.mjOBJ_BODY, b, "body")
+            self.body_point[b] = self._measure_vector(names, base, "xpos", b)
+            self.point_of[("body", b)] = points(base)
+        for s in range(m.nsite):
+            base = _object_name(mujoco, m, obj.mjOBJ_SITE, s, "site")
+            self.site_point[s] = self._measure_vector(names, base, "site_xpos", s)
+            self.point_of[("site", s)] = points(base)
+        self._body_quat, self._tendon_length = {}, {}
+        self.residuals, self.reactions, self.anchors = [], {}, []
+        self.reaction_rows = 0
+        for e in range(m.neq):
+            self._equality(names, e)
+        self.residuals += self.norm_residuals
+        self.energy = bool(m.opt.enableflags & int(mujoco.mjtEnableBit.mjENBL_ENERGY))
+        self.extras = []
+        if self.energy:
+            for k, part in enumerate(("potential", "kinetic")):
+                field = names(f"{part}_energy")
+                self.measured[field] = "J"
+                self.sources.append(("energy", 0, k))
+            self.extras.append((names("energy"), f"{list(self.measured)[-2]} + {list(self.measured)[-1]}", "J",
+                                self._conservative()))
+
+    def _measure_vector(self, names, base: str, field: str, index: int) -> list[str]:
+        point = []
+        for k, axis in enumerate("xyz"):
+            name = names(f"{base}_{axis}")
+            self.measured[name] = "m"
+            self.sources.append((field, index, k))
+            point.append(name)
+        return point
+
+    def _quat_of_body(self, names, body: int) -> list[str]:
+        """The world quaternion (xquat) of ``body`` as measured fields (constant for the world)."""
+        if body == 0:
+            return ["1", "0", "0", "0"]
+        if body not in self._body_quat:
+            base = _object_name(self.mujoco, self.model, self.mujoco.mjtObj.mjOBJ_BODY, body, "body")
+            quat = []
+            for k, part in enumerate("wxyz"):
+                name = names(f"{base}_q{part}")
+                self.measured[name] = "1"
+                self.sources.append(("xquat", body, k))
+                quat.append(name)
+            self._body_quat[body] = quat
+        return self._body_quat[body]
+
+    def _position_of_body(self, body: int) -> list[str]:
+        return ["0", "0", "0"] if body == 0 else self.body_point[body]
+
+    def _length_of_tendon(self, names, tendon: int) -> str:
+        if tendon not in self._tendon_length:
+            name = names(f"{_object_name(self.mujoco, self.model, self.mujoco.mjtObj.mjOBJ_TENDON, tendon, 'tendon')}_length")
+            self.measured[name] = "m"
+            self.sources.append(("ten_length", tendon, 0))
+            self._tendon_length[tendon] = name
+        return self._tendon_length[tendon]
+
+    def _equality(self, names, e: int) -> None:
+        """Equality ``e``'s residual formulas and reaction rows, as mj_instantiateEquality computes them."""
+        mujoco, m = self.mujoco, self.model
+        eq = mujoco.mjtEq
+        kind, data = eq(int(m.eq_type[e])), m.eq_data[e]
+        label = _object_name(mujoco, m, mujoco.mjtObj.mjOBJ_EQUALITY, e, "equality")
+        id1, id2 = int(m.eq_obj1id[e]), int(m.eq_obj2id[e])
+        sites = int(m.eq_objtype[e]) == int(mujoco.mjtObj.mjOBJ_SITE)
+        if kind in (eq.mjEQ_CONNECT, eq.mjEQ_WELD):
+            if sites:
+                p1, p2 = self.site_point[id1], self.site_point[id2]
+            else:  # the anchors in the bodies' frames: connect data[0:3], data[3:6]; weld the reverse
+                a1, a2 = (data[0:3], data[3:6]) if kind == eq.mjEQ_CONNECT else (data[3:6], data[0:3])
+                p1 = [f"{x} + {r}" for x, r in zip(self._position_of_body(id1), _rotate(self._quat_of_body(names, id1), a1))]
+                p2 = [f"{x} + {r}" for x, r in zip(self._position_of_body(id2), _rotate(self._quat_of_body(names, id2), a2))]
+            self.anchors.append((label, p1, p2))
+            parts = [(names(f"{label}_{axis}"), f"{x1} - ({x2})", "m", "position") for axis, x1, x2 in zip("xyz", p1, p2)]
+            forces = [(f"{label}_f{axis}", "N") for axis in "xyz"]
+            if kind == eq.mjEQ_WELD:
+                if sites:
+                    b1, b2 = int(m.site_bodyid[id1]), int(m.site_bodyid[id2])
+                    q1 = _quat_mul(self._quat_of_body(names, b1), _constant_quat(m.site_quat[id1]))
+                    q2 = _quat_mul(self._quat_of_body(names, b2), _constant_quat(m.site_quat[id2]))
+                else:
+                    q1 = _quat_mul(self._quat_of_body(names, id1), _constant_quat(data[6:10]))
+                    q2 = self._quat_of_body(names, id2)
+                conjugate = [q2[0]] + [f"-({c})" if c != "0" else "0" for c in q2[1:]]
+                error = _quat_mul(conjugate, q1)  # neg(q2) * q1 * relpose: its vector part, times torquescale
+                scale = float(data[10])
+                parts += [(names(f"{label}_r{axis}"), f"{_num(scale)}*({c})" if scale != 1 else c, "1", "position")
+                          for axis, c in zip("xyz", error[1:])]
+                forces += [(f"{label}_t{axis}", "N m") for axis in "xyz"]
+        elif kind in (eq.mjEQ_JOINT, eq.mjEQ_TENDON):
+            if kind == eq.mjEQ_JOINT:
+                value = lambda i: self.joint_coordinate[i]  # noqa: E731
+                ref = lambda i: m.qpos0[m.jnt_qposadr[i]]  # noqa: E731
+                unit = "m" if int(m.jnt_type[id1]) == int(mujoco.mjtJoint.mjJNT_SLIDE) else "rad"
+            else:
+                value = lambda i: self._length_of_tendon(names, i)  # noqa: E731
+                ref = lambda i: m.tendon_length0[i]  # noqa: E731
+                unit = "m"
+            formula = f"{value(id1)} - {_num(ref(id1))} - {_num(data[0])}"
+            if id2 >= 0:
+                dif = f"({value(id2)} - {_num(ref(id2))})"
+                formula += " - (" + " + ".join(f"{_num(data[k])}*{dif}**{k}" for k in range(1, 5)) + ")"
+            parts = [(names(label), formula, unit, "position")]
+            forces = [(f"{label}_f", "N m" if unit == "rad" else "N")]
+        else:
+            raise UsageError(f"equality {label!r}: {kind.name} equalities are not recorded (connect, weld, "
+                             "joint and tendon are)")
+        self.residuals += parts
+        if m.eq_active0[e]:  # an inactive equality has no constraint rows
+            self.reactions |= {names(f): unit for f, unit in forces}
+            self.reaction_rows += len(forces)
+
+    def _conservative(self) -> bool:
+        """Whether the ideal model conserves its energy: nothing dissipates or drives it."""
+        m, mujoco = self.model, self.mujoco
+        contacts = not (m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)) and (
+            m.npair > 0 or bool(np.any(m.geom_contype) and np.any(m.geom_conaffinity)))
+        return not (contacts or m.nu or np.any(m.dof_damping) or np.any(m.dof_frictionloss) or np.any(m.jnt_limited)
+                    or np.any(m.tendon_damping) or np.any(m.tendon_limited) or m.opt.viscosity or m.opt.density
+                    or np.any(m.body_gravcomp))
+
+    def description(self):
+        from simulate.log import Description
+
+        points = {"world": ["0", "0", "0"]}
+        links = []
+        m = self.model
+        def point(body: int) -> str:
+            return "world" if body == 0 else self.point_of[("body", body)]
+
+        for b, xyz in self.body_point.items():  # links parent to child
+            points[point(b)] = xyz
+            links.append((f"{point(b)}_link", point(int(m.body_parentid[b])), point(b)))
+        for s, xyz in self.site_point.items():  # and each body to its sites
+            name = self.point_of[("site", s)]
+            points[name] = xyz
+            links.append((f"{name}_link", point(int(m.site_bodyid[s])), name))
+        trails = []
+        for label, p1, p2 in self.anchors:
+            first, second = self.point_names(f"{label}_anchor1"), self.point_names(f"{label}_anchor2")
+            points[first], points[second] = p1, p2
+            links.append((f"{label}_gap", first, second))
+            trails.append(first)
+        geometry = {"points": points, "links": links, "bodies": [point(b) for b in self.body_point],
+                    "trails": trails, "size": _num(max(m.stat.extent, 1e-9))}
+        return Description(name=self.name, summary=f"MuJoCo model {self.name}: {m.nq} qpos, {m.nv} qvel, {m.neq} "
+                           "equalities", mechanism=self.mechanism, coordinates=self.coordinates,
+                           velocities=self.velocities, measured=self.measured, reactions=self.reactions,
+                           residuals=self.residuals, extras=self.extras, geometry=geometry)
+
+    def simulator(self):
+        from simulate.log import Simulator
+
+        m, mujoco = self.model, self.mujoco
+        settings = {"solver": mujoco.mjtSolver(m.opt.solver).name.removeprefix("mjSOL_"),
+                    "iterations": int(m.opt.iterations), "tolerance": float(m.opt.tolerance)}
+        if m.neq:
+            refs = {" ".join(f"{v:g}" for v in m.eq_solref[e]) for e in range(m.neq)}
+            imps = {" ".join(f"{v:g}" for v in m.eq_solimp[e]) for e in range(m.neq)}
+            settings["solref"] = refs.pop() if len(refs) == 1 else "mixed"
+            settings["solimp"] = imps.pop() if len(imps) == 1 else "mixed"
+            for e in range(m.neq if "mixed" in (settings["solref"], settings["solimp"]) else 0):
+                label = re.sub(r"\W", "_", _object_name(mujoco, m, mujoco.mjtObj.mjOBJ_EQUALITY, e, "equality"))
+                settings[f"solref_{label}"] = " ".join(f"{v:g}" for v in m.eq_solref[e])
+                settings[f"solimp_{label}"] = " ".join(f"{v:g}" for v in m.eq_solimp[e])
+        return Simulator(name="mujoco", version=mujoco.__version__, integrator=integrator_name(m),
+                         timestep=float(m.opt.timestep), settings=settings)
+
+
+def _view(address: int, nbytes: int) -> np.ndarray:
+    return np.ctypeslib.as_array((ctypes.c_uint8 * nbytes).from_address(address))
+
+
+class _Spans:
+    """Where one ``MjData``'s recorded quantities live: a span of its buffer (qpos ... the
+    last derived field needed), a span of the struct (warnings ... time, energy) and the
+    equality rows of ``efc_force``; each field as a column of the span's float64 view."""
+
+    BUFFER_FIELDS = ("qpos", "qvel", "qacc_warmstart", "qacc", "xpos", "xquat", "site_xpos", "ten_length", "eq_active")
+
+    def __init__(self, mujoco, model, data):
+        self.data = data
+        arrays = {name: getattr(data, name) for name in self.BUFFER_FIELDS}
+        present = {name: a for name, a in arrays.items() if a.size}
+        start = data.qpos.ctypes.data
+        end = max(a.ctypes.data + a.nbytes for a in present.values())
+        if min(a.ctypes.data for a in present.values()) < start or end - start > 1 << 24:
+            raise RuntimeError("MuJoCo's MjData layout is not the one this recorder reads (qpos first in its buffer)")
+        self.buffer_bytes = -(-(end - start) // 8) * 8
+        self.buffer = _view(start, self.buffer_bytes)
+        self.columns = {name: ((a.ctypes.data - start) // 8, a.size) for name, a in present.items() if name != "eq_active"}
+        self.eq_active = (data.eq_active.ctypes.data - start, model.neq)
+        energy = data.energy.ctypes.data  # mjData: mjtNum time; mjtNum energy[2]: adjacent
+        first = data.warning.lastinfo.ctypes.data
+        self.struct_bytes = energy + 16 - first
+        self.struct = _view(first, self.struct_bytes)
+        self.time_column, self.energy_column = (energy - 8 - first) // 8, (energy - first) // 8
+        self.warning_ints = (data.warning.number.ctypes.data - first) // 4, data.warning.number.strides[0] // 4
+        if (first % 8) or (energy - first) % 8:
+            raise RuntimeError("MuJoCo's mjData struct is not laid out as this recorder reads it")
+
+    def warnings(self, struct_rows: np.ndarray) -> np.ndarray:
+        """The warning counters (rows x mjNWARNING) of struct rows."""
+        start, stride = self.warning_ints
+        ints = struct_rows.view(np.int32)
+        return ints[:, start::stride][:, :len(self.data.warning.number)]
+
+
+class MujocoRecorder:
+    """Records a loop you drive: construct it (the current state is the first sample), call
+    ``sample()`` after every ``mj_step``, then ``close()`` (or use it as a context manager).
+    ``every_step=False`` (or an RK4 model) records any loop: ``sample()`` whenever you like,
+    each row recomputed with ``mj_forward`` when written. A state MuJoCo finds bad (its
+    BADQACC/BADQPOS/BADQVEL warnings, a non-finite state) ends the recording: it is written
+    with status failed; ``status`` and ``reason`` say so and later samples are ignored."""
+
+    def __init__(self, model, data, path, *, overwrite: bool = False, name: str | None = None,
+                 mechanism: str | None = None, every_step: bool = True, settings: dict | None = None):
+        from simulate.log import open_recording
+
+        mujoco = self.mujoco = import_mujoco()
+        self.model, self.data = model, data
+        self.layout = layout = Layout(model, name=name, mechanism=mechanism)
+        simulator = layout.simulator()
+        if settings:
+            from simulate.log import Simulator
+
+            simulator = Simulator(simulator.name, simulator.version, simulator.integrator, simulator.timestep,
+                                  {**simulator.settings, **settings})
+        self._recording = open_recording(path, layout.description(), simulator=simulator, overwrite=overwrite)
+        self.path = self._recording.path
+        self.status, self.reason = "ok", ""
+        self._closed = False
+        self._scratch = mujoco.MjData(model)  # for the last row's forward and the exact path
+        self._fast = every_step and int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
+        self._spans = _Spans(mujoco, model, data)
+        self._scratch_spans = _Spans(mujoco, model, self._scratch)
+        if self._scratch_spans.columns != self._spans.columns:
+            raise RuntimeError("two MjData of one model are laid out differently")
+        self._check_struct()
+        self._rows = layout.reaction_rows
+        self._efc_layout()
+        self._eq_active0 = np.array(model.eq_active0, dtype=np.uint8)
+        self._warnings0 = np.array(data.warning.number)
+        rows = BLOCK_ROWS + 1  # one more: the scratch forward of the last state
+        self._buffer = np.empty((rows, self._spans.buffer_bytes), np.uint8)
+        self._struct = np.empty((rows, self._spans.struct_bytes), np.uint8)
+        self._efc = np.zeros((rows, self._rows))
+        self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
+        self._states = None if self._fast else np.empty((BLOCK_ROWS, mujoco.mj_stateSize(model, self._spec)))
+        self._columns = self._gather_columns()
+        self._last_t = -math.inf
+        self._take(self._spans, 0)  # the first sample: the state now
+        self._n = 1
+        self.samples = 0  # written
+        self.sample = self._sample_fast if self._fast else self._sample_exact
+
+    # -- per step ----------------------------------------------------------------------------
+
+    def _sample_fast(self) -> None:
+        """After an mj_step: the state now (its derived quantities come with the next sample)."""
+        i = self._n
+        self._buffer[i] = self._spans.buffer
+        self._struct[i] = self._spans.struct
+        if self._rows:
+            self._efc[i] = self._efc_view if self._efc_view is not None else self.data.efc_force[:self._rows]
+        self._n = i + 1
+        if self._n == BLOCK_ROWS:
+            self._flush()
+
+    def _sample_exact(self) -> None:
+        i = self._n
+        self.mujoco.mj_getState(self.model, self.data, self._states[i], self._spec)
+        self._n = i + 1
+        if self._n == BLOCK_ROWS:
+            self._flush()
+
+    def _ignore(self) -> None:
+        """After a failure: the run is over for the recording."""
+
+    # -- writing -----------------------------------------------------------------------------
+
+    def _take(self, spans: _Spans, i: int) -> None:
+        self._buffer[i] = spans.buffer
+        self._struct[i] = spans.struct
+        if self._rows:
+            self._efc[i] = spans.data.efc_force[:self._rows]
+        if self._states is not None:
+            self.mujoco.mj_getState(self.model, spans.data, self._states[i], self._spec)
+
+    def _forward(self, i: int) -> None:
+        """Row ``i`` recomputed: its integration state through mj_forward on the scratch data."""
+        mujoco = self.mujoco
+        mujoco.mj_setState(self.model, self._scratch, self._states[i], self._spec)
+        mujoco.mj_forward(self.model, self._scratch)
+        self._buffer[i] = self._scratch_spans.buffer
+        self._struct[i] = self._scratch_spans.struct
+        if self._rows:
+            self._efc[i] = self._scratch.efc_force[:self._rows]
+
+    def _flush(self, final: bool = False) -> None:
+        n = self._n
+        if not self._fast:
+            for i in range(n):
+                self._forward(i)
+            count = self._write(slice(0, n), slice(0, n), scratch_last=False)
+            self._n = 0
+        elif final:  # the last state's derived quantities: one forward on a copy of the data
+            self._check_efc_view()
+            self.mujoco.mj_copyData(self._scratch, self.model, self.data)
+            self.mujoco.mj_forward(self.model, self._scratch)
+            self._buffer[n] = self._scratch_spans.buffer
+            self._struct[n] = self._scratch_spans.struct
+            if self._rows:
+                self._efc[n] = self._scratch.efc_force[:self._rows]
+            count = self._write(slice(0, n), slice(1, n + 1), scratch_last=True)
+            self._n = 0
+        else:
+            self._check_efc_view()
+            count = self._write(slice(0, n - 1), slice(1, n), scratch_last=False)
+            # the last state waits for its derived quantities, which the next step brings
+            self._buffer[0], self._struct[0], self._efc[0] = self._buffer[n - 1], self._struct[n - 1], self._efc[n - 1]
+            self._n = 1 if self.status == "ok" else 0
+        self.samples += count
+
+    def _write(self, states: slice, derived: slice, scratch_last: bool) -> int:
+        """Rows ``states`` with the derived quantities of rows ``derived``; stops at a failure."""
+        buffer, struct = self._buffer.view(np.float64), self._struct.view(np.float64)
+        spans, cols = self._spans, self._columns
+        T = struct[states, spans.time_column]
+        Q, V = buffer[states][:, cols["qpos"]], buffer[states][:, cols["qvel"]]
+        D, S = buffer[derived], struct[derived]
+        measured = np.concatenate([D[:, cols["measured"]], S[:, cols["energy"]]], axis=1)
+        bad = ~(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(D[:, cols["qacc"]]).all(axis=1))
+        previous = np.concatenate([[self._last_t], T[:-1]])
+        bad |= T < previous  # MuJoCo reset the state (its autoreset after a bad one)
+        warnings = spans.warnings(self._struct[derived])[:, self._bad_warnings]
+        warned = (warnings > self._warnings0[self._bad_warnings]).any(axis=1)
+        failing = bad | warned
+        if self._fast:
+            self._check_pairing(T, S[:, spans.time_column], D, failing, scratch_last)
+        failed = np.flatnonzero(failing)
+        n = int(failed[0]) if len(failed) else len(T)
+        if len(failed):
+            self._fail(float(T[n]), warnings[n] if warned[n] else None)
+        if self.model.neq and n:
+            start, size = spans.eq_active
+            switched = np.flatnonzero((self._buffer[derived][:n, start:start + size] != self._eq_active0).any(axis=1))
+            if len(switched):
+                raise UsageError(f"MuJoCo recording: an equality was switched on or off at t = {T[switched[0]]:.6g} s; "
+                                 "a recording keeps the equalities as the model starts them")
+        if n:
+            self._recording.append_block(T[:n], Q[:n], V[:n], reactions=self._efc[derived][:n] if self._rows else None,
+                                         measured=measured[:n] if measured.shape[1] else None)
+            self._last_t = float(T[n - 1])
+        return n
+
+    def _check_pairing(self, T, next_t, D, failing, scratch_last: bool) -> None:
+        """A row's derived quantities are its successor's only if one mj_step came between them:
+        the time advanced by one timestep, and qacc is still the one the step integrated with
+        (mj_step leaves it in qacc_warmstart; an mj_forward since would have replaced qacc)."""
+        h = self.model.opt.timestep
+        cols = self._columns
+        paired = (next_t == T + h) & (D[:, cols["qacc"]] == D[:, cols["qacc_warmstart"]]).all(axis=1)
+        if scratch_last:
+            paired[-1] = True
+        wrong = np.flatnonzero(~paired & ~failing)
+        if len(wrong) and not failing[:wrong[0] + 1].any():
+            i = int(wrong[0])
+            raise UsageError(f"MujocoRecorder: sample() must follow every single mj_step (t went from {T[i]!r} to "
+                             f"{next_t[i]!r} s, timestep {h!r}, or MuJoCo was called in between); for any other loop "
+                             "pass every_step=False")
+
+    def _fail(self, t: float, warnings) -> None:
+        mujoco = self.mujoco
+        if warnings is not None:
+            kinds = [k for k, count in zip(self._bad_warnings, warnings) if count > self._warnings0[k]]
+            what = "; ".join(mujoco.mju_warningText(k, int(self.data.warning.lastinfo[k])) for k in kinds)
+        else:
+            what = "its state or acceleration is not finite, or it was reset"
+        self.fail(f"MuJoCo diverged at t = {t:.6g} s: {' '.join(what.split())}")
+        self.sample = self._ignore
+
+    def fail(self, reason: str) -> None:
+        """Mark the run failed (``reason`` recorded); the samples so far are written."""
+        self.status, self.reason = "failed", str(reason)
+        self._recording.fail(self.reason)
+
+    def close(self) -> None:
+        """Write the remaining rows and the file (whole: see simulate/log.py)."""
+        if self._closed:
+            return
+        self._closed = True
+        try:
+            if self.status == "ok" and self._n:
+                self._flush(final=True)
+            steps = max(self.samples - 1, 0)
+            stages = 4 if int(self.model.opt.integrator) == int(self.mujoco.mjtIntegrator.mjINT_RK4) else 1
+            self._recording.stats.update({"steps": float(steps), "nfev": float(steps * stages)})
+            self._recording.close()
+            self.path = self._recording.path
+        except BaseException:
+            self._recording.abort()
+            raise
+
+    def abort(self) -> None:
+        self._closed = True
+        self._recording.abort()
+
+    def __enter__(self) -> MujocoRecorder:
+        return self
+
+    def __exit__(self, kind, error, traceback) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
+
+    # -- set up --------------------------------------------------------------------------------
+
+    def _check_struct(self) -> None:
+        """The struct span's time column is ``time``: checked on the scratch data, not the user's."""
+        self._scratch.time = 12345.678
+        if self._scratch_spans.struct.view(np.float64)[self._scratch_spans.time_column] != 12345.678:
+            raise RuntimeError("MuJoCo's mjData struct is not laid out as this recorder reads it (time)")
+        self._scratch.time = 0.0
+        self._bad_warnings = [int(getattr(self.mujoco.mjtWarning, name)) for name in BAD_STATE_WARNINGS]
+
+    def _efc_layout(self) -> None:
+        """The equality rows come first in efc, in equality order (mj_instantiateEquality): checked
+        once at the start; when no other row can appear (no contacts, limits, friction loss), their
+        forces are read from a view kept between steps (the arena does not move: checked when
+        written), otherwise from ``efc_force`` at each sample."""
+        mujoco, m = self.mujoco, self.model
+        self.mujoco.mj_copyData(self._scratch, m, self.data)
+        mujoco.mj_forward(m, self._scratch)
+        if self._rows:
+            ids = self._scratch.efc_id[:self._rows]
+            types = self._scratch.efc_type[:self._rows]
+            expected = [e for e in range(m.neq) if m.eq_active0[e]
+                        for _ in range({mujoco.mjtEq.mjEQ_CONNECT: 3, mujoco.mjtEq.mjEQ_WELD: 6}.get(mujoco.mjtEq(int(m.eq_type[e])), 1))]
+            if len(ids) < self._rows or list(ids) != expected or np.any(types != int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)):
+                raise UsageError("MuJoCo recording: an equality has no constraint rows (it moves no degree of freedom)")
+        other = (m.njnt and np.any(m.jnt_limited)) or np.any(m.tendon_limited) or np.any(m.dof_frictionloss) \
+            or np.any(m.tendon_frictionloss) or not (m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)) and (
+                m.npair > 0 or bool(np.any(m.geom_contype) and np.any(m.geom_conaffinity)))
+        self._efc_view = None
+        if self._rows and not other:
+            if len(self.data.efc_force) < self._rows:  # never stepped: forward (derived quantities only)
+                mujoco.mj_forward(m, self.data)
+            force = self.data.efc_force
+            if len(force) >= self._rows:
+                self._efc_address = force.ctypes.data
+                self._efc_view = _view(self._efc_address, 8 * self._rows).view(np.float64)
+
+    def _check_efc_view(self) -> None:
+        if self._efc_view is not None and self.data.efc_force.ctypes.data != self._efc_address:
+            raise RuntimeError("MuJoCo moved its constraint rows during the run; record with every_step=False")
+
+    def _gather_columns(self) -> dict:
+        spans, layout = self._spans, self.layout
+        cols = {name: np.arange(start, start + size) for name, (start, size) in spans.columns.items()}
+        width = {"xpos": 3, "site_xpos": 3, "xquat": 4, "ten_length": 1}
+        measured, energy = [], []
+        for field, index, k in layout.sources:
+            if field == "energy":
+                energy.append(spans.energy_column + k)
+            else:
+                measured.append(spans.columns[field][0] + width[field] * index + k)
+        return {"qpos": cols["qpos"], "qvel": cols["qvel"], "qacc": cols["qacc"],
+                "qacc_warmstart": cols["qacc_warmstart"], "measured": np.array(measured, dtype=int),
+                "energy": np.array(energy, dtype=int)}
