@@ -76,6 +76,18 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder: recordings + sweep.json")
     sweep.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: every core)")
     sweep.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed cluster instead")
+    mj = commands.add_parser("mujoco", help="run an MJCF model in MuJoCo and record it (pip install 'driftlab[mujoco]')",
+                             description="Run MODEL.xml in MuJoCo from its default state (mj_resetData) and record "
+                             "every step: qpos, qvel, every equality's violation, the equality forces, quaternion "
+                             "norms, the energy where the model enables it (docs/mujoco.md). Exit codes: 0 done, 2 bad "
+                             "input (nothing written), 3 MuJoCo diverged (recorded, status failed).")
+    mj.add_argument("model", type=Path, metavar="MODEL.xml", help="the MJCF file")
+    mj.add_argument("--duration", type=float, default=10.0, metavar="SECONDS", help="simulated time (default 10)")
+    mj.add_argument("--timestep", type=float, metavar="SECONDS", help="MuJoCo's timestep (default: the model's)")
+    mj.add_argument("--integrator", choices=["Euler", "RK4", "implicit", "implicitfast"],
+                    help="MuJoCo's integrator (default: the model's)")
+    mj.add_argument("--out", type=Path, metavar="PATH", help=f"the MCAP file (default {RECORDINGS_DIR}/<model>-mujoco.mcap)")
+    mj.add_argument("--overwrite", action="store_true", help="replace the file at the output path if there is one")
     return parser
 
 
@@ -361,6 +373,9 @@ def main(argv: list[str] | None = None) -> int:
             return sweep.command(args.config, args.out, args.workers, args.scheduler)
         if args.command == "models":
             return _list_models()
+        if args.command == "mujoco":
+            from simulate.mujoco import command  # imports mujoco: only for this command
+            return command(args)
         with STOP:
             if args.command == "model":
                 return _run_user_model(args)

@@ -658,3 +658,38 @@ class MujocoRecorder:
         return {"qpos": cols["qpos"], "qvel": cols["qvel"], "qacc": cols["qacc"],
                 "qacc_warmstart": cols["qacc_warmstart"], "measured": np.array(measured, dtype=int),
                 "energy": np.array(energy, dtype=int)}
+
+
+def command(args) -> int:
+    """``simulate mujoco MODEL.xml [--duration --timestep --integrator --out --overwrite]``."""
+    import sys
+
+    from simulate.errors import positive_number
+    from simulate.study import RECORDINGS_DIR
+
+    duration = positive_number("--duration", args.duration, (0.0, 1e7))
+    model = load_model(args.model)
+    mujoco = import_mujoco()
+    if args.timestep is not None:
+        model.opt.timestep = positive_number("--timestep", args.timestep, (0.0, 1.0))
+    if args.integrator is not None:
+        model.opt.integrator = int(getattr(mujoco.mjtIntegrator, INTEGRATORS[args.integrator]))
+    path = args.out or Path(RECORDINGS_DIR) / f"{args.model.stem}-mujoco.mcap"
+    if path.exists() and not args.overwrite:
+        raise UsageError(f"{path} exists: give --overwrite to replace it, or another --out")
+    steps = round(duration / model.opt.timestep)
+    data = mujoco.MjData(model)
+    step = mujoco.mj_step
+    mujoco.set_mju_user_warning(lambda text: None)  # a warning is the reason of a failed run, said once below
+    with MujocoRecorder(model, data, path, overwrite=args.overwrite) as recorder:
+        done = 0
+        while done < steps and recorder.status == "ok":
+            for _ in range(min(BLOCK_ROWS, steps - done)):  # a diverged run is seen at the block's end
+                step(model, data)
+                recorder.sample()
+            done += BLOCK_ROWS
+    if recorder.status != "ok":
+        print(f"simulate: {recorder.reason} (recorded in {recorder.path}, status {recorder.status!r})", file=sys.stderr)
+        return 3
+    print(f"recorded {recorder.path}: {recorder.samples - 1} MuJoCo steps")
+    return 0

@@ -1,0 +1,224 @@
+"""MuJoCo recordings (simulate/mujoco.py): checked against MuJoCo's own kinematics and
+constraint violations (mj_kinematics / mj_forward on the recorded qpos), closed forms, and
+analyze's recomputation from the recorded formulas."""
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+mujoco = pytest.importorskip("mujoco")
+
+import analyze  # noqa: E402
+from analyze.cli import main as analyze_main  # noqa: E402
+from simulate.cli import main as simulate_main  # noqa: E402
+from simulate.errors import UsageError  # noqa: E402
+from simulate.mujoco import MujocoRecorder, load_model  # noqa: E402
+
+ROOT = Path(__file__).resolve().parents[1]
+FOUR_BAR = ROOT / "examples" / "four-bar.xml"
+
+BOX = """<mujoco model="box">
+  <option timestep="0.002"/>
+  <worldbody><body name="box" pos="0 0 10"><freejoint name="box"/>
+    <geom type="box" size="0.1 0.2 0.3" mass="2"/></body></worldbody>
+</mujoco>"""
+
+# a weld between two free bodies (body semantic, relpose and torquescale of its own), a connect
+# with body anchors, and a joint coupling with a polynomial: each recorded residual is compared
+# with MuJoCo's own efc_pos
+COUPLED = """<mujoco model="coupled">
+  <option timestep="0.001"><flag contact="disable"/></option>
+  <worldbody>
+    <body name="a" pos="0 0 1"><freejoint/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
+    <body name="b" pos="0.3 0 1" euler="0.2 0.1 0.3"><freejoint/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
+    <body name="arm" pos="0 1 0"><joint name="j1" type="hinge" axis="0 1 0"/>
+      <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.05" mass="1"/>
+      <body name="forearm" pos="0.5 0 0"><joint name="j2" type="hinge" axis="0 1 0"/>
+        <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.05" mass="1"/></body></body>
+    <body name="pin" pos="0 -1 1"><joint type="ball"/><geom type="capsule" fromto="0 0 0 0 0 -0.5" size="0.05" mass="1"/></body>
+  </worldbody>
+  <equality>
+    <weld name="glue" body1="a" body2="b" torquescale="2" relpose="0.3 0 0 0.9 0.1 0.2 0.3"/>
+    <connect body1="pin" body2="b" anchor="0 0 -0.5"/>
+    <joint name="gear" joint1="j2" joint2="j1" polycoef="0.1 -0.5 0.2 0 0"/>
+  </equality>
+</mujoco>"""
+
+
+def write(tmp_path, text, name):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def run_loop(model, path, steps, every=1, every_step=True):
+    data = mujoco.MjData(model)
+    with MujocoRecorder(model, data, path, every_step=every_step) as rec:
+        for i in range(steps):
+            mujoco.mj_step(model, data)
+            if (i + 1) % every == 0:
+                rec.sample()
+    return rec
+
+
+@pytest.mark.parametrize("integrator", ["Euler", "RK4", "implicitfast"])
+def test_the_four_bar_loop_residual_is_mujocos_own_at_every_sample(tmp_path, integrator):
+    model = load_model(FOUR_BAR)
+    model.opt.integrator = int(getattr(mujoco.mjtIntegrator, {"Euler": "mjINT_EULER", "RK4": "mjINT_RK4",
+                                                               "implicitfast": "mjINT_IMPLICITFAST"}[integrator]))
+    steps = 5000  # crosses a block boundary (4096 rows)
+    run_loop(model, tmp_path / "fb.mcap", steps)
+    run = analyze.load(tmp_path / "fb.mcap")
+    assert len(run.data) == steps + 1 and run.status == "ok"
+    qpos = run.data[["crank", "coupler", "rocker"]].to_numpy()
+    check = mujoco.MjData(model)
+    expected = np.empty((len(qpos), 3))
+    for i, q in enumerate(qpos):  # MuJoCo's forward kinematics on the recorded qpos
+        check.qpos[:] = q
+        mujoco.mj_kinematics(model, check)
+        expected[i] = check.site("coupler_tip").xpos - check.site("rocker_tip").xpos
+    recorded = run.data[["loop_x_residual", "loop_y_residual", "loop_z_residual"]].to_numpy()
+    np.testing.assert_allclose(recorded, expected, rtol=0, atol=1e-14)
+    assert np.abs(recorded[:, :2]).max() > 1e-6  # the loop opens: something was measured
+    # the first sample is the consistent start; the reactions are MuJoCo's equality forces there
+    assert np.abs(recorded[0]).max() < 1e-14
+    check = mujoco.MjData(model)
+    mujoco.mj_forward(model, check)
+    np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy()[0], check.efc_force[:3],
+                               rtol=1e-9, atol=1e-9)
+    # analyze recomputes every residual and the energy from the formulas: the same values
+    recomputed = analyze.recomputed_residuals(run)
+    for name in recomputed:
+        np.testing.assert_array_equal(recomputed[name].to_numpy(), run.data[name].to_numpy(), err_msg=name)
+    meta = run.metadata
+    assert meta["method"] == integrator and meta["option.solref"] == "0.02 1" and meta["option.step"] == "0.001"
+
+
+def test_the_energy_is_mujocos_at_each_recorded_state(tmp_path):
+    model = load_model(FOUR_BAR)
+    run_loop(model, tmp_path / "fb.mcap", 300)
+    run = analyze.load(tmp_path / "fb.mcap")
+    check = mujoco.MjData(model)
+    for i in (0, 1, 150, 300):
+        check.qpos[:] = run.data[["crank", "coupler", "rocker"]].to_numpy()[i]
+        check.qvel[:] = run.data[["crank_dot", "coupler_dot", "rocker_dot"]].to_numpy()[i]
+        mujoco.mj_forward(model, check)
+        assert run.data["energy"][i] == pytest.approx(check.energy.sum(), abs=1e-12)
+    # released at rest from the consistent start: the potential energy of the rods' centres
+    b_y = 2 * (15.5 + np.sqrt(119.9375)) / 10 - 2.875  # the coupler-rocker pin B (examples/four-bar.xml)
+    g, centres = 9.81, {"crank": (1, 0.5), "coupler": (3, (1 + b_y) / 2), "rocker": (2.5, b_y / 2)}
+    assert run.data["energy"][0] == pytest.approx(g * sum(m * y for m, y in centres.values()), rel=1e-12)
+
+
+def test_a_free_falling_spinning_box_records_its_quaternion_norm(tmp_path):
+    model = load_model(write(tmp_path, BOX, "box.xml"))
+    data = mujoco.MjData(model)
+    data.qvel[3:] = [3.0, -1.0, 2.0]  # spinning
+    with MujocoRecorder(model, data, tmp_path / "box.mcap") as rec:
+        for _ in range(500):
+            mujoco.mj_step(model, data)
+            rec.sample()
+    run = analyze.load(tmp_path / "box.mcap")
+    quat = run.data[["box_qw", "box_qx", "box_qy", "box_qz"]].to_numpy()
+    np.testing.assert_array_equal(run.data["box_quat_norm_residual"].to_numpy(), (quat**2).sum(axis=1) - 1)
+    assert np.abs(run.data["box_quat_norm_residual"]).max() < 1e-14  # MuJoCo normalises it every step
+    assert np.ptp(quat[:, 1]) > 0.1  # it turned
+    # no constraint: nothing to drift, still a recording; its centre falls freely (Euler: v_{n+1} first)
+    t = run.data["t"].to_numpy()
+    n = np.rint(t / 0.002)
+    np.testing.assert_allclose(run.data["box_z"], 10 - 9.81 * 0.002**2 * n * (n + 1) / 2, rtol=0, atol=1e-10)
+    assert run.description.residuals and all(r.level == "norm" for r in run.description.residuals)
+
+
+def test_weld_connect_and_joint_equalities_record_mujocos_violations(tmp_path):
+    model = load_model(write(tmp_path, COUPLED, "coupled.xml"))
+    run_loop(model, tmp_path / "coupled.mcap", 200)
+    run = analyze.load(tmp_path / "coupled.mcap")
+    weld = [f"glue_{c}_residual" for c in ("x", "y", "z", "rx", "ry", "rz")]
+    connect = [f"equality1_{c}_residual" for c in "xyz"]  # unnamed: its generated name
+    gear = ["gear_residual"]
+    assert all(name in run.data for name in weld + connect + gear)
+    forces = [f"glue_f{c}" for c in "xyz"] + [f"glue_t{c}" for c in "xyz"] + [f"equality1_f{c}" for c in "xyz"] + ["gear_f"]
+    assert all(name in run.data for name in forces)
+    coordinates = list(run.description.coordinates)
+    check = mujoco.MjData(model)
+    for i in (0, 57, 200):
+        check.qpos[:] = run.data[coordinates].to_numpy()[i]
+        mujoco.mj_forward(model, check)
+        rows = check.efc_pos[:10]  # equality rows first, in order: weld 6, connect 3, joint 1
+        np.testing.assert_allclose(run.data[weld + connect + gear].to_numpy()[i], rows, rtol=0, atol=1e-12)
+    assert np.abs(run.data[weld[3:]].to_numpy()).max() > 1e-4  # the relpose is off the start: it pulls
+
+
+def test_samples_must_follow_every_step_unless_told_otherwise(tmp_path):
+    model = load_model(FOUR_BAR)
+    with pytest.raises(UsageError, match="every single mj_step"):
+        run_loop(model, tmp_path / "skip.mcap", 40, every=2)
+    assert not (tmp_path / "skip.mcap").exists()
+    run_loop(model, tmp_path / "every2.mcap", 40, every=2, every_step=False)
+    every2 = analyze.load(tmp_path / "every2.mcap").data
+    run_loop(model, tmp_path / "all.mcap", 40)
+    every1 = analyze.load(tmp_path / "all.mcap").data.iloc[::2].reset_index(drop=True)
+    assert len(every2) == 21
+    np.testing.assert_allclose(every2.to_numpy(), every1.to_numpy(), rtol=0, atol=1e-12)
+
+
+DIVERGING = """<mujoco model="diverging">
+  <option timestep="0.01"/>
+  <worldbody><body name="b"><joint name="j" type="hinge" axis="0 0 1" stiffness="1e9" springref="1"/>
+    <geom type="box" size="1 0.1 0.1" mass="1" contype="0" conaffinity="0"/></body></worldbody>
+</mujoco>"""
+
+
+def test_bad_input_is_one_line_and_a_diverging_run_exit_3(tmp_path, capsys, monkeypatch):
+    out = tmp_path / "run.mcap"
+    assert simulate_main(["mujoco", str(tmp_path / "missing.xml"), "--out", str(out)]) == 2
+    assert "missing.xml': no such file" in capsys.readouterr().err
+    bad = write(tmp_path, '<mujoco><worldbody><geom size="x"/></worldbody></mujoco>', "bad.xml")
+    assert simulate_main(["mujoco", str(bad), "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "XML Error: bad format in attribute 'size'" in err
+    assert not out.exists()
+    assert simulate_main(["mujoco", str(write(tmp_path, DIVERGING, "d.xml")), "--out", str(out)]) == 3
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "MuJoCo diverged at t = 0.01 s" in err and "QACC" in err
+    run = analyze.load(out)
+    assert run.status == "failed" and "QACC" in run.reason and np.isfinite(run.data.to_numpy()).all()
+    assert simulate_main(["mujoco", str(FOUR_BAR), "--duration", "0.01", "--out", str(out)]) == 2  # exists
+    assert "exists" in capsys.readouterr().err
+    monkeypatch.setitem(sys.modules, "mujoco", None)  # as if it were not installed
+    assert simulate_main(["mujoco", str(FOUR_BAR), "--out", str(tmp_path / "x.mcap")]) == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "driftlab[mujoco]" in err
+
+
+def test_the_command_records_and_the_pytest_plugin_bounds_it(tmp_path, capsys):
+    out = tmp_path / "recordings" / "fb.mcap"
+    out.parent.mkdir()
+    assert simulate_main(["mujoco", str(FOUR_BAR), "--duration", "0.5", "--timestep", "0.002", "--integrator", "RK4",
+                          "--out", str(out)]) == 0
+    assert "250 MuJoCo steps" in capsys.readouterr().out
+    run = analyze.load(out)
+    assert run.metadata["method"] == "RK4" and run.metadata["timestep"] == "0.002" and len(run.data) == 251
+    drift = float(np.abs(run.data["loop_x_residual"]).max())
+    (tmp_path / "bounds.toml").write_text(
+        f'[[bound]]\nmodel = "four-bar"\nformulation = "mujoco"\nresidual = "loop_x_residual"\nmax = {drift * 1.01!r}\n\n'
+        f'[[bound]]\nmodel = "four-bar"\nresidual = "loop_y_residual"\nmax = {drift * 1e-3!r}\n')
+    done = subprocess.run([sys.executable, "-m", "pytest", "-p", "no:cacheprovider", "-n", "0", "-q",
+                           "--driftlab-bounds", "bounds.toml", "--driftlab-recordings", "recordings/"],
+                          cwd=tmp_path, capture_output=True, text=True, timeout=300,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)})
+    assert "1 failed, 1 passed" in done.stdout, done.stdout + done.stderr
+
+
+def test_a_mujoco_replay_passes_rerun_verify(tmp_path, rerun_cli):
+    out = tmp_path / "fb.mcap"
+    assert simulate_main(["mujoco", str(FOUR_BAR), "--duration", "0.2", "--out", str(out)]) == 0
+    assert analyze_main(["replay", str(out), "--rrd", str(tmp_path / "fb.rrd")]) == 0
+    verified = subprocess.run([rerun_cli, "rrd", "verify", str(tmp_path / "fb.rrd")], capture_output=True, text=True,
+                              timeout=120)
+    assert verified.returncode == 0, verified.stdout + verified.stderr
