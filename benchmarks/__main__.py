@@ -18,7 +18,7 @@ import platform
 import re
 from pathlib import Path
 
-MODULES = ["rhs", "backends", "fixed_step", "sweep", "recording", "memory", "replay", "study", "compiled"]  # modules of this package, in the order they run
+MODULES = ["rhs", "backends", "fixed_step", "sweep", "recording", "memory", "replay", "study", "compiled", "mujoco"]  # modules of this package, in the order they run
 RESULTS = Path(__file__).with_name("results.json")
 PARTIAL = Path(__file__).with_name("results-partial.json")
 PAGE = Path(__file__).parent.parent / "docs" / "benchmarks.md"  # holds the results table

@@ -28,7 +28,6 @@ integration state per sample and recompute each row with ``mj_forward`` when wri
 
 from __future__ import annotations
 
-import ctypes
 import keyword
 import math
 import re
@@ -190,7 +189,10 @@ class Layout:
             self.point_of[("body", b)] = points(base)
         for s in range(m.nsite):
             base = _object_name(mujoco, m, obj.mjOBJ_SITE, s, "site")
-            self.site_point[s] = self._measure_vector(names, base, "site_xpos", s)
+            if m.site_bodyid[s] == 0:  # on the world body: where the model puts it, for good
+                self.site_point[s] = [_num(c) for c in m.site_pos[s]]
+            else:
+                self.site_point[s] = self._measure_vector(names, base, "site_xpos", s)
             self.point_of[("site", s)] = points(base)
         self._body_quat, self._tendon_length = {}, {}
         self.residuals, self.reactions, self.anchors = [], {}, []
@@ -355,43 +357,48 @@ class Layout:
                          timestep=float(m.opt.timestep), settings=settings)
 
 
-def _view(address: int, nbytes: int) -> np.ndarray:
-    return np.ctypeslib.as_array((ctypes.c_uint8 * nbytes).from_address(address))
+class _Memory:
+    """One ``MjData``'s recorded quantities as positions in a float64 view of its memory, so
+    that a sample is one ``take``: the state and derived fields of its buffer, the struct's
+    time, energy and warning counters (``mjWarningStat``: two ints in 8 bytes, kept as bits)
+    and, when they stay put, the equality rows of ``efc_force`` in its arena."""
 
-
-class _Spans:
-    """Where one ``MjData``'s recorded quantities live: a span of its buffer (qpos ... the
-    last derived field needed), a span of the struct (warnings ... time, energy) and the
-    equality rows of ``efc_force``; each field as a column of the span's float64 view."""
-
-    BUFFER_FIELDS = ("qpos", "qvel", "qacc_warmstart", "qacc", "xpos", "xquat", "site_xpos", "ten_length", "eq_active")
-
-    def __init__(self, mujoco, model, data):
+    def __init__(self, mujoco, model, data, layout: Layout, efc_rows: int, efc_address: int | None):
         self.data = data
-        arrays = {name: getattr(data, name) for name in self.BUFFER_FIELDS}
-        present = {name: a for name, a in arrays.items() if a.size}
-        start = data.qpos.ctypes.data
-        end = max(a.ctypes.data + a.nbytes for a in present.values())
-        if min(a.ctypes.data for a in present.values()) < start or end - start > 1 << 24:
-            raise RuntimeError("MuJoCo's MjData layout is not the one this recorder reads (qpos first in its buffer)")
-        self.buffer_bytes = -(-(end - start) // 8) * 8
-        self.buffer = _view(start, self.buffer_bytes)
-        self.columns = {name: ((a.ctypes.data - start) // 8, a.size) for name, a in present.items() if name != "eq_active"}
-        self.eq_active = (data.eq_active.ctypes.data - start, model.neq)
+        pieces = {name: getattr(data, name) for name in ("qpos", "qvel", "qacc_warmstart", "qacc")}
+        width = {"xpos": 3, "site_xpos": 3, "xquat": 4, "ten_length": 1}
+        addresses: dict[str, list[int]] = {name: [a.ctypes.data + 8 * k for k in range(a.size)]
+                                           for name, a in pieces.items()}
+        addresses["measured"] = [getattr(data, field).ctypes.data + 8 * (width[field] * index + k)
+                                 for field, index, k in layout.sources if field != "energy"]
         energy = data.energy.ctypes.data  # mjData: mjtNum time; mjtNum energy[2]: adjacent
-        first = data.warning.lastinfo.ctypes.data
-        self.struct_bytes = energy + 16 - first
-        self.struct = _view(first, self.struct_bytes)
-        self.time_column, self.energy_column = (energy - 8 - first) // 8, (energy - first) // 8
-        self.warning_ints = (data.warning.number.ctypes.data - first) // 4, data.warning.number.strides[0] // 4
-        if (first % 8) or (energy - first) % 8:
-            raise RuntimeError("MuJoCo's mjData struct is not laid out as this recorder reads it")
+        addresses["time"] = [energy - 8]
+        addresses["energy"] = [energy + 8 * k for field, _, k in layout.sources if field == "energy"]
+        warnings = data.warning.lastinfo.ctypes.data  # mjWarningStat {int lastinfo; int number}
+        addresses["warnings"] = [warnings + 8 * k for k in range(len(data.warning.number))]
+        active = data.eq_active.ctypes.data
+        addresses["eq_active"] = [active + 8 * k for k in range(-(-model.neq // 8))]
+        if efc_address is not None:
+            addresses["efc"] = [efc_address + 8 * k for k in range(efc_rows)]
+        flat = [a for values in addresses.values() for a in values]
+        if any(a % 8 for a in flat) or data.warning.number.strides[0] != 8:
+            raise RuntimeError("MuJoCo's mjData is not laid out as this recorder reads it")
+        base = min(flat)
+        self.memory = np.asarray(_Raw(base, (max(flat) - base) // 8 + 1))  # a view: nothing is copied
+        self.index = np.array([(a - base) // 8 for a in flat], dtype=np.intp)
+        self.segments, start = {}, 0
+        for name, values in addresses.items():
+            self.segments[name] = slice(start, start + len(values))
+            start += len(values)
+        self.width = start
+        self.efc_in_row = efc_address is not None
 
-    def warnings(self, struct_rows: np.ndarray) -> np.ndarray:
-        """The warning counters (rows x mjNWARNING) of struct rows."""
-        start, stride = self.warning_ints
-        ints = struct_rows.view(np.int32)
-        return ints[:, start::stride][:, :len(self.data.warning.number)]
+
+class _Raw:
+    """Memory at ``address`` seen by numpy as ``count`` doubles, through the array interface."""
+
+    def __init__(self, address: int, count: int):
+        self.__array_interface__ = {"data": (address, True), "shape": (count,), "typestr": "<f8", "version": 3}
 
 
 class MujocoRecorder:
@@ -404,63 +411,70 @@ class MujocoRecorder:
 
     def __init__(self, model, data, path, *, overwrite: bool = False, name: str | None = None,
                  mechanism: str | None = None, every_step: bool = True, settings: dict | None = None):
-        from simulate.log import open_recording
+        from simulate.log import Simulator, open_recording
 
         mujoco = self.mujoco = import_mujoco()
         self.model, self.data = model, data
         self.layout = layout = Layout(model, name=name, mechanism=mechanism)
         simulator = layout.simulator()
         if settings:
-            from simulate.log import Simulator
-
             simulator = Simulator(simulator.name, simulator.version, simulator.integrator, simulator.timestep,
                                   {**simulator.settings, **settings})
+        self._scratch = mujoco.MjData(model)  # for the last row's forward and the exact path
+        self._fast = every_step and int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
+        self._rows = layout.reaction_rows
+        self._bad_warnings = [int(getattr(mujoco.mjtWarning, name)) for name in BAD_STATE_WARNINGS]
+        efc_address = self._efc_layout()
+        self._memory = _Memory(mujoco, model, data, layout, self._rows, efc_address)
+        self._scratch_memory = _Memory(mujoco, model, self._scratch, layout, self._rows, None)
+        self._check_layout()
         self._recording = open_recording(path, layout.description(), simulator=simulator, overwrite=overwrite)
         self.path = self._recording.path
         self.status, self.reason = "ok", ""
         self._closed = False
-        self._scratch = mujoco.MjData(model)  # for the last row's forward and the exact path
-        self._fast = every_step and int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
-        self._spans = _Spans(mujoco, model, data)
-        self._scratch_spans = _Spans(mujoco, model, self._scratch)
-        if self._scratch_spans.columns != self._spans.columns:
-            raise RuntimeError("two MjData of one model are laid out differently")
-        self._check_struct()
-        self._rows = layout.reaction_rows
-        self._efc_layout()
         self._eq_active0 = np.array(model.eq_active0, dtype=np.uint8)
         self._warnings0 = np.array(data.warning.number)
         rows = BLOCK_ROWS + 1  # one more: the scratch forward of the last state
-        self._buffer = np.empty((rows, self._spans.buffer_bytes), np.uint8)
-        self._struct = np.empty((rows, self._spans.struct_bytes), np.uint8)
+        self._block = np.zeros((rows, self._memory.width))
+        self._row = list(self._block)  # the rows as views, made once: sample() only picks one
         self._efc = np.zeros((rows, self._rows))
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
-        self._states = None if self._fast else np.empty((BLOCK_ROWS, mujoco.mj_stateSize(model, self._spec)))
-        self._columns = self._gather_columns()
+        self._states = None if self._fast else np.empty((rows, mujoco.mj_stateSize(model, self._spec)))
         self._last_t = -math.inf
-        self._take(self._spans, 0)  # the first sample: the state now
+        self._take_from(self._memory, 0)  # the first sample: the state now
         self._n = 1
         self.samples = 0  # written
-        self.sample = self._sample_fast if self._fast else self._sample_exact
+        self._gather = self._memory.memory.take
+        self._index = self._memory.index
+        if not self._fast:
+            self.sample = self._sample_exact
+        elif not self._memory.efc_in_row and self._rows:
+            self.sample = self._sample_fresh_forces
 
     # -- per step ----------------------------------------------------------------------------
 
-    def _sample_fast(self) -> None:
+    def sample(self) -> None:
         """After an mj_step: the state now (its derived quantities come with the next sample)."""
         i = self._n
-        self._buffer[i] = self._spans.buffer
-        self._struct[i] = self._spans.struct
-        if self._rows:
-            self._efc[i] = self._efc_view if self._efc_view is not None else self.data.efc_force[:self._rows]
+        self._gather(self._index, out=self._row[i], mode="clip")  # the indices are in range: no check
         self._n = i + 1
-        if self._n == BLOCK_ROWS:
+        if i + 1 == BLOCK_ROWS:
+            self._flush()
+
+    def _sample_fresh_forces(self) -> None:
+        """The same, where the constraint rows move between steps (contacts, limits)."""
+        i = self._n
+        self._gather(self._index, out=self._row[i], mode="clip")
+        self._efc[i] = self.data.efc_force[:self._rows]
+        self._n = i + 1
+        if i + 1 == BLOCK_ROWS:
             self._flush()
 
     def _sample_exact(self) -> None:
         i = self._n
         self.mujoco.mj_getState(self.model, self.data, self._states[i], self._spec)
         self._n = i + 1
-        if self._n == BLOCK_ROWS:
+        if i + 1 == BLOCK_ROWS:
             self._flush()
 
     def _ignore(self) -> None:
@@ -468,21 +482,21 @@ class MujocoRecorder:
 
     # -- writing -----------------------------------------------------------------------------
 
-    def _take(self, spans: _Spans, i: int) -> None:
-        self._buffer[i] = spans.buffer
-        self._struct[i] = spans.struct
-        if self._rows:
-            self._efc[i] = spans.data.efc_force[:self._rows]
+    def _take_from(self, memory: _Memory, i: int) -> None:
+        memory.memory.take(memory.index, out=self._row[i], mode="clip")  # its derived quantities come later
         if self._states is not None:
-            self.mujoco.mj_getState(self.model, spans.data, self._states[i], self._spec)
+            self.mujoco.mj_getState(self.model, memory.data, self._states[i], self._spec)
 
     def _forward(self, i: int) -> None:
         """Row ``i`` recomputed: its integration state through mj_forward on the scratch data."""
         mujoco = self.mujoco
         mujoco.mj_setState(self.model, self._scratch, self._states[i], self._spec)
         mujoco.mj_forward(self.model, self._scratch)
-        self._buffer[i] = self._scratch_spans.buffer
-        self._struct[i] = self._scratch_spans.struct
+        self._take_scratch(i)
+
+    def _take_scratch(self, i: int) -> None:
+        memory = self._scratch_memory
+        memory.memory.take(memory.index, out=self._row[i][:memory.width], mode="clip")
         if self._rows:
             self._efc[i] = self._scratch.efc_force[:self._rows]
 
@@ -494,62 +508,63 @@ class MujocoRecorder:
             count = self._write(slice(0, n), slice(0, n), scratch_last=False)
             self._n = 0
         elif final:  # the last state's derived quantities: one forward on a copy of the data
-            self._check_efc_view()
+            self._check_efc_address()
             self.mujoco.mj_copyData(self._scratch, self.model, self.data)
             self.mujoco.mj_forward(self.model, self._scratch)
-            self._buffer[n] = self._scratch_spans.buffer
-            self._struct[n] = self._scratch_spans.struct
-            if self._rows:
-                self._efc[n] = self._scratch.efc_force[:self._rows]
+            self._take_scratch(n)
             count = self._write(slice(0, n), slice(1, n + 1), scratch_last=True)
             self._n = 0
         else:
-            self._check_efc_view()
+            self._check_efc_address()
             count = self._write(slice(0, n - 1), slice(1, n), scratch_last=False)
             # the last state waits for its derived quantities, which the next step brings
-            self._buffer[0], self._struct[0], self._efc[0] = self._buffer[n - 1], self._struct[n - 1], self._efc[n - 1]
+            self._block[0], self._efc[0] = self._block[n - 1], self._efc[n - 1]
             self._n = 1 if self.status == "ok" else 0
         self.samples += count
 
     def _write(self, states: slice, derived: slice, scratch_last: bool) -> int:
         """Rows ``states`` with the derived quantities of rows ``derived``; stops at a failure."""
-        buffer, struct = self._buffer.view(np.float64), self._struct.view(np.float64)
-        spans, cols = self._spans, self._columns
-        T = struct[states, spans.time_column]
-        Q, V = buffer[states][:, cols["qpos"]], buffer[states][:, cols["qvel"]]
-        D, S = buffer[derived], struct[derived]
-        measured = np.concatenate([D[:, cols["measured"]], S[:, cols["energy"]]], axis=1)
-        bad = ~(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(D[:, cols["qacc"]]).all(axis=1))
-        previous = np.concatenate([[self._last_t], T[:-1]])
-        bad |= T < previous  # MuJoCo reset the state (its autoreset after a bad one)
-        warnings = spans.warnings(self._struct[derived])[:, self._bad_warnings]
+        seg = self._memory.segments
+        now, then = self._block[states], self._block[derived]
+        T, Q, V = now[:, seg["time"]][:, 0], now[:, seg["qpos"]], now[:, seg["qvel"]]
+        measured = np.concatenate([then[:, seg["measured"]], then[:, seg["energy"]]], axis=1)
+        if self._memory.efc_in_row:
+            forces = then[:, seg["efc"]]
+            if scratch_last:
+                forces[-1] = self._efc[derived.stop - 1]
+        else:
+            forces = self._efc[derived]
+        bad = ~(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(then[:, seg["qacc"]]).all(axis=1))
+        bad |= T < np.concatenate([[self._last_t], T[:-1]])  # MuJoCo reset the state (its autoreset after a bad one)
+        counts = np.ascontiguousarray(then[:, seg["warnings"]]).view(np.int32)[:, 1::2]  # (lastinfo, number) pairs
+        warnings = counts[:, self._bad_warnings]
         warned = (warnings > self._warnings0[self._bad_warnings]).any(axis=1)
         failing = bad | warned
         if self._fast:
-            self._check_pairing(T, S[:, spans.time_column], D, failing, scratch_last)
+            self._check_pairing(T, then[:, seg["time"]][:, 0], then, failing, scratch_last)
         failed = np.flatnonzero(failing)
         n = int(failed[0]) if len(failed) else len(T)
         if len(failed):
             self._fail(float(T[n]), warnings[n] if warned[n] else None)
         if self.model.neq and n:
-            start, size = spans.eq_active
-            switched = np.flatnonzero((self._buffer[derived][:n, start:start + size] != self._eq_active0).any(axis=1))
+            active = np.ascontiguousarray(then[:n, seg["eq_active"]]).view(np.uint8)[:, :self.model.neq]
+            switched = np.flatnonzero((active != self._eq_active0).any(axis=1))
             if len(switched):
                 raise UsageError(f"MuJoCo recording: an equality was switched on or off at t = {T[switched[0]]:.6g} s; "
                                  "a recording keeps the equalities as the model starts them")
         if n:
-            self._recording.append_block(T[:n], Q[:n], V[:n], reactions=self._efc[derived][:n] if self._rows else None,
+            self._recording.append_block(T[:n], Q[:n], V[:n], reactions=forces[:n] if self._rows else None,
                                          measured=measured[:n] if measured.shape[1] else None)
             self._last_t = float(T[n - 1])
         return n
 
-    def _check_pairing(self, T, next_t, D, failing, scratch_last: bool) -> None:
+    def _check_pairing(self, T, next_t, then, failing, scratch_last: bool) -> None:
         """A row's derived quantities are its successor's only if one mj_step came between them:
         the time advanced by one timestep, and qacc is still the one the step integrated with
         (mj_step leaves it in qacc_warmstart; an mj_forward since would have replaced qacc)."""
         h = self.model.opt.timestep
-        cols = self._columns
-        paired = (next_t == T + h) & (D[:, cols["qacc"]] == D[:, cols["qacc_warmstart"]]).all(axis=1)
+        seg = self._memory.segments
+        paired = (next_t == T + h) & (then[:, seg["qacc"]] == then[:, seg["qacc_warmstart"]]).all(axis=1)
         if scratch_last:
             paired[-1] = True
         wrong = np.flatnonzero(~paired & ~failing)
@@ -606,58 +621,46 @@ class MujocoRecorder:
 
     # -- set up --------------------------------------------------------------------------------
 
-    def _check_struct(self) -> None:
-        """The struct span's time column is ``time``: checked on the scratch data, not the user's."""
-        self._scratch.time = 12345.678
-        if self._scratch_spans.struct.view(np.float64)[self._scratch_spans.time_column] != 12345.678:
-            raise RuntimeError("MuJoCo's mjData struct is not laid out as this recorder reads it (time)")
-        self._scratch.time = 0.0
-        self._bad_warnings = [int(getattr(self.mujoco.mjtWarning, name)) for name in BAD_STATE_WARNINGS]
+    def _check_layout(self) -> None:
+        """What the memory positions read is checked on the scratch data, not the user's."""
+        scratch, memory = self._scratch, self._scratch_memory
+        scratch.time = 12345.678
+        row = memory.memory.take(memory.index)
+        if row[memory.segments["time"]][0] != 12345.678 or not np.array_equal(row[memory.segments["qpos"]], scratch.qpos):
+            raise RuntimeError("MuJoCo's mjData is not laid out as this recorder reads it (time, qpos)")
+        if {k: v for k, v in memory.segments.items() if k != "efc"} != \
+                {k: v for k, v in self._memory.segments.items() if k != "efc"}:
+            raise RuntimeError("two MjData of one model are laid out differently")
+        scratch.time = 0.0
 
-    def _efc_layout(self) -> None:
+    def _efc_layout(self) -> int | None:
         """The equality rows come first in efc, in equality order (mj_instantiateEquality): checked
-        once at the start; when no other row can appear (no contacts, limits, friction loss), their
-        forces are read from a view kept between steps (the arena does not move: checked when
-        written), otherwise from ``efc_force`` at each sample."""
+        once at the start. Where no other row can appear (no contacts, limits, friction loss) the
+        arena does not move them between steps: their address, read with the rest in one take
+        (and checked when written); otherwise ``efc_force`` is read at each sample."""
         mujoco, m = self.mujoco, self.model
-        self.mujoco.mj_copyData(self._scratch, m, self.data)
+        mujoco.mj_copyData(self._scratch, m, self.data)
         mujoco.mj_forward(m, self._scratch)
-        if self._rows:
-            ids = self._scratch.efc_id[:self._rows]
-            types = self._scratch.efc_type[:self._rows]
-            expected = [e for e in range(m.neq) if m.eq_active0[e]
-                        for _ in range({mujoco.mjtEq.mjEQ_CONNECT: 3, mujoco.mjtEq.mjEQ_WELD: 6}.get(mujoco.mjtEq(int(m.eq_type[e])), 1))]
-            if len(ids) < self._rows or list(ids) != expected or np.any(types != int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)):
-                raise UsageError("MuJoCo recording: an equality has no constraint rows (it moves no degree of freedom)")
+        if not self._rows:
+            return None
+        ids, types = self._scratch.efc_id[:self._rows], self._scratch.efc_type[:self._rows]
+        expected = [e for e in range(m.neq) if m.eq_active0[e]
+                    for _ in range({mujoco.mjtEq.mjEQ_CONNECT: 3, mujoco.mjtEq.mjEQ_WELD: 6}.get(mujoco.mjtEq(int(m.eq_type[e])), 1))]
+        if len(ids) < self._rows or list(ids) != expected or np.any(types != int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)):
+            raise UsageError("MuJoCo recording: an equality has no constraint rows (it moves no degree of freedom)")
         other = (m.njnt and np.any(m.jnt_limited)) or np.any(m.tendon_limited) or np.any(m.dof_frictionloss) \
             or np.any(m.tendon_frictionloss) or not (m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)) and (
                 m.npair > 0 or bool(np.any(m.geom_contype) and np.any(m.geom_conaffinity)))
-        self._efc_view = None
-        if self._rows and not other:
-            if len(self.data.efc_force) < self._rows:  # never stepped: forward (derived quantities only)
-                mujoco.mj_forward(m, self.data)
-            force = self.data.efc_force
-            if len(force) >= self._rows:
-                self._efc_address = force.ctypes.data
-                self._efc_view = _view(self._efc_address, 8 * self._rows).view(np.float64)
+        if other or not self._fast:
+            return None
+        if len(self.data.efc_force) < self._rows:  # never stepped: a forward (derived quantities only)
+            mujoco.mj_forward(m, self.data)
+        self._efc_address = self.data.efc_force.ctypes.data
+        return self._efc_address
 
-    def _check_efc_view(self) -> None:
-        if self._efc_view is not None and self.data.efc_force.ctypes.data != self._efc_address:
+    def _check_efc_address(self) -> None:
+        if self._memory.efc_in_row and self.data.efc_force.ctypes.data != self._efc_address:
             raise RuntimeError("MuJoCo moved its constraint rows during the run; record with every_step=False")
-
-    def _gather_columns(self) -> dict:
-        spans, layout = self._spans, self.layout
-        cols = {name: np.arange(start, start + size) for name, (start, size) in spans.columns.items()}
-        width = {"xpos": 3, "site_xpos": 3, "xquat": 4, "ten_length": 1}
-        measured, energy = [], []
-        for field, index, k in layout.sources:
-            if field == "energy":
-                energy.append(spans.energy_column + k)
-            else:
-                measured.append(spans.columns[field][0] + width[field] * index + k)
-        return {"qpos": cols["qpos"], "qvel": cols["qvel"], "qacc": cols["qacc"],
-                "qacc_warmstart": cols["qacc_warmstart"], "measured": np.array(measured, dtype=int),
-                "energy": np.array(energy, dtype=int)}
 
 
 def command(args) -> int:

@@ -84,12 +84,17 @@ def test_the_four_bar_loop_residual_is_mujocos_own_at_every_sample(tmp_path, int
     recorded = run.data[["loop_x_residual", "loop_y_residual", "loop_z_residual"]].to_numpy()
     np.testing.assert_allclose(recorded, expected, rtol=0, atol=1e-14)
     assert np.abs(recorded[:, :2]).max() > 1e-6  # the loop opens: something was measured
-    # the first sample is the consistent start; the reactions are MuJoCo's equality forces there
-    assert np.abs(recorded[0]).max() < 1e-14
-    check = mujoco.MjData(model)
-    mujoco.mj_forward(model, check)
-    np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy()[0], check.efc_force[:3],
-                               rtol=1e-9, atol=1e-9)
+    assert np.abs(recorded[0]).max() < 1e-14  # the consistent start
+    # the same run again, with MuJoCo's forward at each state before its step: the recorded
+    # states are that run's, the reactions its equality forces at them
+    again = mujoco.MjData(model)
+    forces, states = np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
+    for i in range(steps + 1):
+        mujoco.mj_forward(model, again)
+        forces[i], states[i] = again.efc_force[:3], again.qpos
+        mujoco.mj_step(model, again)
+    np.testing.assert_array_equal(qpos, states)
+    np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy(), forces, rtol=1e-12, atol=1e-9)
     # analyze recomputes every residual and the energy from the formulas: the same values
     recomputed = analyze.recomputed_residuals(run)
     for name in recomputed:
