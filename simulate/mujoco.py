@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import keyword
 import math
+import operator
 import re
 from pathlib import Path
 
@@ -438,47 +439,71 @@ class MujocoRecorder:
         self._block = np.zeros((rows, self._memory.width))
         self._row = list(self._block)  # the rows as views, made once: sample() only picks one
         self._efc = np.zeros((rows, self._rows))
+        self._efc_rows, self._efc_next = list(self._efc), [None]
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._states = None if self._fast else np.empty((rows, mujoco.mj_stateSize(model, self._spec)))
+        self._state_rows = None if self._fast else list(self._states)
         self._last_t = -math.inf
         self._take_from(self._memory, 0)  # the first sample: the state now
-        self._n = 1
         self.samples = 0  # written
-        self._gather = self._memory.memory.take
-        self._index = self._memory.index
-        if not self._fast:
-            self.sample = self._sample_exact
-        elif not self._memory.efc_in_row and self._rows:
-            self.sample = self._sample_fresh_forces
+        self._next = [None]  # the next row's view: a cursor over the block, swapped at each flush
+        self._restart(1)
+        self.sample = self._sampler()
 
     # -- per step ----------------------------------------------------------------------------
 
     def sample(self) -> None:
-        """After an mj_step: the state now (its derived quantities come with the next sample)."""
-        i = self._n
-        self._gather(self._index, out=self._row[i], mode="clip")  # the indices are in range: no check
-        self._n = i + 1
-        if i + 1 == BLOCK_ROWS:
-            self._flush()
+        """After an mj_step: the state now (its derived quantities come with the next sample).
+        (Each recorder replaces this with a closure doing the same: see ``_sampler``.)"""
 
-    def _sample_fresh_forces(self) -> None:
-        """The same, where the constraint rows move between steps (contacts, limits)."""
-        i = self._n
-        self._gather(self._index, out=self._row[i], mode="clip")
-        self._efc[i] = self.data.efc_force[:self._rows]
-        self._n = i + 1
-        if i + 1 == BLOCK_ROWS:
-            self._flush()
+    def _sampler(self):
+        """``sample`` as a closure, positional arguments only: at a few microseconds per call,
+        attribute look-ups and keyword parsing were most of its cost."""
+        take, index, following, full = self._memory.memory.take, self._memory.index, self._next, self._full
+        if not self._fast:
+            get_state, model, data, spec = self.mujoco.mj_getState, self.model, self.data, self._spec
 
-    def _sample_exact(self) -> None:
-        i = self._n
-        self.mujoco.mj_getState(self.model, self.data, self._states[i], self._spec)
-        self._n = i + 1
-        if i + 1 == BLOCK_ROWS:
-            self._flush()
+            def sample():
+                try:
+                    get_state(model, data, following[0](), spec)
+                except StopIteration:
+                    full()
+                    get_state(model, data, following[0](), spec)
+        elif self._rows and not self._memory.efc_in_row:  # the constraint rows move between steps
+            data, rows, efc = self.data, self._rows, self._efc_next
 
-    def _ignore(self) -> None:
-        """After a failure: the run is over for the recording."""
+            def sample():
+                try:
+                    take(index, None, following[0](), "clip")
+                except StopIteration:
+                    full()
+                    take(index, None, following[0](), "clip")
+                efc[0]()[:] = data.efc_force[:rows]
+        else:
+            def sample():
+                try:
+                    take(index, None, following[0](), "clip")  # the indices are in range: no check
+                except StopIteration:
+                    full()
+                    take(index, None, following[0](), "clip")
+        return sample
+
+    def _restart(self, start: int) -> None:
+        """The cursor from row ``start`` to the block's last row."""
+        self._cursor = iter((self._row if self._fast else self._state_rows)[start:BLOCK_ROWS])
+        self._next[0] = self._cursor.__next__
+        self._efc_next[0] = iter(self._efc_rows[start:BLOCK_ROWS]).__next__
+
+    @property
+    def _n(self) -> int:
+        """Rows filled."""
+        return BLOCK_ROWS - operator.length_hint(self._cursor)
+
+    def _full(self) -> None:
+        if self.status == "ok":
+            self._flush()
+        else:
+            self._restart(0)  # after a failure: samples go nowhere
 
     # -- writing -----------------------------------------------------------------------------
 
@@ -506,20 +531,20 @@ class MujocoRecorder:
             for i in range(n):
                 self._forward(i)
             count = self._write(slice(0, n), slice(0, n), scratch_last=False)
-            self._n = 0
+            self._restart(0)
         elif final:  # the last state's derived quantities: one forward on a copy of the data
             self._check_efc_address()
             self.mujoco.mj_copyData(self._scratch, self.model, self.data)
             self.mujoco.mj_forward(self.model, self._scratch)
             self._take_scratch(n)
             count = self._write(slice(0, n), slice(1, n + 1), scratch_last=True)
-            self._n = 0
+            self._restart(0)
         else:
             self._check_efc_address()
             count = self._write(slice(0, n - 1), slice(1, n), scratch_last=False)
             # the last state waits for its derived quantities, which the next step brings
             self._block[0], self._efc[0] = self._block[n - 1], self._efc[n - 1]
-            self._n = 1 if self.status == "ok" else 0
+            self._restart(1 if self.status == "ok" else 0)
         self.samples += count
 
     def _write(self, states: slice, derived: slice, scratch_last: bool) -> int:
@@ -582,7 +607,6 @@ class MujocoRecorder:
         else:
             what = "its state or acceleration is not finite, or it was reset"
         self.fail(f"MuJoCo diverged at t = {t:.6g} s: {' '.join(what.split())}")
-        self.sample = self._ignore
 
     def fail(self, reason: str) -> None:
         """Mark the run failed (``reason`` recorded); the samples so far are written."""
@@ -595,7 +619,7 @@ class MujocoRecorder:
             return
         self._closed = True
         try:
-            if self.status == "ok" and self._n:
+            if self.status == "ok" and self._n:  # (a failed run's later samples are not written)
                 self._flush(final=True)
             steps = max(self.samples - 1, 0)
             stages = 4 if int(self.model.opt.integrator) == int(self.mujoco.mjtIntegrator.mjINT_RK4) else 1

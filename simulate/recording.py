@@ -85,6 +85,16 @@ class PayloadEncoder:
         self.dtype = np.dtype({"names": ["sequence", "log_time", "publish_time", *(f"f{i}" for i in range(field_count))],
                                "formats": ["<u4", "<u8", "<u8", *["<f8"] * field_count],
                                "offsets": [11, 15, 23, *offsets], "itemsize": position})
+        # the doubles in runs of equal spacing (9 bytes apart while the tags take one byte, 10
+        # with two...): each run is one strided (unaligned) view, filled row by row in one copy
+        # rather than a pass over every record per field
+        self._runs, start = [], 0
+        while start < field_count:
+            end = start + 1
+            while end < field_count and (end == start + 1 or offsets[end] - offsets[end - 1] == offsets[start + 1] - offsets[start]):
+                end += 1
+            self._runs.append((start, end, offsets[start], offsets[start + 1] - offsets[start] if end - start > 1 else 8))
+            start = end
         self.template = np.zeros(position, dtype=np.uint8)
         self.template[:11] = np.frombuffer(struct.pack("<BQH", OPCODE_MESSAGE, position - 9, channel_id), np.uint8)
         for tag, offset in zip(tags, offsets):
@@ -102,8 +112,10 @@ class PayloadEncoder:
         records["log_time"] = log_times
         records["publish_time"] = log_times
         records["sequence"] = (first_sequence + np.arange(len(rows), dtype=np.uint64)) & 0xFFFFFFFF
-        for i, name in enumerate(self.dtype.names[3:]):
-            records[name] = rows[:, i]
+        raw = records.view(np.uint8)
+        for start, end, offset, step in self._runs:
+            np.ndarray((len(records), end - start), dtype="<f8", buffer=raw, offset=offset,
+                       strides=(self.record_size, step))[:] = rows[:, start:end]
         return log_times
 
     def encode(self, rows: np.ndarray) -> bytes:
