@@ -220,10 +220,24 @@ def test_the_command_records_and_the_pytest_plugin_bounds_it(tmp_path, capsys):
     assert "1 failed, 1 passed" in done.stdout, done.stdout + done.stderr
 
 
-def test_a_mujoco_replay_passes_rerun_verify(tmp_path, rerun_cli):
+def test_a_mujoco_replay_passes_rerun_verify_in_3d(tmp_path, rerun_cli):
+    from test_replay import contents, rows_of, views
+
+    from analyze.replay import run_names
+
     out = tmp_path / "fb.mcap"
     assert simulate_main(["mujoco", str(FOUR_BAR), "--duration", "0.2", "--out", str(out)]) == 0
     assert analyze_main(["replay", str(out), "--rrd", str(tmp_path / "fb.rrd")]) == 0
     verified = subprocess.run([rerun_cli, "rrd", "verify", str(tmp_path / "fb.rrd")], capture_output=True, text=True,
                               timeout=120)
     assert verified.returncode == 0, verified.stdout + verified.stderr
+    assert views(tmp_path / "fb.rrd")["four-bar scene"] == "3D"
+    run = analyze.load(out)
+    (name,) = run_names([run])
+    entities = {path: e for path, e in contents(tmp_path / "fb.rrd").items() if path.startswith(f"/scene/{name}/")}
+    kinds = {c.split(":")[0] for e in entities.values() for c in e["columns"] if ":" in c}
+    assert kinds <= {"Points3D", "LineStrips3D", "Arrows3D"} and {"Points3D", "LineStrips3D"} <= kinds
+    # the bodies where MuJoCo put them; the loop's two anchors, linked (the gap is the violation)
+    np.testing.assert_allclose(rows_of(entities[f"/scene/{name}/bodies/coupler"], "Points3D:positions"),
+                               run.data[["coupler_x", "coupler_y", "coupler_z"]].to_numpy(), rtol=0, atol=1e-6)
+    assert f"/scene/{name}/links/loop_gap" in entities and f"/scene/{name}/links/coupler_link" in entities
