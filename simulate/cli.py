@@ -88,6 +88,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="MuJoCo's integrator (default: the model's)")
     mj.add_argument("--out", type=Path, metavar="PATH", help=f"the MCAP file (default {RECORDINGS_DIR}/<model>-mujoco.mcap)")
     mj.add_argument("--overwrite", action="store_true", help="replace the file at the output path if there is one")
+    mj.add_argument("--scene", action="store_true", help="also record /<model>/scene: foxglove.SceneUpdate messages "
+                    "of the bodies, sites and anchors in 3D (at most 30 per simulated second; docs/foxglove.md)")
     return parser
 
 

@@ -194,7 +194,8 @@ class Recorder:
     by its ``with`` block (or ``close``). ``stats`` (steps, nfev, wall_time_s...) go to the run
     metadata as ``stats.<name>``, the cost the report shows; ``path`` is where the file is."""
 
-    def __init__(self, path: Path, description: dict, parameters: dict[str, float], simulator: Simulator):
+    def __init__(self, path: Path, description: dict, parameters: dict[str, float], simulator: Simulator,
+                 scene_duration: float | None = None):
         from simulate.recording import McapRecorder  # mcap and protobuf: only to write
 
         self.description, self.simulator, self.parameters = description, simulator, parameters
@@ -217,7 +218,12 @@ class Recorder:
         self._nq, self._nv, self._nr, self._nm = roles.values()  # append's checks, without a lookup
         self._q, self._v, self._r, self._m = self._buffers.values()
         record = {"description": json.dumps(description, sort_keys=True)} | _parameter_entries(parameters)
-        self._recorder = McapRecorder(path, description["name"], self.fields, record)
+        scene = None
+        if scene_duration:  # the Foxglove scene channel, decimated over the run's expected duration
+            from simulate.scene import SceneStream
+
+            scene = SceneStream(description["name"], description, self.fields, parameters, scene_duration)
+        self._recorder = McapRecorder(path, description["name"], self.fields, record, scene=scene)
         self.path = path
 
     # -- samples -----------------------------------------------------------------------------
@@ -404,11 +410,13 @@ def _parameter_entries(parameters: Mapping[str, float]) -> dict[str, str]:
 
 
 def open_recording(path, model, *, simulator: Simulator, overwrite: bool = False,
-                   parameters: Mapping[str, float] | None = None) -> Recorder:
+                   parameters: Mapping[str, float] | None = None, scene_duration: float | None = None) -> Recorder:
     """Open ``path`` (``.mcap``) to record a run of ``model``: a ``Description``, a declared
     ``Mechanism`` or a built-in model's name, with ``parameters`` overriding its values.
     An existing file is replaced only with ``overwrite=True``. Use it as a context manager:
-    leaving the block writes the file whole, an exception leaves nothing."""
+    leaving the block writes the file whole, an exception leaves nothing. With
+    ``scene_duration`` (s, the run's expected length) the file also carries the Foxglove scene
+    channel ``/<name>/scene`` (docs/foxglove.md), at most 30 messages per simulated second."""
     if not isinstance(simulator, Simulator):
         raise UsageError(f"simulator must be a simulate.Simulator, got {type(simulator).__name__}")
     description = _description_of(model)
@@ -429,7 +437,7 @@ def open_recording(path, model, *, simulator: Simulator, overwrite: bool = False
     check_writable(path)
     if path.exists() and not overwrite:
         raise UsageError(f"{str(path)!r} exists: pass overwrite=True to replace it")
-    return Recorder(path, description, values, simulator)
+    return Recorder(path, description, values, simulator, scene_duration=scene_duration)
 
 
 def _description_of(model) -> dict:

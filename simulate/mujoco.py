@@ -406,12 +406,14 @@ class MujocoRecorder:
     """Records a loop you drive: construct it (the current state is the first sample), call
     ``sample()`` after every ``mj_step``, then ``close()`` (or use it as a context manager).
     ``every_step=False`` (or an RK4 model) records any loop: ``sample()`` whenever you like,
-    each row recomputed with ``mj_forward`` when written. A state MuJoCo finds bad (its
+    each row recomputed with ``mj_forward`` when written. ``scene_duration`` (s): also the
+    Foxglove scene channel, decimated over a run of that length. A state MuJoCo finds bad (its
     BADQACC/BADQPOS/BADQVEL warnings, a non-finite state) ends the recording: it is written
     with status failed; ``status`` and ``reason`` say so and later samples are ignored."""
 
     def __init__(self, model, data, path, *, overwrite: bool = False, name: str | None = None,
-                 mechanism: str | None = None, every_step: bool = True, settings: dict | None = None):
+                 mechanism: str | None = None, every_step: bool = True, settings: dict | None = None,
+                 scene_duration: float | None = None):
         from simulate.log import Simulator, open_recording
 
         mujoco = self.mujoco = import_mujoco()
@@ -429,7 +431,8 @@ class MujocoRecorder:
         self._memory = _Memory(mujoco, model, data, layout, self._rows, efc_address)
         self._scratch_memory = _Memory(mujoco, model, self._scratch, layout, self._rows, None)
         self._check_layout()
-        self._recording = open_recording(path, layout.description(), simulator=simulator, overwrite=overwrite)
+        self._recording = open_recording(path, layout.description(), simulator=simulator, overwrite=overwrite,
+                                         scene_duration=scene_duration)
         self.path = self._recording.path
         self.status, self.reason = "ok", ""
         self._closed = False
@@ -688,7 +691,7 @@ class MujocoRecorder:
 
 
 def command(args) -> int:
-    """``simulate mujoco MODEL.xml [--duration --timestep --integrator --out --overwrite]``."""
+    """``simulate mujoco MODEL.xml [--duration --timestep --integrator --out --overwrite --scene]``."""
     import sys
 
     from simulate.errors import positive_number
@@ -708,7 +711,8 @@ def command(args) -> int:
     data = mujoco.MjData(model)
     step = mujoco.mj_step
     mujoco.set_mju_user_warning(lambda text: None)  # a warning is the reason of a failed run, said once below
-    with MujocoRecorder(model, data, path, overwrite=args.overwrite) as recorder:
+    with MujocoRecorder(model, data, path, overwrite=args.overwrite,
+                        scene_duration=duration if args.scene else None) as recorder:
         done = 0
         while done < steps and recorder.status == "ok":
             for _ in range(min(BLOCK_ROWS, steps - done)):  # a diverged run is seen at the block's end

@@ -241,3 +241,23 @@ def test_a_mujoco_replay_passes_rerun_verify_in_3d(tmp_path, rerun_cli):
     np.testing.assert_allclose(rows_of(entities[f"/scene/{name}/bodies/coupler"], "Points3D:positions"),
                                run.data[["coupler_x", "coupler_y", "coupler_z"]].to_numpy(), rtol=0, atol=1e-6)
     assert f"/scene/{name}/links/loop_gap" in entities and f"/scene/{name}/links/coupler_link" in entities
+
+
+def test_the_scene_option_draws_the_bodies_in_3d(tmp_path):
+    from test_scene import _row_at, _scene, _states, _xyz
+
+    out = tmp_path / "fb.mcap"
+    assert simulate_main(["mujoco", str(FOUR_BAR), "--duration", "1", "--scene", "--out", str(out)]) == 0
+    names, rows, log_times = _states(out, "four-bar")
+    state = _row_at(names, rows, log_times)
+    scene = _scene(out, "four-bar")
+    assert 25 <= len(scene) <= 31  # at most 30 per simulated second
+    for t, entities in scene:
+        s = state(t)
+        (coupler,) = entities["bodies/coupler"].spheres
+        np.testing.assert_allclose(_xyz(coupler.pose.position), [s["coupler_x"], s["coupler_y"], s["coupler_z"]],
+                                   rtol=0, atol=1e-12)
+        (gap,) = entities["links/loop_gap"].lines
+        np.testing.assert_allclose([_xyz(p) for p in gap.points],
+                                   [[s[f"coupler_tip_{c}"] for c in "xyz"], [s[f"rocker_tip_{c}"] for c in "xyz"]],
+                                   rtol=0, atol=1e-12)
