@@ -40,11 +40,18 @@ COUPLED = """<mujoco model="coupled">
       <body name="forearm" pos="0.5 0 0"><joint name="j2" type="hinge" axis="0 1 0"/>
         <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.05" mass="1"/></body></body>
     <body name="pin" pos="0 -1 1"><joint type="ball"/><geom type="capsule" fromto="0 0 0 0 0 -0.5" size="0.05" mass="1"/></body>
+    <body name="slider1" pos="2 0 0"><joint name="s1" type="slide" axis="1 0 0"/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
+    <body name="slider2" pos="3 0 0"><joint name="s2" type="slide" axis="0 0 1"/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
   </worldbody>
+  <tendon>
+    <fixed name="t1"><joint joint="s1" coef="1"/></fixed>
+    <fixed name="t2"><joint joint="s2" coef="0.5"/></fixed>
+  </tendon>
   <equality>
     <weld name="glue" body1="a" body2="b" torquescale="2" relpose="0.3 0 0 0.9 0.1 0.2 0.3"/>
     <connect body1="pin" body2="b" anchor="0 0 -0.5"/>
     <joint name="gear" joint1="j2" joint2="j1" polycoef="0.1 -0.5 0.2 0 0"/>
+    <tendon name="belt" tendon1="t1" tendon2="t2" polycoef="0.2 2 0 0 0"/>
   </equality>
 </mujoco>"""
 
@@ -145,18 +152,25 @@ def test_weld_connect_and_joint_equalities_record_mujocos_violations(tmp_path):
     run = analyze.load(tmp_path / "coupled.mcap")
     weld = [f"glue_{c}_residual" for c in ("x", "y", "z", "rx", "ry", "rz")]
     connect = [f"equality1_{c}_residual" for c in "xyz"]  # unnamed: its generated name
-    gear = ["gear_residual"]
+    gear = ["gear_residual", "belt_residual"]
     assert all(name in run.data for name in weld + connect + gear)
-    forces = [f"glue_f{c}" for c in "xyz"] + [f"glue_t{c}" for c in "xyz"] + [f"equality1_f{c}" for c in "xyz"] + ["gear_f"]
+    forces = [f"glue_f{c}" for c in "xyz"] + [f"glue_t{c}" for c in "xyz"] + [f"equality1_f{c}" for c in "xyz"] + ["gear_f", "belt_f"]
     assert all(name in run.data for name in forces)
     coordinates = list(run.description.coordinates)
     check = mujoco.MjData(model)
     for i in (0, 57, 200):
         check.qpos[:] = run.data[coordinates].to_numpy()[i]
         mujoco.mj_forward(model, check)
-        rows = check.efc_pos[:10]  # equality rows first, in order: weld 6, connect 3, joint 1
+        rows = check.efc_pos[:11]  # equality rows first, in order: weld 6, connect 3, joint 1, tendon 1
         np.testing.assert_allclose(run.data[weld + connect + gear].to_numpy()[i], rows, rtol=0, atol=1e-12)
     assert np.abs(run.data[weld[3:]].to_numpy()).max() > 1e-4  # the relpose is off the start: it pulls
+    assert np.abs(run.data["belt_residual"]).max() > 1e-3  # the tendons start 0.2 m off their coupling
+
+
+def test_simulate_help_does_not_import_mujoco():
+    code = "import sys, simulate.cli; simulate.cli.build_parser(); print('mujoco' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.stdout.strip() == "False", done.stderr
 
 
 def test_samples_must_follow_every_step_unless_told_otherwise(tmp_path):
