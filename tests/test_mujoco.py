@@ -275,3 +275,24 @@ def test_the_scene_option_draws_the_bodies_in_3d(tmp_path):
         np.testing.assert_allclose([_xyz(p) for p in gap.points],
                                    [[s[f"coupler_tip_{c}"] for c in "xyz"], [s[f"rocker_tip_{c}"] for c in "xyz"]],
                                    rtol=0, atol=1e-12)
+
+
+def test_where_other_constraint_rows_come_and_go_the_reactions_are_still_the_equalitys(tmp_path):
+    """A joint limit the rocker runs into: limit rows appear after the equality's, and the
+    arena moves; the equality forces are read at each sample then."""
+    text = FOUR_BAR.read_text().replace('<joint name="rocker" ref="1.3097786178893278"/>',
+                                        '<joint name="rocker" ref="1.3097786178893278" limited="true" range="1.2 2"/>')
+    model = load_model(write(tmp_path, text, "limited.xml"))
+    steps = 1500
+    run_loop(model, tmp_path / "limited.mcap", steps)
+    run = analyze.load(tmp_path / "limited.mcap")
+    again = mujoco.MjData(model)
+    forces, limited = np.empty((steps + 1, 3)), 0
+    for i in range(steps + 1):
+        mujoco.mj_forward(model, again)
+        forces[i] = again.efc_force[:3]
+        limited += again.nefc > 3
+        mujoco.mj_step(model, again)
+    assert limited > 10  # the limit's rows came
+    np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy(), forces, rtol=1e-12, atol=1e-9)
+    assert run.description.extras and not run.description.extras[0].conserved  # a limit is not conservative
