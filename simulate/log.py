@@ -194,7 +194,8 @@ class Recorder:
     by its ``with`` block (or ``close``). ``stats`` (steps, nfev, wall_time_s...) go to the run
     metadata as ``stats.<name>``, the cost the report shows; ``path`` is where the file is."""
 
-    def __init__(self, path: Path, description: dict, parameters: dict[str, float], simulator: Simulator):
+    def __init__(self, path: Path, description: dict, parameters: dict[str, float], simulator: Simulator,
+                 scene: bool = False):
         from simulate.recording import McapRecorder  # mcap and protobuf: only to write
 
         self.description, self.simulator, self.parameters = description, simulator, parameters
@@ -217,7 +218,12 @@ class Recorder:
         self._nq, self._nv, self._nr, self._nm = roles.values()  # append's checks, without a lookup
         self._q, self._v, self._r, self._m = self._buffers.values()
         record = {"description": json.dumps(description, sort_keys=True)} | _parameter_entries(parameters)
-        self._recorder = McapRecorder(path, description["name"], self.fields, record)
+        drawing = None
+        if scene:  # the Foxglove scene (docs/foxglove.md); the run's length is not known yet
+            from simulate.scene import SceneStream
+
+            drawing = SceneStream(description["name"], description, self.fields, parameters, None)
+        self._recorder = McapRecorder(path, description["name"], self.fields, record, drawing)
         self.path = path
 
     # -- samples -----------------------------------------------------------------------------
@@ -404,10 +410,11 @@ def _parameter_entries(parameters: Mapping[str, float]) -> dict[str, str]:
 
 
 def open_recording(path, model, *, simulator: Simulator, overwrite: bool = False,
-                   parameters: Mapping[str, float] | None = None) -> Recorder:
+                   parameters: Mapping[str, float] | None = None, scene: bool = False) -> Recorder:
     """Open ``path`` (``.mcap``) to record a run of ``model``: a ``Description``, a declared
     ``Mechanism`` or a built-in model's name, with ``parameters`` overriding its values.
-    An existing file is replaced only with ``overwrite=True``. Use it as a context manager:
+    An existing file is replaced only with ``overwrite=True``; ``scene``: also the Foxglove
+    scene channel ``/<model>/scene`` (as ``simulate --scene``). Use it as a context manager:
     leaving the block writes the file whole, an exception leaves nothing."""
     if not isinstance(simulator, Simulator):
         raise UsageError(f"simulator must be a simulate.Simulator, got {type(simulator).__name__}")
@@ -429,7 +436,7 @@ def open_recording(path, model, *, simulator: Simulator, overwrite: bool = False
     check_writable(path)
     if path.exists() and not overwrite:
         raise UsageError(f"{str(path)!r} exists: pass overwrite=True to replace it")
-    return Recorder(path, description, values, simulator)
+    return Recorder(path, description, values, simulator, scene)
 
 
 def _description_of(model) -> dict:

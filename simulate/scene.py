@@ -92,11 +92,17 @@ class SceneGeometry:
 
 class Decimator:
     """Picks the scene's samples from the run's blocks of rows as they come: the first sample
-    of each ``interval``-long slot of simulated time, and (``last``) the run's last sample."""
+    of each ``interval``-long slot of simulated time, and (``last``) the run's last sample.
+    Without a ``duration`` (a loop of the user's, ``simulate.open_recording``), the interval
+    starts at 1/RATE and doubles whenever more than MAX_MESSAGES are kept: the first kept
+    sample of each doubled slot is the first sample of that slot, so the result is the one
+    the final interval would have picked."""
 
-    def __init__(self, duration: float):
-        self.interval = max(1.0 / RATE, duration / MAX_MESSAGES)
+    def __init__(self, duration: float | None):
+        self.interval = 1.0 / RATE if duration is None else max(1.0 / RATE, duration / MAX_MESSAGES)
+        self.adapts = duration is None
         self.kept: list[np.ndarray] = []
+        self._count = 0
         self._slot = -math.inf
         self._last: np.ndarray | None = None
 
@@ -107,8 +113,16 @@ class Decimator:
         new = np.diff(np.concatenate(([self._slot], slots))) > 0
         if new.any():
             self.kept.append(rows[new].copy())
+            self._count += int(new.sum())
         self._slot = max(self._slot, float(slots[-1]))
         self._last = rows[-1].copy()
+        while self.adapts and self._count > MAX_MESSAGES:
+            self.interval *= 2
+            kept = np.concatenate(self.kept)
+            slots = np.floor(kept[:, 0] / self.interval)
+            self.kept = [kept[np.diff(np.concatenate(([-math.inf], slots))) > 0]]
+            self._count = len(self.kept[0])
+            self._slot = float(slots[-1])
 
     def rows(self) -> np.ndarray:
         """Every kept sample, the run's last one included, in time order."""
@@ -125,7 +139,7 @@ class SceneStream:
     message_class = SceneUpdate
 
     def __init__(self, model_name: str, description: Mapping | None, fields: Sequence[str],
-                 parameters: Mapping[str, float], duration: float):
+                 parameters: Mapping[str, float], duration: float | None):
         self.topic = topic(model_name)
         self.fields = tuple(fields)
         self.geometry = SceneGeometry(description, fields, parameters)

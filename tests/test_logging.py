@@ -302,3 +302,33 @@ def test_the_docs_example_runs_as_written(tmp_path):
         for line in filter(None, expected):
             want = " ".join(line.removesuffix("...").split())
             assert any(got.startswith(want) for got in shown), (command, line, shown)
+
+
+def test_a_logged_run_carries_a_foxglove_scene_in_3d(tmp_path):
+    """scene=True: the /<model>/scene channel of simulate --scene, drawn from the description's
+    three-formula points (a point on a helix), decoded by the plain reader."""
+    from plain_mcap import decode_topic
+
+    description = Description(
+        name="helix", coordinates={"phi": "rad", "h": "m"}, velocities={"w": "rad/s", "vh": "m/s"},
+        geometry={"points": {"axis": ["0", "0", "h"], "tip": ["cos(phi)", "sin(phi)", "h"]},
+                  "links": [("arm", "axis", "tip")], "bodies": ["tip"], "trails": ["tip"],
+                  "arrows": {"inward": ("tip", ["-cos(phi)", "-sin(phi)", "0"])}})
+    T = np.arange(2000) * 0.01
+    Q, V = np.column_stack([1.5 * T, 0.1 * T]), np.tile([1.5, 0.1], (len(T), 1))
+    path = tmp_path / "helix.mcap"
+    with open_recording(path, description, simulator=Simulator("by-hand"), scene=True) as rec:
+        rec.append_block(T, Q, V)
+    _, messages = decode_topic(path, "/helix/scene")
+    assert 20 * 30 <= len(messages) <= 20 * 30 + 2  # 30 a second, and the last sample
+    for log_time, message in messages:
+        i = int(np.flatnonzero(np.rint(T * 1e9) == log_time)[0])
+        entities = {e.id: e for e in message.entities}
+        tip = np.array([np.cos(Q[i, 0]), np.sin(Q[i, 0]), Q[i, 1]])
+        position = entities["bodies/tip"].spheres[0].pose.position
+        np.testing.assert_allclose([position.x, position.y, position.z], tip, atol=1e-12)
+        arrow = entities["arrows/inward"].arrows[0]
+        w, x, y, z = (getattr(arrow.pose.orientation, c) for c in "wxyz")
+        along = [1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)]  # the turned x axis
+        np.testing.assert_allclose(along, [-tip[0], -tip[1], 0], atol=1e-9)
+    assert analyze.load(path).data["h"].tolist() == Q[:, 1].tolist()

@@ -279,6 +279,24 @@ def test_a_long_run_writes_a_bounded_number_of_scene_messages():
     assert np.all(np.diff(np.floor(kept[:-1, 0] / (duration / MAX_MESSAGES))) > 0)
 
 
+def test_a_run_of_unknown_length_is_decimated_as_its_final_interval_would_be():
+    """A loop recorded through simulate.open_recording does not say how long it will run: the
+    interval doubles as samples come, and what is kept is exactly the first sample of each
+    slot of the final interval (and the last sample), at most MAX_MESSAGES of them."""
+    duration, n = 1e4, 10**6
+    decimator = Decimator(None)
+    t = np.linspace(0.0, duration, n)
+    for block in np.array_split(np.column_stack([t, np.sin(t)]), 300):
+        decimator.take(block)
+    kept = decimator.rows()
+    assert decimator.interval == 2 ** round(math.log2(decimator.interval * RATE)) / RATE > duration / MAX_MESSAGES
+    slots = np.floor(t / decimator.interval)
+    first = np.concatenate(([True], slots[1:] > slots[:-1]))
+    first[-1] = True
+    np.testing.assert_array_equal(kept[:, 0], t[first])
+    assert len(kept) <= MAX_MESSAGES + 1
+
+
 def test_a_model_without_geometry_is_refused_in_one_line():
     model = MODELS["pendulum"]
     with pytest.raises(UsageError, match="pendulum does not have"):
