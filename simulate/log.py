@@ -90,6 +90,8 @@ class Description:
             units |= {name: str(unit) for name, unit in mapping.items() if unit}
         parameters = []
         for name, value in self.parameters.items():
+            if isinstance(value, (tuple, list)) and len(value) != 2:
+                raise UsageError(f"description parameter {name!r}: must be (value, unit) or a value, got {value!r}")
             value, unit = value if isinstance(value, (tuple, list)) else (value, "")
             if not (_is_number(value) and math.isfinite(float(value))):
                 raise UsageError(f"description parameter {name!r}: its value must be a finite number, got {value!r}")
@@ -179,10 +181,16 @@ def _geometry(geometry: Mapping | None) -> dict:
     for name, arrow in (geometry.get("arrows") or {}).items():
         if not isinstance(arrow, (tuple, list)) or len(arrow) != 2:
             raise UsageError(f"description geometry arrow {name!r}: must be (point, formulas), got {arrow!r}")
-        arrows.append({"name": name, "at": arrow[0], "vector": [_formula(e) for e in arrow[1]]})
-    return {"points": {name: [_formula(e) for e in xyz] for name, xyz in geometry["points"].items()},
+        arrows.append({"name": name, "at": arrow[0], "vector": _formulas_of(f"arrow {name!r}", arrow[1])})
+    return {"points": {name: _formulas_of(f"point {name!r}", xyz) for name, xyz in geometry["points"].items()},
             "links": links, "bodies": list(geometry.get("bodies", ())), "trails": list(geometry.get("trails", ())),
             "arrows": arrows, "size": _formula(geometry.get("size", "1")), "y_down": bool(geometry.get("y_down", False))}
+
+
+def _formulas_of(where: str, values) -> list[str]:
+    if not isinstance(values, (tuple, list)):
+        raise UsageError(f"description geometry {where}: must be 2 or 3 formulas (x, y[, z]), got {values!r}")
+    return [_formula(e) for e in values]
 
 
 def _is_number(value) -> bool:

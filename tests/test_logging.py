@@ -203,6 +203,8 @@ def test_an_existing_file_is_refused_without_overwrite(recorded, tmp_path):
     ({"measured": {"x": "m"}}, r"a field has two roles"),
     ({"geometry": {"points": {"a": ["0", "0"], "b": ["x", "y", "0"]}}}, r"points.b: must be \[x, y\], two formulas"),
     ({"geometry": {"points": {"a": ["0", "0"]}, "bodies": ["b"]}}, r"no point 'b'"),
+    ({"geometry": {"points": {"a": 5}}}, r"geometry point 'a': must be 2 or 3 formulas"),
+    ({"parameters": {"length": (1.0, "m", "rod")}}, r"parameter 'length': must be \(value, unit\) or a value"),
 ])
 def test_a_bad_description_is_one_line_naming_it(change, message):
     with pytest.raises(UsageError, match=message) as error:
