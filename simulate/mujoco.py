@@ -457,7 +457,9 @@ class MujocoRecorder:
 
     def sample(self) -> None:
         """After an mj_step: the state now (its derived quantities come with the next sample).
-        (Each recorder replaces this with a closure doing the same: see ``_sampler``.)"""
+        Each recorder has its own ``sample``, a closure (``_sampler``): ``rec.sample()`` calls
+        it directly; this is for a call through the class."""
+        vars(self)["sample"]()
 
     def _sampler(self):
         """``sample`` as a closure, positional arguments only: at a few microseconds per call,

@@ -175,6 +175,11 @@ def test_simulate_help_does_not_import_mujoco():
 
 def test_samples_must_follow_every_step_unless_told_otherwise(tmp_path):
     model = load_model(FOUR_BAR)
+    data = mujoco.MjData(model)
+    with MujocoRecorder(model, data, tmp_path / "unbound.mcap") as rec:
+        mujoco.mj_step(model, data)
+        MujocoRecorder.sample(rec)  # through the class: the same
+    assert len(analyze.load(tmp_path / "unbound.mcap").data) == 2
     with pytest.raises(UsageError, match="every single mj_step"):
         run_loop(model, tmp_path / "skip.mcap", 40, every=2)
     assert not (tmp_path / "skip.mcap").exists()
