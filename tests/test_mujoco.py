@@ -301,3 +301,17 @@ def test_where_other_constraint_rows_come_and_go_the_reactions_are_still_the_equ
     assert limited > 10  # the limit's rows came
     np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy(), forces, rtol=1e-12, atol=1e-9)
     assert run.description.extras and not run.description.extras[0].conserved  # a limit is not conservative
+
+
+def test_the_docs_example_runs_as_written(tmp_path):
+    import re
+    import shutil
+
+    (example,) = re.findall(r"## Your own loop\n\n```python\n(.*?)```", (ROOT / "docs/mujoco.md").read_text(), re.S)
+    (tmp_path / "examples").mkdir()
+    shutil.copy(FOUR_BAR, tmp_path / "examples")
+    done = subprocess.run([sys.executable, "-c", example], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+    run = analyze.load(tmp_path / "runs/mine.mcap")
+    assert len(run.data) == 10_001 and run.description.mechanism == "four-bar"
