@@ -26,6 +26,7 @@ import numpy as np
 
 MAX_LENGTH = 20_000  # characters: a model's formulas are a few hundred; more is not a formula
 MAX_NODES = 5_000
+MAX_INTEGER = int(np.finfo(float).max)  # 309 digits: beyond, an integer has no float
 
 FUNCTIONS = {
     "sin": np.sin, "cos": np.cos, "tan": np.tan, "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan,
@@ -59,7 +60,7 @@ class Expression:
         a float array of that length (a constant expression is broadcast)."""
         missing = sorted(self.names - values.keys())
         if missing:
-            raise ExpressionError(f"expression {self.text!r}: unknown name {', '.join(map(repr, missing))}")
+            raise ExpressionError(f"expression {_quoted(self.text)}: unknown name {', '.join(map(repr, missing))}")
         with np.errstate(all="ignore"):
             result = _walk(self.tree, values)
         if size is None:
@@ -70,27 +71,33 @@ class Expression:
 def parse(text: str, names: Collection[str] | None = None) -> Expression:
     """Parse and validate ``text``; with ``names``, every free name must be among them."""
     if not isinstance(text, str):
-        raise ExpressionError(f"an expression must be a string, got {text!r}")
+        raise ExpressionError(f"an expression must be a string, got {repr(text)[:80]}")
     if len(text) > MAX_LENGTH:
         raise ExpressionError(f"expression of {len(text)} characters is longer than {MAX_LENGTH}")
     try:
         tree = ast.parse(text.strip(), mode="eval").body
     except (SyntaxError, ValueError, RecursionError, MemoryError) as error:
-        detail = getattr(error, "msg", None) or type(error).__name__
-        raise ExpressionError(f"expression {text!r} is not valid: {detail}") from None
+        detail = getattr(error, "msg", None) or str(error) or "nested too deeply"  # MemoryError: the parser's stack
+        detail = detail.split(";")[0][:120]  # Python's advice on its integer-string limit is not ours to give
+        raise ExpressionError(f"expression {_quoted(text)} is not valid: {detail}") from None
     used: set[str] = set()
     nodes = list(ast.walk(tree))
     if len(nodes) > MAX_NODES:
-        raise ExpressionError(f"expression {text[:60]!r}... has more than {MAX_NODES} terms")
+        raise ExpressionError(f"expression {_quoted(text)} has more than {MAX_NODES} terms")
     callees = {id(node.func) for node in nodes if isinstance(node, ast.Call)}
     for node in nodes:
         _check(node, text, used, id(node) in callees)
     if names is not None:
         unknown = sorted(used - set(names))
         if unknown:
-            raise ExpressionError(f"expression {text!r}: unknown name {', '.join(map(repr, unknown))}"
+            raise ExpressionError(f"expression {_quoted(text)}: unknown name {', '.join(map(repr, unknown))}"
                                   f" (known: {', '.join(sorted(names))})")
     return Expression(text, tree, frozenset(used))
+
+
+def _quoted(text: str, most: int = 80) -> str:
+    """``text`` quoted for a message, cut to ``most`` characters: a message is one short line."""
+    return repr(text) if len(text) <= most else f"{text[:most]!r}... ({len(text)} characters)"
 
 
 def evaluate(text: str, values: Mapping[str, float | np.ndarray], size: int | None = None):
@@ -104,10 +111,13 @@ NODE_NAMES = {ast.Attribute: "attribute access", ast.Subscript: "subscripting", 
 
 
 def _check(node: ast.AST, text: str, used: set[str], called: bool) -> None:
-    refuse = lambda what: ExpressionError(f"expression {text!r}: {what} is not allowed")  # noqa: E731
+    refuse = lambda what: ExpressionError(f"expression {_quoted(text)}: {what} is not allowed")  # noqa: E731
     if isinstance(node, ast.Constant):
         if type(node.value) not in (int, float):
-            raise refuse(f"the constant {node.value!r}")
+            raise refuse(f"the constant {repr(node.value)[:80]}")
+        if type(node.value) is int and abs(node.value) > MAX_INTEGER:  # a float would overflow
+            raise ExpressionError(f"expression {_quoted(text)}: an integer of {len(str(node.value))} digits "
+                                  "is beyond a float's range")
     elif isinstance(node, ast.Name):
         if node.id.startswith("_"):
             raise refuse(f"the name {node.id!r}")
@@ -135,19 +145,35 @@ def _check(node: ast.AST, text: str, used: set[str], called: bool) -> None:
         raise refuse(NODE_NAMES.get(type(node), f"a {type(node).__name__} expression"))
 
 
-def _walk(node: ast.expr, values: Mapping[str, float | np.ndarray]):
-    if isinstance(node, ast.Constant):
-        return np.float64(node.value)
-    if isinstance(node, ast.Name):
-        if node.id in CONSTANTS:
-            return CONSTANTS[node.id]
-        value = values[node.id]
-        return value if isinstance(value, np.ndarray) else np.float64(value)
-    if isinstance(node, ast.BinOp):
-        return BINARY[type(node.op)](_walk(node.left, values), _walk(node.right, values))
-    if isinstance(node, ast.UnaryOp):
-        return UNARY[type(node.op)](_walk(node.operand, values))
-    return FUNCTIONS[node.func.id](*(_walk(arg, values) for arg in node.args))  # ast.Call, checked by parse
+def _walk(root: ast.expr, values: Mapping[str, float | np.ndarray]):
+    """The tree's value, walked with a stack of its own rather than Python's: a formula
+    nested a thousand deep (a flat sum of a thousand terms is one) evaluates like any other."""
+    results: list = []
+    pending: list[tuple[ast.expr, bool]] = [(root, False)]
+    while pending:
+        node, children_done = pending.pop()
+        if isinstance(node, ast.Constant):
+            results.append(np.float64(node.value))
+            continue
+        if isinstance(node, ast.Name):
+            value = CONSTANTS[node.id] if node.id in CONSTANTS else values[node.id]
+            results.append(value if isinstance(value, np.ndarray) else np.float64(value))
+            continue
+        children = ((node.left, node.right) if isinstance(node, ast.BinOp) else
+                    (node.operand,) if isinstance(node, ast.UnaryOp) else node.args)  # ast.Call, checked by parse
+        if not children_done:
+            pending.append((node, True))
+            pending.extend((child, False) for child in reversed(children))
+            continue
+        arguments = results[len(results) - len(children):]
+        del results[len(results) - len(children):]
+        if isinstance(node, ast.BinOp):
+            results.append(BINARY[type(node.op)](*arguments))
+        elif isinstance(node, ast.UnaryOp):
+            results.append(UNARY[type(node.op)](*arguments))
+        else:
+            results.append(FUNCTIONS[node.func.id](*arguments))
+    return results[0]
 
 
 __all__ = ["Expression", "ExpressionError", "parse", "evaluate", "FUNCTIONS", "CONSTANTS"]

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from test_any_model import DESCRIPTION, RUN, crafted, dumbbell, write
 
 from simulate.models import loader
@@ -260,3 +262,66 @@ def test_under_the_plugin_a_bound_that_selects_nothing_is_a_failing_item(recordi
     assert "1 failed, 2 passed" in result.stdout and "bound[2]: selects no recording (model = 'pendulm'" in result.stdout
     missing = pytest_in(tmp_path, "--driftlab-bounds", bounds)
     assert missing.returncode == 4 and "--driftlab-bounds needs --driftlab-recordings" in missing.stderr
+
+
+# -- 5: formulas nested deep, long or with huge numbers ------------------------------------------
+
+SHAPES = {
+    "nested minus": lambda n: "-" * n + "x1",
+    "minus in parentheses": lambda n: "-(" * n + "x1" + ")" * n,
+    "power tower": lambda n: "**".join(["x1"] * n),
+    "flat sum": lambda n: " + ".join(["x1"] * n),
+    "nested calls": lambda n: "sin(" * n + "x1" + ")" * n,
+    "integer": lambda n: "1" * n + " * x1",
+}
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shape=st.sampled_from(sorted(SHAPES)), n=st.integers(1, 6000))
+def test_any_nesting_or_size_of_formula_evaluates_or_is_one_clear_error(shape, n):
+    from analyze.expressions import ExpressionError, parse
+
+    text = SHAPES[shape](n)
+    try:
+        values = parse(text).evaluate({"x1": np.linspace(0.5, 1.5, 4)}, 4)
+    except ExpressionError as error:
+        message = str(error)
+        assert len(message) < 300 and "\n" not in message, message
+    else:
+        assert values.shape == (4,)
+
+
+HUGE_INTEGER = "1" + "0" * 400
+DEEP = {"rod_residual": "-" * 1000 + "((x2 - x1)**2 + (y2 - y1)**2 - L**2)",
+        "tower": "**".join(["x1"] * 1000), "sum": " + ".join(["x1"] * 1000)}
+
+
+def test_a_recording_whose_formula_is_too_large_is_skipped_and_deep_ones_are_measured(tmp_path, capsys):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    t = np.linspace(0, 4, 41)
+    write(folder / "good.mcap", dumbbell(t, 1e-6), run=RUN)
+    write(folder / "huge.mcap", dumbbell(t, 1e-6), run=RUN,
+          description=crafted(lambda d: d["residuals"][0].update(expression=f"{HUGE_INTEGER} * x1")))
+
+    def deep(d):
+        d["residuals"][0].update(expression=DEEP["rod_residual"])
+        d["extras"][0].update(expression=DEEP["sum"])
+        d["geometry"]["points"]["centre"] = [DEEP["tower"], DEEP["sum"]]
+    write(folder / "deep.mcap", dumbbell(t, 1e-6), run=RUN, description=crafted(deep))
+    code, out, err = analyze_main(capsys, "report", folder, "--out", tmp_path / "report")
+    assert code == 4 and "huge.mcap" in err and "integer of 401 digits" in err and len(err.splitlines()) == 1, err
+    assert (tmp_path / "report/report.html").exists()
+    code, out, err = analyze_main(capsys, "summary", folder / "deep.mcap", "--json")
+    import json
+    (entry,) = json.loads(out)
+    assert code == 0 and entry["residuals"]["rod_residual"]["max"] > 0
+    code, out, err = analyze_main(capsys, "replay", folder / "deep.mcap", "--rrd", tmp_path / "deep.rrd")
+    assert code == 0, err
+    bounds = tmp_path / "b.toml"
+    bounds.write_text(f'[[bound]]\nmodel = "dumbbell"\nresidual = "*"\nmax = "{DEEP["sum"].replace("x1", "rtol")}"\n')
+    code, out, err = analyze_main(capsys, "check", folder / "deep.mcap", "--bounds", bounds)
+    assert code in (0, 1) and "checks on 1 of 1 recordings" in out and err == "", err  # measured, against 1000 rtol
+    bounds.write_text(f'[[bound]]\nmodel = "dumbbell"\nresidual = "*"\nmax = "{HUGE_INTEGER}"\n')
+    code, out, err = analyze_main(capsys, "check", folder / "deep.mcap", "--bounds", bounds)
+    assert code == 2 and len(err.splitlines()) == 1 and "bound[1].max" in err and "401 digits" in err, err
