@@ -62,10 +62,23 @@ def view(recording: Recording, drift: Drift, label: str | None = None) -> RunVie
                    rtol=recording.metadata.get("rtol", ""),
                    t_end=float(recording.data["t"].iloc[-1]) if len(recording.data) else 0.0,
                    residuals=drift.curves, tension_error=drift.tension_curve,
-                   coordinates={c: recording.data[c].to_numpy()[rows].copy() for c in columns},
-                   paths={point: tuple(evaluate(recording, xy, rows) for xy in geometry.points[point])
+                   coordinates={c: _finite(recording.data[c].to_numpy()[rows]) for c in columns},
+                   paths={point: tuple(_finite(evaluate(recording, xy, rows)) for xy in geometry.points[point])
                           for point in geometry.trails},
                    units=dict(description.units), y_down=geometry.y_down)
+
+
+DRAWABLE = 1e100  # beyond, a value is left out of a figure: matplotlib's axis arithmetic overflows near 1e308
+
+
+def _finite(values: np.ndarray) -> np.ndarray:
+    """A copy with what no axis can show (infinities, magnitudes beyond ``DRAWABLE``) as
+    NaN, which matplotlib leaves out: a point that evaluates to 1e308 * 10 would set an axis
+    range it refuses to draw, and the whole report with it."""
+    values = np.array(values, dtype=float)
+    with np.errstate(invalid="ignore"):
+        values[~(np.abs(values) <= DRAWABLE)] = np.nan
+    return values
 
 
 def variant(entry_or_rec: dict | Recording) -> str:

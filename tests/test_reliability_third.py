@@ -325,3 +325,16 @@ def test_a_recording_whose_formula_is_too_large_is_skipped_and_deep_ones_are_mea
     bounds.write_text(f'[[bound]]\nmodel = "dumbbell"\nresidual = "*"\nmax = "{HUGE_INTEGER}"\n')
     code, out, err = analyze_main(capsys, "check", folder / "deep.mcap", "--bounds", bounds)
     assert code == 2 and len(err.splitlines()) == 1 and "bound[1].max" in err and "401 digits" in err, err
+
+
+# -- 6: geometry that evaluates to infinity -----------------------------------------------------
+
+
+def test_a_point_that_evaluates_to_infinity_leaves_the_figures_drawn(tmp_path, capsys):
+    def infinite(d):
+        d["geometry"]["points"]["centre"] = ["1e308 * x1 * 10", "(y1 + y2)/2"]  # +-inf where x1 != 0
+    path = write(tmp_path / "inf.mcap", dumbbell(np.linspace(0, 4, 41), 1e-6), run=RUN, description=crafted(infinite))
+    code, out, err = analyze_main(capsys, "report", path, "--out", tmp_path / "report")
+    assert code == 0, err
+    figures = sorted(p.name for p in (tmp_path / "report/figures").iterdir())
+    assert any("trajector" in name for name in figures), figures
