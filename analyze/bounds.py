@@ -40,7 +40,7 @@ import pandas as pd
 
 from analyze.drift import Drift, measure, residuals
 from analyze.expressions import Expression, ExpressionError, parse
-from analyze.output import OutputError, printable, write_atomic
+from analyze.output import OutputError, printable, shown, write_atomic
 from analyze.recordings import Recording, load
 
 SELECTORS = ("model", "formulation", "method", "backend")  # each: a value of the run record, or "*"
@@ -143,6 +143,8 @@ def load_bounds(path: str | Path) -> list[Bound]:
         raise BoundsError(f"{path}: cannot read: {error.strerror}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise BoundsError(f"{path}: not valid TOML: {error}") from None
+    except RecursionError:  # tomllib parses nested arrays and tables by recursion
+        raise BoundsError(f"{path}: not valid TOML: nested too deeply") from None
     unknown = sorted(set(table) - {"bound"})
     if unknown:
         raise BoundsError(f"{path}: unknown key {unknown[0]!r} (a bounds file holds [[bound]] tables)")
@@ -162,14 +164,14 @@ def parse_bound(row: Mapping, source: str, number: int) -> Bound:
         raise BoundsError(f"{where}: unknown key {unknown[0]!r} (known: {', '.join(KEYS)})")
     for key in (*SELECTORS, "residual", "expect", "why"):
         if key in row and not (isinstance(row[key], str) and row[key]):
-            raise BoundsError(f"{where}.{key}: must be a non-empty string, got {row[key]!r}")
+            raise BoundsError(f"{where}.{key}: must be a non-empty string, got {shown(row[key])}")
     if "model" not in row:
         raise BoundsError(f"{where}: no 'model' (a model's name, or \"*\" for any)")
     if not isinstance(row.get("may_match_nothing", False), bool):
-        raise BoundsError(f"{where}.may_match_nothing: must be true or false, got {row['may_match_nothing']!r}")
+        raise BoundsError(f"{where}.may_match_nothing: must be true or false, got {shown(row['may_match_nothing'])}")
     expect = row.get("expect", "ok")
     if expect not in ("ok", "failed"):
-        raise BoundsError(f"{where}.expect: must be \"ok\" or \"failed\", got {expect!r}")
+        raise BoundsError(f"{where}.expect: must be \"ok\" or \"failed\", got {shown(expect)}")
     limits = tuple((key, _limit(key, row[key], f"{where}.{key}")) for key in QUANTITIES if key in row)
     residual = row.get("residual")
     _check_limits(where, expect, residual, [key for key, _ in limits])
@@ -205,7 +207,7 @@ def _limit(key: str, value, where: str) -> Expression | float:
 def _expression_limit(value, where: str) -> Expression:
     """Parsed now, evaluated per run; a constant one is checked now."""
     if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise BoundsError(f"{where}: must be a number or an expression string, got {value!r}")
+        raise BoundsError(f"{where}: must be a number or an expression string, got {shown(value)}")
     try:
         expression = parse(value if isinstance(value, str) else repr(float(value)), names=EXPRESSION_NAMES)
     except ExpressionError as error:
@@ -219,7 +221,7 @@ def _number_limit(value, where: str, factor: bool) -> float:
     """An exponent (any finite number) or a factor (> 0)."""
     if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value) \
             or (factor and value <= 0):
-        raise BoundsError(f"{where}: must be a finite number{' > 0' if factor else ''}, got {value!r}")
+        raise BoundsError(f"{where}: must be a finite number{' > 0' if factor else ''}, got {shown(value)}")
     return float(value)
 
 
@@ -234,17 +236,17 @@ def _limit_value(expression: Expression, values: Mapping[str, float], where: str
 
 def _options(table, where: str) -> tuple[tuple[str, str | float], ...]:
     if not isinstance(table, Mapping):
-        raise BoundsError(f"{where}: must be a table of option = value, got {table!r}")
+        raise BoundsError(f"{where}: must be a table of option = value, got {shown(table)}")
     for name, value in table.items():
         if isinstance(value, bool) or not isinstance(value, (str, int, float)):
-            raise BoundsError(f"{where}.{name}: must be a string or a number, got {value!r}")
+            raise BoundsError(f"{where}.{name}: must be a string or a number, got {shown(value)}")
     return tuple((name, value if isinstance(value, str) else float(value)) for name, value in sorted(table.items()))
 
 
 def _rtols(value, where: str) -> tuple[float, ...]:
     values = value if isinstance(value, list) else [value]
     if not values or any(isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0 for v in values):
-        raise BoundsError(f"{where}: must be a tolerance or a list of them (numbers > 0), got {value!r}")
+        raise BoundsError(f"{where}: must be a tolerance or a list of them (numbers > 0), got {shown(value)}")
     return tuple(float(v) for v in values)
 
 

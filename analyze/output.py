@@ -21,6 +21,16 @@ def printable(text: object) -> str:
     return _CONTROL.sub(lambda m: f"\\x{ord(m[0]):02x}" if ord(m[0]) < 0x100 else f"\\u{ord(m[0]):04x}", str(text))
 
 
+def shown(value: object) -> str:
+    """``repr(value)`` for a message, its nesting and length bounded (``reprlib``): a value
+    from a file may be nested thousands deep, or hold a million items."""
+    import reprlib
+
+    bounded = reprlib.Repr()
+    bounded.maxlevel, bounded.maxstring, bounded.maxother, bounded.maxlong = 3, 60, 60, 40
+    return bounded.repr(value)
+
+
 class OutputError(ValueError):
     """The output folder cannot be written; the message names it."""
 

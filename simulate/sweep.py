@@ -48,6 +48,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from analyze.locked_files import write_atomically
+from analyze.output import shown
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS, distinct_models, get_model, is_model_file
@@ -86,6 +87,8 @@ def load(path: str | Path) -> list[Point]:
         raise UsageError(f"{str(path)!r}: cannot read: {error.strerror}") from None  # (a folder's name may be "")
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as error:
         raise UsageError(f"{path.name}: invalid TOML: {error}") from None
+    except RecursionError:  # tomllib parses nested arrays and tables by recursion
+        raise UsageError(f"{path.name}: invalid TOML: nested too deeply") from None
     try:
         return _points(config, path.parent)
     except UsageError as error:
@@ -102,7 +105,7 @@ def _points(config: dict, folder: Path) -> list[Point]:
         raise UsageError("[sweep] models: missing (a list of: " + ", ".join(MODELS) + ")")
     for value in axes.get("formulations", ()):
         if value not in FORMULATIONS:
-            raise UsageError(f"[sweep] formulations: unknown formulation {value!r} (known: {', '.join(FORMULATIONS)})")
+            raise UsageError(f"[sweep] formulations: unknown formulation {shown(value)} (known: {', '.join(FORMULATIONS)})")
     names = [_model(name, folder) for name in axes.pop("models")]
     models = {model.name: name for name, model in zip(names, distinct_models(names, "[sweep] models"))}
     formulations = axes.pop("formulations", ["acceleration"])
@@ -143,7 +146,7 @@ def _option_names(formulation: str) -> set[str]:
 def _section(name: str, section, types: dict) -> dict[str, list]:
     """A section's keys as lists of values (a scalar is a list of one), checked against ``types``."""
     if not isinstance(section, dict):
-        raise UsageError(f"{name}: must be a section [{name}], got {section!r}")
+        raise UsageError(f"{name}: must be a section [{name}], got {shown(section)}")
     axes = {}
     for key, raw in section.items():
         if key not in types:
@@ -158,13 +161,17 @@ def _section(name: str, section, types: dict) -> dict[str, list]:
 def _typed(where: str, value, kind: type):
     if kind is str:
         if not isinstance(value, str):
-            raise UsageError(f"{where}: must be a string, got {value!r}")
+            raise UsageError(f"{where}: must be a string, got {shown(value)}")
         return value
     if isinstance(value, bool) or not isinstance(value, int | float):
-        raise UsageError(f"{where}: must be a number, got {value!r}")
-    if not math.isfinite(value):
+        raise UsageError(f"{where}: must be a number, got {shown(value)}")
+    try:
+        number = float(value)
+    except OverflowError:  # an integer of hundreds of digits
+        raise UsageError(f"{where}: an integer of {len(str(abs(value)))} digits is beyond a float's range") from None
+    if not math.isfinite(number):
         raise UsageError(f"{where}: must be a finite number, got {value!r}")
-    return float(value)
+    return number
 
 
 def _model_points(model_name: str, formulations: list[str], shared: dict, section) -> list[Point]:

@@ -338,3 +338,26 @@ def test_a_point_that_evaluates_to_infinity_leaves_the_figures_drawn(tmp_path, c
     assert code == 0, err
     figures = sorted(p.name for p in (tmp_path / "report/figures").iterdir())
     assert any("trajector" in name for name in figures), figures
+
+
+# -- 8: TOML nested thousands deep, numbers of hundreds of digits -------------------------------
+
+NESTED = "[" * 3000 + "]" * 3000
+
+
+def test_toml_nested_thousands_deep_and_huge_numbers_are_one_line_errors(recordings, tmp_path, capsys):
+    bounds = tmp_path / "deep.toml"
+    bounds.write_text(f"{BOUNDS}why = {NESTED}\n")
+    code, out, err = analyze_main(capsys, "check", recordings, "--bounds", bounds)
+    assert code == 2 and err == f"analyze: error: {bounds}: not valid TOML: nested too deeply\n", err
+    result = pytest_in(tmp_path, "--driftlab-bounds", bounds, "--driftlab-recordings", recordings, "-q")
+    assert result.returncode == 2 and "nested too deeply" in result.stdout and "RecursionError" not in result.stdout
+    sweep = tmp_path / "sweep.toml"
+    for text, named in ((f'[sweep]\nmodels = ["pendulum"]\nrtol = {NESTED}\n', "nested too deeply"),
+                        (f'[sweep]\nmodels = ["pendulum"]\nrtol = {"1" * 400}\n', "[sweep] rtol: an integer of 400"),
+                        (f'[sweep]\nmodels = ["pendulum"]\n[pendulum]\nv0 = [{"[" * 60 + "1" + "]" * 60}]\n',
+                         "[pendulum] v0: must be a number, got [[[[...]]]]")):
+        sweep.write_text(text)
+        code, out, err = simulate_main(capsys, "sweep", sweep, "--out", tmp_path / "swept")
+        assert code == 2 and len(err.splitlines()) == 1 and named in err and len(err) < 300, err
+        assert not (tmp_path / "swept").exists()
