@@ -24,7 +24,7 @@ from pathlib import Path
 
 from analyze.bounds import BoundsError, check, checks_table, junit_target, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
-from analyze.output import OutputError, printable
+from analyze.output import OutputError, one_line, printable
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
@@ -115,7 +115,7 @@ def _replay(args, unreadable: dict) -> int:
     except ReplayError as error:  # bad input, or an output that cannot be written (a full disk)
         if unreadable and not len(recordings):
             raise NoReadableRecording(str(error)) from None
-        print(f"analyze: error: {printable(error)}", file=sys.stderr)
+        print(f"analyze: error: {one_line(error)}", file=sys.stderr)
         return EXIT_USAGE
     print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
     if args.spawn or args.serve_web:
@@ -157,7 +157,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except (RecordingError, OutputError, BoundsError) as error:
         _name_unreadable(unreadable)
-        print(f"analyze: error: {printable(error)}", file=sys.stderr)
+        print(f"analyze: error: {one_line(error)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough
         sys.stdout = None
@@ -171,7 +171,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _name_unreadable(unreadable: dict[Path, str], what: str = "skipped") -> None:
     for error in unreadable.values():  # each message names its file
-        print(f"analyze: {what}: {printable(error)}", file=sys.stderr)
+        print(f"analyze: {what}: {one_line(error)}", file=sys.stderr)
 
 
 if __name__ == "__main__":

@@ -21,6 +21,16 @@ def printable(text: object) -> str:
     return _CONTROL.sub(lambda m: f"\\x{ord(m[0]):02x}" if ord(m[0]) < 0x100 else f"\\u{ord(m[0]):04x}", str(text))
 
 
+MAX_MESSAGE = 1000  # characters of one error line; the rest is cut (a file may claim 200,000 names)
+
+
+def one_line(message: object) -> str:
+    """An error message as one printable line of at most ``MAX_MESSAGE`` characters,
+    whatever the user typed or a file holds."""
+    line = printable(" ".join(str(message).splitlines()))
+    return line if len(line) <= MAX_MESSAGE else f"{line[:MAX_MESSAGE - 30]}... ({len(line)} characters)"
+
+
 def shown(value: object) -> str:
     """``repr(value)`` for a message, its nesting and length bounded (``reprlib``): a value
     from a file may be nested thousands deep, or hold a million items."""

@@ -22,6 +22,7 @@ import signal
 import sys
 from pathlib import Path
 
+from analyze.output import one_line
 from simulate.backends import SCIPY_METHODS as METHODS
 from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
@@ -30,11 +31,6 @@ from simulate.run import ATOL_PER_RTOL, Run, check, record  # light: the integra
 from simulate.study import LONG_STUDY_DIR, RECORDINGS_DIR, STUDY_DIR, replacing, study_runs
 
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
-
-
-def one_line(message: str) -> str:
-    """A message that stays on one line whatever the user typed into it."""
-    return " ".join(message.splitlines())
 
 
 class _Parser(argparse.ArgumentParser):

@@ -361,3 +361,47 @@ def test_toml_nested_thousands_deep_and_huge_numbers_are_one_line_errors(recordi
         code, out, err = simulate_main(capsys, "sweep", sweep, "--out", tmp_path / "swept")
         assert code == 2 and len(err.splitlines()) == 1 and named in err and len(err) < 300, err
         assert not (tmp_path / "swept").exists()
+
+
+# -- 13 and 11: a model file that exits, and model "files" that are devices or FIFOs ------------
+
+
+def test_a_model_file_that_calls_sys_exit_is_one_line_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
+    loader.cache_dir.cache_clear()
+    path = tmp_path / "quits.py"
+    path.write_text("import sys\n" + MODEL_TEXT + "\nsys.exit(0)\n")
+    try:
+        code, out, err = simulate_main(capsys, "model", path, "--out", tmp_path / "out.mcap")
+    finally:
+        loader.cache_dir.cache_clear()
+    assert code == 2 and len(err.splitlines()) == 1 and f"{path}:" in err and "sys.exit(0)" in err, err
+    assert not (tmp_path / "out.mcap").exists()
+
+
+def test_a_model_path_that_is_a_device_or_a_fifo_is_refused_at_once(tmp_path, capsys):
+    device, fifo = tmp_path / "zero.py", tmp_path / "fifo.py"
+    device.symlink_to("/dev/zero")
+    os.mkfifo(fifo)
+    big = tmp_path / "big.py"
+    with big.open("wb") as file:
+        file.truncate(loader.MAX_DECLARATION + 1)  # sparse: no disk used
+    for path, named in ((device, "not a regular file"), (fifo, "not a regular file"), (big, "larger than")):
+        code, out, err = simulate_main(capsys, "model", path)
+        assert code == 2 and len(err.splitlines()) == 1 and str(path) in err and named in err, err
+
+
+# -- 16: error lines are bounded -------------------------------------------------------------------
+
+
+def test_an_error_line_is_at_most_a_thousand_characters(tmp_path, capsys):
+    from analyze.output import MAX_MESSAGE
+
+    def claims(d):
+        d["reactions"] = [{"name": f"R{i}", "help": "x"} for i in range(200_000)]  # no such columns
+    path = write(tmp_path / "claims.mcap", dumbbell(np.linspace(0, 1, 11), 0.0), run=RUN, description=crafted(claims))
+    code, out, err = analyze_main(capsys, "summary", path)
+    assert code == 2 and len(err.splitlines()) == 1 and len(err) <= len("analyze: error: ") + MAX_MESSAGE + 1, err[:300]
+    assert str(path) in err and "characters)" in err
+    code, out, err = simulate_main(capsys, "pendulum", "--formulation", "x" * 100_000)
+    assert code == 2 and len(err) <= len("simulate: error: ") + MAX_MESSAGE + 1

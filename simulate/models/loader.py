@@ -55,10 +55,7 @@ def load(path: str | Path, *, built_in: bool = False) -> Model:
     """The model declared in the file ``path``; ``UsageError`` naming the file if it has a
     mistake. A ``built_in`` model's module is kept beside its declaration, not in the cache."""
     path = Path(path)
-    try:
-        declaration = path.read_bytes()
-    except OSError as error:
-        raise UsageError(f"{path}: cannot read the model file: {error.strerror}") from None
+    declaration = _read_declaration(path)
     key = hashlib.sha256(declaration + b"\0" + BUILDER_SOURCE.read_bytes()).hexdigest()[:24]
     stem = re.sub(r"[^0-9a-zA-Z_]", "_", path.stem)
     generated = (_built_in_dir(path.parent) if built_in else cache_dir()) / f"{stem}_{key}.py"
@@ -67,6 +64,28 @@ def load(path: str | Path, *, built_in: bool = False) -> Model:
             _write_atomically(generated, generate(path, declaration))
         _loaded[generated] = _import(stem, generated).MODEL
     return _loaded[generated]
+
+
+MAX_DECLARATION = 10 * 2**20  # bytes: a declaration is a few KB; /dev/zero behind a .py name is not one
+
+
+def _read_declaration(path: Path) -> bytes:
+    """The bytes of a declaration file, which must be a regular file of at most
+    ``MAX_DECLARATION`` bytes: a device would be read for ever, a FIFO would block."""
+    try:  # non-blocking: opening a FIFO for reading would wait for a writer
+        descriptor = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except OSError as error:
+        raise UsageError(f"{path}: cannot read the model file: {error.strerror}") from None
+    with os.fdopen(descriptor, "rb") as file:
+        if not stat.S_ISREG(os.fstat(descriptor).st_mode):
+            raise UsageError(f"{path}: not a regular file (a model file is Python source)")
+        try:
+            declaration = file.read(MAX_DECLARATION + 1)
+        except OSError as error:
+            raise UsageError(f"{path}: cannot read the model file: {error.strerror}") from None
+    if len(declaration) > MAX_DECLARATION:
+        raise UsageError(f"{path}: larger than {MAX_DECLARATION // 2**20} MB: not a model declaration")
+    return declaration
 
 
 def generate(path: Path, declaration: bytes) -> str:
@@ -82,6 +101,9 @@ def generate(path: Path, declaration: bytes) -> str:
         raise UsageError(f"{path}:{error.lineno}: syntax error: {error.msg}") from None
     except UsageError as error:
         raise UsageError(f"{path}{_line_in(path, error)}: {error}") from None
+    except SystemExit as error:  # sys.exit() in the file: it would end the process without a word
+        raise UsageError(f"{path}{_line_in(path, error)}: the model file called sys.exit({error.code!r}) "
+                         "(a declaration must define MODEL, not exit)") from None
     except Exception as error:  # the user's file raised: say where and what, in one line
         raise UsageError(f"{path}{_line_in(path, error)}: {type(error).__name__}: {error}") from None
     generated: dict = {}
