@@ -594,6 +594,9 @@ class load_each:  # noqa: N801 (used as a function)
 
 
 def recording_paths(paths) -> list[Path]:
+    """The recordings among ``paths``: one path (a string or a ``Path``) or several."""
+    if isinstance(paths, (str, os.PathLike)):  # one path, not the characters of its name
+        paths = [paths]
     found = []
     for path in map(Path, paths):
         if path.is_dir():

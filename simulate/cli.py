@@ -204,7 +204,7 @@ def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None,
             bar.update(t - bar.n)
             STOP.check(t)
         return record(run, path, timing=timing, on_progress=on_progress, also=live.write if live else None,
-                      scene=scene)
+                      scene=scene, overwrite=True)  # _run_one asked for --overwrite
 
 
 def _check_display() -> None:

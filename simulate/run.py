@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import importlib
 import json
+import os
 import platform
 import time
 from collections import deque
@@ -77,6 +78,21 @@ class Run:
     duration: float | None = None
     sample_dt: float | None = None  # None: record every accepted step
     backend: str | None = None  # None: default_backend's choice
+
+    def __post_init__(self):
+        """A model file may be a ``Path``, and None means no parameters; anything else of
+        the wrong type is a ``UsageError`` naming the field, not an error from deep inside."""
+        if isinstance(self.model, os.PathLike):
+            object.__setattr__(self, "model", os.fspath(self.model))
+        if not isinstance(self.model, str):
+            raise UsageError(f"Run.model: a model's name or a model file's path, got {type(self.model).__name__}")
+        for name in ("parameters", "initial_state", "formulation_options"):
+            value = getattr(self, name)
+            if value is None:
+                object.__setattr__(self, name, {})
+            elif not isinstance(value, Mapping):
+                raise UsageError(f"Run.{name}: a mapping of names to values (such as {{'v0': 2.0}}), "
+                                 f"got {type(value).__name__} {str(value)[:40]!r}")
 
     def base_filename(self) -> str:
         """Model, formulation, its options, method and rtol: ``pendulum_baumgarte-omega3_RK45_rtol1e-06.mcap``
@@ -401,10 +417,13 @@ def simulate(run: Run, *, timing: bool = False) -> Trajectory:
 
 def record(run: Run, path: str | Path, *, timing: bool = False,
            on_progress: Callable[[float], None] | None = None,
-           also: Callable[[np.ndarray], None] | None = None, scene: bool = False) -> Outcome:
+           also: Callable[[np.ndarray], None] | None = None, scene: bool = False,
+           overwrite: bool = False) -> Outcome:
     """Compute a run and write it to ``path`` (an MCAP file), failed and interrupted runs
-    included. A run that did not finish never replaces an existing file: it is written
-    beside it as ``NAME.failed.mcap`` or ``NAME.interrupted.mcap`` (``outcome.path``).
+    included. An existing file at ``path`` is replaced only with ``overwrite`` (as the
+    CLI's ``--overwrite``), else ``UsageError`` before anything runs; a run that did not
+    finish never replaces one: it is written beside it as ``NAME.failed.mcap`` or
+    ``NAME.interrupted.mcap`` (``outcome.path``).
     ``also(rows)`` receives every block of rows too (a live viewer, say). ``scene``: also a
     ``/<model>/scene`` channel of ``foxglove.SceneUpdate`` messages (``simulate/scene.py``)."""
     from simulate.recording import McapRecorder, check_writable  # mcap and protobuf: only to write
@@ -412,6 +431,8 @@ def record(run: Run, path: str | Path, *, timing: bool = False,
     path = Path(path)
     prepared = _Prepared(run)  # everything is validated before the file system is touched
     drawing = prepared.scene() if scene else None
+    if not overwrite and path.exists() and not path.is_dir():
+        raise UsageError(f"{path} exists: record(..., overwrite=True) replaces it")
     check_writable(path)
     recorder = McapRecorder(path, prepared.model.name, prepared.model.fields, prepared.model_record(), drawing)
     try:

@@ -132,6 +132,6 @@ def test_an_interrupted_run_leaves_no_file_and_keeps_the_old_one(tmp_path, monke
             raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
-        record(RUNS["pendulum"], path, on_progress=interrupt)
+        record(RUNS["pendulum"], path, on_progress=interrupt, overwrite=True)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["run.mcap"]  # the temporary file is gone

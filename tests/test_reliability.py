@@ -211,12 +211,12 @@ def test_an_existing_recording_survives_a_run_that_does_not_finish(how, tmp_path
     record(Run(model="pendulum", duration=1.0), out)
     before = out.read_bytes()
     if how == "failed":
-        outcome = record(Run(model="pendulum", formulation="velocity-naive"), out)
+        outcome = record(Run(model="pendulum", formulation="velocity-naive"), out, overwrite=True)
     else:
         def stop_at_once(t):
             from simulate.errors import Interrupted
             raise Interrupted("SIGTERM")
-        outcome = record(Run(model="pendulum", duration=5.0), out, on_progress=stop_at_once)
+        outcome = record(Run(model="pendulum", duration=5.0), out, on_progress=stop_at_once, overwrite=True)
     assert outcome.status == how
     assert out.read_bytes() == before
     assert outcome.path == tmp_path / f"run.{how}.mcap" and analyze.load(outcome.path).status == how

@@ -116,7 +116,7 @@ def test_a_temporary_is_live_while_its_writer_holds_its_lock_whatever_its_pid(tm
     # its writer is gone (the lock went with it); and PID 1 runs, but holds no lock on this one
     reused = tmp_path / ".shared.mcap.1.tmp"
     reused.write_bytes(b"left by a killed writer whose PID was then reused")
-    record(Run(model="pendulum", duration=1.0), out)
+    record(Run(model="pendulum", duration=1.0), out, overwrite=True)
     assert [p.name for p in tmp_path.iterdir()] == ["shared.mcap"]
 
 

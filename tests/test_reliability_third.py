@@ -405,3 +405,34 @@ def test_an_error_line_is_at_most_a_thousand_characters(tmp_path, capsys):
     assert str(path) in err and "characters)" in err
     code, out, err = simulate_main(capsys, "pendulum", "--formulation", "x" * 100_000)
     assert code == 2 and len(err) <= len("simulate: error: ") + MAX_MESSAGE + 1
+
+
+# -- 15: the Python API -------------------------------------------------------------------------
+
+
+def test_the_python_api_takes_one_path_paths_and_none_and_refuses_the_rest_by_name(recordings, tmp_path):
+    import re
+
+    import analyze
+    from simulate import Run, record
+    from simulate.errors import UsageError
+
+    assert sorted(r.path.name for r in analyze.load_all(str(recordings))) == ["p-baumgarte.mcap", "p-projection.mcap"]
+    assert len(analyze.load_each(recordings)) == 2
+    model = tmp_path / "mine.py"
+    model.write_text(MODEL_TEXT)
+    assert Run(model=model, duration=0.1).base_filename().startswith("my-pendulum_")
+    assert Run(parameters=None, initial_state=None).parameters == {}
+    with pytest.raises(UsageError, match=r"Run.initial_state: a mapping .* got str 'vx=2'"):
+        Run(initial_state="vx=2")
+    # every analyze.NAME the Python API's page shows exists
+    shown = set(re.findall(r"analyze\.([A-Za-z_]+)\(", (ROOT / "docs/python-api.md").read_text()))
+    assert shown and [name for name in sorted(shown) if not hasattr(analyze, name)] == []
+    # record() replaces a file only when told to, as the CLI's --overwrite
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"precious")
+    run = Run(duration=0.1, backend="scipy")
+    with pytest.raises(UsageError, match="exists"):
+        record(run, path)
+    assert path.read_bytes() == b"precious"
+    assert record(run, path, overwrite=True).status == "ok" and analyze.load(path).status == "ok"
