@@ -41,7 +41,18 @@ STATE_TOPIC_SUFFIX = "/state"
 RUN_METADATA = "run"
 MODEL_METADATA = "model"  # written first: a file cut short still describes its model
 MAGIC = b"\x89MCAP0\r\n"
-MAX_CHUNK = 2**31  # bytes, uncompressed: a larger size in a chunk record is a corrupted one
+# What one chunk may inflate to: at most its declared size, at most MAX_INFLATION times its
+# compressed size (or 4 KiB, whichever is more) and at most MAX_CHUNK. Writers' chunks are 1
+# to 4 MiB; driftlab's compress 1.3x (moving) to 6x (a state at rest): a 390-byte chunk
+# declaring 8 MiB of zeros, 9-byte records to the Python loop, is a decompression bomb
+MAX_CHUNK = 2**28  # bytes, uncompressed: 256 MiB
+MAX_INFLATION = 100
+MIN_INFLATED = 2**12
+
+
+def inflation_limit(compressed: int) -> int:
+    """The most bytes a chunk of ``compressed`` bytes may decompress to."""
+    return min(MAX_CHUNK, max(MIN_INFLATED, MAX_INFLATION * compressed))
 
 
 class RecordingError(ValueError):
@@ -332,7 +343,7 @@ class _Scan:
             if len(records) != size or (crc and zlib.crc32(records) != crc):
                 self.fail("corrupted: a chunk does not match its size or CRC")
         else:
-            records = _decompress_partial(compression, data)[:size]
+            records = _decompress_partial(compression, data, size)
         for channel_id, decoder in self.decoders.items():
             block = decoder.fast(records, partial)
             if block is not None:
@@ -671,27 +682,50 @@ def _summary_counts(stream, size: int) -> tuple[bool, dict[int, int]]:
 
 
 def _decompress(compression: str, data: bytes, size: int) -> bytes:
+    """A chunk's records: never more than its declared ``size`` nor ``inflation_limit``."""
     if size > MAX_CHUNK:
         raise _Bad(f"corrupted: a chunk claims {size} bytes")
     if compression == "":
         return data
+    if size > inflation_limit(len(data)):
+        raise _Bad(f"corrupted: a chunk of {len(data)} bytes claims {size} uncompressed, more than "
+                   f"{MAX_INFLATION} times as many (a decompression bomb)")
     if compression == "zstd":
         if zstandard.frame_content_size(data) not in (size, -1):
             raise _Bad("corrupted: a chunk's zstd frame does not match its size")
-        return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        try:
+            return zstandard.ZstdDecompressor().decompress(data, max_output_size=size)
+        except zstandard.ZstdError as error:
+            raise _Bad(f"corrupted: a chunk does not decompress: {error}") from None
     if compression == "lz4":
         import lz4.frame  # optional, as for the mcap package: only files written with lz4 need it
-        return lz4.frame.decompress(data)
+
+        try:  # one byte past the declared size tells a frame that inflates further
+            return lz4.frame.LZ4FrameDecompressor().decompress(data, max_length=size + 1)
+        except RuntimeError as error:
+            raise _Bad(f"corrupted: a chunk does not decompress: {error}") from None
     raise _Bad(f"unsupported chunk compression {compression!r}")
 
 
-def _decompress_partial(compression: str, data: bytes) -> bytes:
-    """What the first bytes of a compressed chunk decompress to."""
+def _decompress_partial(compression: str, data: bytes, size: int) -> bytes:
+    """What the first bytes of a compressed chunk decompress to, at most ``size`` bytes
+    and ``inflation_limit``, read a block at a time."""
     if compression == "":
         return data
-    if compression == "zstd":
-        return zstandard.ZstdDecompressor().decompressobj().decompress(data)
-    return b""
+    if compression != "zstd":
+        return b""
+    most, parts, total = min(size, inflation_limit(len(data))), [], 0
+    reader = zstandard.ZstdDecompressor().stream_reader(data)
+    try:
+        while total < most:
+            part = reader.read(min(2**20, most - total))
+            if not part:
+                break
+            parts.append(part)
+            total += len(part)
+    except zstandard.ZstdError:  # where the cut frame stops making sense
+        pass
+    return b"".join(parts)
 
 
 def _numbers(metadata: dict[str, str], prefix: str, fail) -> dict[str, float]:

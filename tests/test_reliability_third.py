@@ -436,3 +436,51 @@ def test_the_python_api_takes_one_path_paths_and_none_and_refuses_the_rest_by_na
         record(run, path)
     assert path.read_bytes() == b"precious"
     assert record(run, path, overwrite=True).status == "ok" and analyze.load(path).status == "ok"
+
+
+# -- 10: decompression bombs ------------------------------------------------------------------------
+
+
+def bomb_file(path: Path, zeros: int, declared: int, compression: str) -> Path:
+    """An MCAP file of one chunk: ``zeros`` zero bytes compressed, declaring ``declared``
+    bytes uncompressed (its records would be 9-byte nothings, each a turn of the reader's loop)."""
+    import struct
+
+    def text(value: str) -> bytes:
+        return struct.pack("<I", len(value)) + value.encode()
+
+    def record(opcode: int, content: bytes) -> bytes:
+        return struct.pack("<BQ", opcode, len(content)) + content
+
+    if compression == "zstd":
+        import zstandard
+
+        stream = zstandard.ZstdCompressor().compressobj()
+        data = b"".join(stream.compress(bytes(2**20)) for _ in range(zeros // 2**20)) + stream.flush()
+    else:
+        import lz4.frame
+
+        data = lz4.frame.compress(bytes(zeros))
+    chunk = struct.pack("<QQQI", 0, 0, declared, 0) + text(compression) + struct.pack("<Q", len(data)) + data
+    magic = b"\x89MCAP0\r\n"
+    path.write_bytes(magic + record(0x01, text("") + text("bomb")) + record(0x06, chunk)
+                     + record(0x0F, struct.pack("<QQI", 0, 0, 0)) + magic)
+    return path
+
+
+@pytest.mark.parametrize("compression, zeros, declared, named", [
+    ("zstd", 8 * 2**20, 8 * 2**20, "a decompression bomb"),  # 8 MiB of zeros in a few hundred bytes
+    ("lz4", 2**20, 1000, "does not match its size"),  # inflates past what it declares
+])
+def test_a_chunk_that_inflates_beyond_its_bounds_is_refused_at_once(compression, zeros, declared, named, tmp_path):
+    import time
+
+    import analyze
+    from analyze.recordings import inflation_limit
+
+    path = bomb_file(tmp_path / "bomb.mcap", zeros, declared, compression)
+    started = time.perf_counter()
+    with pytest.raises(analyze.RecordingError, match=named):
+        analyze.load(path)
+    assert time.perf_counter() - started < 1.0
+    assert inflation_limit(10) == 2**12 and inflation_limit(274) == 27_400 and inflation_limit(10**7) == 2**28
