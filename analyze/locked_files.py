@@ -134,11 +134,18 @@ def create_locked_folder(target: str | Path) -> tuple[Path, int]:
     target = Path(target)
     for _ in range(ATTEMPTS):
         folder = Path(tempfile.mkdtemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp"))
+        os.chmod(folder, 0o777 & ~_umask())  # as mkdir would make it: mkdtemp's 0700 would hide the results
         descriptor = _lock_folder(folder)
         if descriptor is not None:
             return folder, descriptor
         # a clean-up took the new folder for a killed writer's before we locked it: it removes it
     raise OSError(errno.EAGAIN, f"no temporary folder could be created beside {str(target)!r}")
+
+
+def _umask() -> int:
+    umask = os.umask(0)  # the only way to read it is to set it
+    os.umask(umask)
+    return umask
 
 
 def remove_stale_temporary_folders(target: str | Path) -> None:

@@ -484,3 +484,23 @@ def test_a_chunk_that_inflates_beyond_its_bounds_is_refused_at_once(compression,
         analyze.load(path)
     assert time.perf_counter() - started < 1.0
     assert inflation_limit(10) == 2**12 and inflation_limit(274) == 27_400 and inflation_limit(10**7) == 2**28
+
+
+# -- 18: the study folder is as readable as any folder the user makes -----------------------------
+
+
+def test_the_study_folder_gets_the_mode_mkdir_would_give_it(tmp_path, capsys, monkeypatch):
+    from simulate import study
+
+    monkeypatch.setattr(study, "RTOL_LADDER", (1e-4,))
+    monkeypatch.setattr(study, "HORIZONS", {"pendulum": 0.5})
+    monkeypatch.setattr(study, "VARIANTS", [("acceleration", {})])
+    monkeypatch.setattr(study, "FIXED_STEP", [])
+    previous = os.umask(0o022)
+    try:
+        code, out, err = simulate_main(capsys, "study", "--models", "pendulum", "--workers", "1",
+                                       "--out", tmp_path / "study")
+    finally:
+        os.umask(previous)
+    assert code == 0, err
+    assert stat.S_IMODE((tmp_path / "study").stat().st_mode) == 0o755
