@@ -1,5 +1,5 @@
 import sys
 
-from analyze.cli import main
+from analyze.startup import analyze
 
-sys.exit(main())
+sys.exit(analyze())

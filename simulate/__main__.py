@@ -1,5 +1,5 @@
 import sys
 
-from simulate.cli import main
+from analyze.startup import simulate
 
-sys.exit(main())
+sys.exit(simulate())

@@ -504,3 +504,36 @@ def test_the_study_folder_gets_the_mode_mkdir_would_give_it(tmp_path, capsys, mo
         os.umask(previous)
     assert code == 0, err
     assert stat.S_IMODE((tmp_path / "study").stat().st_mode) == 0o755
+
+
+# -- 20: Ctrl-C while the command is still importing ------------------------------------------------
+
+
+@pytest.mark.parametrize("program, argv", [("simulate", ["pendulum", "--duration", "1e6", "--backend", "scipy"]),
+                                           ("analyze", ["summary", "no-such-folder"])])
+def test_ctrl_c_at_any_moment_of_the_start_exits_130_in_one_line(program, argv, tmp_path):
+    """The installed command (pyproject's entry point), SIGINT at several delays after numpy
+    begins to import (``-X importtime`` says when): in the imports, the argument parsing or
+    the run."""
+    import signal
+    import time
+    import tomllib
+
+    module, function = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"][program].split(":")
+    for delay in (0.0, 0.05, 0.15, 0.3, 0.6):
+        process = subprocess.Popen([sys.executable, "-X", "importtime", "-c",
+                                    f"import sys; from {module} import {function}; sys.exit({function}())", *argv],
+                                   cwd=tmp_path, stderr=subprocess.PIPE, text=True,
+                                   env=os.environ | {"PYTHONPATH": str(ROOT)})
+        for line in process.stderr:  # until the heavy imports begin
+            if line.startswith("import time:") and " numpy" in line:
+                break
+        time.sleep(delay)
+        process.send_signal(signal.SIGINT)
+        rest = process.stderr.read()
+        process.wait(30)
+        said = [line for line in rest.splitlines() if not line.startswith("import time:")]
+        if program == "analyze" and process.returncode == 2:  # done before the signal came
+            continue
+        assert process.returncode == 130, (delay, process.returncode, said)
+        assert len(said) == 1 and "Traceback" not in rest and "interrupted" in said[0], (delay, said)
