@@ -74,12 +74,23 @@ class PayloadEncoder:
 
     def __init__(self, field_count: int, channel_id: int = 1):
         layout = fixed_layout(field_count, channel_id)
+        offsets = layout.offsets
         self.size = layout.payload_size  # of one payload
         self.record_size = layout.record_size
         self.dtype = np.dtype({"names": [*HEADER_FIELDS, *(f"f{i}" for i in range(field_count))],
                                "formats": [kind for kind, _ in HEADER_FIELDS.values()] + ["<f8"] * field_count,
-                               "offsets": [offset for _, offset in HEADER_FIELDS.values()] + list(layout.offsets),
+                               "offsets": [offset for _, offset in HEADER_FIELDS.values()] + list(offsets),
                                "itemsize": layout.record_size})
+        # the doubles in runs of equal spacing (9 bytes apart while the tags take one byte, 10
+        # with two...): each run is one strided (unaligned) view, filled row by row in one copy
+        # rather than a pass over every record per field
+        self._runs, start = [], 0
+        while start < field_count:
+            end = start + 1
+            while end < field_count and (end == start + 1 or offsets[end] - offsets[end - 1] == offsets[start + 1] - offsets[start]):
+                end += 1
+            self._runs.append((start, end, offsets[start], offsets[start + 1] - offsets[start] if end - start > 1 else 8))
+            start = end
         self.template = layout.template
 
     def empty(self, count: int) -> np.ndarray:
@@ -94,8 +105,10 @@ class PayloadEncoder:
         records["log_time"] = log_times
         records["publish_time"] = log_times
         records["sequence"] = (first_sequence + np.arange(len(rows), dtype=np.uint64)) & 0xFFFFFFFF
-        for i, name in enumerate(self.dtype.names[3:]):
-            records[name] = rows[:, i]
+        raw = records.view(np.uint8)
+        for start, end, offset, step in self._runs:
+            np.ndarray((len(records), end - start), dtype="<f8", buffer=raw, offset=offset,
+                       strides=(self.record_size, step))[:] = rows[:, start:end]
         return log_times
 
     def encode(self, rows: np.ndarray) -> bytes:
