@@ -155,7 +155,7 @@ def solve_in_place(A: list[list[float]], b: list[float]) -> bool:
     False if ``A`` is singular. The operations of ``simulate.kernels.templates.solve_in_place`` in
     the same order, in Python floats (which round as the compiled code does: numba does
     not fuse multiply-adds), so that the Python and compiled right-hand sides agree bit for
-    bit. (With it, a right-hand side costs 1 to 1.5 times what it did with LAPACK's dgesv.)"""
+    bit (its cost against LAPACK's dgesv: docs/compiled.md)."""
     size = len(b)
     for col in range(size):
         pivot = col

@@ -10,10 +10,9 @@ term is there, and ``G v`` decays as ``exp(-2 zeta omega t)``.
 
 Defaults: ``zeta = 1`` is critical damping (the fastest decay without overshoot);
 ``omega = 2 /s`` is of the order of the systems' own frequencies (the pendulum's
-``sqrt(g/l) = 3.1 /s``, the steering's 1 /s). Measured on both models at rtol 1e-3 to
-1e-9 over 100 s, residuals are no smaller with omega = 10 or 100 than with 1 to 3, while
-the number of steps grows about linearly with omega beyond the system's frequencies: the
-feedback adds modes decaying at ``-omega`` that the error control must then resolve.
+``sqrt(g/l) = 3.1 /s``, the steering's 1 /s): a larger omega buys no smaller residuals
+but adds modes decaying at ``-omega`` that the error control must resolve (measured in
+docs/formulations.md).
 """
 
 import numpy as np
