@@ -41,9 +41,9 @@ import numpy as np
 from scipy.integrate import DenseOutput, OdeSolver
 
 from simulate.kernels import dormand_prince
+from simulate.kernels.step_control import step_factor
 
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
-SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # CyRK's (and scipy's) controller constants
 _EPS_100 = 100.0 * float(np.finfo(np.float64).eps)
 _fsum = math.fsum
 
@@ -162,15 +162,9 @@ class _CyRKStepper(OdeSolver):
             except (ValueError, OverflowError):  # math.fsum meets an infinity, or overflows
                 return False, f"the step's sums are not finite at t={t_old!r} (h={h!r}): the state or its " \
                               "error estimate overflowed"
+            step_size *= step_factor(error, self.error_exponent, rejected)
             if error < 1.0:
-                factor = MAX_FACTOR
-                if error != 0.0:
-                    factor = min(factor, SAFETY / error ** self.error_exponent)
-                if rejected:
-                    factor = min(factor, 1.0)
-                step_size *= factor
                 break
-            step_size *= max(MIN_FACTOR, SAFETY / error ** self.error_exponent)
             rejected = True
         self._stages, self._h, self._y_old = stages, h, y_old
         self.t_old, self.t = t_old, t_new

@@ -8,7 +8,8 @@ formulations' declarations (``formulations.base.Kernels``):
 - ``templates``: numba kernels composed from the model's functions, and the one template
   mechanism (``instantiate``) that ``steps`` (the fixed-step maps) and ``projection``
   (projection's RK45 loop) use too;
-- ``dormand_prince``: RK45's tableau, for the compiled loop and ``backends.explicit_rk``.
+- ``dormand_prince`` (RK45's tableau) and ``step_control`` (the step-size controller), for
+  the compiled loop and ``backends.explicit_rk`` alike.
 
 Nothing here imports a backend: the backends (``simulate.backends``) call into this layer.
 """

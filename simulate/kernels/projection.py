@@ -23,18 +23,18 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from simulate.kernels import dormand_prince
+from simulate.kernels import dormand_prince, step_control
 from simulate.kernels.templates import instantiate, model_namespace, solve_in_place
 from simulate.kernels.abi import kernels_of
 
 MAX_ITERATIONS = 10  # formulations.projection's
-SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # scipy's and CyRK's controller
 ERROR_EXPONENT = 1.0 / (dormand_prince.ERROR_ESTIMATOR_ORDER + 1)
 C, A, B, E, P = dormand_prince.C, dormand_prince.A, dormand_prince.B, dormand_prince.E, dormand_prince.P
 # failure codes of the kernel (backends.cyrk_projection turns them into messages)
 TOO_SMALL_STEP, NOT_FINITE, NOT_CONVERGED, SINGULAR = 1, 2, 3, 4
 
 _kernels: dict = {}
+step_factor = njit(cache=True)(step_control.step_factor)  # the controller explicit_rk calls in Python
 
 
 def kernel(model, formulation: str = "projection"):
@@ -44,7 +44,7 @@ def kernel(model, formulation: str = "projection"):
     key = (model.name, kernels.loop)
     if key not in _kernels:
         namespace = model_namespace(model, kernels) | {name: value for name, value in globals().items()
-                                                       if name.isupper()}
+                                                       if name.isupper()} | {"step_factor": step_factor}
         for name in ("_derivative", "_least_change", "_project", "_emit"):
             namespace[name] = instantiate(globals()[name], namespace, model, kernels.loop, njit)
         _kernels[key] = instantiate(_projection_blocks, namespace, model, kernels.loop, njit)
@@ -193,16 +193,9 @@ def _projection_blocks(y, f, clock, stages, y_old, span, p, rtol, atol, duration
                 scale[i] = atol + max(abs(y[i]), abs(y_new[i])) * rtol
                 norm += (total / scale[i]) ** 2
             error = h * np.sqrt(norm / size)
+            step_size *= step_factor(error, ERROR_EXPONENT, rejected)
             if error < 1.0:
-                factor = MAX_FACTOR
-                if error != 0.0:
-                    factor = min(factor, SAFETY / error ** ERROR_EXPONENT)
-                if rejected:
-                    factor = min(factor, 1.0)
-                step_size *= factor
                 break
-            factor = SAFETY / error ** ERROR_EXPONENT  # NaN where a stage was: then the smallest factor
-            step_size *= factor if factor > MIN_FACTOR else MIN_FACTOR
             rejected = True
         counts[1] += 1.0
         for i in range(size):
