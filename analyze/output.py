@@ -41,6 +41,16 @@ def shown(value: object) -> str:
     return bounded.repr(value)
 
 
+def quiet_numerics() -> None:
+    """No numpy floating-point warnings on a command's stderr (``overflow encountered in
+    exp``, with a source line of a generated module): a value that overflows is recorded as
+    inf and reported as such (a failed run, a NaN shown as –), and the warning's two lines
+    would say nothing more to the user. Also for ``simulate sweep``'s workers."""
+    import warnings
+
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
+
+
 class OutputError(ValueError):
     """The output folder cannot be written; the message names it."""
 

@@ -4,7 +4,8 @@ instead of a ``KeyboardInterrupt`` traceback (or death by the signal). The handl
 as this module is imported, before the heavy imports (numpy, pandas, the models), and is
 taken out again before the command runs, which handles signals its own way
 (``simulate.cli``'s safe points, ``analyze.cli``'s ``KeyboardInterrupt``). Nothing but this
-module and ``signal`` is imported first.
+module and ``signal`` is imported first. The commands' stderr gets no numpy warnings either
+(``quiet_numerics``).
 """
 
 from __future__ import annotations
@@ -35,6 +36,9 @@ def run(program: str, module: str) -> int:
     main = importlib.import_module(module).main
     for signum, handler in _previous.items():
         signal.signal(signum, handler)
+    from analyze.output import quiet_numerics
+
+    quiet_numerics()
     return main()
 
 

@@ -209,9 +209,45 @@ def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None,
 
 def _check_display() -> None:
     """Without a display a spawned viewer only prints errors for many seconds: say so at once."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise UsageError("--rerun needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); record the run, "
-                         "then replay it: analyze replay FILE.mcap --rrd FILE.rrd --serve-web")
+    if not sys.platform.startswith("linux"):
+        return
+    then = "record the run, then replay it: analyze replay FILE.mcap --rrd FILE.rrd --serve-web"
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UsageError(f"--rerun needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); {then}")
+    unreachable = _unreachable_display()
+    if unreachable:
+        raise UsageError(f"--rerun needs a display: {unreachable}; {then}")
+
+
+def _unreachable_display() -> str:
+    """Why neither the Wayland nor the X display named in the environment answers (the
+    viewer would stall 20 s, log many lines and exit 0), or "" if one does."""
+    import socket
+
+    reasons = []
+    wayland = os.environ.get("WAYLAND_DISPLAY")
+    if wayland:
+        path = Path(os.environ.get("XDG_RUNTIME_DIR", "/run/user")) / wayland if "/" not in wayland else Path(wayland)
+        if path.is_socket():
+            return ""
+        reasons.append(f"WAYLAND_DISPLAY={wayland}: no socket at {path}")
+    display = os.environ.get("DISPLAY")
+    if display:
+        host, _, rest = display.rpartition(":")
+        number = rest.split(".")[0]
+        if not number.isdigit():
+            return ""  # a form not parsed here (launchd's, say): let the viewer try
+        try:
+            if host in ("", "unix") or host.startswith("/"):
+                with socket.socket(socket.AF_UNIX) as connection:
+                    connection.settimeout(1.0)
+                    connection.connect(f"/tmp/.X11-unix/X{number}")
+            else:
+                socket.create_connection((host, 6000 + int(number)), timeout=1.0).close()
+            return ""
+        except OSError as error:
+            reasons.append(f"DISPLAY={display} does not answer ({error.strerror or error})")
+    return "; ".join(reasons)
 
 
 def _live_viewer(run: Run):

@@ -48,7 +48,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from analyze.locked_files import write_atomically
-from analyze.output import shown
+from analyze.output import quiet_numerics, shown
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS, distinct_models, get_model, is_model_file
@@ -233,6 +233,7 @@ _point_folder = None  # the temporary folder of the point this worker computes
 def record_point(run: Run, file: str) -> tuple[dict, bytes]:
     """Compute one point (on a worker): its outcome and its recording's bytes."""
     global _point_folder
+    quiet_numerics()  # a worker is a process of its own: the command's filter is not its
     _test_kill_hook(file)
     with tempfile.TemporaryDirectory(prefix="driftlab-sweep-") as folder:
         _point_folder = folder  # for _exit_with_the_sweep to remove

@@ -537,3 +537,44 @@ def test_ctrl_c_at_any_moment_of_the_start_exits_130_in_one_line(program, argv, 
             continue
         assert process.returncode == 130, (delay, process.returncode, said)
         assert len(said) == 1 and "Traceback" not in rest and "interrupted" in said[0], (delay, said)
+
+
+# -- 17: numpy warnings, and a display that does not answer ---------------------------------------
+
+
+def command(program: str, *argv, **env) -> subprocess.CompletedProcess:
+    """The installed command, as pyproject's entry point runs it."""
+    import tomllib
+
+    module, function = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"][program].split(":")
+    return subprocess.run([sys.executable, "-c", f"import sys; from {module} import {function}; sys.exit({function}())",
+                           *map(str, argv)], capture_output=True, text=True, timeout=120,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)} | env)
+
+
+def test_no_numpy_warning_reaches_stderr(tmp_path):
+    model = tmp_path / "expo.py"
+    model.write_text(MODEL_TEXT.replace('m.extra("energy", mass * (vx**2 + vy**2) / 2 - mass * g * y,',
+                                        'm.extra("energy", sp.exp(800 * vx),'))  # overflows at vx > 0.9
+    assert "sp.exp(800 * vx)" in model.read_text()
+    out = tmp_path / "e.mcap"
+    cache = {"DRIFTLAB_CACHE": str(tmp_path / "cache")}
+    done = command("simulate", "model", model, "--backend", "scipy", "--duration", "2", "--out", out, **cache)
+    assert done.returncode == 0 and "Warning" not in done.stderr, done.stderr
+    for argv in (["summary", out], ["report", out, "--out", tmp_path / "report"]):
+        done = command("analyze", *argv)
+        assert done.returncode == 0 and "Warning" not in done.stderr, done.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="X displays")
+def test_rerun_with_a_display_that_does_not_answer_is_one_line_at_once(tmp_path, capsys, monkeypatch):
+    import time
+
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = tmp_path / "run.mcap"
+    for display in (":87", "localhost:87"):  # no X server there
+        monkeypatch.setenv("DISPLAY", display)
+        started = time.perf_counter()
+        code, _, err = simulate_main(capsys, "pendulum", "--duration", "1", "--rerun", "--out", out)
+        assert code == 2 and len(err.splitlines()) == 1 and f"DISPLAY={display} does not answer" in err, err
+        assert time.perf_counter() - started < 5 and not out.exists()
