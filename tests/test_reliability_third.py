@@ -578,3 +578,24 @@ def test_rerun_with_a_display_that_does_not_answer_is_one_line_at_once(tmp_path,
         code, _, err = simulate_main(capsys, "pendulum", "--duration", "1", "--rerun", "--out", out)
         assert code == 2 and len(err.splitlines()) == 1 and f"DISPLAY={display} does not answer" in err, err
         assert time.perf_counter() - started < 5 and not out.exists()
+
+
+# -- 12: a slow derivation says so --------------------------------------------------------------------
+
+
+def test_a_slow_derivation_says_what_it_does_and_how_long_it_took(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(loader, "SLOW_S", 0.0)  # every derivation is "slow": said
+    loader.cache_dir.cache_clear()
+    path = tmp_path / "mine.py"
+    path.write_text(MODEL_TEXT)
+    try:
+        loader.load(path)
+        first = capsys.readouterr().err.splitlines()
+        loader._loaded.clear()
+        loader.load(path)  # from the cache: nothing to derive, nothing said
+        second = capsys.readouterr().err
+    finally:
+        loader.cache_dir.cache_clear()
+    assert len(first) == 2 and first[0] == f"simulate: deriving the model of {path} (sympy; once per version of the file)..."
+    assert first[1].startswith("simulate: derived in ") and second == ""

@@ -33,6 +33,7 @@ import stat
 import sys
 import tempfile
 import traceback
+from contextlib import contextmanager
 from functools import cache
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -61,7 +62,9 @@ def load(path: str | Path, *, built_in: bool = False) -> Model:
     generated = (_built_in_dir(path.parent) if built_in else cache_dir()) / f"{stem}_{key}.py"
     if generated not in _loaded:
         if not trusted_file(generated):
-            _write_atomically(generated, generate(path, declaration))
+            with _said_if_slow(f"deriving the model of {path} (sympy; once per version of the file)"):
+                source = generate(path, declaration)
+            _write_atomically(generated, source)
         _loaded[generated] = _import(stem, generated).MODEL
     return _loaded[generated]
 
@@ -86,6 +89,33 @@ def _read_declaration(path: Path) -> bytes:
     if len(declaration) > MAX_DECLARATION:
         raise UsageError(f"{path}: larger than {MAX_DECLARATION // 2**20} MB: not a model declaration")
     return declaration
+
+
+SLOW_S = 2.0  # a derivation that takes longer says so on stderr (a 200-body chain takes minutes)
+
+
+@contextmanager
+def _said_if_slow(what: str):
+    """Say ``what`` on stderr, and then how long it took, if the block takes more than
+    ``SLOW_S``: a user waiting on a silent terminal cannot tell work from a hang."""
+    import threading
+    import time
+
+    started, done = time.monotonic(), threading.Event()
+
+    def notice():
+        if not done.wait(SLOW_S):
+            print(f"simulate: {what}...", file=sys.stderr, flush=True)
+            done.wait()
+            print(f"simulate: derived in {time.monotonic() - started:.0f} s", file=sys.stderr, flush=True)
+
+    thread = threading.Thread(target=notice, daemon=True)
+    thread.start()
+    try:
+        yield
+    finally:
+        done.set()
+        thread.join()
 
 
 def generate(path: Path, declaration: bytes) -> str:
