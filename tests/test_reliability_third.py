@@ -586,6 +586,7 @@ def test_rerun_with_a_display_that_does_not_answer_is_one_line_at_once(tmp_path,
 def test_a_slow_derivation_says_what_it_does_and_how_long_it_took(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(loader, "SLOW_S", 0.0)  # every derivation is "slow": said
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # on a terminal (elsewhere: never)
     loader.cache_dir.cache_clear()
     path = tmp_path / "mine.py"
     path.write_text(MODEL_TEXT)

@@ -97,10 +97,14 @@ SLOW_S = 2.0  # a derivation that takes longer says so on stderr (a 200-body cha
 @contextmanager
 def _said_if_slow(what: str):
     """Say ``what`` on stderr, and then how long it took, if the block takes more than
-    ``SLOW_S``: a user waiting on a silent terminal cannot tell work from a hang."""
+    ``SLOW_S`` and stderr is a terminal: a user waiting on a silent terminal cannot tell work
+    from a hang (a script's stderr keeps its one line per error)."""
     import threading
     import time
 
+    if not sys.stderr.isatty():
+        yield
+        return
     started, done = time.monotonic(), threading.Event()
 
     def notice():
