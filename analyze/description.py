@@ -124,6 +124,13 @@ class Description:
         return (*(r.name for r in self.residuals), *(e.drift_name for e in self.extras if e.conserved))
 
     @property
+    def measure_units(self) -> dict[str, str]:
+        """The recorded units, with each drift measure's: ``<extra>_drift`` in its extra's
+        unit (a residual's is recorded under its own name; none recorded: none here)."""
+        return {**self.units, **{e.drift_name: self.units[e.name] for e in self.extras
+                                 if e.conserved and self.units.get(e.name)}}
+
+    @property
     def recomputed(self) -> dict[str, Expression]:
         """Every recorded channel that has a formula (residuals and extras), by name."""
         return {item.name: item.expression for item in (*self.residuals, *self.extras)}

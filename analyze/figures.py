@@ -19,20 +19,31 @@ at a time however many runs it covers, and a curve of 10^7 samples draws as fast
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from matplotlib import rcParams
+import zlib
+
 from matplotlib.figure import Figure
-from matplotlib.ticker import NullLocator
+from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
 
 from analyze.drift import PLOT_POINTS, Curve, Drift
+from analyze.exact import TENSION
 from analyze.recordings import Recording
 from analyze.recomputed import evaluate
 
 FLOOR = 1e-17  # |r| = 0 exactly is drawn at this floor on log axes
 LINESTYLES = ("-", "--", ":", "-.")  # runs of one formulation that differ in something else
+# One colour per formulation, the same in every report (docs/report.md lists them): the
+# built-in formulations by name; any other (a model file's, another simulator's) from
+# FALLBACK, by a hash of its name, so that it too keeps its colour from report to report.
+PALETTE = {"acceleration": "#1f77b4", "baumgarte": "#ff7f0e", "projection": "#2ca02c",
+           "velocity-naive": "#d62728", "velocity": "#9467bd", "ggl": "#8c564b", "rattle": "#e377c2",
+           "lagrange-dalembert": "#17becf"}
+FALLBACK = ("#7f7f7f", "#bcbd22", "#393b79", "#637939", "#8c6d31", "#843c39", "#7b4173", "#3182bd",
+            "#e6550d", "#31a354")
 
 
 @dataclass(frozen=True)
@@ -49,6 +60,8 @@ class RunView:
     paths: dict[str, tuple[np.ndarray, np.ndarray]]  # each described trail point's (x, y), every k-th sample
     units: dict[str, str]
     y_down: bool
+    path_unit: str = ""  # the unit of the paths' x and y, where the description says it
+    sound: bool = True  # finished, and met no singularity: only such runs set the axes' ranges
 
 
 def view(recording: Recording, drift: Drift, label: str | None = None) -> RunView:
@@ -65,7 +78,23 @@ def view(recording: Recording, drift: Drift, label: str | None = None) -> RunVie
                    coordinates={c: recording.data[c].to_numpy()[rows].copy() for c in columns},
                    paths={point: tuple(evaluate(recording, xy, rows) for xy in geometry.points[point])
                           for point in geometry.trails},
-                   units=dict(description.units), y_down=geometry.y_down)
+                   units=description.measure_units, y_down=geometry.y_down, path_unit=_path_unit(description),
+                   sound=recording.status == "ok" and not recording.metadata.get("diagnosis"))
+
+
+def _path_unit(description) -> str:
+    """The unit of the trail points' coordinates: that of the fields or parameters they are
+    (a point at (x, y) is in x's unit) when they agree, else that of the geometry's size
+    when it is one parameter; '' where the description does not say (no unit is derived)."""
+    units = description.units | {p.name: p.unit for p in description.parameters if p.unit}
+
+    def unit_of(formula) -> str | None:
+        return units.get(formula.text.strip()) if formula.text.strip() in formula.names else None
+
+    found = {unit_of(f) for point in description.geometry.trails for f in description.geometry.points[point]}
+    if len(found) == 1 and None not in found:
+        return found.pop()
+    return unit_of(description.geometry.size) or ""
 
 
 def variant(entry_or_rec: dict | Recording) -> str:
@@ -79,26 +108,41 @@ def variant(entry_or_rec: dict | Recording) -> str:
     return name + "".join(f" ({k}={v})" for k, v in shown.items())
 
 
+def formulation(variant_: str) -> str:
+    """The formulation of a variant: 'velocity-naive (on_singular=lstsq)' -> 'velocity-naive'."""
+    return variant_.split(" (", 1)[0]
+
+
 def formulation_colors(variants: Iterable[str]) -> dict[str, str]:
-    """One colour per formulation variant: pass the same map to every figure of a report and
-    a formulation has one colour throughout."""
-    cycle = rcParams["axes.prop_cycle"].by_key()["color"]
-    return {name: cycle[i % len(cycle)] for i, name in enumerate(sorted(set(variants)))}
+    """Each variant's colour: its formulation's in PALETTE, the same in every report. A name
+    PALETTE does not know takes FALLBACK's colour at the hash of its name (CRC-32), or the
+    next one that no other formulation of these variants has."""
+    names = sorted(set(variants))
+    taken = {PALETTE[f] for f in map(formulation, names) if f in PALETTE}
+    colours = {f: PALETTE[f] for f in map(formulation, names) if f in PALETTE}
+    for f in dict.fromkeys(f for f in map(formulation, names) if f not in PALETTE):
+        start = zlib.crc32(f.encode())
+        free = [FALLBACK[(start + i) % len(FALLBACK)] for i in range(len(FALLBACK))]
+        colours[f] = next((c for c in free if c not in taken), free[0])
+        taken.add(colours[f])
+    return {name: colours[formulation(name)] for name in names}
 
 
 class _Styles:
-    """Colour by formulation, line style by the runs of one formulation that differ otherwise."""
+    """Colour by formulation, line style by the runs of one colour that differ otherwise
+    (two variants of a formulation, or its runs at two values of a parameter)."""
 
     def __init__(self, colors: dict[str, str] | None, items: Sequence[tuple[str, str]]):
-        self.colors = colors or formulation_colors(v for _, v in items)
-        self.styles: dict[str, str] = {}
+        self.colors = formulation_colors(v for _, v in items) | (colors or {})
+        self.styles: dict[str, tuple[str, str]] = {}
         for label, variant_ in dict.fromkeys(items):
-            same = sum(1 for v in self.styles.values() if v[1] == variant_)
-            self.styles[label] = (LINESTYLES[same % len(LINESTYLES)], variant_)
+            colour = self.colors[variant_]
+            same = sum(1 for _, c in self.styles.values() if c == colour)
+            self.styles[label] = (LINESTYLES[same % len(LINESTYLES)], colour)
 
     def __call__(self, label: str) -> dict:
-        style, variant_ = self.styles[label]
-        return {"color": self.colors.get(variant_, "black"), "linestyle": style}
+        style, colour = self.styles[label]
+        return {"color": colour, "linestyle": style}
 
 
 def _legend_below(fig: Figure, axes) -> None:
@@ -124,12 +168,76 @@ def _no_minor_ticks_over_decades(axes) -> None:
                 axis.set_minor_locator(NullLocator())
 
 
-def _label(name: str, units: dict[str, str]) -> str:
-    return f"{name} [{units[name]}]" if units.get(name) else name
+_SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
+
+
+def unit_text(unit: str) -> str:
+    """A recorded unit as it is printed: 'm^2/s' -> 'm²/s', 'kg m^-1' -> 'kg m⁻¹'."""
+    return re.sub(r"\^(-?\d+)", lambda m: m.group(1).translate(_SUPERSCRIPTS), unit or "")
+
+
+def _label(name: str, units: dict[str, str], shown: str | None = None) -> str:
+    """An axis label: ``shown`` (by default the name) with the name's unit, '[m²]', where
+    the description records one."""
+    shown = name if shown is None else shown
+    return f"{shown} [{unit_text(units[name])}]" if units.get(name) else shown
+
+
+def _count(value: float, _=None) -> str:
+    """A count on an axis: 2,000, not 2×10³."""
+    return f"{value:,.0f}" if value >= 1 else f"{value:g}"
+
+
+def _count_axis(ax) -> None:
+    """A log x axis of counts (function evaluations): plain integers, no minor labels
+    (matplotlib labels every minor tick of a narrow axis in scientific notation,
+    '2×10³3×10³4×10³', which overlaps); at 1, 2 and 5 of each decade on an axis of a decade
+    or so, 1 and 3 on one of two, each power of ten on a wider one."""
+    low, high = sorted(ax.get_xlim())
+    decades = math.log10(high / low) if low > 0 else 99
+    subs = (1.0, 2.0, 5.0) if decades <= 1.3 else (1.0, 3.0) if decades <= 2.3 else (1.0,)
+    ax.xaxis.set_major_locator(LogLocator(base=10, subs=subs))
+    ax.xaxis.set_major_formatter(FuncFormatter(_count))
+    ax.xaxis.set_minor_formatter(NullFormatter())
+
+
+def _limits(ax, xs: list[np.ndarray], ys: list[np.ndarray], xmargin: float = 0.05, ymargin: float = 0.05) -> None:
+    """The axes' ranges from these values only (the sound runs'), with a margin; what else
+    is drawn is clipped to them."""
+    def span(values, margin):
+        values = [v[np.isfinite(v)] for v in values]
+        values = [v for v in values if v.size]
+        if not values:
+            return None
+        low, high = min(float(v.min()) for v in values), max(float(v.max()) for v in values)
+        pad = (high - low) * margin or max(abs(high), 1.0) * margin
+        return low - pad, high + pad
+    ax.autoscale(False)
+    for found, setter in ((span(xs, xmargin), ax.set_xlim), (span(ys, ymargin), ax.set_ylim)):
+        if found is not None:
+            setter(*found)
+
+
+def _data_limits(ax, paths: list[tuple[np.ndarray, np.ndarray]]) -> None:
+    """The axes' data limits from these paths only (the sound runs'), for an equal-aspect
+    panel that adjusts its limits to its box: what else is drawn is clipped to them."""
+    ax.ignore_existing_data_limits = True  # the next update replaces the limits
+    for x, y in paths:
+        xy = np.column_stack([x, y])
+        xy = xy[np.isfinite(xy).all(axis=1)]
+        if len(xy):
+            ax.update_datalim(xy)
+    ax.autoscale_view()
+
+
+def _sound(views: list[RunView]) -> list[RunView]:
+    """The runs that set the axes' ranges: those that finished without a singularity (all of
+    them where none did)."""
+    return [v for v in views if v.sound] or views
 
 
 def work_precision(entries: list[dict], model: str, label: Callable[[dict], str] = variant,
-                   colors: dict[str, str] | None = None) -> Figure:
+                   colors: dict[str, str] | None = None, units: dict[str, str] | None = None) -> Figure:
     """max |drift measure| against function evaluations, one line per ``label`` (by default
     per formulation) over its tolerance ladder (down and to the left is better)."""
     runs = [e for e in entries if e["model"] == model and e["status"] == "ok" and e["cost"]["nfev"]]
@@ -143,10 +251,12 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
                           for e in runs if label(e) == line_label and name in e["residuals"])
             if line:
                 ax.loglog(*zip(*line), marker="o", ms=4, label=line_label, **style(line_label))
-        ax.set_xlabel("function evaluations")
-        ax.set_ylabel(f"max |{name}|")
+        ax.set_xlabel("function evaluations (count)")
+        ax.set_ylabel(_label(name, units or {}, f"max |{name}|"))
         ax.set_title(name)
         ax.grid(True, which="major", alpha=0.3)
+        if ax.has_data():
+            _count_axis(ax)
     _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
     fig.suptitle(f"{model}: work-precision")
@@ -170,7 +280,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
         if math.isfinite(left) and left > 0 and ax.has_data():
             ax.set_xlim(left=left)
         ax.set_xlabel("t [s]")
-        ax.set_ylabel(f"|{name}| (thin) and its envelope")
+        ax.set_ylabel(_label(name, views[0].units, f"|{name}| (thin), its running max"))
         ax.set_title(name)
         ax.grid(True, which="major", alpha=0.3)
     _no_minor_ticks_over_decades(axes)
@@ -191,14 +301,17 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     fig = Figure(figsize=(12 if paths else 9, max(4.5, 1.6 * rows + 1.2)), layout="constrained")
     grid = fig.add_gridspec(1, 2 if paths else 1, width_ratios=[1, 1.3] if paths else None)
     style = _Styles(colors, [(v.label, v.variant) for v in views])
+    sound = _sound(views)  # a run that failed or met a singularity is drawn, clipped, but sets no range
     axes = []
     if paths:
         ax = fig.add_subplot(grid[0, 0])
         for v in views:
             for x, y in v.paths.values():
                 ax.plot(x, y, lw=1, label=v.label, **style(v.label))
-        ax.set_xlabel("x")
-        ax.set_ylabel("y (down)" if views[0].y_down else "y")
+        unit = f" [{unit_text(views[0].path_unit)}]" if views[0].path_unit else ""
+        ax.set_xlabel(f"x{unit}")
+        ax.set_ylabel(f"y{unit} (down)" if views[0].y_down else f"y{unit}")
+        _data_limits(ax, [xy for v in sound for xy in v.paths.values()])
         if views[0].y_down:
             ax.invert_yaxis()
         ax.set_aspect("equal", adjustable="datalim")
@@ -212,6 +325,7 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
         shared = shared or ax
         for v in views:
             ax.plot(v.coordinates["t"], v.coordinates[name], lw=0.8, label=v.label, **style(v.label))
+        _limits(ax, [v.coordinates["t"] for v in views], [v.coordinates[name] for v in sound], xmargin=0.0)
         ax.set_ylabel(_label(name, views[0].units))
         ax.grid(True, alpha=0.3)
         axes.append(ax)
@@ -221,7 +335,7 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
             if v.tension_error is not None:
                 ax.semilogy(v.tension_error.t, np.maximum(v.tension_error.peak, FLOOR), lw=0.8, label=v.label,
                             **style(v.label))
-        ax.set_ylabel("|R − R_exact|")
+        ax.set_ylabel(_label(TENSION, views[0].units, f"|{TENSION} − {TENSION}_exact|"))
         ax.grid(True, alpha=0.3)
         axes.append(ax)
     axes[-1].set_xlabel("t [s]")

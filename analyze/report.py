@@ -22,9 +22,11 @@ from statistics import median
 
 from analyze import figures
 from analyze.drift import AGREEMENT, ROUND_OFF, SAME_TIME, horizons, measure
+from analyze.exact import TENSION
 from analyze.output import OutputError, write_atomic
 from analyze.recordings import NoReadableRecording, Recording
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
+from analyze.text import count, shorten
 
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
 GOOD_FIT = 0.8  # R^2 from which a growth exponent is read as a law
@@ -36,7 +38,32 @@ LONG_HORIZON = 100.0  # from two decades of horizons (10 and 100 s) on, a model'
 
 
 def _g(value, digits=3) -> str:
-    return "–" if value is None or (isinstance(value, float) and math.isnan(value)) else f"{value:.{digits}g}"
+    """A measured value with ``digits`` significant digits; from 10^digits to 10^6 as the
+    whole number (103, not 1e+02)."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    if 10 ** digits <= abs(value) < 1e6:
+        return f"{value:.0f}"
+    return f"{value:.{digits}g}"
+
+
+def _unit(entries: list[dict], name: str) -> str:
+    """The unit the runs' descriptions record for ``name`` ('' where none does), as printed."""
+    return figures.unit_text(next((e.get("units", {}).get(name) for e in entries if e.get("units", {}).get(name)), ""))
+
+
+def _units_of(entries: list[dict]) -> dict[str, str]:
+    """Every unit the runs' descriptions record, by name."""
+    return {name: unit for e in entries for name, unit in e.get("units", {}).items() if unit}
+
+
+def _with_unit(text: str, unit: str) -> str:
+    return f"{text} {unit}" if unit and text not in ("–", "") else text
+
+
+def _header(text: str, unit: str) -> str:
+    """A table header with its unit: 'max |position_residual| [m²]'."""
+    return f"{text} [{unit}]" if unit else text
 
 
 # -- which runs go together: nothing is merged ------------------------------------------------
@@ -78,8 +105,9 @@ def group(entries: list[dict], model: str) -> Grouping:
     columns = []
     for rtol in rtols:
         with_rtol = [s for e, s in zip(ours, every) if e["rtol"] == rtol]
-        extra = ", ".join(f"{setting_label(k)} {with_rtol[0].get(k, '')}" for k in follows_rtol)
-        columns.append((rtol, f"rtol {'–' if rtol is None else f'{rtol:g}'}" + (f" ({extra})" if extra else "")))
+        extra = ", ".join(f"{setting_label(k)} {with_rtol[0][k]}" for k in follows_rtol if with_rtol[0].get(k, ""))
+        title = "fixed step (no rtol)" if rtol is None else f"rtol {rtol:g}"
+        columns.append((rtol, title + (f" ({extra})" if extra else "")))
     keyed = [{k: s.get(k, "") for k in row_keys} for s in every]
     seen = [(tuple(key.items()), e["rtol"]) for key, e in zip(keyed, ours)]
     for key, place, e in zip(keyed, seen, ours):
@@ -150,13 +178,15 @@ def _span(values: list[float], fmt) -> str:
 
 
 def _verdict(runs: list[dict], name: str) -> str:
+    unit = _unit(runs, name)
+    value = lambda v: _with_unit(_g(v, 2), unit)  # noqa: E731
     maxima = [e["residuals"][name]["max"] for e in runs if e["residuals"].get(name, {}).get("max") is not None]
     if not maxima:
         return f"`{name}`: no samples"
     if max(maxima) < ROUND_OFF:
-        return f"keeps `{name}` to round-off (max {_g(max(maxima), 2)})"
+        return f"keeps `{name}` to round-off (max {value(max(maxima))})"
     if min(maxima) > LOST:
-        return f"loses `{name}` at every tolerance (max {_span(maxima, lambda v: _g(v, 2))})"
+        return f"loses `{name}` at every tolerance (max {_span(maxima, value)})"
     laws = [e["residuals"][name]["growth"] for e in runs
             if e["residuals"][name]["growth"] and e["residuals"][name]["max"] >= ROUND_OFF]
     fitted = [g for g in laws if g["r2"] >= GOOD_FIT]
@@ -166,13 +196,13 @@ def _verdict(runs: list[dict], name: str) -> str:
         law = (f"t^p, p = {_span([g['p'] for g in fitted], lambda v: f'{v:.2f}')} "
                f"(R² ≥ {min(g['r2'] for g in fitted):.2f})")
         if per_rtol is None:
-            return f"lets `{name}` drift as {law}, up to {_g(max(maxima), 2)} by the end"
+            return f"lets `{name}` drift as {law}, up to {value(max(maxima))} by the end"
         if per_rtol <= AT_TOLERANCE:
-            return f"holds `{name}` within {per_rtol:.2g} × rtol, though its envelope still grows as {law}"
-        return f"lets `{name}` drift as {law}, up to {per_rtol:.3g} × rtol by the end"
+            return f"holds `{name}` within {_g(per_rtol, 2)} × rtol, though its envelope still grows as {law}"
+        return f"lets `{name}` drift as {law}, up to {_g(per_rtol, 3)} × rtol by the end"
     if per_rtol is None:
-        return f"keeps `{name}` bounded (max {_g(max(maxima), 2)})"
-    return f"keeps `{name}` bounded, at the tolerance's level (max {per_rtol:.2g} × rtol)"
+        return f"keeps `{name}` bounded (max {value(max(maxima))})"
+    return f"keeps `{name}` bounded, at the tolerance's level (max {_g(per_rtol, 2)} × rtol)"
 
 
 def _tolerance(entry: dict) -> bool:
@@ -195,12 +225,12 @@ def _cost(ok: list[dict], baseline: dict[float, int], is_baseline: bool) -> str:
     ratios = [e["cost"]["nfev"] / baseline[e["rtol"]] for e in ok if e["rtol"] in baseline and e["cost"]["nfev"]]
     if ratios and not is_baseline:
         over = f" (median over {len(ratios)} tolerances)" if len(ratios) > 1 else ""
-        return f"; it costs {median(ratios):.2g}× the function evaluations of `{BASELINE}` at the same rtol{over}"
+        return f"; it costs {_g(median(ratios), 2)}× the function evaluations of `{BASELINE}` at the same rtol{over}"
     counts = [e["cost"]["nfev"] for e in ok if e["cost"]["nfev"]]
     if not counts:
         return ""
     over = " over the tolerances" if len(counts) > 1 else ""
-    return f"; {_span(counts, lambda v: _g(v, 3))} function evaluations{over}"
+    return f"; {_span(counts, count)} function evaluations{over}"
 
 
 def conclusions(entries: list[dict]) -> list[str]:
@@ -240,8 +270,90 @@ def failures(entries: list[dict]) -> list[str]:
             lines.append(f"**{md_text(model)}, on_singular=lstsq** ({len(carried)} runs) carried on past {said}, "
                          "as MATLAB/Octave do; the least-squares solution then "
                          f"violates the constraints whatever the tolerance: "
-                         + ", ".join(f"max |{md_text(n)}| = {_g(v)}" for n, v in worst.items()) + ".")
+                         + ", ".join(f"max |{md_text(n)}| = {_with_unit(_g(v), _unit(carried, n))}"
+                                     for n, v in worst.items()) + ".")
     return lines
+
+
+# -- the verdict: the report at a glance ------------------------------------------------------
+
+VERDICT_REASON = 90  # characters of a failure's reason in the verdict table (in full below it)
+
+
+def _row_max(runs: list[dict], name: str) -> float | None:
+    """The largest max |name| over a row's finished runs (its worst tolerance), None without one."""
+    values = [e["residuals"][name]["max"] for e in runs if e["status"] == "ok" and e["samples"]
+              and e["residuals"].get(name, {}).get("max") is not None]
+    return max(values) if values else None
+
+
+def _row_cost(grouping: Grouping, label: str) -> str:
+    """A row's cost in a few words: its median nfev ratio to BASELINE at the same rtol, else its counts."""
+    runs = grouping.rows[label]["entries"]
+    ok = [e for e in runs if e["status"] == "ok" and e["cost"]["nfev"]]
+    baseline = _baseline(grouping, label)
+    ratios = [e["cost"]["nfev"] / baseline[e["rtol"]] for e in ok if e["rtol"] in baseline]
+    if ratios and runs[0]["formulation"] != BASELINE:
+        return f"{_g(median(ratios), 2)}× {BASELINE}'s function evaluations"
+    counts = [e["cost"]["nfev"] for e in ok]
+    return f"{_span(counts, count)} function evaluations" if counts else "–"
+
+
+def verdict(entries: list[dict]) -> tuple[list[str], list[list[str]]]:
+    """The report at a glance: per model and drift measure, which row keeps it best (the
+    smallest max over its tolerances; every row at round-off where the best is), that max
+    with its unit, its cost, and which rows lose it (above LOST at every tolerance) or met a
+    singularity; per model, a last row for the rows whose runs failed, with the reason."""
+    header = ["model", "constraint or conserved quantity", "kept best by", "its max |r| (worst tolerance)",
+              "at what cost", "lost by, and why"]
+    rows = []
+    for model in dict.fromkeys(e["model"] for e in entries):
+        grouping = group(entries, model)
+        ours = [e for e in entries if e["model"] == model]
+        names = list(dict.fromkeys(name for e in ours for name in e["residuals"]))
+        for name in names:
+            unit = _unit(ours, name)
+            maxima = {label: _row_max(row["entries"], name) for label, row in grouping.rows.items()}
+            sound = {label: v for label, v in maxima.items() if v is not None and math.isfinite(v)
+                     and not any(e["diagnosis"] for e in grouping.rows[label]["entries"] if e["status"] == "ok")}
+            if not sound:
+                rows.append([model, _header(name, unit), "no run kept it", "–", "–", ""])
+                continue
+            least = min(sound.values())
+            best = [label for label, v in sound.items() if v < ROUND_OFF] if least < ROUND_OFF else \
+                [min(sound, key=sound.get)]
+            top = max(sound[label] for label in best)
+            value = f"≤ {_with_unit(_g(top, 2), unit)} (round-off)" if top < ROUND_OFF else _with_unit(_g(top, 2), unit)
+            costs = "; ".join((f"{label}: " if len(best) > 1 else "") + _row_cost(grouping, label) for label in best)
+            lost = []
+            for label, v in maxima.items():
+                runs = grouping.rows[label]["entries"]
+                ok = [e for e in runs if e["status"] == "ok" and e["samples"]]
+                smallest = min((e["residuals"][name]["max"] for e in ok if e["residuals"].get(name, {}).get("max")
+                                is not None), default=None)
+                if smallest is not None and smallest > LOST and label not in best:
+                    past = any(e["diagnosis"] for e in ok)
+                    lost.append(f"{label} (max {_with_unit(_g(v, 2), unit)}" + (", past a singularity" if past else "")
+                                + ")")
+            rows.append([model, _header(name, unit), ", ".join(best), value, costs, "; ".join(lost) or "none"])
+        failed = []
+        for label, row in grouping.rows.items():
+            stopped = [e for e in row["entries"] if e["status"] not in ("ok", "")]
+            if stopped:
+                where = ("every run" if len(stopped) == len(row["entries"]) else
+                         f"{len(stopped)} of {len(row['entries'])} runs")
+                reason = stopped[0]["reason"] or "no reason recorded"
+                failed.append(f"{label}: {where} {stopped[0]['status']}: {shorten(reason, VERDICT_REASON)}")
+        carried = [e for e in ours if e["status"] == "ok" and e["diagnosis"]]
+        if carried:
+            failed.append(f"{grouping.label_of[carried[0]['path']]}: carried on past "
+                          f"{shorten(carried[0]['diagnosis'], VERDICT_REASON)}")
+        if failed:
+            rows.append([model, "(the runs themselves)", "–", "–", "–", "; ".join(failed)])
+    for i in range(len(rows) - 1, 0, -1):  # each model named once, on its first row
+        if rows[i][0] == rows[i - 1][0]:
+            rows[i][0] = ""
+    return header, rows
 
 
 # -- tables -----------------------------------------------------------------------------------
@@ -274,15 +386,17 @@ def _growth_cell(name):
 def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, list[str], list[list[str]]]]:
     ours = [e for e in entries if e["model"] == grouping.model]
     names = list(dict.fromkeys(name for e in ours for name in e["residuals"]))
-    tables = [(f"max |{name}|", *pivot(grouping, _residual_cell(name))) for name in names]
+    tables = [(_header(f"max |{name}|", _unit(ours, name)), *pivot(grouping, _residual_cell(name))) for name in names]
     tables += [(f"growth exponent p of |{name}|'s envelope ~ t^p [95% CI], R²",
                 *pivot(grouping, _growth_cell(name))) for name in names]
-    tables.append(("function evaluations (steps)", *pivot(grouping, lambda e: (
-        f"{_g(e['cost']['nfev'], 9)} ({_g(e['cost']['steps'], 9)})"))))
+    tables.append(("function evaluations (steps), counts", *pivot(grouping, lambda e: (
+        f"{count(e['cost']['nfev'])} ({count(e['cost']['steps'])})"))))
     if any(e["cost"]["wall_time_s"] for e in ours):
         tables.append(("wall time [s]", *pivot(grouping, lambda e: _g(e["cost"]["wall_time_s"]))))
     if any(e["tension_error"] for e in ours):
-        tables.append(("tension error max |R − R_exact| against the closed form (relative to max R_exact)",
+        unit = _unit(ours, TENSION)
+        tables.append((f"tension error max |{TENSION} − {TENSION}_exact|{f' [{unit}]' if unit else ''} against the "
+                       f"closed form (relative to max {TENSION}_exact)",
                        *pivot(grouping, lambda e: (f"{_g(e['tension_error']['max'], 2)} "
                                                    f"({_g(e['tension_error']['relative'], 2)})"
                                                    if e["tension_error"] else "–"))))
@@ -389,9 +503,10 @@ def long_run_tables(runs: list[tuple[str, dict]]) -> tuple[list[str], list[tuple
     residuals = list(dict.fromkeys(name for _, e in runs for name in e["residuals"] if name not in e["invariants"]))
     sentences = [f"smallest max |`{name}`| so far: {_who_leads(leads, name)}." for name in invariants]
     if residuals:
-        sentences.append(f"smallest max residual / scale so far: {_who_leads(leads, 'residual')}.")
-    header = ["up to t"] + [f"smallest max |{name}|" for name in invariants]
-    header += ["smallest max residual / scale"] if residuals else []
+        sentences.append(f"smallest max residual / scale (relative) so far: {_who_leads(leads, 'residual')}.")
+    every = [e for _, e in runs]
+    header = ["up to t"] + [_header(f"smallest max |{name}|", _unit(every, name)) for name in invariants]
+    header += ["smallest max residual / scale (relative)"] if residuals else []
     table = [[_horizon_name(horizon)] + [_lead_text(found[name]) for name in invariants]
              + ([_lead_text(found["residual"])] if residuals else []) for horizon, found in leads]
     tables = [("which formulation wins at which horizon", header, table)]
@@ -408,12 +523,12 @@ def long_run_tables(runs: list[tuple[str, dict]]) -> tuple[list[str], list[tuple
 
     for name in invariants:
         rows = [[label, *upto(e, lambda m: m["max"].get(name)), _growth_cell(name)(e)] for label, e in runs]
-        tables.append((f"max |{name}| up to each horizon, and the growth exponent p of its envelope ~ t^p "
-                       "[95% CI], R²", ["run", *columns, "p"], rows))
+        tables.append((f"max |{name}|{f' [{u}]' if (u := _unit(every, name)) else ''} up to each horizon, and "
+                       "the growth exponent p of its envelope ~ t^p [95% CI], R²", ["run", *columns, "p"], rows))
     if residuals:
         rows = [[label, *upto(e, _largest_scaled), *(_growth_cell(name)(e) for name in residuals)]
                 for label, e in runs]
-        tables.append(("max residual / scale up to each horizon (the largest over the residuals), and each "
+        tables.append(("max residual / scale (relative) up to each horizon (the largest over the residuals), and each "
                        "residual's growth exponent p [95% CI], R²",
                        ["run", *columns, *(f"p of {n}" for n in residuals)], rows))
     return sentences, tables
@@ -425,9 +540,18 @@ def _markdown_table(header, rows) -> str:
     return "\n".join([line(header), line(["---"] * len(header)), *map(line, rows)])
 
 
+
+
+_NUMBER = re.compile(r"[–≤−+\-]?\s*\d|–$|$")  # how a cell of numbers starts
+
+
 def _html_table(header, rows) -> str:
-    head = "".join(f"<th>{html.escape(h)}</th>" for h in header)
-    body = "".join("<tr>" + "".join(f"<td>{html.escape(str(c))}</td>" for c in row) + "</tr>" for row in rows)
+    """A column of numbers right-aligned, one of words left-aligned."""
+    numeric = [all(_NUMBER.match(str(row[i])) for row in rows) and i > 0 for i in range(len(header))]
+    align = lambda i: "" if numeric[i] else ' class="words"'  # noqa: E731
+    head = "".join(f"<th{align(i)}>{html.escape(h)}</th>" for i, h in enumerate(header))
+    body = "".join("<tr>" + "".join(f"<td{align(i)}>{html.escape(str(c))}</td>" for i, c in enumerate(row)) + "</tr>"
+                   for row in rows)
     return f"<table><thead><tr>{head}</tr></thead><tbody>{body}</tbody></table>"
 
 
@@ -487,7 +611,8 @@ def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tup
         stem = f"{number + 1:02d}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', model)}"
         made = [(f"{stem}_work_precision.png", f"{model}: work-precision (max drift measure against function "
                  "evaluations, over the tolerance ladder)",
-                 figures.work_precision(entries, model, lambda e: grouping.label_of[e["path"]], colors))]
+                 figures.work_precision(entries, model, lambda e: grouping.label_of[e["path"]], colors,
+                                        units=_units_of([e for e in entries if e["model"] == model])))]
         if chosen:
             rtols = ", ".join(sorted({v.rtol for v in chosen}))
             made.append((f"{stem}_residuals.png", f"{model}: drift in time at rtol {rtols}, log scales, one curve "
@@ -509,9 +634,17 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
     yield "p", (f"{len(entries)} runs ({counts}). "
                 "Every residual is recomputed from the recorded states with the formulas of the recording's own "
                 "model description, evaluated by the analysis side; a conserved quantity's drift is its value "
-                "minus its initial one. The growth law is the envelope max_{s≤t} |r(s)| fitted as a·t^p on log-log "
-                f"(t ≥ 1% of the horizon), not fitted where the residual stays below {ROUND_OFF:g} "
-                "(at round-off). Runs are never merged: each has its own cell.")
+                "minus its initial one. The growth law is the envelope of |r| (its largest value so far at each "
+                "time) fitted as a·t^p on log-log axes (t ≥ 1% of the horizon), not fitted where the residual stays "
+                f"below {ROUND_OFF:g} (at round-off). Runs are never merged: each has its own cell. Units are the "
+                "model description's; a residual divided by its scale is relative (no unit).")
+    yield "h2", "Verdict: which formulation keeps each constraint best, at what cost, and which fail"
+    yield "p", ("Per model and drift measure: the row (formulation, and what else tells its runs apart) with the "
+                "smallest max |r| over its tolerances (every row at round-off where the best is), that max, its cost, "
+                f"and the rows that lose it (above {LOST:g} at every tolerance) or stop. The sections below have "
+                "every run's numbers.")
+    yield "table", verdict(entries)
+    yield "toc", None
     if unreadable:
         yield "h2", "Files left out: they could not be read"
         yield "ul", [md_text(error) for error in unreadable.values()]  # each message names its file
@@ -556,15 +689,34 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
         yield "figures", model
 
 
+def slug(text: str, taken: dict[str, int]) -> str:
+    """A heading's anchor as GitHub makes it (lower case, punctuation dropped, spaces as
+    hyphens, '-1', '-2'... for a repeat), so that the links work in report.md there too."""
+    plain = re.sub(r"<[^>]+>", "", _md_inline(text))
+    base = re.sub(r"[^\w\- ]", "", html.unescape(plain).lower()).replace(" ", "-")
+    n = taken.get(base, 0)
+    taken[base] = n + 1
+    return base if n == 0 else f"{base}-{n}"
+
+
 def render(entries: list[dict], images: list[tuple[str, str, str, bytes]],
            unreadable: dict[Path, str] | None = None) -> tuple[str, str]:
     """(Markdown, HTML) of the report; the HTML embeds the images, the Markdown links them."""
     md, body = [], []
-    for kind, payload in _sections(entries, unreadable or {}):
+    items = list(_sections(entries, unreadable or {}))
+    taken: dict[str, int] = {}
+    anchors = [slug(payload, taken) if kind in ("h1", "h2", "h3", "h4") else None for kind, payload in items]
+    toc = next((i for i, (kind, _) in enumerate(items) if kind == "toc"), len(items))
+    contents = [(payload, anchor) for (kind, payload), anchor in list(zip(items, anchors))[toc:] if kind == "h2"]
+    for (kind, payload), anchor in zip(items, anchors):
         if kind in ("h1", "h2", "h3", "h4"):
             level = int(kind[1])
             md.append(f"{'#' * level} {payload}\n")
-            body.append(f"<{kind}>{_md_inline(payload)}</{kind}>")
+            body.append(f'<{kind} id="{anchor}">{_md_inline(payload)}</{kind}>')
+        elif kind == "toc":
+            md.append("**Contents**\n\n" + "\n".join(f"- [{title}](#{a})" for title, a in contents) + "\n")
+            body.append('<nav><strong>Contents</strong><ul>' + "".join(
+                f'<li><a href="#{a}">{_md_inline(title)}</a></li>' for title, a in contents) + "</ul></nav>")
         elif kind == "p":
             md.append(payload + "\n")
             body.append(f"<p>{_md_inline(payload)}</p>")
@@ -582,7 +734,8 @@ def render(entries: list[dict], images: list[tuple[str, str, str, bytes]],
                             f"<figcaption>{html.escape(caption)}</figcaption></figure>")
     style = ("body{font-family:sans-serif;max-width:1200px;margin:2em auto;padding:0 1em;line-height:1.4}"
              "table{border-collapse:collapse;font-size:0.85em;margin:0.5em 0 1.5em}"
-             "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right}td:first-child{text-align:left}"
+             "td,th{border:1px solid #ccc;padding:2px 6px;text-align:right;vertical-align:top}.words{text-align:left}"
+             "th{background:#f4f4f4}nav{background:#fafafa;border:1px solid #ddd;padding:0.5em 1em;margin:1em 0}"
              "img{max-width:100%}figure{margin:1em 0}code{background:#f4f4f4}")
     page = (f"<!DOCTYPE html>\n<html lang=\"en\"><head><meta charset=\"utf-8\"><title>driftlab drift report</title>"
             f"<style>{style}</style></head><body>\n" + "\n".join(body) + "\n</body></html>\n")

@@ -20,6 +20,7 @@ from tqdm import tqdm
 
 from analyze.drift import AGREEMENT, ROUND_OFF, Drift, cost, measure
 from analyze.recordings import Recording
+from analyze.text import shorten
 
 REASON_WIDTH = 80  # characters of a failed run's reason in the terminal table
 
@@ -49,6 +50,7 @@ def run_summary(rec: Recording, drift: Drift | None = None) -> dict:
         "residuals": {name: {**stats, "growth": stats["growth"] and stats["growth"].as_dict()}
                       for name, stats in drift.residuals.items()},
         "invariants": [e.drift_name for e in rec.description.extras if e.conserved],  # which residuals are drifts
+        "units": rec.description.measure_units,  # field and drift measure -> unit, as the description records them
         "tension_error": drift.tension_error,
         "horizons": drift.by_horizon,
         "recorded_residuals_agree": all(d <= AGREEMENT for d in check.values()), "recorded_disagreement": check,
@@ -134,7 +136,7 @@ def flatten(entries: list[dict]) -> pd.DataFrame:
         return {"p": law.get("p"), "ci_low": low, "ci_high": high, "r2": law.get("r2")}
 
     rows = [{**{k: v for k, v in e.items()
-                if k not in ("recorded_disagreement", "parameters", "initial", "invariants", "horizons")},
+                if k not in ("recorded_disagreement", "parameters", "initial", "invariants", "horizons", "units")},
              "parameters": e["parameters"], "initial": e["initial"],
              "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
              "tension_error": e["tension_error"] or {"max": None, "relative": None, "final": None},
@@ -162,7 +164,7 @@ def terminal_table(entries: list[dict]) -> str:
                    "method": e["method"], "rtol": _g(e["rtol"], 2), "status": e["status"]}
             if any(x["status"] != "ok" for x in ours):
                 reason = e["reason"] if e["status"] != "ok" else ""
-                row["reason"] = reason if len(reason) <= REASON_WIDTH else reason[:REASON_WIDTH - 1] + "…"
+                row["reason"] = shorten(reason, REASON_WIDTH)
             row |= {"steps": _g(e["cost"]["steps"], 9), "nfev": _g(e["cost"]["nfev"], 9)}
             if any(x["cost"]["wall_time_s"] is not None for x in entries):
                 row["wall s"] = _g(e["cost"]["wall_time_s"])

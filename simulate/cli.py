@@ -22,6 +22,7 @@ import signal
 import sys
 from pathlib import Path
 
+from analyze.text import REASON_WIDTH, shorten
 from simulate.backends import SCIPY_METHODS as METHODS
 from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
@@ -326,7 +327,7 @@ def _study_here(runs: list, folder: Path) -> int:
         if outcome.status == "interrupted":
             raise Interrupted(outcome.reason)
         if outcome.status != "ok":
-            tqdm.write(f"{filename}: {outcome.status}: {outcome.reason[:100]}...", file=sys.stderr)
+            tqdm.write(f"{filename}: {outcome.status}: {shorten(outcome.reason, REASON_WIDTH)}", file=sys.stderr)
             failed += 1
     return failed
 

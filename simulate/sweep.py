@@ -48,6 +48,7 @@ from pathlib import Path
 from tqdm import tqdm
 
 from analyze.locked_files import write_atomically
+from analyze.text import REASON_WIDTH, shorten
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS, get_model, is_model_file
@@ -337,7 +338,7 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
                 (out / points[i].file).unlink(missing_ok=True)
             index.set(i, outcome["status"], outcome["reason"], outcome["stats"], attempts, recorded=bool(data))
             if outcome["status"] != "ok":
-                tqdm.write(f"{points[i].file}: {outcome['status']}: {outcome['reason'][:100]}")
+                tqdm.write(f"{points[i].file}: {outcome['status']}: {shorten(outcome['reason'], REASON_WIDTH)}")
             bar.update()
 
         try:

@@ -33,6 +33,7 @@ from functools import cache
 
 import numpy as np
 
+from analyze.text import number
 from simulate.backends import Outcome, grid_points, installed, require_tested_version
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
@@ -134,11 +135,11 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         t, y = t[:kept], y[:kept]
         reason = ""
         if stop is not None:
-            reason = f"interrupted by {stop} at t={float(t[-1])!r}"
+            reason = f"interrupted by {stop} at t={number(t[-1])}"
         elif not cyrk.success(result):
-            reason = f"CyRK {method} gave up after t={float(t[-1])!r}: {cyrk.message(cyrk.status(result))}"
+            reason = f"CyRK {method} gave up after t={number(t[-1])}: {cyrk.message(cyrk.status(result))}"
         elif kept < size:
-            reason = f"the state is not finite after t={float(t[-1])!r}"
+            reason = f"the state is not finite after t={number(t[-1])}"
         if sample_dt is None:
             blocks = ((t[start:start + BLOCK], y[start:start + BLOCK]) for start in range(0, t.size, BLOCK))
         else:
@@ -202,7 +203,7 @@ def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, f
         queried = np.minimum(times, t_end)
         status = api.call_vectorized(result, queried.ctypes.data, times.size, states.ctypes.data)
         if status != api.NO_ERROR:  # states would hold whatever memory np.empty gave
-            raise RuntimeError(f"CyRK's dense output at t={times[0]!r}..{times[-1]!r}: {api.message(status)}")
+            raise RuntimeError(f"CyRK's dense output at t={number(times[0])}..{number(times[-1])}: {api.message(status)}")
         yield times, states
 
 
@@ -215,7 +216,7 @@ def _hand_on(blocks, on_samples, on_progress) -> str | None:
             try:
                 on_progress(float(times[-1]))
             except Interrupted as late:
-                return f"interrupted by {late} at t={float(times[-1])!r}"
+                return f"interrupted by {late} at t={number(times[-1])}"
     return None
 
 

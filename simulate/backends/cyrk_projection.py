@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from analyze.text import number
 from simulate.backends import Outcome
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure
@@ -44,11 +45,11 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     clock = np.array([0.0, step, 1.0, 0.0])  # [t, next step size, next grid index, grid points pending]
     stages, y_old, span = np.zeros((7, y.size)), np.zeros(y.size), np.zeros(3)
     out_t, out_y = np.empty(BLOCK_SAMPLES), np.empty((BLOCK_SAMPLES, y.size))
-    messages = {kernels.TOO_SMALL_STEP: f"{method} gave up at t={{t!r}}: Required step size is less than "
+    messages = {kernels.TOO_SMALL_STEP: f"{method} gave up at t={{t}}: Required step size is less than "
                                         "spacing between numbers.",
-                kernels.NOT_FINITE: "the state is not finite at t={t!r}",
-                kernels.NOT_CONVERGED: "projection onto phi = 0 did not converge at t={t!r}",
-                kernels.SINGULAR: "the projection's linear system is singular at t={t!r}"}
+                kernels.NOT_FINITE: "the state is not finite at t={t}",
+                kernels.NOT_CONVERGED: "projection onto phi = 0 did not converge at t={t}",
+                kernels.SINGULAR: "the projection's linear system is singular at t={t}"}
     try:
         _first_derivative(formulation, y, f, counts)
         on_samples(np.array([0.0]), y[None, :].copy())
@@ -58,14 +59,14 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
             if recorded:
                 on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
             if failure:
-                raise NumericalFailure(messages[failure].format(t=float(t)))
+                raise NumericalFailure(messages[failure].format(t=number(t)))
             if on_progress is not None:
                 on_progress(float(clock[0]))
         return Outcome("ok", stats=_stats(counts))
     except NumericalFailure as failure:
         return Outcome("failed", str(failure), _stats(counts))
     except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={float(clock[0])!r}", _stats(counts))
+        return Outcome("interrupted", f"interrupted by {stop} at t={number(clock[0])}", _stats(counts))
 
 
 def _first_derivative(formulation, y, f, counts) -> None:

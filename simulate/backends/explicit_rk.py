@@ -40,6 +40,7 @@ import math
 import numpy as np
 from scipy.integrate import DenseOutput, OdeSolver
 
+from analyze.text import number
 from simulate.backends import dormand_prince
 
 _SPLIT = 134217729.0  # 2**27 + 1: Veltkamp's constant, splits a double into two 26-bit halves
@@ -160,7 +161,7 @@ class _CyRKStepper(OdeSolver):
                 stages, y_new, f_new = self._stages_of(t_old, y_old, h, t_new)
                 error = self._error(stages, y_old, y_new, step_size)
             except (ValueError, OverflowError):  # math.fsum meets an infinity, or overflows
-                return False, f"the step's sums are not finite at t={t_old!r} (h={h!r}): the state or its " \
+                return False, f"the step's sums are not finite at t={number(t_old)} (h={number(h)}): the state or its " \
                               "error estimate overflowed"
             if error < 1.0:
                 factor = MAX_FACTOR

@@ -16,6 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from analyze.text import number, numbers
 from simulate.errors import NumericalFailure
 
 # the order of each method's embedded error estimate: the local error of a step h is
@@ -45,8 +46,8 @@ def first_step(rhs: Callable[[float, np.ndarray], np.ndarray], y0: np.ndarray, d
         h1 = (0.01 / max(d1, d2)) ** (1.0 / (order + 1))
     step = float(min(100.0 * h0, h1, 0.5 * duration))
     if not np.isfinite(step):
-        raise NumericalFailure(f"the right-hand side is not finite at the start: {f0.tolist()} at t=0, "
-                               f"{f1.tolist()} at t={h0!r}")
+        raise NumericalFailure(f"the right-hand side is not finite at the start: {numbers(f0)} at t=0, "
+                               f"{numbers(f1)} at t={number(h0)}")
     if step <= 0.0:  # an atol so small that the error scale underflows what the derivative changes by
         raise NumericalFailure(f"no first step is small enough for atol={atol!r} and rtol={rtol!r} "
                                f"(the rule gives {step!r})")

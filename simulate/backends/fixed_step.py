@@ -14,6 +14,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from analyze.text import number
 from simulate.backends import Outcome
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations.one_step import OneStepFormulation
@@ -59,7 +60,7 @@ def integrate(formulation: OneStepFormulation, y0: np.ndarray, duration: float, 
             q, v = formulation.step(start, t, q, v)
             stats["steps"] += 1
             if not (np.isfinite(q).all() and np.isfinite(v).all()):
-                raise NumericalFailure(f"the state is not finite at t={t!r}")
+                raise NumericalFailure(f"the state is not finite at t={number(t)}")
             if (index + 1) % every == 0 or index == steps - 1:
                 on_samples(np.array([t]), np.concatenate((q, v))[None, :])
             if on_progress is not None and (index + 1) % PROGRESS_EVERY == 0:
@@ -68,7 +69,7 @@ def integrate(formulation: OneStepFormulation, y0: np.ndarray, duration: float, 
     except NumericalFailure as failure:
         return Outcome("failed", str(failure), _counted(stats, formulation))
     except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={t!r}", _counted(stats, formulation))
+        return Outcome("interrupted", f"interrupted by {stop} at t={number(t)}", _counted(stats, formulation))
 
 
 def _counted(stats: dict, formulation) -> dict:

@@ -15,6 +15,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from analyze.text import number
 from simulate.backends.fixed_step import DEFAULT_METHOD, KIND, METHODS, step_plan  # noqa: F401 (the backend's contract)
 from simulate.backends import Outcome
 from simulate.errors import Interrupted, NumericalFailure
@@ -52,15 +53,15 @@ def integrate(formulation: OneStepFormulation, y0: np.ndarray, duration: float, 
                 on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
             if failure:
                 what = FAILURES[formulation.name].get(failure) or FAILED[failure]
-                raise NumericalFailure(f"{what} at t={t!r}"
-                                       + (f" (step {h!r} too large?)" if failure < 3 else ""))
+                raise NumericalFailure(f"{what} at t={number(t)}"
+                                       + (f" (step {number(h)} too large?)" if failure < 3 else ""))
             if on_progress is not None:
                 on_progress(t)
         return Outcome("ok", stats=_stats(counts))
     except NumericalFailure as error:
         return Outcome("failed", str(error), _stats(counts))
     except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={t!r}", _stats(counts))
+        return Outcome("interrupted", f"interrupted by {stop} at t={number(t)}", _stats(counts))
 
 
 def _stats(counts) -> dict:

@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 from sksundae.ida import IDA
 
+from analyze.text import number
 from simulate.backends import Outcome
 from simulate.errors import Interrupted, NumericalFailure
 from simulate.formulations.dae import DaeFormulation
@@ -45,7 +46,7 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
     def counted(t, Y, Yp, res):
         stats["nfev"] += 1
         if not fill(t, Y, Yp, res):  # IDA would shrink its step on NaN for ever: stop here
-            raise NumericalFailure(f"the residual is not finite at t={float(t)!r}")
+            raise NumericalFailure(f"the residual is not finite at t={number(t)}")
 
     try:
         formulation.check_start(0.0, y0)
@@ -62,7 +63,7 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
                 t = float(result.t)
                 stats["steps"] += 1
                 if stats["steps"] > MAX_STEPS:
-                    raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={t!r}")
+                    raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={number(t)}")
                 on_samples(np.array([t]), result.y[None, :state_size])
                 if on_progress is not None:
                     on_progress(t)
@@ -77,7 +78,7 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
     except NumericalFailure as failure:
         return Outcome("failed", str(failure), stats)
     except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={float(result.t)!r}", stats)
+        return Outcome("interrupted", f"interrupted by {stop} at t={number(result.t)}", stats)
     except RuntimeError as error:  # scikit-sundae raises these from IDA's setup
         return Outcome("failed", f"IDA: {error}", stats)
 
@@ -92,7 +93,7 @@ def _with_finite_check(residual: Callable[[float, np.ndarray, np.ndarray, np.nda
 
 def _checked(result):
     if not result.success:
-        raise NumericalFailure(f"IDA failed at t={float(result.t)!r}: {result.message}")
+        raise NumericalFailure(f"IDA failed at t={number(result.t)}: {result.message}")
     if not np.all(np.isfinite(result.y)):
-        raise NumericalFailure(f"the state is not finite at t={float(result.t)!r}")
+        raise NumericalFailure(f"the state is not finite at t={number(result.t)}")
     return result

@@ -18,6 +18,7 @@ import numpy as np
 import scipy.integrate
 from scipy.integrate import BDF, Radau
 
+from analyze.text import number, numbers
 from simulate.backends import GRID_BLOCK, SCIPY_METHODS, Outcome, explicit_rk, grid_blocks, require_tested_version
 from simulate.backends.first_step import ERROR_ESTIMATOR_ORDER, EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
@@ -66,11 +67,11 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
         while solver.status == "running":
             message = solver.step()
             if solver.status == "failed":
-                raise NumericalFailure(f"{method} gave up at t={float(solver.t)!r}: {message}")
+                raise NumericalFailure(f"{method} gave up at t={number(solver.t)}: {message}")
             stats["steps"] += 1
             t, y = solver.t, solver.y
             if not np.all(np.isfinite(y)):
-                raise NumericalFailure(f"the state is not finite at t={t!r}: {y.tolist()}")
+                raise NumericalFailure(f"the state is not finite at t={number(t)}: {numbers(y)}")
             if sample_dt is not None:
                 dense = None  # built only for a step that covers grid points
                 for grid in grid_blocks(grid_index, sample_dt, t, finished=solver.status == "finished"):
@@ -92,7 +93,7 @@ def integrate(formulation: Formulation, y0: np.ndarray, duration: float, *, meth
     except NumericalFailure as failure:
         return Outcome("failed", str(failure), _with_counts(stats, solver))
     except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={float(solver.t)!r}", _with_counts(stats, solver))
+        return Outcome("interrupted", f"interrupted by {stop} at t={number(solver.t)}", _with_counts(stats, solver))
 
 
 def _shared_first_step(formulation: Formulation, y0: np.ndarray, duration: float, method: str,

@@ -13,6 +13,7 @@ from typing import ClassVar
 
 import numpy as np
 
+from analyze.text import number
 from simulate.errors import NumericalFailure, UsageError, positive_number
 from simulate.models.base import Model
 
@@ -111,7 +112,7 @@ class Formulation:
         A += [row + [0.0] * k for row in G]
         b = model.forces(t, q, v, p).tolist() + (gamma if isinstance(gamma, list) else gamma.tolist())
         if not solve_in_place(A, b):
-            raise NumericalFailure(f"the augmented system [M -G^T; G 0] is singular at t={t!r}")
+            raise NumericalFailure(f"the augmented system [M -G^T; G 0] is singular at t={number(t)}")
         return b
 
     def batch_solve_augmented(self, batch, t, Q, V, C) -> np.ndarray:

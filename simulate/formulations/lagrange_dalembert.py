@@ -28,6 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analyze.text import number
 from simulate.errors import NumericalFailure
 from simulate.formulations.one_step import NEWTON_ITERATIONS, FixedPoint, OneStepFormulation
 
@@ -72,7 +73,7 @@ class LagrangeDAlembert(OneStepFormulation):
                 break
             v_half = updated
         else:
-            raise NumericalFailure(f"the first kick did not converge at t={t!r} (step {h!r} too large?)")
+            raise NumericalFailure(f"the first kick did not converge at t={number(t)} (step {number(h)} too large?)")
         q_new = q + h * v_half
         q_list = q_new.tolist()
         M = model.mass_matrix(q_list, p)
@@ -87,4 +88,4 @@ class LagrangeDAlembert(OneStepFormulation):
                 self._carried = (t_next, q_new, updated, f)  # f at v_new, equal to updated to round-off
                 return q_new, updated
             v_new = updated
-        raise NumericalFailure(f"the second kick did not converge at t={t!r} (step {h!r} too large?)")
+        raise NumericalFailure(f"the second kick did not converge at t={number(t)} (step {number(h)} too large?)")

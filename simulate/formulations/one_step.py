@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analyze.text import number
 from simulate.errors import NumericalFailure
 from simulate.formulations.base import IndexOneMultipliers, Option
 
@@ -51,7 +52,7 @@ class OneStepFormulation(IndexOneMultipliers):
         try:
             return np.linalg.solve(A, b)
         except np.linalg.LinAlgError:
-            raise NumericalFailure(f"{what} is singular at t={t!r}") from None
+            raise NumericalFailure(f"{what} is singular at t={number(t)}") from None
 
 
 EPS = np.finfo(float).eps

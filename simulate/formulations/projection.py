@@ -16,6 +16,7 @@ then goes on from the corrected state (see ``backends.scipy_ivp``).
 
 import numpy as np
 
+from analyze.text import number
 from simulate.errors import NumericalFailure
 from simulate.formulations.acceleration import Acceleration
 
@@ -39,7 +40,7 @@ class Projection(Acceleration):
         try:
             return np.linalg.solve(A, np.concatenate((np.zeros(n), rhs)))[:n]
         except np.linalg.LinAlgError:  # G loses rank (the pendulum's mass at the pivot)
-            raise NumericalFailure(f"the projection's linear system is singular at t={float(t)!r}") from None
+            raise NumericalFailure(f"the projection's linear system is singular at t={number(t)}") from None
 
     def project(self, t, y):
         model, p, n = self.model, self.p, self.n
@@ -52,6 +53,6 @@ class Projection(Acceleration):
                 if np.max(np.abs(step)) <= 4 * np.finfo(float).eps * max(1.0, np.max(np.abs(q))):
                     break
             else:
-                raise NumericalFailure(f"projection onto phi = 0 did not converge at t={t!r}")
+                raise NumericalFailure(f"projection onto phi = 0 did not converge at t={number(t)}")
         step = self._least_change(t, q, -(model.constraint_matrix(t, q, p) @ v))
         return np.concatenate((q, v + step))

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analyze.text import number
 from simulate.errors import NumericalFailure
 from simulate.formulations.one_step import NEWTON_ITERATIONS, OneStepFormulation, converged
 
@@ -58,7 +59,7 @@ class Rattle(OneStepFormulation):
             if converged(0.5 * h * h * per_lam @ change, q_new):
                 break
         else:
-            raise NumericalFailure(f"RATTLE's position stage did not converge at t={t!r} (step {h!r} too large?)")
+            raise NumericalFailure(f"RATTLE's position stage did not converge at t={number(t)} (step {number(h)} too large?)")
         v_half = v + 0.5 * h * (free + per_lam @ lam)
         q_new = q + h * v_half
         return q_new, self._velocity_stage(t_next, q_new, v_half, h)
@@ -80,7 +81,7 @@ class Rattle(OneStepFormulation):
                 self._carried = (t, q, v_new, f)
                 return v_new
             v = v_new
-        raise NumericalFailure(f"RATTLE's velocity stage did not converge at t={t!r} (step {h!r} too large?)")
+        raise NumericalFailure(f"RATTLE's velocity stage did not converge at t={number(t)} (step {number(h)} too large?)")
 
 
 def _position_rows(model) -> int:

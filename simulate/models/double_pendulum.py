@@ -31,10 +31,12 @@ lam1 = m.holonomic("link1", (x1**2 + y1**2 - l1**2) / 2, reaction="R1", residual
 lam2 = m.holonomic("link2", (dx**2 + dy**2 - l2**2) / 2, reaction="R2", residuals=False)
 m.reaction("R1", -lam1 * sp.sqrt(x1**2 + y1**2), help="tension of link 1", unit="N")
 m.reaction("R2", -lam2 * sp.sqrt(dx**2 + dy**2), help="tension of link 2", unit="N")
-m.residual("link1_residual", x1**2 + y1**2 - l1**2, scale=l1**2, level="position")
-m.residual("link2_residual", dx**2 + dy**2 - l2**2, scale=l2**2, level="position")
-m.residual("link1_velocity_residual", x1 * vx1 + y1 * vy1, scale=l1 * sp.sqrt(vx1**2 + vy1**2), level="velocity")
-m.residual("link2_velocity_residual", dx * dvx + dy * dvy, scale=l2 * sp.sqrt(dvx**2 + dvy**2), level="velocity")
+m.residual("link1_residual", x1**2 + y1**2 - l1**2, scale=l1**2, level="position", unit="m^2")
+m.residual("link2_residual", dx**2 + dy**2 - l2**2, scale=l2**2, level="position", unit="m^2")
+m.residual("link1_velocity_residual", x1 * vx1 + y1 * vy1, scale=l1 * sp.sqrt(vx1**2 + vy1**2), level="velocity",
+           unit="m^2/s")
+m.residual("link2_velocity_residual", dx * dvx + dy * dvy, scale=l2 * sp.sqrt(dvx**2 + dvy**2), level="velocity",
+           unit="m^2/s")
 
 m.extra("energy", m1 * (vx1**2 + vy1**2) / 2 + m2 * (vx2**2 + vy2**2) / 2 - g * (m1 * y1 + m2 * y2), unit="J",
         conserved=True)

@@ -32,7 +32,7 @@ m.forces([mass * g * sp.sin(incline), 0, 0])
 m.nonholonomic("blade", [-sp.sin(theta), sp.cos(theta), 0], reaction="R", residuals=False)
 R = m.reaction("R", help="the plane's lateral force on the blade, along n = (-sin theta, cos theta)", unit="N")
 m.residual("blade_residual", -sp.sin(theta) * vx + sp.cos(theta) * vy, scale=sp.sqrt(vx**2 + vy**2),
-           level="velocity")
+           level="velocity", unit="m/s")
 
 m.extra("energy", mass * (vx**2 + vy**2) / 2 + J * omega**2 / 2 - mass * g * sp.sin(incline) * x, unit="J",
         conserved=True)

@@ -47,10 +47,10 @@ loop = {"x": x - sp.cos(qr) - a * sp.cos(qc), "y": -sp.sin(qr) - a * sp.sin(qc)}
 velocity_scale = a * sp.Abs(wc) + sp.Abs(vx) + sp.Abs(wr)
 for axis, phi in loop.items():
     m.holonomic(f"loop_{axis}", phi, reaction=f"R_{axis}", residuals=False)
-    m.residual(f"loop_{axis}_residual", phi, scale=1 + a, level="position")
+    m.residual(f"loop_{axis}_residual", phi, scale=1 + a, level="position", unit="m")
 for axis, phi in loop.items():
     m.residual(f"loop_v{axis}_residual", sum(sp.diff(phi, qj) * vj for qj, vj in zip(q, v)), scale=velocity_scale,
-               level="velocity")
+               level="velocity", unit="m/s")
 R_x = m.reaction("R_x", help="horizontal force of the rod end on the slider through the pin B", unit="N")
 R_y = m.reaction("R_y", help="vertical force of the rod end on the slider (carried by the rail)", unit="N")
 
