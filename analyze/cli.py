@@ -19,8 +19,11 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
+import time
 from pathlib import Path
+from urllib.parse import quote
 
 from analyze.bounds import BoundsError, check, checks_table, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
@@ -29,6 +32,7 @@ from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
 EXIT_USAGE, EXIT_INTERRUPTED = 2, 130
+WEB_PORT, GRPC_PORT = 9090, 9876  # --serve-web: Rerun's default ports, the web viewer's and its data's
 EXIT_SOME_UNREADABLE = 4  # done with the readable recordings; some inputs were not (each named on stderr)
 
 
@@ -50,8 +54,9 @@ def build_parser() -> argparse.ArgumentParser:
     replay.add_argument("paths", nargs="+", help="recordings, or folders of them")
     replay.add_argument("--rrd", type=Path, required=True, metavar="OUT.rrd", help="the Rerun file to write")
     viewer = replay.add_mutually_exclusive_group()
-    viewer.add_argument("--spawn", action="store_true", help="then open it in the native Rerun viewer")
-    viewer.add_argument("--serve-web", action="store_true", help="then serve it to a web viewer (until Ctrl-C)")
+    viewer.add_argument("--spawn", action="store_true", help="then open it in the native Rerun viewer (needs a display)")
+    viewer.add_argument("--serve-web", action="store_true", help="then serve it to a web viewer until Ctrl-C, on "
+                        f"ports {WEB_PORT} (the viewer) and {GRPC_PORT} (the data); prints the address to open")
     bounds = commands.add_parser("check", help="every run against the bounds that apply to it (docs/bounds.md)")
     bounds.add_argument("paths", nargs="+", help="recordings, or folders of them")
     bounds.add_argument("--bounds", type=Path, required=True, metavar="FILE", help="the bounds file (TOML)")
@@ -99,7 +104,15 @@ def _report(args, unreadable: dict) -> int:
     return 0
 
 
+def has_display() -> bool:
+    """Whether a native window can open here (on Linux: DISPLAY or WAYLAND_DISPLAY is set)."""
+    return not sys.platform.startswith("linux") or bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
 def _replay(args, unreadable: dict) -> int:
+    if args.spawn and not has_display():  # a viewer spawned without one hangs or dies: refused before any work
+        raise RecordingError("--spawn needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); write the .rrd "
+                             "and open it where there is one (rerun OUT.rrd), or serve it: --serve-web")
     from analyze.replay import PREVIEW_SAMPLES, ReplayError, write_rrd  # imports rerun: only for this command
 
     recordings = load_each(args.paths, unreadable, most=PREVIEW_SAMPLES)  # a long run's samples stream as sent
@@ -112,32 +125,49 @@ def _replay(args, unreadable: dict) -> int:
             raise NoReadableRecording(str(error)) from None
         print(f"analyze: error: {error}", file=sys.stderr)
         return EXIT_USAGE
-    print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
+    print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})", flush=True)
     if args.spawn or args.serve_web:
         try:
             _show(recordings, serve_web=args.serve_web)
         except KeyboardInterrupt:  # how serving ends; the .rrd is complete anyway
             pass
+        except RuntimeError as error:  # the viewer went away (gRPC connection severed): the .rrd is complete
+            print(f"analyze: error: the Rerun viewer: {one_line(str(error))}; {args.rrd} is complete", file=sys.stderr)
+            return EXIT_USAGE
     return 0
 
 
+def web_viewer_url(connect_to: str, port: int) -> str:
+    """The address to open: the served web viewer, told (``?url=``) where the data is."""
+    return f"http://localhost:{port}/?url={quote(connect_to, safe='')}"
+
+
 def _show(recordings, serve_web: bool) -> None:
-    """Stream the replay to a spawned native viewer (--spawn), or serve it to a web viewer
-    until Ctrl-C (--serve-web), with Rerun's script helpers: ``rr.script_setup`` connects
-    the viewer that the options of ``rr.script_add_args`` ask for (none: spawn one;
-    ``--serve``: a gRPC and web server). Only these two are offered: its other options
-    (``--save``, ``--headless``...) would duplicate ``--rrd`` or do nothing here."""
+    """Stream the replay to a spawned native viewer (--spawn), or serve it to web viewers
+    until Ctrl-C (--serve-web: a gRPC server holds the data, an HTTP server the viewer; the
+    address to open is printed)."""
     import rerun as rr
 
-    from analyze.replay import APPLICATION_ID, send_recordings
+    from analyze.replay import APPLICATION_ID, FLUSH_TIMEOUT_S, send_recordings
 
-    helpers = argparse.ArgumentParser(add_help=False)
-    rr.script_add_args(helpers)
-    viewer = helpers.parse_args(["--serve"] if serve_web else [])
-    rec = rr.script_setup(viewer, APPLICATION_ID)
+    rr.init(application_id=APPLICATION_ID, default_enabled=True, strict=True)
+    rec = rr.get_global_data_recording()
+    if serve_web:
+        connect_to = rec.serve_grpc(grpc_port=GRPC_PORT)
+        rr.serve_web_viewer(web_port=WEB_PORT, open_browser=False, connect_to=connect_to)
+        print(f"serving the replay: open {web_viewer_url(connect_to, WEB_PORT)} in a browser (Ctrl-C to stop)",
+              flush=True)
+    else:
+        viewer = Path(sys.executable).with_name("rerun")  # rerun-sdk's, even if its folder is not on PATH
+        rr.spawn(recording=rec, executable_path=str(viewer) if viewer.exists() else None)
     send_recordings(rec, recordings)  # the blueprint included
-    rec.flush()
-    rr.script_teardown(viewer)  # serving: until Ctrl-C
+    rec.flush(timeout_sec=FLUSH_TIMEOUT_S)  # bounded: a viewer that never came up must not hang the command
+    while serve_web:  # until Ctrl-C
+        time.sleep(1.0)
+
+
+def one_line(message: str) -> str:
+    return " ".join(message.splitlines())
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -184,7 +184,10 @@ def _label(name: str, units: dict[str, str], shown: str | None = None) -> str:
 
 
 def _count(value: float, _=None) -> str:
-    """A count on an axis: 2,000, not 2×10³."""
+    """A count on an axis, as an integer: 2,000, 50k, 10M (never 2×10³)."""
+    for start, size, suffix in ((1e6, 1e6, "M"), (1e4, 1e3, "k")):
+        if value >= start:
+            return f"{value / size:,.0f}{suffix}"
     return f"{value:,.0f}" if value >= 1 else f"{value:g}"
 
 
@@ -196,7 +199,7 @@ def _count_axis(ax) -> None:
     low, high = sorted(ax.get_xlim())
     decades = math.log10(high / low) if low > 0 else 99
     subs = (1.0, 2.0, 5.0) if decades <= 1.3 else (1.0, 3.0) if decades <= 2.3 else (1.0,)
-    ax.xaxis.set_major_locator(LogLocator(base=10, subs=subs))
+    ax.xaxis.set_major_locator(LogLocator(base=10, subs=subs, numticks=5))  # at most ~5 powers: wide labels
     ax.xaxis.set_major_formatter(FuncFormatter(_count))
     ax.xaxis.set_minor_formatter(NullFormatter())
 
@@ -251,7 +254,7 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
                           for e in runs if label(e) == line_label and name in e["residuals"])
             if line:
                 ax.loglog(*zip(*line), marker="o", ms=4, label=line_label, **style(line_label))
-        ax.set_xlabel("function evaluations (count)")
+        ax.set_xlabel("function evaluations (count; k: 1,000, M: 1,000,000)")
         ax.set_ylabel(_label(name, units or {}, f"max |{name}|"))
         ax.set_title(name)
         ax.grid(True, which="major", alpha=0.3)

@@ -106,8 +106,9 @@ def group(entries: list[dict], model: str) -> Grouping:
     for rtol in rtols:
         with_rtol = [s for e, s in zip(ours, every) if e["rtol"] == rtol]
         extra = ", ".join(f"{setting_label(k)} {with_rtol[0][k]}" for k in follows_rtol if with_rtol[0].get(k, ""))
-        title = "fixed step (no rtol)" if rtol is None else f"rtol {rtol:g}"
-        columns.append((rtol, title + (f" ({extra})" if extra else "")))
+        title = f"fixed step (no rtol{f'; {extra}' if extra else ''})" if rtol is None else \
+            f"rtol {rtol:g}" + (f" ({extra})" if extra else "")
+        columns.append((rtol, title))
     keyed = [{k: s.get(k, "") for k in row_keys} for s in every]
     seen = [(tuple(key.items()), e["rtol"]) for key, e in zip(keyed, ours)]
     for key, place, e in zip(keyed, seen, ours):

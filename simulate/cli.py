@@ -59,7 +59,14 @@ def build_parser() -> argparse.ArgumentParser:
     user.add_argument("model", metavar="PATH.py|NAME", help="the declaration file, or an installed model's name")
     user.add_argument("options", nargs=argparse.REMAINDER, help="--<parameter> VALUE ..., run options")
     commands.add_parser("models", help="list every model: built-in and installed (entry points driftlab.models)")
-    study = commands.add_parser("study", help=f"every model x formulation x a tolerance ladder, into {STUDY_DIR}/")
+    study = commands.add_parser("study", help=f"every model x formulation x a tolerance ladder, into {STUDY_DIR}/",
+                                description=f"Run the study: every model (built-in, or --models) under every "
+                                "formulation that applies to it, over a tolerance ladder, into one folder of recordings "
+                                f"(default {STUDY_DIR}/, replaced as a whole once the study is done); then "
+                                "`analyze report FOLDER --out DIR` writes its drift report. --long: the conservative "
+                                "models over 10^4 s at matched cost instead. Exit codes: 0 done (a run that fails is "
+                                "recorded as such: the study's velocity-naive runs fail by design), 2 bad input, 130 "
+                                "interrupted (the folder is left as it was).")
     study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR}, with --long "
                        f"{LONG_STUDY_DIR}), replaced as a whole when the study is done")
     study.add_argument("--models", type=_model_list, default=list(MODELS), metavar="NAME,...",
@@ -80,9 +87,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SOURCE_MODELS = ("pendulum", "vehicle")  # the source text's models: their defaults are its runs
+
+
 def _model_description(model) -> str:
-    return (f"{model.summary}.\n\nDefaults reproduce the source's run: rtol {model.default_rtol:g}, "
-            f"atol {model.default_atol:g}, {model.default_duration:g} s." +
+    defaults = f"rtol {model.default_rtol:g}, atol {model.default_atol:g}, {model.default_duration:g} s"
+    return (f"{model.summary}.\n\n" + (f"Defaults reproduce the source's run: {defaults}." if model.name in SOURCE_MODELS
+                                       else f"Defaults: {defaults}.") +
             ("\nThe vehicle's atol is the source's with its misprinted heading tolerance 10^(8) "
              "corrected to 1e-8." if model.name == "vehicle" else ""))
 
@@ -93,9 +104,15 @@ def _add_model_options(sub, model) -> None:
     for prm in model.parameters:
         physics.add_argument(f"--{prm.name.replace('_', '-')}", dest=f"parameter.{prm.name}", type=float, metavar="VALUE",
                              help=f"{prm.help} (default {prm.default:g})")
-    initial = sub.add_argument_group("initial state (default: the source's; must satisfy the constraints)")
-    for name in model.state_names:
-        initial.add_argument(f"--{name}0", dest=f"initial.{name}", type=float, metavar="VALUE")
+    whose = "the source's start; " if model.name in SOURCE_MODELS else ""
+    initial = sub.add_argument_group(f"initial state (default: {whose}shown for the parameters' defaults, which it "
+                                     "follows; must satisfy the constraints)")
+    units = dict((model.description or {}).get("units", {}))
+    q0, v0 = model.initial_state(tuple(prm.default for prm in model.parameters))
+    for name, value in zip(model.state_names, [*q0, *v0]):
+        unit = f" [{units[name]}]" if units.get(name) else ""
+        initial.add_argument(f"--{name}0", dest=f"initial.{name}", type=float, metavar="VALUE",
+                             help=f"initial {name}{unit} (default {float(value):.6g})")
     _add_run_options(sub, model)
 
 

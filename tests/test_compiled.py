@@ -158,7 +158,7 @@ def test_numerical_failure_is_an_outcome():
     samples = []
     outcome = cyrk_backend.integrate(formulation, np.array([0.0, 0.0, 1.0, 0.0]), 1.0, method="RK45", rtol=1e-6,
                                      atol=1e-9, on_samples=lambda t, y: samples.append((t, y)))
-    assert outcome.status == "failed" and "singular at t=0.0" in outcome.reason
+    assert outcome.status == "failed" and "singular at t=0" in outcome.reason
     reference = scipy_ivp.integrate(formulation, np.array([0.0, 0.0, 1.0, 0.0]), 1.0, method="RK45", rtol=1e-6,
                                     atol=1e-9, on_samples=lambda t, y: samples.append((t, y)))
     assert outcome.reason == reference.reason and samples == []  # as on scipy: before the first sample

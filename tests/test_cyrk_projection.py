@@ -15,6 +15,7 @@ import pytest
 
 pytest.importorskip("numba")
 
+from analyze.text import number  # noqa: E402
 from simulate import Run, simulate  # noqa: E402
 from simulate.backends import cyrk_backend, cyrk_projection, scipy_ivp  # noqa: E402
 from simulate.errors import Interrupted, UsageError  # noqa: E402
@@ -87,7 +88,7 @@ def test_an_interruption_between_blocks_keeps_the_samples_so_far(monkeypatch):
             raise Interrupted("SIGINT")
 
     outcome, samples = _integrate(MODELS["pendulum"], duration=10.0, on_progress=stop_after_two_blocks)
-    assert outcome.status == "interrupted" and f"at t={reached[-1]!r}" in outcome.reason
+    assert outcome.status == "interrupted" and f"at t={number(reached[-1])}" in outcome.reason
     times = np.concatenate([t for t, _ in samples])
     assert times.size == 1 + 20 and times[-1] == reached[-1] < 10.0 and outcome.stats["steps"] == 20
 
@@ -118,7 +119,7 @@ def test_a_singular_start_fails_in_one_line_on_both_backends():
     for backend in (cyrk_backend, scipy_ivp):  # the mass at the pivot: G = [x, y] = 0
         outcome = backend.integrate(formulation, np.array([0.0, 0.0, 1.0, 0.0]), 1.0, method="RK45", rtol=1e-6,
                                     atol=1e-9, on_samples=lambda t, y: None)
-        assert outcome.status == "failed" and outcome.reason == "the projection's linear system is singular at t=0.0"
+        assert outcome.status == "failed" and outcome.reason == "the projection's linear system is singular at t=0"
 
 
 def test_other_methods_and_a_missing_numba_are_refused(monkeypatch):

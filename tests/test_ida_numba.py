@@ -16,6 +16,7 @@ import pytest
 
 pytest.importorskip("numba")  # a dependency of driftlab (CI runs these)
 
+from analyze.text import number  # noqa: E402
 from simulate import Run, simulate  # noqa: E402
 from simulate.backends import ida_numba  # noqa: E402
 from simulate.compiled import dae_residual_function  # noqa: E402
@@ -173,7 +174,7 @@ def test_a_residual_that_is_not_finite_fails_the_run_in_one_line():
     failed_at = float(outcome.reason.removeprefix("the residual is not finite at t="))
     times, states = np.concatenate([t for t, _ in samples]), np.concatenate([y for _, y in samples])
     # the steps up to t = 0.3 were taken and recorded, none after, and no NaN reached them
-    assert 0.25 < times[-1] <= 0.3 < failed_at and np.isfinite(states).all()
+    assert 0.25 < times[-1] <= 0.3 <= failed_at and np.isfinite(states).all()  # failed_at: rounded to 6 digits
     assert outcome.stats["nfev"] > 0
 
 
@@ -190,7 +191,7 @@ def test_progress_is_reported_and_a_stop_is_honoured_as_on_ida():
     outcome = ida_numba.integrate(formulation, y0, 10.0, method="IDA", rtol=1e-6, atol=1e-9,
                                   on_samples=lambda t, y: None, on_progress=progress)
     assert outcome.status == "interrupted"
-    assert outcome.reason == f"interrupted by a test at t={reported[-1]!r}"
+    assert outcome.reason == f"interrupted by a test at t={number(reported[-1])}"
     assert reported == sorted(reported) and 1.0 < reported[-1] < 2.0 and outcome.stats["nfev"] > 0
 
 

@@ -266,30 +266,23 @@ def test_analyze_replay_streams_a_long_run_from_its_file(tmp_path, rerun_cli, mo
                                       column(reference[entity], "Scalars:scalars"))
 
 
-@pytest.mark.parametrize("viewer", ["--spawn", "--serve-web"])
-def test_the_viewer_options_stream_the_replay_through_rerun_script_setup(viewer, tmp_path, rerun_cli, monkeypatch):
-    """--spawn and --serve-web connect the viewer with ``rr.script_setup``, from the options
-    ``rr.script_add_args`` defines (none: spawn; ``--serve``), and stream the replay the .rrd
-    holds. Without a display the viewer is replaced by a file, at that one call."""
+def test_spawn_streams_the_replay_the_rrd_holds_to_the_viewer(tmp_path, rerun_cli, monkeypatch):
+    """--spawn (with a display) spawns rerun-sdk's viewer and streams it what the .rrd holds;
+    here the spawned viewer is replaced by a file, at that one call."""
     import rerun as rr
 
     record(RUNS["pendulum"], tmp_path / "run.mcap")
     seen = {}
 
-    def setup(args, application_id, **options):
-        seen["args"], seen["application"] = vars(args), application_id
-        seen["stream"] = rr.RecordingStream(application_id, make_default=False, make_thread_default=False)
-        seen["stream"].save(tmp_path / "viewer.rrd")
-        return seen["stream"]
+    def spawn(*, recording, executable_path=None, **options):
+        seen["stream"], seen["viewer"] = recording, executable_path
+        recording.save(tmp_path / "viewer.rrd")
 
-    monkeypatch.setattr(rr, "script_setup", setup)
-    monkeypatch.setattr(rr, "script_teardown", lambda args: seen.setdefault("teardown", vars(args)))
-    assert main(["replay", str(tmp_path / "run.mcap"), "--rrd", str(tmp_path / "replay.rrd"), viewer]) == 0
+    monkeypatch.setattr(rr, "spawn", spawn)
+    monkeypatch.setenv("DISPLAY", ":0")
+    assert main(["replay", str(tmp_path / "run.mcap"), "--rrd", str(tmp_path / "replay.rrd"), "--spawn"]) == 0
     seen["stream"].disconnect()
-    asked = seen["args"]
-    assert asked["serve"] == (viewer == "--serve-web") and seen["application"] == "driftlab"
-    assert not (asked["headless"] or asked["connect"] or asked["stdout"]) and asked["save"] is None  # else: spawn
-    assert seen["teardown"] == asked  # serving waits there until Ctrl-C
+    assert seen["viewer"] is None or seen["viewer"].endswith("rerun")
     verify(rerun_cli, tmp_path / "viewer.rrd")
     streamed, written = contents(tmp_path / "viewer.rrd"), contents(tmp_path / "replay.rrd")
     assert {path: (e["rows"], e["static"]) for path, e in streamed.items()} == \

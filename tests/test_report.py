@@ -293,7 +293,7 @@ def test_the_example_sweep_has_one_row_per_v0_and_formulation_and_a_cell_per_run
     markdown = (tmp_path / "report" / "report.md").read_text()
     entries = json.loads((tmp_path / "report" / "summary.json").read_text())
     assert len(entries) == 12
-    header, rows = markdown_table(markdown, "pendulum", "max |position_residual|")
+    header, rows = markdown_table(markdown, "pendulum", "max |position_residual| [m²]")
     # atol follows rtol (rtol x 1e-3), so the column says it once
     assert header == ["run", "rtol 0.0001 (atol 1e-07)", "rtol 1e-06 (atol 1e-09)", "rtol 1e-08 (atol 1e-11)"]
     assert set(rows) == {"acceleration, v0=1", "acceleration, v0=4", "projection, v0=1", "projection, v0=4"}
@@ -316,7 +316,7 @@ def test_runs_that_differ_only_in_omega_are_two_rows_and_a_copy_a_third(tmp_path
     (tmp_path / "runs" / "copy.mcap").write_bytes((tmp_path / "runs" / "omega5.mcap").read_bytes())
     analyze.write_report(analyze.load_each([tmp_path / "runs"]), tmp_path / "report")
     markdown = (tmp_path / "report" / "report.md").read_text()
-    header, rows = markdown_table(markdown, "pendulum", "max |position_residual|")
+    header, rows = markdown_table(markdown, "pendulum", "max |position_residual| [m²]")
     assert header == ["run", "rtol 0.001"]
     assert set(rows) == {"baumgarte (omega=20.0)", "baumgarte (omega=5.0), file=copy.mcap",
                          "baumgarte (omega=5.0), file=omega5.mcap"}

@@ -122,7 +122,7 @@ def test_the_long_study_section_names_the_winners_an_independent_reader_finds(lo
     for model, files in runs.items():
         maxima = {formulation: independent_maxima(path, LONG_HORIZONS) for formulation, path in files.items()}
         header, *rows = tables[f"{model}: which formulation wins at which horizon"]
-        assert header == ["up to t", "smallest max |energy_drift|", "smallest max residual / scale"]
+        assert header == ["up to t", "smallest max |energy_drift| [J]", "smallest max residual / scale (relative)"]
         assert [row[0] for row in rows] == ["10 s", "100 s", "1000 s", "10000 s"]
         for horizon, row in zip(LONG_HORIZONS, rows):
             for cell, values in ((row[1], {f: m[horizon]["energy"]["energy_drift"] for f, m in maxima.items()}),
