@@ -125,10 +125,11 @@ class Description:
 
     @property
     def measure_units(self) -> dict[str, str]:
-        """The recorded units, with each drift measure's: ``<extra>_drift`` in its extra's
-        unit (a residual's is recorded under its own name; none recorded: none here)."""
-        return {**self.units, **{e.drift_name: self.units[e.name] for e in self.extras
-                                 if e.conserved and self.units.get(e.name)}}
+        """The recorded units by name: the fields' (a residual's under its own name), each
+        drift measure's (``<extra>_drift`` in its extra's unit) and the parameters'; a name
+        with none recorded has none here."""
+        return {**{p.name: p.unit for p in self.parameters if p.unit}, **self.units,
+                **{e.drift_name: self.units[e.name] for e in self.extras if e.conserved and self.units.get(e.name)}}
 
     @property
     def recomputed(self) -> dict[str, Expression]:

@@ -159,9 +159,21 @@ def row_label(entry: dict, key: dict[str, str]) -> str:
     return ", ".join([label, *rest])
 
 
-def _settings_sentence(grouping: Grouping, count: int) -> str:
+def _setting_unit(key: str, units: dict[str, str]) -> str:
+    """A setting's unit: seconds for the horizon and the sample step, a parameter's or a
+    state's from the description."""
+    kind, _, name = key.partition(".")
+    if key in ("duration", "sample_dt"):
+        return "s"
+    return figures.unit_text(units.get(name, "")) if kind in ("parameter", "initial") else ""
+
+
+def _settings_sentence(grouping: Grouping, count: int, units: dict[str, str] | None = None) -> str:
     shown = {k: v for k, v in grouping.common.items() if v != "" and k not in FORMULATION_KEYS}
-    common = ", ".join(f"{setting_label(k)} {v}" for k, v in shown.items())
+    def with_unit(key: str, value: str) -> str:  # 'solver steps' is no number: no unit
+        unit = _setting_unit(key, units or {})
+        return f"{value} {unit}" if unit and re.match(r"[-+.\d]", value) else value
+    common = ", ".join(f"{setting_label(k)} {with_unit(k, v)}" for k, v in shown.items())
     differing = sorted({setting_label(k) for row in grouping.rows.values() for k in row["key"]})
     implied = f" (which decide {', '.join(map(setting_label, grouping.implied))})" if grouping.implied else ""
     plural = lambda n, what: f"{n} {what}" + ("s" if n != 1 else "")  # noqa: E731
@@ -548,7 +560,9 @@ _NUMBER = re.compile(r"[–≤−+\-]?\s*\d|–$|$")  # how a cell of numbers st
 
 def _html_table(header, rows) -> str:
     """A column of numbers right-aligned, one of words left-aligned."""
-    numeric = [all(_NUMBER.match(str(row[i])) for row in rows) and i > 0 for i in range(len(header))]
+    def number(cell) -> bool:  # a status stands where a number would ('failed')
+        return bool(_NUMBER.match(str(cell))) or str(cell) in ("failed", "interrupted", "truncated", "stopped")
+    numeric = [i > 0 and all(number(row[i]) for row in rows) for i in range(len(header))]
     align = lambda i: "" if numeric[i] else ' class="words"'  # noqa: E731
     head = "".join(f"<th{align(i)}>{html.escape(h)}</th>" for i, h in enumerate(header))
     body = "".join("<tr>" + "".join(f"<td{align(i)}>{html.escape(str(c))}</td>" for i, c in enumerate(row)) + "</tr>"
@@ -683,7 +697,8 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
     for model in models:
         grouping = group(entries, model)
         yield "h2", md_text(model)
-        yield "p", md_text(_settings_sentence(grouping, sum(e["model"] == model for e in entries)))
+        ours = [e for e in entries if e["model"] == model]
+        yield "p", md_text(_settings_sentence(grouping, len(ours), _units_of(ours)))
         for title, header, rows in model_tables(entries, grouping):
             yield "h3", title  # fixed words and residual names (identifiers: nothing to escape)
             yield "table", (header, rows)

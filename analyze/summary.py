@@ -50,7 +50,7 @@ def run_summary(rec: Recording, drift: Drift | None = None) -> dict:
         "residuals": {name: {**stats, "growth": stats["growth"] and stats["growth"].as_dict()}
                       for name, stats in drift.residuals.items()},
         "invariants": [e.drift_name for e in rec.description.extras if e.conserved],  # which residuals are drifts
-        "units": rec.description.measure_units,  # field and drift measure -> unit, as the description records them
+        "units": rec.description.measure_units,  # field, drift measure, parameter -> unit, as described
         "tension_error": drift.tension_error,
         "horizons": drift.by_horizon,
         "recorded_residuals_agree": all(d <= AGREEMENT for d in check.values()), "recorded_disagreement": check,

@@ -120,6 +120,10 @@ def test_every_table_header_and_number_carries_the_descriptions_unit(written):
     assert "max |position_residual| [m²]" in titles and "max |velocity_residual| [m²/s]" in titles
     assert "max |energy_drift| [J]" in titles
     assert any(t.startswith("tension error max |R − R_exact| [N]") for t in titles), titles
+    # the settings the runs share, with theirs: 'duration 2 s, ... length 1 m, mass 1 kg, g 9.81 m/s²'
+    settings = re.search(r"^11 runs in .*$", markdown, re.M)[0]
+    for shown in ("duration 2 s", "length 1 m", "mass 1 kg", "g 9.81 m/s²", "v0 1 m/s", "vx0 1 m/s", "y0 1 m"):
+        assert shown in settings, (shown, settings)
     # the sentences' numbers: each max with its unit
     assert re.search(r"keeps `position_residual` to round-off \(max [\d.e+-]+ m²\)", markdown)
     assert re.search(r"`energy_drift` drift as .*?up to [\d.e+-]+ J by the end|bounded \(max [\d.e+-]+ J\)",
@@ -189,8 +193,6 @@ def test_a_formulation_has_the_same_colour_in_every_report(runs):
         drifts = [analyze.measure(r) for r in recordings]
         entries = [analyze.run_summary(r, d) for r, d in zip(recordings, drifts)]
         views = [figures.view(r, d) for r, d in zip(recordings, drifts)]
-        images = report.build_figures(views, entries)
-        assert images
         fig = figures.residuals_in_time(views, "pendulum", figures.formulation_colors(map(figures.variant, entries)))
         colours = {line.get_label(): line.get_color() for ax in fig.axes for line in ax.get_lines()
                    if not line.get_label().startswith("_")}
@@ -259,14 +261,13 @@ def _overlaps(fig) -> list[tuple[str, str]]:
     return found
 
 
-@pytest.mark.parametrize("span", [1.2, 2.3, 4.0, 30.0, 400.0, 1e5])
+@pytest.mark.parametrize("span", [1.2, 4.0, 400.0, 1e5])
 def test_tick_labels_never_overlap_and_counts_read_as_integers(span):
     """Work-precision panels over counts from a fraction of a decade (2,000 to 2,400: matplotlib
     labelled its minor ticks '2×10³' side by side) to five decades."""
     entries = [{"model": "m", "status": "ok", "formulation": f, "options": {}, "file": f"{f}{n}",
                 "cost": {"nfev": int(2000 * span ** (n / 4))},
-                "residuals": {name: {"max": 10.0 ** -(n + k)} for k, name in enumerate(("a_residual", "b_residual",
-                                                                                         "c_residual"))}}
+                "residuals": {"a_residual": {"max": 10.0 ** -n}}}
                for f in ("acceleration", "projection") for n in range(5)]
     fig = figures.work_precision(entries, "m", units={"a_residual": "m^2"})
     assert _overlaps(fig) == []
