@@ -76,7 +76,8 @@ def view(recording: Recording, drift: Drift, label: str | None = None) -> RunVie
                    t_end=float(recording.data["t"].iloc[-1]) if len(recording.data) else 0.0,
                    residuals=drift.curves, tension_error=drift.tension_curve,
                    coordinates={c: recording.data[c].to_numpy()[rows].copy() for c in columns},
-                   paths={point: tuple(evaluate(recording, xy, rows) for xy in geometry.points[point])
+                   # a spatial model's path as seen from above (x, y; z is up)
+                   paths={point: tuple(evaluate(recording, xy, rows) for xy in geometry.points[point][:2])
                           for point in geometry.trails},
                    units=description.measure_units, y_down=geometry.y_down, path_unit=_path_unit(description),
                    sound=recording.status == "ok" and not recording.metadata.get("diagnosis"))
@@ -91,7 +92,7 @@ def _path_unit(description) -> str:
     def unit_of(formula) -> str | None:
         return units.get(formula.text.strip()) if formula.text.strip() in formula.names else None
 
-    found = {unit_of(f) for point in description.geometry.trails for f in description.geometry.points[point]}
+    found = {unit_of(f) for point in description.geometry.trails for f in description.geometry.points[point][:2]}
     if len(found) == 1 and None not in found:
         return found.pop()
     return unit_of(description.geometry.size) or ""

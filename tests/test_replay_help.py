@@ -89,19 +89,15 @@ def test_docs_replay_names_the_entity_paths_a_replay_writes(tmp_path):
     from rerun.chunk import RrdReader
 
     text = (DOCS / "replay.md").read_text()
-    block = re.search(r"\n(    /scene/<run>/.*?)\n\n", text, re.S)[1]
-    documented: dict[str, set[str]] = {}
-    entry, model = "", None
+    block = re.search(r"\n(    /scene/<run>/points/pivot.*?)\n\n", text, re.S)[1]
+    documented: dict[str, set[str]] = {"every": set(re.findall(r"^    (/(?:plots|metadata)/\S+)", text, re.M))}
+    entry = ""
     for line in block.splitlines():
         entry += " " + line.strip()
         found = re.search(r"\s(pendulum|vehicle)$", entry)
         if found:
-            model = found[1]
-            paths = entry[:found.start()].strip()
-            documented[model] = {f"/scene/<run>/{p.strip()}" for p in paths.split("/scene/<run>/", 1)[1].split(",")}
-            entry = ""
-        elif entry.strip().startswith(("/plots/", "/metadata/")):
-            documented.setdefault("every", set()).add(entry.split()[0])
+            paths = entry[:found.start()].strip().split("/scene/<run>/", 1)[1]
+            documented[found[1]] = {f"/scene/<run>/{p.strip()}" for p in paths.split(",")}
             entry = ""
     assert set(documented) == {"pendulum", "vehicle", "every"}, documented
     for name in ("pendulum", "vehicle"):
