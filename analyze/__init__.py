@@ -26,7 +26,7 @@ import importlib
 
 # name -> the module that defines it, imported on first use: ``import analyze`` stays cheap
 # (pandas, scipy and matplotlib load with the first function that needs them), so that its
-# plain helpers (``analyze.expressions``, ``analyze.locked_files``) serve ``simulate`` and
+# plain helpers (``analyze.expressions``, ``analyze.locked_files``, ``analyze.text``) serve ``simulate`` and
 # the pytest plugin without the cost of the whole analysis
 _EXPORTS = {
     "analyze.recordings": ("Recording", "RecordingError", "load", "load_all", "load_each", "read_blocks"),
