@@ -85,8 +85,9 @@ def view(recording: Recording, drift: Drift, label: str | None = None) -> RunVie
 
 def _path_unit(description) -> str:
     """The unit of the trail points' coordinates: that of the fields or parameters they are
-    (a point at (x, y) is in x's unit) when they agree, else that of the geometry's size
-    when it is one parameter; '' where the description does not say (no unit is derived)."""
+    (a point at (x, y) is in x's unit) when they agree, else that of the geometry's size (a
+    length) when every name in it has one and the same unit; '' where the description does
+    not say."""
     units = description.units | {p.name: p.unit for p in description.parameters if p.unit}
 
     def unit_of(formula) -> str | None:
@@ -95,7 +96,9 @@ def _path_unit(description) -> str:
     found = {unit_of(f) for point in description.geometry.trails for f in description.geometry.points[point][:2]}
     if len(found) == 1 and None not in found:
         return found.pop()
-    return unit_of(description.geometry.size) or ""
+    # the size is a length: a sum or multiple of lengths (1 + crank_length, l1 + l2) is in their unit
+    size = {units.get(name) for name in description.geometry.size.names}
+    return size.pop() if len(size) == 1 and None not in size else ""
 
 
 def variant(entry_or_rec: dict | Recording) -> str:
