@@ -560,8 +560,11 @@ _NUMBER = re.compile(r"[–≤−+\-]?\s*\d|–$|$")  # how a cell of numbers st
 
 def _html_table(header, rows) -> str:
     """A column of numbers right-aligned, one of words left-aligned."""
-    def number(cell) -> bool:  # a status stands where a number would ('failed')
-        return bool(_NUMBER.match(str(cell))) or str(cell) in ("failed", "interrupted", "truncated", "stopped")
+    def number(cell) -> bool:  # a status stands where a number would ('failed'); a phrase is words
+        text = str(cell)
+        if len(re.findall(r"[A-Za-z]{3,}", text)) >= 3:
+            return False
+        return bool(_NUMBER.match(text)) or text in ("failed", "interrupted", "truncated", "stopped")
     numeric = [i > 0 and all(number(row[i]) for row in rows) for i in range(len(header))]
     align = lambda i: "" if numeric[i] else ' class="words"'  # noqa: E731
     head = "".join(f"<th{align(i)}>{html.escape(h)}</th>" for i, h in enumerate(header))
