@@ -27,7 +27,7 @@ from urllib.parse import quote
 
 from analyze.bounds import BoundsError, check, checks_table, junit_target, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
-from analyze.output import OutputError, printable
+from analyze.output import OutputError, one_line, printable
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
@@ -128,7 +128,7 @@ def _replay(args, unreadable: dict) -> int:
     except ReplayError as error:  # bad input, or an output that cannot be written (a full disk)
         if unreadable and not len(recordings):
             raise NoReadableRecording(str(error)) from None
-        print(f"analyze: error: {printable(error)}", file=sys.stderr)
+        print(f"analyze: error: {one_line(error)}", file=sys.stderr)
         return EXIT_USAGE
     print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})", flush=True)
     if args.spawn or args.serve_web:
@@ -137,7 +137,7 @@ def _replay(args, unreadable: dict) -> int:
         except KeyboardInterrupt:  # how serving ends; the .rrd is complete anyway
             pass
         except RuntimeError as error:  # the viewer went away (gRPC connection severed): the .rrd is complete
-            print(f"analyze: error: the Rerun viewer: {one_line(str(error))}; {args.rrd} is complete", file=sys.stderr)
+            print(f"analyze: error: the Rerun viewer: {one_line(error)}; {args.rrd} is complete", file=sys.stderr)
             return EXIT_USAGE
     return 0
 
@@ -171,10 +171,6 @@ def _show(recordings, serve_web: bool) -> None:
         time.sleep(1.0)
 
 
-def one_line(message: str) -> str:
-    return " ".join(message.splitlines())
-
-
 def main(argv: list[str] | None = None) -> int:
     unreadable: dict[Path, str] = {}  # summary, report and replay skip a bad file, named here, and go on
     try:
@@ -187,7 +183,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_USAGE
     except (RecordingError, OutputError, BoundsError) as error:
         _name_unreadable(unreadable)
-        print(f"analyze: error: {printable(error)}", file=sys.stderr)
+        print(f"analyze: error: {one_line(error)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough
         sys.stdout = None
@@ -201,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
 
 def _name_unreadable(unreadable: dict[Path, str], what: str = "skipped") -> None:
     for error in unreadable.values():  # each message names its file
-        print(f"analyze: {what}: {printable(error)}", file=sys.stderr)
+        print(f"analyze: {what}: {one_line(error)}", file=sys.stderr)
 
 
 if __name__ == "__main__":
