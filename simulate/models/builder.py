@@ -28,6 +28,7 @@ import builtins
 import keyword
 import math
 import pprint
+import random
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -142,6 +143,10 @@ class Mechanism:
         self.rtol, self.atol, self.duration = 1e-6, 1e-9, 10.0
         self._mass_matrix: sp.Matrix | None = None
         self._forces: sp.Matrix | None = None
+        # the declaration by energies (Lagrange's equations): sums of what each call adds
+        self._kinetic: sp.Expr | None = None
+        self._potential: sp.Expr = sp.Integer(0)
+        self._generalized: sp.Matrix | None = None
         self._initial: dict[str, sp.Expr] = {}
         self._names: set[str] = set()
         self._symbols: dict[str, sp.Symbol] = {}  # parameters and state, by name
@@ -187,6 +192,7 @@ class Mechanism:
 
     def mass_matrix(self, matrix) -> None:
         """``M(q)``, n x n and symmetric; may be singular (massless parts)."""
+        self._one_form("mass_matrix")
         matrix = sp.Matrix(matrix)
         self._check_symbols("mass matrix", list(matrix), self._parameter_symbols() | set(self.coordinates))
         if (matrix - matrix.T).applyfunc(sp.expand) != sp.zeros(*matrix.shape):
@@ -195,9 +201,47 @@ class Mechanism:
 
     def forces(self, vector) -> None:
         """The applied forces ``f(t, q, v)``, one per coordinate."""
+        self._one_form("forces")
         vector = sp.Matrix(self._expand_extras(list(vector)))
         self._check_symbols("forces", list(vector), self._state_symbols(time=True))
         self._forces = vector
+
+    def kinetic_energy(self, T) -> None:
+        """Adds ``T(q, v)``, a quadratic form in the velocities, to the kinetic energy: the
+        declaration by energies, from which ``derive`` writes ``M(q)`` and ``f`` by Lagrange's
+        equations (instead of ``mass_matrix`` and ``forces``)."""
+        self._one_form("energies")
+        T = sp.sympify(self._expand_extras([T])[0])
+        self._check_symbols("kinetic energy", [T], self._parameter_symbols() | set(self.coordinates) | set(self.velocities))
+        _check_quadratic_form(T, self.velocities, self._parameter_symbols() | set(self.coordinates))
+        self._kinetic = T if self._kinetic is None else self._kinetic + T
+
+    def potential_energy(self, V) -> None:
+        """Adds ``V(t, q)`` to the potential energy (its forces are ``-dV/dq``)."""
+        self._one_form("energies")
+        V = sp.sympify(self._expand_extras([V])[0])
+        self._check_symbols("potential energy", [V], self._parameter_symbols() | set(self.coordinates) | {self.t})
+        self._potential += V
+
+    def generalized_forces(self, vector) -> None:
+        """Adds the generalized non-conservative forces ``Q(t, q, v)`` (dampers, drives; one
+        per coordinate: the work ``Q . dq`` they do) to the declaration by energies."""
+        self._one_form("energies")
+        vector = sp.Matrix(self._expand_extras(list(vector)))
+        if len(vector) != len(self.coordinates):
+            raise UsageError(f"generalized forces: {len(vector)} entries, must be {len(self.coordinates)} "
+                             f"(one per coordinate)")
+        self._check_symbols("generalized forces", list(vector), self._state_symbols(time=True))
+        self._generalized = vector if self._generalized is None else self._generalized + vector
+
+    def _one_form(self, call: str) -> None:
+        """The Newton form (``mass_matrix``, ``forces``) and the energies are two ways of
+        saying the same thing: a declaration says it once."""
+        newton = self._mass_matrix is not None or self._forces is not None
+        energies = self._kinetic is not None or self._generalized is not None or self._potential != 0
+        if (call == "energies" and newton) or (call != "energies" and energies):
+            raise UsageError(f"{call if call != 'energies' else 'the energies'}: the model is already declared "
+                             f"{'by mass_matrix/forces' if newton else 'by its energies'}; use one form, not both")
 
     def holonomic(self, name: str, phi, *, reaction: str | None = None, scale=1, unit: str | None = None,
                   residuals: bool = True) -> sp.Symbol:
@@ -218,7 +262,11 @@ class Mechanism:
                      residuals: bool = True) -> sp.Symbol:
         """A velocity constraint ``row(t, q) . v = 0``; returns its multiplier. Unless
         ``residuals`` is False, records ``<name>_residual`` = row . v, measured against
-        ``scale`` (default ``|row| |v|``, the largest it can be; 1 if that depends on t)."""
+        ``scale`` (default ``|row| |v|``, the largest it can be; 1 if that depends on t).
+        ``row`` may also be one formula linear in the velocities (a point's velocity along
+        an axis, ``RigidBody.velocity``): its coefficients are the row."""
+        if isinstance(row, sp.Basic) and not isinstance(row, sp.MatrixBase):
+            row = self._row_of(name, row)
         row = self._expand_extras(list(row))
         if len(row) != len(self.coordinates):
             raise UsageError(f"constraint {name!r}: {len(row)} entries, one per coordinate ({len(self.coordinates)})")
@@ -371,6 +419,14 @@ class Mechanism:
         self._check_symbols(f"draw: {where}", xy, allowed)
         return xy
 
+    def _row_of(self, name: str, expression) -> list:
+        expression = sp.sympify(self._expand_extras([expression])[0])
+        row = [sp.diff(expression, v) for v in self.velocities]
+        rest = sp.expand(expression - self._dot(row))
+        if any(v in entry.free_symbols for entry in row for v in self.velocities) or rest != 0:
+            raise UsageError(f"constraint {name!r}: not linear in the velocities (nor zero at rest): {expression}")
+        return row
+
     def _dot(self, row) -> sp.Expr:
         return sum((sp.sympify(a) * v for a, v in zip(row, self.velocities)), sp.Integer(0))
 
@@ -402,13 +458,19 @@ def derive(m: Mechanism) -> Equations:
     n = len(m.coordinates)
     if not n:
         raise UsageError("no coordinate declared")
-    if m._mass_matrix is None or m._forces is None:
+    if m._kinetic is not None:
+        mass_matrix, forces = lagrange(m)
+    elif m._generalized is not None or m._potential != 0:
+        raise UsageError("kinetic_energy(...) is not declared (the declaration by energies needs it)")
+    elif m._mass_matrix is None or m._forces is None:
         raise UsageError(f"{'mass_matrix' if m._mass_matrix is None else 'forces'}(...) is not declared")
-    if m._mass_matrix.shape != (n, n):
-        raise UsageError(f"mass matrix: {m._mass_matrix.shape[0]}x{m._mass_matrix.shape[1]}, must be {n}x{n} "
+    else:
+        mass_matrix, forces = m._mass_matrix, m._forces
+    if mass_matrix.shape != (n, n):
+        raise UsageError(f"mass matrix: {mass_matrix.shape[0]}x{mass_matrix.shape[1]}, must be {n}x{n} "
                          f"(one row and column per coordinate)")
-    if m._forces.shape != (n, 1):
-        raise UsageError(f"forces: {len(m._forces)} entries, must be {n} (one per coordinate)")
+    if forces.shape != (n, 1):
+        raise UsageError(f"forces: {len(forces)} entries, must be {n} (one per coordinate)")
     if not m.constraints:
         raise UsageError("no constraint declared (holonomic(...) or nonholonomic(...))")
     constraints = m.in_row_order()
@@ -420,13 +482,44 @@ def derive(m: Mechanism) -> Equations:
     G_rate = sum((G.diff(q) * vj for q, vj in zip(m.coordinates, m.velocities)), sp.zeros(*G.shape)) + G.diff(m.t)
     gamma = -(G_rate * v)
     return Equations(
-        mass_matrix=m._mass_matrix, forces=m._forces, constraint_matrix=G, gamma=gamma,
+        mass_matrix=mass_matrix, forces=forces, constraint_matrix=G, gamma=gamma,
         phi=sp.Matrix([c.expression for c in holonomic]) if holonomic else None,
         reactions=[m.reactions[c.reaction].expression for c in constraints],
         initial_q=[m._initial.get(q.name, sp.Integer(0)) for q in m.coordinates],
         initial_v=[m._initial.get(v.name, sp.Integer(0)) for v in m.velocities],
         residual_scales=[r.scale for r in m.residuals],
     )
+
+
+def lagrange(m: Mechanism) -> tuple[sp.Matrix, sp.Matrix]:
+    """``M(q)`` and ``f(t, q, v)`` of a declaration by energies, by Lagrange's equations
+    ``d/dt(dT/dv) - dT/dq + dV/dq = Q + G^T lam``. With ``T = v^T M(q) v / 2``,
+    ``d/dt(dT/dv) = M dv/dt + (dM/dt) v``, so ``f = Q - dV/dq + dT/dq - (dM/dt) v``: the
+    velocity-quadratic (centrifugal, Coriolis, gyroscopic) terms are the last two."""
+    q, v = sp.Matrix(m.coordinates), sp.Matrix(m.velocities)
+    M = sp.hessian(m._kinetic, m.velocities)
+    M_rate = sum((M.diff(qj) * vj for qj, vj in zip(m.coordinates, m.velocities)), sp.zeros(*M.shape))
+    applied = m._generalized if m._generalized is not None else sp.zeros(len(q), 1)
+    forces = applied - sp.Matrix([m._potential]).jacobian(q).T + sp.Matrix([m._kinetic]).jacobian(q).T - M_rate * v
+    return M, forces
+
+
+def _check_quadratic_form(T, velocities, others: set) -> None:
+    """Refuse a kinetic energy that is not ``v^T M(q) v / 2``: linear or constant terms in
+    the velocities (a moving frame's) or an ``M`` that depends on them."""
+    H = sp.hessian(T, velocities)
+    if any(set(velocities) & entry.free_symbols for entry in H):
+        raise UsageError(f"kinetic energy: not quadratic in the velocities (its Hessian depends on them): {T}")
+    v = sp.Matrix(velocities)
+    rest = T - (v.T * H * v)[0] / 2
+    # exact where expand settles it, else at random points (trigonometric forms need not expand to 0)
+    if sp.expand(rest) != 0:
+        rng = random.Random(0)
+        for _ in range(3):
+            point = {s: sp.Float(rng.uniform(0.3, 1.7)) for s in set(T.free_symbols) | set(velocities)}
+            if abs(float(rest.xreplace(point).evalf())) > 1e-12 * max(1.0, abs(float(T.xreplace(point).evalf()))):
+                raise UsageError(f"kinetic energy: not a quadratic form in the velocities (it has terms of "
+                                 f"other degree in them): {T}")
 
 
 def check_initial_state(m: Mechanism, eq: Equations, tolerance: float = 1e-9) -> None:
