@@ -243,6 +243,76 @@ class Mechanism:
             raise UsageError(f"{call if call != 'energies' else 'the energies'}: the model is already declared "
                              f"{'by mass_matrix/forces' if newton else 'by its energies'}; use one form, not both")
 
+    def rigid_body(self, name: str, mass, inertia, *, position=(0, 0, 0), centre=(0, 0, 0),
+                   orientation="euler-parameters", axes: str = "zxz", gravity=None, spare_inertia=None) -> RigidBody:
+        """A rigid body in space; adds its kinetic energy (and potential energy in ``gravity``,
+        a vector of three formulas) to the declaration by energies and returns it
+        (``RigidBody``: its rotation, points and point velocities, for the constraints and the
+        drawing).
+
+        ``position``: three formulas of the coordinates, where the body's frame has its origin;
+        ``centre``: its centre of mass in that frame; ``inertia``: the inertia tensor about
+        the centre of mass in the body's axes (three principal moments or a 3x3 matrix).
+        ``orientation``: ``"euler-parameters"`` declares four coordinates ``<name>_e0..e3``
+        (a unit quaternion) and the holonomic constraint ``<name>_quaternion_norm``,
+        ``|e|^2 - 1 = 0``, whose residual is recorded; or three angle coordinates (already
+        declared), turning in turn about the body's axes ``axes`` (``"zxz"``: precession,
+        nutation, spin; ``"zxy"``, ...).
+
+        In Euler parameters ``T = w^T J w / 2`` (``w = 2 L(e) e'``, the body's angular velocity)
+        does not see ``e . e'``, the rate of the norm, and ``M`` would be singular along ``e``;
+        the helper adds ``spare_inertia (2 e . e')^2 / 2`` (default: the mean principal moment),
+        which vanishes on the velocity constraint and changes only the norm's multiplier
+        (Betsch & Siebert 2009), so that ``M`` is invertible (``rattle`` needs ``M^-1``)."""
+        self._claim(name, "rigid body")
+        mass = sp.sympify(mass)
+        J = sp.Matrix(inertia) if not isinstance(inertia, (list, tuple)) or len(inertia) != 3 \
+            or isinstance(inertia[0], (list, tuple)) else sp.diag(*inertia)
+        if J.shape != (3, 3) or (J - J.T).applyfunc(sp.expand) != sp.zeros(3, 3):
+            raise UsageError(f"rigid body {name!r}: inertia must be three principal moments or a symmetric 3x3 matrix")
+        params_q = self._parameter_symbols() | set(self.coordinates)
+        position, centre = self._triple(name, "position", position), self._triple(name, "centre", centre)
+        self._check_symbols(f"rigid body {name!r}", [mass, *J], self._parameter_symbols())
+        self._check_symbols(f"rigid body {name!r} centre", list(centre), self._parameter_symbols())
+        if orientation == "euler-parameters":
+            e = [self.coordinate(f"{name}_e{i}", f"{name}_e{i}_rate")[0] for i in range(4)]
+            rates = self.velocities[-4:]
+            rotation, w = _quaternion_rotation(e), 2 * _quaternion_L(e) * sp.Matrix(rates)
+            # in the world's axes 2 E(e) e': linear in e, as R(e) w (cubic) is only on |e| = 1
+            w_world = 2 * _quaternion_E(e) * sp.Matrix(rates)
+            self.holonomic(f"{name}_quaternion_norm", sum(c**2 for c in e) - 1,
+                           reaction=f"{name}_quaternion_norm_multiplier", scale=1)
+            spare = sp.sympify(spare_inertia) if spare_inertia is not None else J.trace() / 3
+            extra = spare * (2 * sum(c * r for c, r in zip(e, rates))) ** 2 / 2
+        else:
+            angles = list(orientation)
+            if len(angles) != 3 or any(a not in self.coordinates for a in angles):
+                raise UsageError(f"rigid body {name!r}: orientation must be 'euler-parameters' or three angle "
+                                 f"coordinates, got {orientation!r}")
+            if len(axes) != 3 or set(axes) - set("xyz") or axes[0] == axes[1] or axes[1] == axes[2]:
+                raise UsageError(f"rigid body {name!r}: axes must be three of x, y, z, no two in turn the same, "
+                                 f"got {axes!r}")
+            rates = [self.velocities[self.coordinates.index(a)] for a in angles]
+            turns = [_axis_rotation(axis, angle) for axis, angle in zip(axes, angles)]
+            rotation = turns[0] * turns[1] * turns[2]
+            # w in the body's axes: each rate about its own axis, carried through the turns after it
+            w = (turns[1] * turns[2]).T * _unit(axes[0]) * rates[0] + turns[2].T * _unit(axes[1]) * rates[1] \
+                + _unit(axes[2]) * rates[2]
+            extra, w_world = sp.Integer(0), rotation * w
+        self._check_symbols(f"rigid body {name!r} position", list(position), params_q)
+        body = RigidBody(self, name, mass, J, position, centre, rotation, w, w_world)
+        self.kinetic_energy(body.kinetic_energy + extra)
+        if gravity is not None:
+            g = self._triple(name, "gravity", gravity)
+            body.potential_energy = -mass * g.dot(sp.Matrix(body.point(centre)))
+            self.potential_energy(body.potential_energy)
+        return body
+
+    def _triple(self, name: str, what: str, xyz) -> sp.Matrix:
+        if len(xyz) != 3:
+            raise UsageError(f"rigid body {name!r}: {what} needs three formulas (x, y, z), got {len(xyz)}")
+        return sp.Matrix([sp.sympify(c) for c in self._expand_extras(list(xyz))])
+
     def holonomic(self, name: str, phi, *, reaction: str | None = None, scale=1, unit: str | None = None,
                   residuals: bool = True) -> sp.Symbol:
         """A position constraint ``phi(q) = 0``; returns its multiplier. Unless ``residuals``
@@ -435,6 +505,81 @@ class Mechanism:
         return sp.sqrt(sum(sp.sympify(a) ** 2 for a in row)) * sp.sqrt(sum(v ** 2 for v in self.velocities))
 
 
+class RigidBody:
+    """A body ``Mechanism.rigid_body`` declared: ``rotation`` (body axes to the world's),
+    ``angular_velocity`` (in the world's axes) and ``body_angular_velocity``, as formulas of
+    the coordinates and velocities."""
+
+    def __init__(self, m: Mechanism, name, mass, inertia, origin, centre, rotation, body_angular_velocity,
+                 angular_velocity):
+        self._m, self.name, self.mass, self.inertia = m, name, mass, inertia
+        self.origin, self.centre, self.rotation = origin, centre, rotation
+        self.body_angular_velocity, self.angular_velocity = body_angular_velocity, angular_velocity
+        # the rate of the centre's position formula (in Euler parameters of low degree in e, where
+        # w x r, equal on |e| = 1, is of degree 5)
+        self.centre_velocity = self._rate(sp.Matrix(self.point(centre)))
+        w = body_angular_velocity
+        # the physical kinetic energy (without the spare term of Euler parameters), for extras
+        self.kinetic_energy = mass * self.centre_velocity.dot(self.centre_velocity) / 2 + (w.T * inertia * w)[0] / 2
+        self.potential_energy = sp.Integer(0)  # in gravity: -m g . (centre of mass)
+
+    def point(self, local) -> tuple:
+        """The world position (x, y, z) of the body's point at ``local`` in its own axes."""
+        local = self._m._triple(self.name, "point", local)
+        return tuple(self.origin + self.rotation * local)
+
+    def velocity(self, at) -> sp.Matrix:
+        """The velocity of the body's material point that is at the world position ``at``
+        (formulas: the point of contact of a wheel, which is no fixed point of it), linear in
+        the velocities: the origin's velocity plus ``w x (at - origin)``."""
+        at = self._m._triple(self.name, "velocity point", at)
+        return self._rate(self.origin) + self.angular_velocity.cross(at - self.origin)
+
+    def _rate(self, position: sp.Matrix) -> sp.Matrix:
+        m = self._m
+        return sum((position.diff(q) * v for q, v in zip(m.coordinates, m.velocities)), sp.zeros(*position.shape))
+
+    def angular_momentum(self, about=(0, 0, 0)) -> sp.Matrix:
+        """The angular momentum about the world point ``about``, in the world's axes:
+        ``R J w + m (c - about) x c'`` (``c`` the centre of mass)."""
+        about = self._m._triple(self.name, "about", about)
+        arm = sp.Matrix(self.point(self.centre)) - about
+        return self.rotation * self.inertia * self.body_angular_velocity + self.mass * arm.cross(self.centre_velocity)
+
+    def axis(self, i: int) -> tuple:
+        """The body's axis ``i`` (0, 1, 2: its x, y, z) in the world's axes."""
+        return tuple(self.rotation[:, i])
+
+
+def _unit(axis: str) -> sp.Matrix:
+    return sp.Matrix([int(axis == c) for c in "xyz"])
+
+
+def _axis_rotation(axis: str, angle) -> sp.Matrix:
+    c, s = sp.cos(angle), sp.sin(angle)
+    return {"x": sp.Matrix([[1, 0, 0], [0, c, -s], [0, s, c]]),
+            "y": sp.Matrix([[c, 0, s], [0, 1, 0], [-s, 0, c]]),
+            "z": sp.Matrix([[c, -s, 0], [s, c, 0], [0, 0, 1]])}[axis]
+
+
+def _quaternion_L(e) -> sp.Matrix:
+    """Nikravesh's ``L(e)``: the body's angular velocity is ``2 L(e) e'`` (for a unit ``e``)."""
+    e0, e1, e2, e3 = e
+    return sp.Matrix([[-e1, e0, e3, -e2], [-e2, -e3, e0, e1], [-e3, e2, -e1, e0]])
+
+
+def _quaternion_E(e) -> sp.Matrix:
+    """Nikravesh's ``E(e)``: ``R(e) = E L^T``, the world's angular velocity ``2 E(e) e'``."""
+    e0, e1, e2, e3 = e
+    return sp.Matrix([[-e1, e0, -e3, e2], [-e2, e3, e0, -e1], [-e3, -e2, e1, e0]])
+
+
+def _quaternion_rotation(e) -> sp.Matrix:
+    """``R(e) = E(e) L(e)^T``, the rotation of the unit quaternion ``e`` (quadratic in ``e``:
+    off the unit sphere it is the rotation scaled by ``|e|^2``, as the drift makes it)."""
+    return _quaternion_E(e) * _quaternion_L(e).T
+
+
 # ---------------------------------------------------------------- derivation
 
 
@@ -495,31 +640,53 @@ def lagrange(m: Mechanism) -> tuple[sp.Matrix, sp.Matrix]:
     """``M(q)`` and ``f(t, q, v)`` of a declaration by energies, by Lagrange's equations
     ``d/dt(dT/dv) - dT/dq + dV/dq = Q + G^T lam``. With ``T = v^T M(q) v / 2``,
     ``d/dt(dT/dv) = M dv/dt + (dM/dt) v``, so ``f = Q - dV/dq + dT/dq - (dM/dt) v``: the
-    velocity-quadratic (centrifugal, Coriolis, gyroscopic) terms are the last two."""
-    q, v = sp.Matrix(m.coordinates), sp.Matrix(m.velocities)
-    M = sp.hessian(m._kinetic, m.velocities)
-    M_rate = sum((M.diff(qj) * vj for qj, vj in zip(m.coordinates, m.velocities)), sp.zeros(*M.shape))
-    applied = m._generalized if m._generalized is not None else sp.zeros(len(q), 1)
-    forces = applied - sp.Matrix([m._potential]).jacobian(q).T + sp.Matrix([m._kinetic]).jacobian(q).T - M_rate * v
+    velocity-quadratic (centrifugal, Coriolis, gyroscopic) terms are the last two, written
+    with the Christoffel symbols of ``M``, ``-sum_jk (d_k M_ij + d_j M_ik - d_i M_jk)/2 v_j v_k``:
+    derivatives of ``M``'s small entries, not of the whole of ``T`` (whose product-rule
+    trees made the heavy top's forces ten times longer to generate)."""
+    q, v = m.coordinates, m.velocities
+    n = len(q)
+    polynomial = m._kinetic.is_polynomial(*q)
+
+    def tidy(expression):
+        return sp.expand(expression) if polynomial else expression
+
+    M = sp.hessian(m._kinetic, v).applyfunc(tidy)
+    dM = [M.diff(qk) for qk in q]  # dM[k][i, j] = d M_ij / d q_k
+    quadratic = []
+    for i in range(n):
+        terms = []
+        for j in range(n):
+            for k in range(j, n):
+                symbol = dM[k][i, j] + dM[j][i, k] - dM[i][j, k] if j != k else dM[j][i, j] - dM[i][j, j] / 2
+                symbol = tidy(symbol)
+                if symbol != 0:
+                    terms.append(-symbol * v[j] * v[k])
+        quadratic.append(sp.Add(*terms))
+    applied = m._generalized if m._generalized is not None else sp.zeros(n, 1)
+    forces = applied - sp.Matrix([m._potential]).jacobian(sp.Matrix(q)).T + sp.Matrix(quadratic)
     return M, forces
 
 
 def _check_quadratic_form(T, velocities, others: set) -> None:
-    """Refuse a kinetic energy that is not ``v^T M(q) v / 2``: linear or constant terms in
-    the velocities (a moving frame's) or an ``M`` that depends on them."""
+    """Refuse a kinetic energy that is not ``v^T M(q) v / 2``: an ``M`` that depends on the
+    velocities, or terms of degree 0 or 1 in them (a moving frame's). With a Hessian free of
+    ``v``, ``T - v^T M v / 2`` is affine in ``v``: it vanishes if its value and gradient at
+    ``v = 0`` do (substitutions, cheap where expanding the whole of ``T`` is not)."""
     H = sp.hessian(T, velocities)
     if any(set(velocities) & entry.free_symbols for entry in H):
         raise UsageError(f"kinetic energy: not quadratic in the velocities (its Hessian depends on them): {T}")
-    v = sp.Matrix(velocities)
-    rest = T - (v.T * H * v)[0] / 2
-    # exact where expand settles it, else at random points (trigonometric forms need not expand to 0)
-    if sp.expand(rest) != 0:
-        rng = random.Random(0)
-        for _ in range(3):
-            point = {s: sp.Float(rng.uniform(0.3, 1.7)) for s in set(T.free_symbols) | set(velocities)}
-            if abs(float(rest.xreplace(point).evalf())) > 1e-12 * max(1.0, abs(float(T.xreplace(point).evalf()))):
+    at_rest = {v: 0 for v in velocities}
+    lower = [T.xreplace(at_rest), *(sp.diff(T, v).xreplace(at_rest) for v in velocities)]
+    rng = random.Random(0)
+    for term in lower:
+        if sp.expand(term) == 0:
+            continue
+        for _ in range(3):  # what expand does not settle (trigonometric identities), at random points
+            point = {s: sp.Float(rng.uniform(0.3, 1.7)) for s in term.free_symbols}
+            if abs(float(term.xreplace(point).evalf())) > 1e-12:
                 raise UsageError(f"kinetic energy: not a quadratic form in the velocities (it has terms of "
-                                 f"other degree in them): {T}")
+                                 f"degree 0 or 1 in them): {T}")
 
 
 def check_initial_state(m: Mechanism, eq: Equations, tolerance: float = 1e-9) -> None:
@@ -610,6 +777,7 @@ class _Function:
     args: tuple[str, ...]
     outputs: list  # sympy expressions, flattened row by row
     shape: tuple[int, ...]  # per sample
+    common: tuple | None = None  # its common subexpressions, once found (_cse)
 
 
 def _functions(m: Mechanism, eq: Equations) -> list[_Function]:
@@ -639,9 +807,17 @@ def _unpacking(m: Mechanism, args: tuple[str, ...], batch: bool) -> list[tuple[s
     return reads
 
 
+def _cse(function: _Function) -> tuple:
+    """sympy's common subexpressions of a function's outputs, found once for its scalar and
+    batch variants (on a rigid body's forces, most of the generation's time)."""
+    if function.common is None:
+        function.common = sp.cse(function.outputs, symbols=sp.numbered_symbols("_c"))
+    return function.common
+
+
 def _body(m: Mechanism, function: _Function, printer, batch: bool) -> tuple[list[str], list[str]]:
     """The lines that read the arguments and compute common subexpressions, and each output."""
-    replacements, reduced = sp.cse(function.outputs, symbols=sp.numbered_symbols("_c"))
+    replacements, reduced = _cse(function)
     used = set().union(set(), *(e.free_symbols for e in reduced), *(e.free_symbols for _, e in replacements))
     lines = [f"    {symbol.name} = {read}" for symbol, read in _unpacking(m, function.args, batch) if symbol in used]
     lines += [f"    {symbol.name} = {printer.doprint(expression)}" for symbol, expression in replacements]
