@@ -15,6 +15,8 @@ BUILT_IN = [
     "slider_crank.py",
     "double_pendulum.py",
     "knife_edge.py",
+    "heavy_top.py",
+    "rolling_disc.py",
 ]
 MODELS: dict[str, Model] = {model.name: model for model in
                             (loader.load(Path(__file__).with_name(file)) for file in BUILT_IN)}
