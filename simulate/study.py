@@ -28,6 +28,10 @@ RTOL_LADDER = (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
 HORIZONS = {
     "pendulum": 100.0,  # about 50 periods
     "vehicle": 120.0,  # the source's drive
+    # the spatial models are the study's dearest per simulated second (IDA on four Euler
+    # parameters, a rigid body's forces): a few nutations, a few wobbles show the drift
+    "heavy-top": 2.0,
+    "rolling-disc": 2.0,
 }
 
 

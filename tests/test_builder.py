@@ -251,8 +251,9 @@ MISTAKES = {
     "a parameter without default": (('"mass", 1.0, "mass"', '"mass", help="mass"'), "parameter 'mass' has no default"),
     "an inconsistent initial state": (("x=l, y=0", "x=l, y=l"), "violates the constraint 'rod': phi = "),
     "a name used twice": (('m.coordinate("y", "vy"', 'm.coordinate("x", "vy"'), "coordinate name 'x' is used twice"),
-    "a wrongly sized mass matrix": (("sp.diag(mass, mass, mass)", "sp.diag(mass, mass)"), "mass matrix: 2x2, must be 3x3"),
-    "a symbol that is not declared": (("-mass * g]", '-mass * sp.Symbol("k")]'), "forces: uses k"),
+    "a kinetic energy that is no quadratic form": (("vz**2) / 2", "vz**3) / 2"),
+                                                   "kinetic energy: not quadratic in the velocities"),
+    "a symbol that is not declared": (("mass * g * z)", 'mass * sp.Symbol("k") * z)'), "potential energy: uses k"),
     "no MODEL": (("MODEL = m", "model = m"), "defines no MODEL"),
     "a syntax error": (("m.run_defaults(", "m.run_defaults(("), "syntax error"),
 }

@@ -37,6 +37,27 @@ def test_the_docs_include_the_example_verbatim():
     assert len(EXAMPLE.read_text().splitlines()) < 30
 
 
+def test_a_spinning_top_by_its_energies_end_to_end(tmp_path, rerun_cli):
+    """examples/spinning_top.py, a rigid body in Euler parameters in under 30 lines with no
+    derivation of its own (no mass matrix, no forces): simulated, reported (its quaternion
+    norm's drift among the residuals), replayed."""
+    text = (ROOT / "examples/spinning_top.py").read_text()
+    assert len(text.splitlines()) <= 30 and "mass_matrix" not in text and "forces" not in text
+    out = tmp_path / "top.mcap"
+    result = run("simulate", "model", "examples/spinning_top.py", "--duration", "0.5", "--out", str(out))
+    assert result.returncode == 0, result.stderr
+    report = run("analyze", "report", str(out), "--out", str(tmp_path / "report"))
+    assert report.returncode == 0, report.stderr
+    summary = json.loads((tmp_path / "report/summary.json").read_text())
+    assert "cone_quaternion_norm_residual" in json.dumps(summary)
+    assert "cone_quaternion_norm_residual" in (tmp_path / "report/report.md").read_text()  # drawn and tabled
+    rrd = tmp_path / "top.rrd"
+    replay = run("analyze", "replay", str(out), "--rrd", str(rrd))
+    assert replay.returncode == 0, replay.stderr
+    verified = subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=300)
+    assert verified.returncode == 0, verified.stderr
+
+
 def test_a_user_model_runs_and_keeps_its_invariants(tmp_path):
     """The spherical pendulum conserves its energy and its angular momentum about the vertical,
     computed here from the recorded states by a reader that shares no code with driftlab."""
