@@ -93,7 +93,7 @@ def test_report_renders_every_figure_in_headless_chromium(study):
 @pytest.mark.slow
 @needs_chromium
 def test_the_full_studys_report_renders(full_study, tmp_path):
-    """``simulate study`` as it is (every built-in model, 234 runs), then its report in the browser:
+    """``simulate study`` as it is (every built-in model, 326 runs), then its report in the browser:
     a section per model, each with its three figures."""
     from simulate.models import MODELS
 
@@ -103,7 +103,7 @@ def test_the_full_studys_report_renders(full_study, tmp_path):
     assert remote == [] and tables >= 10
     assert all(any(name in heading for heading in headings) for name in MODELS), headings
     entries = json.loads((tmp_path / "report" / "summary.json").read_text())
-    assert len(entries) == 234 and {entry["model"] for entry in entries} == set(MODELS)
+    assert len(entries) == 326 and {entry["model"] for entry in entries} == set(MODELS)
     for e in entries:
         if (e["model"], e["formulation"]) == ("pendulum", "acceleration"):
             growth = e["residuals"]["position_residual"]["growth"]
