@@ -164,3 +164,43 @@ def test_one_form_or_the_other():
     m.holonomic("c", x)
     with pytest.raises(UsageError, match="kinetic_energy"):
         derive(m)
+
+
+def test_the_rolling_disc_by_energies_equals_sympy_mechanics_lagrange():
+    """The built-in rolling disc's M and f (its energies through rigid_body and the builder)
+    against sympy.physics.mechanics' own: the disc as a mechanics RigidBody in the same five
+    coordinates (contact x, y; yaw, lean, spin as Rz Rx Ry), its Lagrangian, LagrangesMethod's
+    mass matrix and forcing, without the rolling constraints (which enter as G^T lam)."""
+    from sympy.physics import mechanics as me
+
+    model = MODELS["rolling-disc"]
+    q = me.dynamicsymbols("x y yaw lean spin")
+    qd = [c.diff() for c in q]
+    mass, radius, g = sp.symbols("mass radius g", positive=True)
+    N = me.ReferenceFrame("N")
+    Y = N.orientnew("Y", "Axis", [q[2], N.z])
+    L = Y.orientnew("L", "Axis", [q[3], Y.x])
+    R = L.orientnew("R", "Axis", [q[4], L.y])
+    origin = me.Point("O")
+    origin.set_vel(N, 0)
+    centre = origin.locatenew("D", q[0] * N.x + q[1] * N.y + radius * L.z)
+    centre.set_vel(N, centre.pos_from(origin).dt(N))
+    disc = me.RigidBody("disc", centre, R, mass, (me.inertia(R, mass * radius**2 / 4, mass * radius**2 / 2,
+                                                               mass * radius**2 / 4), centre))
+    disc.potential_energy = mass * g * centre.pos_from(origin).dot(N.z)
+    lagrange = me.LagrangesMethod(me.Lagrangian(N, disc), q)
+    lagrange.form_lagranges_equations()
+    speeds = sp.symbols("v0:5")
+    plain = {**dict(zip(qd, speeds)), **{c: sp.Symbol(f"q{i}") for i, c in enumerate(q)}}
+    positions = [plain[c] for c in q]
+    M = sp.lambdify([positions, (mass, radius, g)], lagrange.mass_matrix.subs(plain), "numpy")
+    f = sp.lambdify([positions, speeds, (mass, radius, g)], lagrange.forcing.subs(plain), "numpy")
+    rng = np.random.default_rng(11)
+    assert [p.name for p in model.parameters] == ["mass", "radius", "g"]
+    for _ in range(SAMPLES):
+        state, rates = rng.uniform(-1.2, 1.2, size=5), rng.normal(size=5) * 2
+        p = (rng.uniform(0.5, 2), rng.uniform(0.2, 1), rng.uniform(5, 15))
+        expected_M, expected_f = np.array(M(state, p), dtype=float), np.ravel(np.array(f(state, rates, p), dtype=float))
+        scale = max(1.0, np.max(np.abs(expected_f)))
+        np.testing.assert_allclose(model.mass_matrix(list(state), p), expected_M, rtol=0, atol=1e-13 * np.max(np.abs(expected_M)))
+        np.testing.assert_allclose(model.forces(0.0, list(state), list(rates), p), expected_f, rtol=0, atol=1e-12 * scale)
