@@ -19,7 +19,6 @@ m.initial_state(cone_e0=c, cone_e1=s, cone_e2_rate=-spin * s / 2, cone_e3_rate=s
 m.run_defaults(duration=2.0, rtol=1e-8, atol=1e-10)
 tip, apex, base = (0, 0, 0), top.point((0, 0, h)), [top.point((a * sp.cos(k), a * sp.sin(k), h)) for k in (0, sp.pi)]
 points = {"tip": tip, "centre": top.point((0, 0, 3 * h / 4)), "apex": apex, "rim0": base[0], "rim1": base[1]}
-m.draw(points={name: (p[0], p[2]) for name, p in points.items()},  # seen from the side (x, z)
-       links=[("side0", "tip", "rim0"), ("side1", "tip", "rim1"), ("base", "rim0", "rim1")],
-       bodies=["centre"], trails=["apex"], size=h + a)
+m.draw(points=points, links=[("side0", "tip", "rim0"), ("side1", "tip", "rim1"), ("base", "rim0", "rim1")],
+       bodies=["centre"], trails=["apex"], size=h + a)  # in 3D, z up
 MODEL = m

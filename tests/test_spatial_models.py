@@ -131,3 +131,33 @@ def test_quaternion_norm_drifts_under_acceleration_and_stays_at_round_off_under_
     tenth = len(drift) // 10
     assert drift[-tenth:].max() > 100 * drift[:tenth].max() and drift[-tenth:].max() > 1e-7
     assert held.max() < 1e-15
+
+
+def test_the_rolling_disc_replays_in_3d_where_its_states_put_it(tmp_path, rerun_cli):
+    """The replay draws the disc with Rerun's 3D archetypes in a 3D view: its contact point on
+    the plane at the recorded (x, y), its rim a circle of radius r about the centre, square to
+    the axle, which is worked out here from yaw and lean by hand."""
+    from test_replay import contents, rows_of, verify, views
+
+    from analyze.replay import run_names, write_rrd
+
+    record(Run(model="rolling-disc", duration=1.0, sample_dt=0.05), tmp_path / "disc.mcap")
+    runs = [analyze.load(tmp_path / "disc.mcap")]
+    write_rrd(runs, tmp_path / "disc.rrd")
+    verify(rerun_cli, tmp_path / "disc.rrd")
+    (name,) = run_names(runs)
+    assert views(tmp_path / "disc.rrd")["rolling-disc scene"] == "3D"
+    entities = contents(tmp_path / "disc.rrd")
+    data = runs[0].data
+    contact = rows_of(entities[f"/scene/{name}/arrows/friction"], "Arrows3D:origins")  # the arrow is at the contact
+    np.testing.assert_allclose(contact, np.column_stack([data["x"], data["y"], 0 * data["x"]]), atol=1e-6)
+    centre = rows_of(entities[f"/scene/{name}/bodies/centre"], "Points3D:positions")
+    yaw, lean = data["yaw"].to_numpy(), data["lean"].to_numpy()
+    axle = np.column_stack([-np.sin(yaw) * np.cos(lean), np.cos(yaw) * np.cos(lean), np.sin(lean)])
+    np.testing.assert_allclose(centre[:, 2], 0.5 * np.cos(lean), atol=1e-6)
+    for i in range(8):
+        rim = rows_of(entities[f"/scene/{name}/links/rim_{i}"], "LineStrips3D:strips")[:, 0] - centre  # from rim i
+        np.testing.assert_allclose(np.linalg.norm(rim, axis=1), 0.5, atol=1e-6)
+        np.testing.assert_allclose(np.sum(rim * axle, axis=1), 0, atol=1e-6)
+    assert {c.split(":")[0] for e in entities.values() for c in e["columns"] if ":" in c} >= {"Points3D", "LineStrips3D",
+                                                                                                "Arrows3D"}

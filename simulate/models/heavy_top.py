@@ -46,8 +46,8 @@ m.run_defaults(duration=10.0, rtol=1e-6, atol=1e-9)
 radius = sp.sqrt(2 * C / mass)  # the drawn disc's: a thin disc's C = m r^2 / 2
 apex, centre = top.point((0, 0, 2 * length)), top.point((0, 0, length))
 rim = {f"rim{i}": top.point((radius * sp.cos(i * sp.pi / 2), radius * sp.sin(i * sp.pi / 2), length)) for i in range(4)}
-# the plane view (x, z) until the drawing takes three coordinates
-view = {name: (point[0], point[2]) for name, point in {"vertex": (0, 0, 0), "centre": centre, "apex": apex, **rim}.items()}
-m.draw(points=view, links=[("axis", "vertex", "apex"), ("rim_a", "rim0", "rim2"), ("rim_b", "rim1", "rim3")],
-       bodies=["centre"], trails=["apex"], size=2 * length + radius, y_down=False)
+m.draw(points={"vertex": (0, 0, 0), "centre": centre, "apex": apex, **rim},
+       links=[("axis", "vertex", "apex"), ("rim_a", "rim0", "rim2"), ("rim_b", "rim1", "rim3")]
+       + [(f"rim_{i}", f"rim{i}", f"rim{(i + 1) % 4}") for i in range(4)],
+       bodies=["centre"], trails=["apex"], size=2 * length + radius)  # in 3D, z up
 MODEL = m

@@ -35,8 +35,8 @@ disc = m.rigid_body("disc", mass, (mass * r**2 / 4, mass * r**2 / 2, mass * r**2
 slip = disc.velocity((x, y, 0))  # of the disc's material point at the contact
 m.nonholonomic("roll_x", slip[0], reaction="R_x", unit="m/s")
 m.nonholonomic("roll_y", slip[1], reaction="R_y", unit="m/s")
-m.reaction("R_x", help="the plane's force on the disc along x (friction)", unit="N")
-m.reaction("R_y", help="the plane's force on the disc along y (friction)", unit="N")
+R_x = m.reaction("R_x", help="the plane's force on the disc along x (friction)", unit="N")
+R_y = m.reaction("R_y", help="the plane's force on the disc along y (friction)", unit="N")
 m.extra("energy", disc.kinetic_energy + disc.potential_energy, unit="J", conserved=True)
 
 # leaning, rolling, not turning; the contact's velocity is what rolling makes of it
@@ -46,9 +46,8 @@ m.initial_state(lean=start[lean], spin_rate=start[spin_rate], vx=rolling[vx], vy
 m.run_defaults(duration=10.0, rtol=1e-6, atol=1e-9)
 
 rim = {f"rim{i}": disc.point((r * sp.cos(i * sp.pi / 4), 0, r * sp.sin(i * sp.pi / 4))) for i in range(8)}
-points = {"contact": (x, y, 0), "centre": centre, **rim}
-# the plane view from above (x, y) until the drawing takes three coordinates
-m.draw(points={name: (p[0], p[1]) for name, p in points.items()},
+m.draw(points={"contact": (x, y, 0), "centre": centre, **rim},
        links=[(f"rim_{i}", f"rim{i}", f"rim{(i + 1) % 8}") for i in range(8)] + [("spoke", "centre", "rim0")],
-       bodies=["centre"], trails=["contact"], size=2 * r, y_down=False)
+       bodies=["centre"], arrows={"friction": ("contact", (R_x, R_y, 0))}, trails=["contact"],
+       size=2 * r)  # in 3D, z up
 MODEL = m
