@@ -56,6 +56,9 @@ def test_a_spinning_top_by_its_energies_end_to_end(tmp_path, rerun_cli):
     assert replay.returncode == 0, replay.stderr
     verified = subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=300)
     assert verified.returncode == 0, verified.stderr
+    from test_replay import views
+
+    assert views(rrd)["spinning-top scene"] == "3D"  # the cone drawn in space
 
 
 def test_a_user_model_runs_and_keeps_its_invariants(tmp_path):
