@@ -213,7 +213,7 @@ class Mechanism:
         self._one_form("energies")
         T = sp.sympify(self._expand_extras([T])[0])
         self._check_symbols("kinetic energy", [T], self._parameter_symbols() | set(self.coordinates) | set(self.velocities))
-        _check_quadratic_form(T, self.velocities, self._parameter_symbols() | set(self.coordinates))
+        _check_quadratic_form(T, self.velocities)
         self._kinetic = T if self._kinetic is None else self._kinetic + T
 
     def potential_energy(self, V) -> None:
@@ -675,7 +675,7 @@ def lagrange(m: Mechanism) -> tuple[sp.Matrix, sp.Matrix]:
     return M, forces
 
 
-def _check_quadratic_form(T, velocities, others: set) -> None:
+def _check_quadratic_form(T, velocities) -> None:
     """Refuse a kinetic energy that is not ``v^T M(q) v / 2``: an ``M`` that depends on the
     velocities, or terms of degree 0 or 1 in them (a moving frame's). With a Hessian free of
     ``v``, ``T - v^T M v / 2`` is affine in ``v``: it vanishes if its value and gradient at

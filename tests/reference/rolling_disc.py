@@ -55,9 +55,7 @@ def _equations():
     return (sp.lambdify([state, params], [*rhs, *path], "numpy"),
             sp.lambdify([state, params], [qd_of_u[q1d], qd_of_u[q2d], qd_of_u[q3d]], "numpy"),
             sp.lambdify([state, params], energy, "numpy"),
-            sp.lambdify([[q1, q2, q3], [q1d, q2d, q3d]], [w.subs({q1d: q1d}) for w in
-                                                        (w_R_N_qd.dot(L.x), w_R_N_qd.dot(L.y), w_R_N_qd.dot(L.z))],
-                        "numpy"))
+            sp.lambdify([[q1, q2, q3], [q1d, q2d, q3d]], [w_R_N_qd.dot(axis) for axis in (L.x, L.y, L.z)], "numpy"))
 
 
 def rolling_disc_reference(t_eval, mass=1.0, radius=0.5, g=9.81, yaw0=0.0, lean0=0.1, spin0=0.0,
@@ -74,6 +72,9 @@ def rolling_disc_reference(t_eval, mass=1.0, radius=0.5, g=9.81, yaw0=0.0, lean0
     state = [q1, q2, q3, u1, u2, u3]
     derivative = rhs(state, params)
     angle_rates = rates(state, params)
-    return dict(x=x, y=y, yaw=q1, lean=q2, spin=q3, vx=np.asarray(derivative[6]) + 0 * q1,
-                vy=np.asarray(derivative[7]) + 0 * q1, yaw_rate=angle_rates[0] + 0 * q1,
-                lean_rate=angle_rates[1] + 0 * q1, spin_rate=angle_rates[2] + 0 * q1, energy=energy(state, params) + 0 * q1)
+    def full(values):  # lambdify returns a scalar for a constant entry
+        return np.broadcast_to(values, q1.shape).astype(float)
+
+    return dict(x=x, y=y, yaw=q1, lean=q2, spin=q3, vx=full(derivative[6]), vy=full(derivative[7]),
+                yaw_rate=full(angle_rates[0]), lean_rate=full(angle_rates[1]), spin_rate=full(angle_rates[2]),
+                energy=full(energy(state, params)))
