@@ -501,7 +501,7 @@ class Mechanism:
         row = [sp.diff(expression, v) for v in self.velocities]
         rest = sp.expand(expression - self._dot(row))
         if any(v in entry.free_symbols for entry in row for v in self.velocities) or rest != 0:
-            raise UsageError(f"constraint {name!r}: not linear in the velocities (nor zero at rest): {expression}")
+            raise UsageError(f"constraint {name!r}: not linear in the velocities (nor zero at rest): {_short(expression)}")
         return row
 
     def _dot(self, row) -> sp.Expr:
@@ -675,6 +675,12 @@ def lagrange(m: Mechanism) -> tuple[sp.Matrix, sp.Matrix]:
     return M, forces
 
 
+def _short(expression) -> str:
+    """A formula in a one-line message: cut, a rigid body's are thousands of characters."""
+    text = str(expression)
+    return text if len(text) <= 80 else text[:77] + "..."
+
+
 def _check_quadratic_form(T, velocities) -> None:
     """Refuse a kinetic energy that is not ``v^T M(q) v / 2``: an ``M`` that depends on the
     velocities, or terms of degree 0 or 1 in them (a moving frame's). With a Hessian free of
@@ -682,7 +688,7 @@ def _check_quadratic_form(T, velocities) -> None:
     ``v = 0`` do (substitutions, cheap where expanding the whole of ``T`` is not)."""
     H = sp.hessian(T, velocities)
     if any(set(velocities) & entry.free_symbols for entry in H):
-        raise UsageError(f"kinetic energy: not quadratic in the velocities (its Hessian depends on them): {T}")
+        raise UsageError("kinetic energy: not quadratic in the velocities (its Hessian depends on them)")
     at_rest = {v: 0 for v in velocities}
     lower = [T.xreplace(at_rest), *(sp.diff(T, v).xreplace(at_rest) for v in velocities)]
     rng = random.Random(0)
@@ -693,7 +699,7 @@ def _check_quadratic_form(T, velocities) -> None:
             point = {s: sp.Float(rng.uniform(0.3, 1.7)) for s in term.free_symbols}
             if abs(float(term.xreplace(point).evalf())) > 1e-12:
                 raise UsageError(f"kinetic energy: not a quadratic form in the velocities (it has terms of "
-                                 f"degree 0 or 1 in them): {T}")
+                                 f"degree 0 or 1 in them: {_short(term)})")
 
 
 def check_initial_state(m: Mechanism, eq: Equations, tolerance: float = 1e-9) -> None:
