@@ -172,9 +172,12 @@ def test_every_model_draws_its_described_geometry(model, tmp_path):
     parameters = {key.split(".", 1)[1]: float(value) for key, value in run_record.items() if key.startswith("parameter.")}
     flip = -1.0 if geometry.get("y_down") else 1.0
 
+    spatial = len(next(iter(geometry["points"].values()))) == 3  # (x, y, z), z up: drawn as it is
+    position = _xyz if spatial else _xy
+
     def where(point, s):
-        x, y = (parse(text).evaluate({**parameters, **s}) for text in geometry["points"][point])
-        return np.array([x, flip * y])
+        values = [parse(text).evaluate({**parameters, **s}) for text in geometry["points"][point]]
+        return np.array(values if spatial else [values[0], flip * values[1]])
 
     scene = _scene(path, model)
     assert len(scene) >= RATE * run.duration
@@ -184,14 +187,14 @@ def test_every_model_draws_its_described_geometry(model, tmp_path):
         assert {f"arrows/{arrow['name']}" for arrow in geometry.get("arrows", [])} <= entities.keys()
         for body in geometry.get("bodies", []):
             (sphere,) = entities[f"bodies/{body}"].spheres
-            np.testing.assert_allclose(_xy(sphere.pose.position), where(body, s), rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(position(sphere.pose.position), where(body, s), rtol=1e-12, atol=1e-12)
         for link in geometry.get("links", []):
             (line,) = entities[f"links/{link['name']}"].lines
-            np.testing.assert_allclose([_xy(p) for p in line.points], [where(link["from"], s), where(link["to"], s)],
+            np.testing.assert_allclose([position(p) for p in line.points], [where(link["from"], s), where(link["to"], s)],
                                        rtol=1e-12, atol=1e-12)
         for trail in geometry.get("trails", []):
             (line,) = entities[f"trails/{trail}"].lines
-            np.testing.assert_allclose(_xy(line.points[-1]), where(trail, s), rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(position(line.points[-1]), where(trail, s), rtol=1e-12, atol=1e-12)
         for entity in entities.values():
             assert entity.timestamp.ToNanoseconds() == t and entity.frame_id == "world", entity.id
             values = [v for a in entity.arrows for v in (a.shaft_length, a.head_length, a.pose.position.x)]
