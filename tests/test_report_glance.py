@@ -322,11 +322,14 @@ def test_the_page_as_a_reader_sees_it(written, tmp_path):
 
 def test_every_built_in_models_path_is_labelled_in_its_descriptions_length_unit():
     """The path panel's unit comes from the description: the trail point's fields (x, y in m),
-    else the geometry's size, a length (the slider-crank's 1 + crank_length, in m)."""
+    else the geometry's size, a length, when all it names share a unit (the slider-crank's
+    1 + crank_length, in m); else none."""
     from analyze.description import describe
 
     for name, model in MODELS.items():
         description = describe(model.description, model.fields)
-        assert figures._path_unit(description) == "m", name
+        # the heavy top's apex is a formula of its quaternion and its size mixes sqrt(kg m²/kg)
+        # with a length: the description does not say, and nothing is derived
+        assert figures._path_unit(description) == ("" if name == "heavy-top" else "m"), name
     crank = MODELS["slider-crank"].description
     assert crank["geometry"]["size"] == "crank_length + 1" or "crank_length" in crank["geometry"]["size"]
