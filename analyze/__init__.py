@@ -34,7 +34,6 @@ _EXPORTS = {
     "analyze.recomputed": ("recomputed_residuals",),
     "analyze.drift": ("Drift", "GrowthLaw", "cost", "drift_measures", "envelope", "exact_tension", "growth_law",
                       "measure", "residual_check", "residual_stats", "residuals", "tension_error"),
-    "analyze.exact": ("exact_pendulum",),
     "analyze.output": ("OutputError",),
     "analyze.report": ("write_report",),
     "analyze.summary": ("run_summaries", "run_summary", "summarize"),
