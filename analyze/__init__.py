@@ -26,7 +26,7 @@ import importlib
 
 # name -> the module that defines it, imported on first use: ``import analyze`` stays cheap
 # (pandas, scipy and matplotlib load with the first function that needs them), so that its
-# plain helpers (``analyze.expressions``, ``analyze.locked_files``) serve ``simulate`` and
+# plain helpers (``analyze.expressions``, ``analyze.locked_files``, ``analyze.text``) serve ``simulate`` and
 # the pytest plugin without the cost of the whole analysis
 _EXPORTS = {
     "analyze.recordings": ("Recording", "RecordingError", "load", "load_all", "load_each", "read_blocks"),
@@ -34,7 +34,6 @@ _EXPORTS = {
     "analyze.recomputed": ("recomputed_residuals",),
     "analyze.drift": ("Drift", "GrowthLaw", "cost", "drift_measures", "envelope", "exact_tension", "growth_law",
                       "measure", "residual_check", "residual_stats", "residuals", "tension_error"),
-    "analyze.exact": ("exact_pendulum",),
     "analyze.output": ("OutputError",),
     "analyze.report": ("write_report",),
     "analyze.summary": ("run_summaries", "run_summary", "summarize"),
