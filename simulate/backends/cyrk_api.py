@@ -76,7 +76,7 @@ def api() -> _Api:
     spec = importlib.util.find_spec("CyRK") if installed("CyRK") else None  # found, not imported
     libraries = sorted(Path(spec.submodule_search_locations[0], "nb").glob("numba_c_api*.so")) if spec else []
     if not libraries:
-        raise UsageError("backend 'cyrk' needs CyRK's C API (CyRK/nb/numba_c_api); driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere)")
+        raise UsageError("backend 'cyrk' needs CyRK's C API (CyRK/nb/numba_c_api); pip install 'driftlab[fast]'")
     check_cpu(Path(spec.submodule_search_locations[0]))
     return _Api(ctypes.CDLL(str(libraries[0])))
 

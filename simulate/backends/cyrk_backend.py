@@ -59,13 +59,13 @@ def refuse(formulation_class: type[Formulation], method: str) -> None:
                              "CyRK has no hook after each step, so the projection runs on a compiled RK45 "
                              "loop of driftlab's own (use --method RK45, or --backend scipy)")
         if not installed("numba"):
-            raise UsageError("backend 'cyrk' needs numba for formulation 'projection': driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere)")
+            raise UsageError("backend 'cyrk' needs numba for formulation 'projection': pip install 'driftlab[fast]'")
         return
     if formulation_name not in FORMULATIONS:
         raise UsageError(f"backend 'cyrk' has no compiled formulation {formulation_name!r} "
                          f"(it has: {', '.join(FORMULATIONS)}; use --backend scipy)")
     if not (installed("CyRK") and installed("numba")):
-        raise UsageError("backend 'cyrk' needs CyRK and numba: driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere)")
+        raise UsageError("backend 'cyrk' needs CyRK and numba: pip install 'driftlab[fast]'")
     require_tested_version("CyRK", INTERNALS_TESTED, "backend 'cyrk'")
 
 

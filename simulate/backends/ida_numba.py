@@ -31,7 +31,7 @@ def refuse(formulation_class: type[Formulation], method: str) -> None:
         raise UsageError(f"backend 'ida-numba' has no compiled formulation {formulation_class.name!r} "
                          f"(it has: {', '.join(FORMULATIONS)}; use --backend ida)")
     if not installed("numba"):
-        raise UsageError("backend 'ida-numba' needs numba: driftlab installs them where wheels exist (docs/compiled.md: pip install 'driftlab[fast]' elsewhere) (or use --backend ida)")
+        raise UsageError("backend 'ida-numba' needs numba: pip install 'driftlab[fast]' (or use --backend ida)")
 
 
 def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, **settings) -> Outcome:
