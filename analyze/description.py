@@ -131,6 +131,14 @@ class Description:
         return (*(r.name for r in self.residuals), *(e.drift_name for e in self.extras if e.conserved))
 
     @property
+    def measure_units(self) -> dict[str, str]:
+        """The recorded units by name: the fields' (a residual's under its own name), each
+        drift measure's (``<extra>_drift`` in its extra's unit) and the parameters'; a name
+        with none recorded has none here."""
+        return {**{p.name: p.unit for p in self.parameters if p.unit}, **self.units,
+                **{e.drift_name: self.units[e.name] for e in self.extras if e.conserved and self.units.get(e.name)}}
+
+    @property
     def recomputed(self) -> dict[str, Expression]:
         """Every recorded channel that has a formula (residuals and extras), by name."""
         return {item.name: item.expression for item in (*self.residuals, *self.extras)}

@@ -23,6 +23,7 @@ import sys
 from pathlib import Path
 
 from analyze.output import one_line
+from analyze.text import REASON_WIDTH, shorten
 from simulate.backends import BACKENDS, REFERENCE
 from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
@@ -54,7 +55,14 @@ def build_parser() -> argparse.ArgumentParser:
     user.add_argument("model", metavar="PATH.py|NAME", help="the declaration file, or an installed model's name")
     user.add_argument("options", nargs=argparse.REMAINDER, help="--<parameter> VALUE ..., run options")
     commands.add_parser("models", help="list every model: built-in and installed (entry points driftlab.models)")
-    study = commands.add_parser("study", help=f"every model x formulation x a tolerance ladder, into {STUDY_DIR}/")
+    study = commands.add_parser("study", help=f"every model x formulation x a tolerance ladder, into {STUDY_DIR}/",
+                                description=f"Run the study: every model (built-in, or --models) under every "
+                                "formulation that applies to it, over a tolerance ladder, into one folder of recordings "
+                                f"(default {STUDY_DIR}/, replaced as a whole once the study is done); then "
+                                "`analyze report FOLDER --out DIR` writes its drift report. --long: the conservative "
+                                "models over 10^4 s at matched cost instead. Exit codes: 0 done (a run that fails is "
+                                "recorded as such: the study's velocity-naive runs fail by design), 2 bad input, 130 "
+                                "interrupted (the folder is left as it was).")
     study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR}, with --long "
                        f"{LONG_STUDY_DIR}), replaced as a whole when the study is done")
     study.add_argument("--models", type=_model_list, default=list(MODELS), metavar="NAME,...",
@@ -89,9 +97,13 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+SOURCE_MODELS = ("pendulum", "vehicle")  # the source text's models: their defaults are its runs
+
+
 def _model_description(model) -> str:
-    return (f"{model.summary}.\n\nDefaults reproduce the source's run: rtol {model.default_rtol:g}, "
-            f"atol {model.default_atol:g}, {model.default_duration:g} s." +
+    defaults = f"rtol {model.default_rtol:g}, atol {model.default_atol:g}, {model.default_duration:g} s"
+    return (f"{model.summary}.\n\n" + (f"Defaults reproduce the source's run: {defaults}." if model.name in SOURCE_MODELS
+                                       else f"Defaults: {defaults}.") +
             ("\nThe vehicle's atol is the source's with its misprinted heading tolerance 10^(8) "
              "corrected to 1e-8." if model.name == "vehicle" else ""))
 
@@ -102,9 +114,15 @@ def _add_model_options(sub, model) -> None:
     for prm in model.parameters:
         physics.add_argument(f"--{prm.name.replace('_', '-')}", dest=f"parameter.{prm.name}", type=float, metavar="VALUE",
                              help=f"{prm.help} (default {prm.default:g})")
-    initial = sub.add_argument_group("initial state (default: the source's; must satisfy the constraints)")
-    for name in model.state_names:
-        initial.add_argument(f"--{name}0", dest=f"initial.{name}", type=float, metavar="VALUE")
+    whose = "the source's start; " if model.name in SOURCE_MODELS else ""
+    initial = sub.add_argument_group(f"initial state (default: {whose}shown for the parameters' defaults, which it "
+                                     "follows; must satisfy the constraints)")
+    units = dict((model.description or {}).get("units", {}))
+    q0, v0 = model.initial_state(tuple(prm.default for prm in model.parameters))
+    for name, value in zip(model.state_names, [*q0, *v0]):
+        unit = f" [{units[name]}]" if units.get(name) else ""
+        initial.add_argument(f"--{name}0", dest=f"initial.{name}", type=float, metavar="VALUE",
+                             help=f"initial {name}{unit} (default {float(value):.6g})")
     _add_run_options(sub, model)
 
 
@@ -243,9 +261,45 @@ def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None,
 
 def _check_display() -> None:
     """Without a display a spawned viewer only prints errors for many seconds: say so at once."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise UsageError("--rerun needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); record the run, "
-                         "then replay it: analyze replay FILE.mcap --rrd FILE.rrd --serve-web")
+    if not sys.platform.startswith("linux"):
+        return
+    then = "record the run, then replay it: analyze replay FILE.mcap --rrd FILE.rrd --serve-web"
+    if not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
+        raise UsageError(f"--rerun needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); {then}")
+    unreachable = _unreachable_display()
+    if unreachable:
+        raise UsageError(f"--rerun needs a display: {unreachable}; {then}")
+
+
+def _unreachable_display() -> str:
+    """Why neither the Wayland nor the X display named in the environment answers (the
+    viewer would stall 20 s, log many lines and exit 0), or "" if one does."""
+    import socket
+
+    reasons = []
+    wayland = os.environ.get("WAYLAND_DISPLAY")
+    if wayland:
+        path = Path(os.environ.get("XDG_RUNTIME_DIR", "/run/user")) / wayland if "/" not in wayland else Path(wayland)
+        if path.is_socket():
+            return ""
+        reasons.append(f"WAYLAND_DISPLAY={wayland}: no socket at {path}")
+    display = os.environ.get("DISPLAY")
+    if display:
+        host, _, rest = display.rpartition(":")
+        number = rest.split(".")[0]
+        if not number.isdigit():
+            return ""  # a form not parsed here (launchd's, say): let the viewer try
+        try:
+            if host in ("", "unix") or host.startswith("/"):
+                with socket.socket(socket.AF_UNIX) as connection:
+                    connection.settimeout(1.0)
+                    connection.connect(f"/tmp/.X11-unix/X{number}")
+            else:
+                socket.create_connection((host, 6000 + int(number)), timeout=1.0).close()
+            return ""
+        except OSError as error:
+            reasons.append(f"DISPLAY={display} does not answer ({error.strerror or error})")
+    return "; ".join(reasons)
 
 
 def _live_viewer(run: Run):
@@ -356,7 +410,7 @@ def _study_here(runs: list, folder: Path) -> int:
         if outcome.status == "interrupted":
             raise Interrupted(outcome.reason)
         if outcome.status != "ok":
-            tqdm.write(f"{filename}: {outcome.status}: {outcome.reason[:100]}...", file=sys.stderr)
+            tqdm.write(f"{filename}: {outcome.status}: {shorten(outcome.reason, REASON_WIDTH)}", file=sys.stderr)
             failed += 1
     return failed
 

@@ -537,3 +537,65 @@ def test_ctrl_c_at_any_moment_of_the_start_exits_130_in_one_line(program, argv, 
             continue
         assert process.returncode == 130, (delay, process.returncode, said)
         assert len(said) == 1 and "Traceback" not in rest and "interrupted" in said[0], (delay, said)
+
+
+# -- 17: numpy warnings, and a display that does not answer ---------------------------------------
+
+
+def command(program: str, *argv, **env) -> subprocess.CompletedProcess:
+    """The installed command, as pyproject's entry point runs it."""
+    import tomllib
+
+    module, function = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"][program].split(":")
+    return subprocess.run([sys.executable, "-c", f"import sys; from {module} import {function}; sys.exit({function}())",
+                           *map(str, argv)], capture_output=True, text=True, timeout=120,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)} | env)
+
+
+def test_no_numpy_warning_reaches_stderr(tmp_path):
+    model = tmp_path / "expo.py"
+    model.write_text(MODEL_TEXT.replace('m.extra("energy", mass * (vx**2 + vy**2) / 2 - mass * g * y,',
+                                        'm.extra("energy", sp.exp(800 * vx),'))  # overflows at vx > 0.9
+    assert "sp.exp(800 * vx)" in model.read_text()
+    out = tmp_path / "e.mcap"
+    cache = {"DRIFTLAB_CACHE": str(tmp_path / "cache")}
+    done = command("simulate", "model", model, "--backend", "scipy", "--duration", "2", "--out", out, **cache)
+    assert done.returncode == 0 and "Warning" not in done.stderr, done.stderr
+    done = command("analyze", "summary", out)  # inf - inf in the drift, the recorded-against-recomputed check
+    assert done.returncode == 0 and "Warning" not in done.stderr, done.stderr
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="X displays")
+def test_rerun_with_a_display_that_does_not_answer_is_one_line_at_once(tmp_path, capsys, monkeypatch):
+    import time
+
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    out = tmp_path / "run.mcap"
+    for display in (":87", "localhost:87"):  # no X server there
+        monkeypatch.setenv("DISPLAY", display)
+        started = time.perf_counter()
+        code, _, err = simulate_main(capsys, "pendulum", "--duration", "1", "--rerun", "--out", out)
+        assert code == 2 and len(err.splitlines()) == 1 and f"DISPLAY={display} does not answer" in err, err
+        assert time.perf_counter() - started < 5 and not out.exists()
+
+
+# -- 12: a slow derivation says so --------------------------------------------------------------------
+
+
+def test_a_slow_derivation_says_what_it_does_and_how_long_it_took(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(loader, "SLOW_S", 0.0)  # every derivation is "slow": said
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: True)  # on a terminal (elsewhere: never)
+    loader.cache_dir.cache_clear()
+    path = tmp_path / "mine.py"
+    path.write_text(MODEL_TEXT)
+    try:
+        loader.load(path)
+        first = capsys.readouterr().err.splitlines()
+        loader._loaded.clear()
+        loader.load(path)  # from the cache: nothing to derive, nothing said
+        second = capsys.readouterr().err
+    finally:
+        loader.cache_dir.cache_clear()
+    assert len(first) == 2 and first[0] == f"simulate: deriving the model of {path} (sympy; once per version of the file)..."
+    assert first[1].startswith("simulate: derived in ") and second == ""

@@ -20,11 +20,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
+from analyze.text import number
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 
 ATOL_RANGE = (1e-300, 1e3)  # the absolute tolerances a backend takes unless it declares a narrower range
 KIND_NAMES = {"dae": "a DAE", "ode": "an explicit ODE", "step": "a fixed-step method"}
-INSTALL = "pip install 'driftlab[fast]' (a dependency where wheels exist: docs/compiled.md)"
+INSTALL = "pip install 'driftlab[fast]'"
 
 
 @dataclass
@@ -143,7 +144,7 @@ class Backend:
         except NumericalFailure as failure:
             return Outcome("failed", str(failure), self.statistics(run))
         except Interrupted as stop:
-            return Outcome("interrupted", f"interrupted by {stop} at t={float(run.t)!r}", self.statistics(run))
+            return Outcome("interrupted", f"interrupted by {stop} at t={number(run.t)}", self.statistics(run))
         return Outcome("ok", stats=self.statistics(run))
 
     def solve(self, run: Integration) -> None:

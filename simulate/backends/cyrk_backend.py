@@ -33,6 +33,7 @@ from functools import cache
 
 import numpy as np
 
+from analyze.text import number
 from simulate.backends import grid_points, installed, require_tested_version
 from simulate.backends.base import Backend, Integration
 from simulate.backends.first_step import EVALUATIONS, first_step
@@ -155,9 +156,9 @@ def _solve_compiled(run: Integration) -> None:
         run.t = float(t[-1])  # where a stop during the solve is reported
         reason = ""
         if stop is None and not cyrk.success(result):
-            reason = f"CyRK {method} gave up after t={float(t[-1])!r}: {cyrk.message(cyrk.status(result))}"
+            reason = f"CyRK {method} gave up after t={number(t[-1])}: {cyrk.message(cyrk.status(result))}"
         elif stop is None and kept < size:
-            reason = f"the state is not finite after t={float(t[-1])!r}"
+            reason = f"the state is not finite after t={number(t[-1])}"
         if sample_dt is None:
             blocks = ((t[start:start + BLOCK], y[start:start + BLOCK]) for start in range(0, t.size, BLOCK))
         else:
@@ -220,7 +221,7 @@ def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, f
         queried = np.minimum(times, t_end)
         status = api.call_vectorized(result, queried.ctypes.data, times.size, states.ctypes.data)
         if status != api.NO_ERROR:  # states would hold whatever memory np.empty gave
-            raise RuntimeError(f"CyRK's dense output at t={times[0]!r}..{times[-1]!r}: {api.message(status)}")
+            raise RuntimeError(f"CyRK's dense output at t={number(times[0])}..{number(times[-1])}: {api.message(status)}")
         yield times, states
 
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analyze.text import number
 from simulate.backends.base import Integration
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import NumericalFailure
@@ -40,11 +41,11 @@ def solve(run: Integration) -> None:
     clock = np.array([0.0, step, 1.0, 0.0])  # [t, next step size, next grid index, grid points pending]
     stages, y_old, span = np.zeros((7, y.size)), np.zeros(y.size), np.zeros(3)
     out_t, out_y = np.empty(BLOCK_SAMPLES), np.empty((BLOCK_SAMPLES, y.size))
-    messages = {kernels.TOO_SMALL_STEP: f"{method} gave up at t={{t!r}}: Required step size is less than "
+    messages = {kernels.TOO_SMALL_STEP: f"{method} gave up at t={{t}}: Required step size is less than "
                                         "spacing between numbers.",
-                kernels.NOT_FINITE: "the state is not finite at t={t!r}",
-                kernels.NOT_CONVERGED: "projection onto phi = 0 did not converge at t={t!r}",
-                kernels.SINGULAR: "the projection's linear system is singular at t={t!r}"}
+                kernels.NOT_FINITE: "the state is not finite at t={t}",
+                kernels.NOT_CONVERGED: "projection onto phi = 0 did not converge at t={t}",
+                kernels.SINGULAR: "the projection's linear system is singular at t={t}"}
     _first_derivative(formulation, y, f, counts)
     run.on_samples(np.array([0.0]), y[None, :].copy())
     while clock[0] < duration or clock[3]:
@@ -54,7 +55,7 @@ def solve(run: Integration) -> None:
         if recorded:
             run.on_samples(out_t[:recorded].copy(), out_y[:recorded].copy())
         if failure:
-            raise NumericalFailure(messages[failure].format(t=float(t)))
+            raise NumericalFailure(messages[failure].format(t=number(t)))
         run.progress(float(clock[0]))
 
 

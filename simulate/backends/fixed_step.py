@@ -12,6 +12,7 @@ from __future__ import annotations
 import math
 import numpy as np
 
+from analyze.text import number
 from simulate.backends.base import Backend, Integration
 from simulate.errors import NumericalFailure, UsageError
 from simulate.formulations.one_step import OneStepFormulation
@@ -46,7 +47,7 @@ class FixedStep(Backend):
             q, v = formulation.step(start, t, q, v)
             stats["steps"] += 1
             if not (np.isfinite(q).all() and np.isfinite(v).all()):
-                raise NumericalFailure(f"the state is not finite at t={t!r}")
+                raise NumericalFailure(f"the state is not finite at t={number(t)}")
             if (index + 1) % every == 0 or index == steps - 1:
                 run.on_samples(np.array([t]), np.concatenate((q, v))[None, :])
             if (index + 1) % PROGRESS_EVERY == 0:

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analyze.text import number
 from simulate.backends.base import Integration
 from simulate.backends.fixed_step import FixedStep, step_plan
 from simulate.errors import NumericalFailure
@@ -61,7 +62,7 @@ class NumbaFixedStep(FixedStep):
             if failure:
                 failures = formulation.kernels.failures
                 what = failures[failure - 1] if failure <= len(failures) else FAILED[failure]
-                raise NumericalFailure(f"{what} at t={t!r}" + (f" (step {h!r} too large?)" if failure < 3 else ""))
+                raise NumericalFailure(f"{what} at t={number(t)}" + (f" (step {number(h)} too large?)" if failure < 3 else ""))
             run.progress(t)
 
     def statistics(self, run: Integration) -> dict:

@@ -16,6 +16,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from analyze.text import number
 from simulate.backends.base import Backend, Integration
 from simulate.errors import NumericalFailure
 from simulate.formulations.dae import DaeFormulation
@@ -56,7 +57,7 @@ class Ida(Backend):
         def counted(t, Y, Yp, res):
             stats["nfev"] += 1
             if not fill(t, Y, Yp, res):  # IDA would shrink its step on NaN for ever: stop here
-                raise NumericalFailure(f"the residual is not finite at t={float(t)!r}")
+                raise NumericalFailure(f"the residual is not finite at t={number(t)}")
 
         try:
             formulation.check_start(0.0, run.y0)
@@ -73,7 +74,7 @@ class Ida(Backend):
                     t = float(result.t)
                     stats["steps"] += 1
                     if stats["steps"] > MAX_STEPS:
-                        raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={t!r}")
+                        raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={number(t)}")
                     run.on_samples(np.array([t]), result.y[None, :state_size])
                     run.progress(t)
             else:  # IDA's interpolation at each grid point (its step count is not reported)
@@ -99,9 +100,9 @@ def _with_finite_check(residual: Callable[[float, np.ndarray, np.ndarray, np.nda
 def _checked(result, run: Integration):
     run.t = float(result.t)  # where an interruption is reported
     if not result.success:
-        raise NumericalFailure(f"IDA failed at t={float(result.t)!r}: {result.message}")
+        raise NumericalFailure(f"IDA failed at t={number(result.t)}: {result.message}")
     if not np.all(np.isfinite(result.y)):
-        raise NumericalFailure(f"the state is not finite at t={float(result.t)!r}")
+        raise NumericalFailure(f"the state is not finite at t={number(result.t)}")
     return result
 
 

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from analyze.text import number, numbers
 from simulate.backends import GRID_BLOCK, grid_blocks, require_tested_version
 from simulate.backends.base import Backend, Integration
 from simulate.backends.first_step import ERROR_ESTIMATOR_ORDER, EVALUATIONS, first_step
@@ -65,11 +66,11 @@ class Scipy(Backend):
             message = solver.step()
             run.t = float(solver.t)
             if solver.status == "failed":
-                raise NumericalFailure(f"{method} gave up at t={float(solver.t)!r}: {message}")
+                raise NumericalFailure(f"{method} gave up at t={number(solver.t)}: {message}")
             stats["steps"] += 1
             t, y = solver.t, solver.y
             if not np.all(np.isfinite(y)):
-                raise NumericalFailure(f"the state is not finite at t={t!r}: {y.tolist()}")
+                raise NumericalFailure(f"the state is not finite at t={number(t)}: {numbers(y)}")
             if sample_dt is not None:
                 dense = None  # built only for a step that covers grid points
                 for grid in grid_blocks(grid_index, sample_dt, t, finished=solver.status == "finished"):
