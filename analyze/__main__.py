@@ -1,5 +1,5 @@
 import sys
 
-from analyze.cli import main
+from analyze.entry import main
 
 sys.exit(main())
