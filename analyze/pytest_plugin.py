@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from analyze.bounds import BoundsError, check, load_bounds
+from analyze.output import printable
 from analyze.recordings import RecordingError, load_each
 
 BOUNDS_FILE = pytest.StashKey[Path]()
@@ -46,13 +47,26 @@ def pytest_configure(config: pytest.Config) -> None:
     if not path.is_file():
         raise pytest.UsageError(f"--driftlab-bounds {bounds}: no such file")
     config.stash[BOUNDS_FILE] = path
-    config.args.append(str(path))  # collected like a test file (pytest_collect_file), whatever the other arguments
+    if not any(Path(os.path.abspath(arg.split("::")[0])) == path for arg in config.args):
+        # collected like a test file (pytest_collect_file), whatever the other arguments; but
+        # not when one of them names it or its items (a node id): the whole file would run
+        config.args.append(str(path))
 
 
 def pytest_collect_file(file_path: Path, parent: pytest.Collector) -> pytest.Collector | None:
     if file_path == parent.config.stash.get(BOUNDS_FILE, None):
         return BoundsFile.from_parent(parent, path=file_path)
     return None
+
+
+def node_name(text: str) -> str:
+    """A file name as a node id may hold it: pytest reads a ``[`` as the start of an item's
+    parameters wherever it is (``p[1].mcap::bound1-...`` was shown as ``...residuals]``
+    under xdist), so brackets become parentheses; control characters are escaped."""
+    return printable(text).translate(_BRACKETS)
+
+
+_BRACKETS = str.maketrans("[]", "()")
 
 
 class BoundsFile(pytest.File):
@@ -67,9 +81,11 @@ class BoundsFile(pytest.File):
         per_recording = defaultdict(list)
         for one in checks:
             per_recording[one.path].append(one)
-        names = [path.name for path in per_recording]
+        names = [node_name(path.name) for path in per_recording]
         for path, its_checks in per_recording.items():
-            name = path.name if names.count(path.name) == 1 else str(path)  # two folders may hold the same name
+            name = node_name(path.name)
+            if names.count(name) > 1:  # two folders may hold the same name
+                name = node_name(str(path))
             yield RecordingChecks.from_parent(self, name=name, checks=its_checks)
 
     def repr_failure(self, excinfo):

@@ -602,7 +602,10 @@ def recording_paths(paths) -> list[Path]:
             found.append(path)
         else:
             raise RecordingError(f"{path}: {_why_missing(path)}")
-    return found
+    unique: dict[Path, Path] = {}  # a file given twice (a folder twice, or a folder and a file in it): read once
+    for path in found:
+        unique.setdefault(path.resolve(), path)
+    return list(unique.values())
 
 
 def _why_missing(path: Path) -> str:

@@ -93,3 +93,63 @@ def test_ctrl_c_at_any_delay_after_simulate_starts_exits_130_with_one_line(delay
     if left:
         import analyze
         assert analyze.load(out).status == "interrupted"
+
+
+# -- 19: the pytest plugin: node ids, brackets, a folder given twice -------------------------------
+
+FAILING = '[[bound]]\nmodel = "pendulum"\nresidual = "position_residual"\nmax = "1e-300"\n'
+HOLDING = '[[bound]]\nmodel = "pendulum"\nresidual = "*"\nmax = "1"\n'
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory) -> Path:
+    """Two short pendulum runs, one of them named with brackets."""
+    folder = tmp_path_factory.mktemp("recordings")
+    for formulation, name in (("baumgarte", "p[1].mcap"), ("projection", "p-projection.mcap")):
+        assert record(Run(model="pendulum", formulation=formulation, duration=0.5, backend="scipy"),
+                      folder / name).status == "ok"
+    return folder
+
+
+def pytest_in(folder: Path, *args) -> subprocess.CompletedProcess:
+    env = {**os.environ, "PYTEST_DISABLE_PLUGIN_AUTOLOAD": "1"}
+    return subprocess.run([sys.executable, "-m", "pytest", "-p", "analyze.pytest_plugin", "-p", "no:cacheprovider",
+                           "-o", "addopts=", "--rootdir", str(folder), *map(str, args)], capture_output=True, text=True,
+                          cwd=folder, env=env,
+                          timeout=300)
+
+
+def test_the_plugin_runs_only_the_item_a_node_id_selects(recordings, tmp_path):
+    bounds = tmp_path / "b.toml"
+    bounds.write_text(HOLDING + "\n" + FAILING)
+    chosen = "b.toml::p-projection.mcap::bound1-pendulum-all-residuals"  # one of four
+    result = pytest_in(tmp_path, "--driftlab-bounds", bounds, "--driftlab-recordings", recordings, chosen, "-q")
+    assert result.returncode == 0 and "1 passed" in result.stdout and "failed" not in result.stdout, result.stdout
+
+
+def test_the_plugin_checks_a_recording_given_twice_once(recordings, tmp_path, capsys):
+    bounds = tmp_path / "b.toml"
+    bounds.write_text(FAILING)
+    twice = ("--driftlab-recordings", recordings, "--driftlab-recordings", f"{recordings}/",
+             "--driftlab-recordings", recordings / "p[1].mcap")
+    result = pytest_in(tmp_path, "--driftlab-bounds", bounds, *twice, "-q")
+    assert "2 failed" in result.stdout, result.stdout
+    assert result.stdout.count("p-projection.mcap: position_residual: max |r|") == 1, result.stdout
+    assert result.stdout.count("p[1].mcap: position_residual: max |r|") == 1, result.stdout
+    # and analyze itself: each file once, however often it is named
+    import analyze
+    assert sorted(p.name for p in analyze.load_each([recordings, recordings, recordings / "p[1].mcap"]).paths) == \
+        ["p-projection.mcap", "p[1].mcap"]
+
+
+def test_a_recording_named_with_brackets_keeps_its_node_id_under_xdist(recordings, tmp_path):
+    """pytest reads a ``[`` in a node id as the start of an item's parameters: under xdist
+    (whose reports carry the id as text) ``p[1].mcap::bound1-...`` came back as ``...residuals]``."""
+    bounds = tmp_path / "b.toml"
+    bounds.write_text(FAILING)
+    result = pytest_in(tmp_path, "-p", "xdist", "-n", "1", "--driftlab-bounds", bounds,
+                       "--driftlab-recordings", recordings / "p[1].mcap", "-rf")
+    failed = [line for line in result.stdout.splitlines() if line.startswith("FAILED")]
+    assert len(failed) == 1, result.stdout + result.stderr
+    assert failed[0].startswith("FAILED b.toml::p(1).mcap::bound1-pendulum-position_residual - "), failed
+    assert "p[1].mcap: position_residual" in result.stdout  # the message names the file as it is
