@@ -1,5 +1,5 @@
 import sys
 
-from analyze.entry import main
+from analyze.cli import main
 
 sys.exit(main())

@@ -1,5 +1,5 @@
 import sys
 
-from simulate.entry import main
+from simulate.cli import main
 
 sys.exit(main())
