@@ -24,7 +24,7 @@ from pathlib import Path
 
 from analyze.bounds import BoundsError, check, checks_table, junit_target, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
-from analyze.output import OutputError, printable
+from analyze.output import OutputError, printable, quiet_numerics
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
@@ -146,6 +146,11 @@ def _show(recordings, serve_web: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
+    with quiet_numerics("analyze"):
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     unreadable: dict[Path, str] = {}  # summary, report and replay skip a bad file, named here, and go on
     try:
         args = build_parser().parse_args(argv)

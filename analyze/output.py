@@ -3,9 +3,12 @@ into place, so that a reader never sees one half-written."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import re
+import sys
 import tempfile
+import warnings
 from pathlib import Path
 
 # C0 (newlines and tabs included: each string is one cell or one line), DEL, C1, the
@@ -19,6 +22,21 @@ def printable(text: object) -> str:
     them at all, and a lone surrogate cannot even be encoded. For every string that leaves
     the program as text: tables, messages, JUnit XML."""
     return _CONTROL.sub(lambda m: f"\\x{ord(m[0]):02x}" if ord(m[0]) < 0x100 else f"\\u{ord(m[0]):04x}", str(text))
+
+
+@contextlib.contextmanager
+def quiet_numerics(program: str):
+    """A command's body: numpy's floating-point warnings are silenced (an overflow or a NaN
+    is already in the results, which show it: ``inf``, ``–``), and any other warning is one
+    printable line, ``PROGRAM: warning: MESSAGE``, not Python's two lines of file and source."""
+    import numpy as np
+
+    def one_line(message, category, filename, lineno, file=None, line=None):
+        print(f"{program}: warning: {printable(' '.join(str(message).split()))}", file=sys.stderr)
+
+    with warnings.catch_warnings(), np.errstate(all="ignore"):
+        warnings.showwarning = one_line
+        yield
 
 
 class OutputError(ValueError):

@@ -22,6 +22,7 @@ import signal
 import sys
 from pathlib import Path
 
+from analyze.output import quiet_numerics
 from simulate.backends import SCIPY_METHODS as METHODS
 from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
@@ -211,11 +212,58 @@ def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None,
                       scene=scene)
 
 
+_REPLAY_INSTEAD = "record the run, then replay it: analyze replay FILE.mcap --rrd FILE.rrd --serve-web"
+
+
 def _check_display() -> None:
-    """Without a display a spawned viewer only prints errors for many seconds: say so at once."""
-    if sys.platform.startswith("linux") and not (os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-        raise UsageError("--rerun needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); record the run, "
-                         "then replay it: analyze replay FILE.mcap --rrd FILE.rrd --serve-web")
+    """Without a display a spawned viewer only prints errors for many seconds (and the run
+    ends as if streamed): say so at once, when no display server answers where the
+    environment says one is."""
+    if not sys.platform.startswith("linux"):
+        return
+    wayland, x11 = os.environ.get("WAYLAND_DISPLAY"), os.environ.get("DISPLAY")
+    if not (wayland or x11):
+        raise UsageError(f"--rerun needs a display (neither DISPLAY nor WAYLAND_DISPLAY is set); {_REPLAY_INSTEAD}")
+    if (wayland and _wayland_answers(wayland)) or (x11 and _x11_answers(x11)):
+        return
+    given = " nor ".join(f"{name}={value!r}" for name, value in (("WAYLAND_DISPLAY", wayland), ("DISPLAY", x11))
+                         if value)
+    raise UsageError(f"--rerun: no display server answers at {given}; {_REPLAY_INSTEAD}")
+
+
+def _connects(family: int, address, timeout: float = 1.0) -> bool:
+    import socket
+
+    with socket.socket(family, socket.SOCK_STREAM) as probe:
+        probe.settimeout(timeout)
+        try:
+            probe.connect(address)
+        except (OSError, ValueError):  # refused, absent, unreachable, timed out; or a NUL in the name
+            return False
+    return True
+
+
+def _wayland_answers(name: str) -> bool:
+    import socket
+
+    path = name if os.path.isabs(name) else os.path.join(os.environ.get("XDG_RUNTIME_DIR", ""), name)
+    return _connects(socket.AF_UNIX, path)
+
+
+def _x11_answers(display: str) -> bool:
+    """An X server listens at ``[HOST]:N[.SCREEN]``: the socket X<N> (a file or, on Linux,
+    an abstract name) for a local one, TCP port 6000 + N for a host."""
+    import socket
+
+    host, _, rest = display.rpartition(":")
+    number = rest.split(".")[0]
+    if not number.isdigit():
+        return False
+    if host in ("", "unix"):
+        socket_path = f"/tmp/.X11-unix/X{int(number)}"
+        return _connects(socket.AF_UNIX, socket_path) or _connects(socket.AF_UNIX, "\0" + socket_path)
+    return 6000 + int(number) < 65536 and _connects(socket.AF_INET6 if ":" in host else socket.AF_INET,
+                                                     (host.strip("[]"), 6000 + int(number)))
 
 
 def _live_viewer(run: Run):
@@ -354,6 +402,11 @@ def _stop_at_once(signum, frame):
 
 
 def main(argv: list[str] | None = None) -> int:
+    with quiet_numerics("simulate"):
+        return _main(argv)
+
+
+def _main(argv: list[str] | None) -> int:
     try:
         args = build_parser().parse_args(argv)
         if args.command == "sweep":

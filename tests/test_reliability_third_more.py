@@ -3,6 +3,7 @@ and duplicates, warnings and a bad display, progress on long reports and derivat
 test failed on the code before the fix it names."""
 
 import os
+import time
 import subprocess
 import sys
 from pathlib import Path
@@ -71,3 +72,95 @@ def test_a_recording_named_with_brackets_keeps_its_node_id_under_xdist(recording
     assert len(failed) == 1, result.stdout + result.stderr
     assert failed[0].startswith("FAILED b.toml::p(1).mcap::bound1-pendulum-position_residual - "), failed
     assert "p[1].mcap: position_residual" in result.stdout  # the message names the file as it is
+
+
+# -- 17: numpy's warnings, other warnings, a display that does not answer ---------------------------
+
+def test_numpy_warnings_do_not_reach_stderr(tmp_path):
+    """Coordinates of 1e200 overflow the residuals' squares (the table shows them as -):
+    numpy warned, with file and source lines, on stderr."""
+    import numpy as np
+    from test_any_model import RUN, dumbbell, write
+
+    columns = dumbbell(np.linspace(0.0, 4.0, 201), 1e-6)
+    for name in ("x1", "x2"):
+        columns[name] = columns[name] * 1e200
+    write(tmp_path / "huge.mcap", columns, run=RUN)
+    result = subprocess.run([sys.executable, "-m", "analyze.cli", "summary", "huge.mcap"], capture_output=True,
+                            text=True, cwd=tmp_path, timeout=120)
+    assert result.returncode == 0 and result.stderr == "", result.stderr
+    assert "huge.mcap" in result.stdout and "6e+200" in result.stdout  # the spin residual's max
+
+
+def test_any_other_warning_is_one_line(tmp_path, capsys):
+    from simulate import cli
+
+    model = tmp_path / "warns.py"
+    source = (Path(__file__).resolve().parents[1] / "simulate/models/pendulum.py").read_text()
+    model.write_text(f'# {os.urandom(8).hex()}: new, so run (a declaration seen before is read from the cache)\n'
+                     'import warnings\nwarnings.warn("careful:\\n  this model warns", UserWarning)\n'
+                     + source.replace('"pendulum"', '"warns"'))
+    code = cli.main(["model", str(model), "--duration", "0.1", "--out", str(tmp_path / "run.mcap")])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert err == "simulate: warning: careful: this model warns\n", err
+
+
+@pytest.fixture
+def no_viewer(monkeypatch):
+    """--rerun past the display check would spawn a viewer: here that fails the test at once."""
+    from simulate import cli
+
+    def spawned(run):
+        raise AssertionError("a viewer was spawned")
+
+    monkeypatch.setattr(cli, "_live_viewer", spawned)
+    return cli
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a display is always there")
+def test_rerun_with_a_display_that_does_not_answer_is_one_line_at_once(no_viewer, tmp_path, capsys, monkeypatch):
+    """A DISPLAY where no X server listens: the spawned viewer failed, rerun logged in colour
+    over several lines for 20 s, and the run exited 0."""
+    import socket
+
+    with socket.socket() as free:  # a port nobody listens on once closed
+        free.bind(("127.0.0.1", 0))
+        port = free.getsockname()[1]
+    monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+    monkeypatch.setenv("DISPLAY", f"127.0.0.1:{port - 6000}")
+    out = tmp_path / "run.mcap"
+    started = time.monotonic()
+    code = no_viewer.main(["pendulum", "--duration", "1", "--rerun", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert time.monotonic() - started < 5
+    assert code == 2 and err.count("\n") == 1 and "Traceback" not in err, err
+    assert f"no display server answers at DISPLAY='127.0.0.1:{port - 6000}'" in err
+    assert not out.exists()
+    for variable in ("WAYLAND_DISPLAY", "DISPLAY"):  # and a Wayland socket that is not there
+        monkeypatch.setenv(variable, str(tmp_path / "wayland-0") if variable == "WAYLAND_DISPLAY" else ":9999")
+    assert no_viewer.main(["pendulum", "--duration", "1", "--rerun", "--out", str(out)]) == 2
+    assert "WAYLAND_DISPLAY=" in capsys.readouterr().err and not out.exists()
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="a display is always there")
+def test_a_display_that_answers_is_not_refused(no_viewer, tmp_path, monkeypatch):
+    import socket
+
+    from simulate.errors import UsageError
+
+    with socket.socket() as server:  # an X server's TCP port, as far as a connection can tell
+        server.bind(("127.0.0.1", 0))
+        server.listen()
+        monkeypatch.delenv("WAYLAND_DISPLAY", raising=False)
+        monkeypatch.setenv("DISPLAY", f"127.0.0.1:{server.getsockname()[1] - 6000}.0")
+        no_viewer._check_display()
+    with socket.socket(socket.AF_UNIX) as server:  # a Wayland compositor's socket
+        server.bind(str(tmp_path / "wayland-1"))
+        server.listen()
+        monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))
+        monkeypatch.setenv("WAYLAND_DISPLAY", "wayland-1")
+        monkeypatch.setenv("DISPLAY", ":9999")
+        no_viewer._check_display()
+    with pytest.raises(UsageError):
+        no_viewer._check_display()  # the socket is gone
