@@ -33,6 +33,10 @@ from analyze.recomputed import evaluate
 
 FLOOR = 1e-17  # |r| = 0 exactly is drawn at this floor on log axes
 LINESTYLES = ("-", "--", ":", "-.")  # runs of one formulation that differ in something else
+# a figure's panels at most (drift measures, coordinates): matplotlib lays every axes out on
+# each draw, so a chain of 50 bodies (a hundred residuals and coordinates) took minutes to draw
+# whatever its samples; the tables list every one
+MAX_PANELS = 8
 
 
 @dataclass(frozen=True)
@@ -125,6 +129,35 @@ def _no_minor_ticks_over_decades(axes) -> None:
                 axis.set_minor_locator(NullLocator())
 
 
+def _largest(names: list[str], size: Callable[[str], float | None]) -> list[str]:
+    """``names`` when they fit in ``MAX_PANELS``, else the ``MAX_PANELS`` of largest
+    ``size`` (not finite or ``None``: smallest), in their own order."""
+    if len(names) <= MAX_PANELS:
+        return names
+
+    def key(name):
+        value = size(name)
+        return value if value is not None and not math.isnan(value) else -math.inf
+
+    kept = set(sorted(names, key=key, reverse=True)[:MAX_PANELS])
+    return [name for name in names if name in kept]
+
+
+def _of(shown: list, every: list, what: str) -> str:
+    """The title's note when a figure shows only some of its panels."""
+    return "" if len(shown) == len(every) else f" ({len(shown)} of {len(every)} {what}; the tables have every one)"
+
+
+def _largest_value(values: Iterable[float | None]) -> float | None:
+    finite = [v for v in values if v is not None and not math.isnan(v)]
+    return max(finite) if finite else None
+
+
+def _peak(curve: Curve) -> float | None:
+    drawn = curve.peak[~np.isnan(curve.peak)]
+    return float(drawn.max()) if drawn.size else None
+
+
 def _label(name: str, units: dict[str, str]) -> str:
     return f"{name} [{units[name]}]" if units.get(name) else name
 
@@ -134,7 +167,9 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
     """max |drift measure| against function evaluations, one line per ``label`` (by default
     per formulation) over its tolerance ladder (down and to the left is better)."""
     runs = [e for e in entries if e["model"] == model and e["status"] == "ok" and e["cost"]["nfev"]]
-    names = list(dict.fromkeys(name for e in entries if e["model"] == model for name in e["residuals"]))
+    every = list(dict.fromkeys(name for e in entries if e["model"] == model for name in e["residuals"]))
+    names = _largest(every, lambda name: _largest_value(e["residuals"][name]["max"] for e in entries
+                                                        if e["model"] == model and name in e["residuals"]))
     fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(label(e), variant(e)) for e in runs])
@@ -150,13 +185,14 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
         ax.grid(True, which="major", alpha=0.3)
     _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
-    fig.suptitle(f"{model}: work-precision")
+    fig.suptitle(f"{model}: work-precision{_of(names, every, 'drift measures, the largest')}")
     return fig
 
 
 def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] | None = None) -> Figure:
     """|drift measure|(t) on log-log axes, the runs overlaid (one tolerance)."""
-    names = list(dict.fromkeys(name for v in views for name in v.residuals))
+    every = list(dict.fromkeys(name for v in views for name in v.residuals))
+    names = _largest(every, lambda name: _largest_value(_peak(v.residuals[name]) for v in views if name in v.residuals))
     fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(v.label, v.variant) for v in views])
@@ -177,7 +213,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
     _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
     rtols = sorted({v.rtol for v in views})
-    fig.suptitle(f"{model}: drift in time, rtol {', '.join(rtols)}")
+    fig.suptitle(f"{model}: drift in time, rtol {', '.join(rtols)}{_of(names, every, 'drift measures, the largest')}")
     return fig
 
 
@@ -185,7 +221,8 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     """The motion: the paths of the model's described trail points (left, to scale), each
     coordinate against time (right) and, where the closed form applies (``analyze.exact``), the reaction's
     error against it."""
-    coordinates = [c for c in views[0].coordinates if c != "t"]
+    every = [c for c in views[0].coordinates if c != "t"]
+    coordinates = every[:MAX_PANELS]
     tension = any(v.tension_error is not None for v in views)
     paths = any(v.paths for v in views)
     rows = len(coordinates) + tension
@@ -228,5 +265,5 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     axes[-1].set_xlabel("t [s]")
     _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
-    fig.suptitle(f"{model}: trajectories")
+    fig.suptitle(f"{model}: trajectories{_of(coordinates, every, 'coordinates, the first')}")
     return fig

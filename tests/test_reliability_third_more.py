@@ -164,3 +164,35 @@ def test_a_display_that_answers_is_not_refused(no_viewer, tmp_path, monkeypatch)
         no_viewer._check_display()
     with pytest.raises(UsageError):
         no_viewer._check_display()  # the socket is gone
+
+
+# -- 12: a report of a model with many residuals ---------------------------------------------------
+
+def test_a_model_of_many_residuals_draws_a_bounded_number_of_panels(tmp_path):
+    """One panel per residual (a chain of 50 bodies: a hundred) made the report's figures
+    cost minutes whatever the samples; now the largest MAX_PANELS are drawn."""
+    import numpy as np
+    from test_any_model import DESCRIPTION, FIELDS, RUN, crafted, dumbbell, write
+
+    import analyze
+    from analyze import figures
+    from analyze.drift import measure
+
+    def many(description):  # the rod's residual scaled by 10^i: their sizes are known in order
+        rod = description["residuals"][0]
+        description["residuals"] += [dict(rod, name=f"scaled{i}", expression=f"1e{i} * ({rod['expression']})")
+                                     for i in range(20)]
+
+    columns = dumbbell(np.linspace(0.0, 4.0, 401), 1e-6)
+    scaled = [f"scaled{i}" for i in range(20)]
+    columns |= {name: 10.0**i * columns["rod_residual"] for i, name in enumerate(scaled)}  # as a writer records them
+    fields = [f for f in FIELDS if f != "kinetic"] + scaled + ["kinetic"]
+    write(tmp_path / "many.mcap", columns, crafted(many), fields=fields, run=RUN)
+    assert DESCRIPTION["residuals"][0]["name"] == "rod_residual"  # (the original is left as it was)
+    run = analyze.load(tmp_path / "many.mcap")
+    drift = measure(run)
+    view, entry = figures.view(run, drift), analyze.run_summary(run, drift)
+    largest = [f"scaled{i}" for i in range(20 - figures.MAX_PANELS, 20)]
+    for fig in (figures.residuals_in_time([view], "dumbbell"), figures.work_precision([entry], "dumbbell")):
+        assert [ax.get_title() for ax in fig.axes] == largest, [ax.get_title() for ax in fig.axes]
+        assert f"{figures.MAX_PANELS} of 23 drift measures" in fig._suptitle.get_text()
