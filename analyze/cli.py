@@ -24,7 +24,7 @@ from pathlib import Path
 
 from analyze.bounds import BoundsError, check, checks_table, junit_target, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
-from analyze.output import OutputError, printable, quiet_numerics
+from analyze.output import OutputError, one_line, printable, quiet_numerics
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
@@ -115,7 +115,7 @@ def _replay(args, unreadable: dict) -> int:
     except ReplayError as error:  # bad input, or an output that cannot be written (a full disk)
         if unreadable and not len(recordings):
             raise NoReadableRecording(str(error)) from None
-        print(f"analyze: error: {printable(error)}", file=sys.stderr)
+        print(f"analyze: error: {one_line(error)}", file=sys.stderr)
         return EXIT_USAGE
     print(f"wrote {args.rrd}: {len(recordings)} run(s), {samples} samples (open it with: rerun {args.rrd})")
     if args.spawn or args.serve_web:
@@ -162,7 +162,7 @@ def _main(argv: list[str] | None) -> int:
         return EXIT_USAGE
     except (RecordingError, OutputError, BoundsError) as error:
         _name_unreadable(unreadable)
-        print(f"analyze: error: {printable(error)}", file=sys.stderr)
+        print(f"analyze: error: {one_line(error)}", file=sys.stderr)
         return EXIT_USAGE
     except BrokenPipeError:  # `analyze summary ... | head`: the reader has seen enough
         sys.stdout = None
@@ -176,7 +176,7 @@ def _main(argv: list[str] | None) -> int:
 
 def _name_unreadable(unreadable: dict[Path, str], what: str = "skipped") -> None:
     for error in unreadable.values():  # each message names its file
-        print(f"analyze: {what}: {printable(error)}", file=sys.stderr)
+        print(f"analyze: {what}: {one_line(error)}", file=sys.stderr)
 
 
 if __name__ == "__main__":

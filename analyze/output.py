@@ -24,6 +24,26 @@ def printable(text: object) -> str:
     return _CONTROL.sub(lambda m: f"\\x{ord(m[0]):02x}" if ord(m[0]) < 0x100 else f"\\u{ord(m[0]):04x}", str(text))
 
 
+MAX_MESSAGE = 1000  # characters of one error line; the rest is cut (a file may claim 200,000 names)
+
+
+def one_line(message: object) -> str:
+    """An error message as one printable line of at most ``MAX_MESSAGE`` characters,
+    whatever the user typed or a file holds."""
+    line = printable(" ".join(str(message).splitlines()))
+    return line if len(line) <= MAX_MESSAGE else f"{line[:MAX_MESSAGE - 30]}... ({len(line)} characters)"
+
+
+def shown(value: object) -> str:
+    """``repr(value)`` for a message, its nesting and length bounded (``reprlib``): a value
+    from a file may be nested thousands deep, or hold a million items."""
+    import reprlib
+
+    bounded = reprlib.Repr()
+    bounded.maxlevel, bounded.maxstring, bounded.maxother, bounded.maxlong = 3, 60, 60, 40
+    return bounded.repr(value)
+
+
 @contextlib.contextmanager
 def quiet_numerics(program: str):
     """A command's body: numpy's floating-point warnings are silenced (an overflow or a NaN
@@ -31,11 +51,11 @@ def quiet_numerics(program: str):
     printable line, ``PROGRAM: warning: MESSAGE``, not Python's two lines of file and source."""
     import numpy as np
 
-    def one_line(message, category, filename, lineno, file=None, line=None):
-        print(f"{program}: warning: {printable(' '.join(str(message).split()))}", file=sys.stderr)
+    def as_one_line(message, category, filename, lineno, file=None, line=None):
+        print(f"{program}: warning: {one_line(' '.join(str(message).split()))}", file=sys.stderr)
 
     with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.showwarning = one_line
+        warnings.showwarning = as_one_line
         yield
 
 

@@ -22,7 +22,7 @@ import signal
 import sys
 from pathlib import Path
 
-from analyze.output import quiet_numerics
+from analyze.output import one_line, quiet_numerics
 from simulate.backends import SCIPY_METHODS as METHODS
 from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
@@ -31,11 +31,6 @@ from simulate.run import ATOL_PER_RTOL, Run, check, record  # light: the integra
 from simulate.study import LONG_STUDY_DIR, RECORDINGS_DIR, STUDY_DIR, replacing, study_runs
 
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
-
-
-def one_line(message: str) -> str:
-    """A message that stays on one line whatever the user typed into it."""
-    return " ".join(message.splitlines())
 
 
 class _Parser(argparse.ArgumentParser):
@@ -77,6 +72,20 @@ def build_parser() -> argparse.ArgumentParser:
     sweep.add_argument("--out", type=Path, required=True, metavar="DIR", help="output folder: recordings + sweep.json")
     sweep.add_argument("--workers", type=int, metavar="N", help="local worker processes (default: every core)")
     sweep.add_argument("--scheduler", metavar="tcp://HOST:PORT", help="run on this Dask distributed cluster instead")
+    mj = commands.add_parser("mujoco", help="run an MJCF model in MuJoCo and record it (pip install 'driftlab[mujoco]')",
+                             description="Run MODEL.xml in MuJoCo from its default state (mj_resetData) and record "
+                             "every step: qpos, qvel, every equality's violation, the equality forces, quaternion "
+                             "norms, the energy where the model enables it (docs/mujoco.md). Exit codes: 0 done, 2 bad "
+                             "input (nothing written), 3 MuJoCo diverged (recorded, status failed).")
+    mj.add_argument("model", type=Path, metavar="MODEL.xml", help="the MJCF file")
+    mj.add_argument("--duration", type=float, default=10.0, metavar="SECONDS", help="simulated time (default 10)")
+    mj.add_argument("--timestep", type=float, metavar="SECONDS", help="MuJoCo's timestep (default: the model's)")
+    mj.add_argument("--integrator", choices=["Euler", "RK4", "implicit", "implicitfast"],
+                    help="MuJoCo's integrator (default: the model's)")
+    mj.add_argument("--out", type=Path, metavar="PATH", help=f"the MCAP file (default {RECORDINGS_DIR}/<model>-mujoco.mcap)")
+    mj.add_argument("--overwrite", action="store_true", help="replace the file at the output path if there is one")
+    mj.add_argument("--scene", action="store_true", help="also record /<model>/scene: foxglove.SceneUpdate messages "
+                    "of the bodies, sites and anchors in 3D (at most 30 per simulated second; docs/foxglove.md)")
     return parser
 
 
@@ -209,7 +218,7 @@ def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None,
             bar.update(t - bar.n)
             STOP.check(t)
         return record(run, path, timing=timing, on_progress=on_progress, also=live.write if live else None,
-                      scene=scene)
+                      scene=scene, overwrite=True)  # _run_one asked for --overwrite
 
 
 _REPLAY_INSTEAD = "record the run, then replay it: analyze replay FILE.mcap --rrd FILE.rrd --serve-web"
@@ -414,6 +423,9 @@ def _main(argv: list[str] | None) -> int:
             return sweep.command(args.config, args.out, args.workers, args.scheduler)
         if args.command == "models":
             return _list_models()
+        if args.command == "mujoco":
+            from simulate.mujoco import command  # imports mujoco: only for this command
+            return command(args)
         with STOP:
             if args.command == "model":
                 return _run_user_model(args)
