@@ -27,7 +27,7 @@ from urllib.parse import quote
 
 from analyze.bounds import BoundsError, check, checks_table, junit_target, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
-from analyze.output import OutputError, one_line, printable, quiet_numerics
+from analyze.output import OutputError, one_line, printable
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
@@ -172,11 +172,6 @@ def _show(recordings, serve_web: bool) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    with quiet_numerics("analyze"):
-        return _main(argv)
-
-
-def _main(argv: list[str] | None) -> int:
     unreadable: dict[Path, str] = {}  # summary, report and replay skip a bad file, named here, and go on
     try:
         args = build_parser().parse_args(argv)

@@ -3,12 +3,9 @@ into place, so that a reader never sees one half-written."""
 
 from __future__ import annotations
 
-import contextlib
 import os
 import re
-import sys
 import tempfile
-import warnings
 from pathlib import Path
 
 # C0 (newlines and tabs included: each string is one cell or one line), DEL, C1, the
@@ -44,19 +41,14 @@ def shown(value: object) -> str:
     return bounded.repr(value)
 
 
-@contextlib.contextmanager
-def quiet_numerics(program: str):
-    """A command's body: numpy's floating-point warnings are silenced (an overflow or a NaN
-    is already in the results, which show it: ``inf``, ``–``), and any other warning is one
-    printable line, ``PROGRAM: warning: MESSAGE``, not Python's two lines of file and source."""
-    import numpy as np
+def quiet_numerics() -> None:
+    """No numpy floating-point warnings on a command's stderr (``overflow encountered in
+    exp``, with a source line of a generated module): a value that overflows is recorded as
+    inf and reported as such (a failed run, a NaN shown as –), and the warning's two lines
+    would say nothing more to the user. Also for ``simulate sweep``'s workers."""
+    import warnings
 
-    def as_one_line(message, category, filename, lineno, file=None, line=None):
-        print(f"{program}: warning: {one_line(' '.join(str(message).split()))}", file=sys.stderr)
-
-    with warnings.catch_warnings(), np.errstate(all="ignore"):
-        warnings.showwarning = as_one_line
-        yield
+    warnings.filterwarnings("ignore", category=RuntimeWarning)
 
 
 class OutputError(ValueError):
