@@ -199,7 +199,7 @@ def test_simulate_rerun_streams_the_run_as_it_is_computed(tmp_path, monkeypatch,
     real = simulate.live.LiveRerun
     monkeypatch.setattr(simulate.live, "LiveRerun",
                         lambda *args, **kwargs: real(*args, **kwargs | {"spawn": False, "rrd_path": rrd}))
-    monkeypatch.setenv("DISPLAY", ":99")  # a viewer would have somewhere to go: --rerun is not refused
+    monkeypatch.setattr(simulate_cli, "_check_display", lambda: None)  # no display here: a file instead
     out = tmp_path / "run.mcap"
     assert simulate_cli.main(["pendulum", "--duration", "2", "--rerun", "--out", str(out)]) == 0
     verified = subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
