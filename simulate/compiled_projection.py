@@ -25,6 +25,7 @@ from numba import njit
 
 from simulate.backends import dormand_prince
 from simulate.compiled import COMPILED_AS, _copy, _namespace, solve_in_place
+from simulate.compiled_steps import fixed_point_done
 
 MAX_ITERATIONS = 10  # formulations.projection's
 SAFETY, MIN_FACTOR, MAX_FACTOR = 0.9, 0.2, 10.0  # scipy's and CyRK's controller
@@ -42,6 +43,7 @@ def kernel(model):
     if model.name not in _kernels:
         namespace = _namespace(model, COMPILED_AS["projection"]) | {name: value for name, value in globals().items()
                                                         if name.isupper()}
+        namespace["fixed_point_done"] = fixed_point_done
         for name in ("_derivative", "_least_change", "_project", "_emit"):
             namespace[name] = _copy(globals()[name], namespace, model, "projection", njit)
         _kernels[model.name] = _copy(_projection_blocks, namespace, model, "projection", njit)
@@ -82,19 +84,17 @@ def _project(t, y, p) -> int:  # pragma: no cover (runs compiled)
     q, v = y[:N], y[N:]  # noqa: F821 (views: the corrections land in y)
     change, rhs = np.empty(N), np.zeros(K)  # noqa: F821
     if HOLONOMIC:  # noqa: F821
-        converged = False
+        converged, previous = False, np.inf
         for _ in range(MAX_ITERATIONS):
             position = phi(q, p)  # noqa: F821 -- the holonomic rows of G; the others' rows stay put
             for i in range(position.shape[0]):
                 rhs[i] = -position[i]
             if not _least_change(t, q, rhs, p, change):
                 return SINGULAR
-            largest_change, largest = 0.0, 1.0
             for i in range(N):  # noqa: F821
                 q[i] += change[i]
-                largest_change, largest = max(largest_change, abs(change[i])), max(largest, abs(q[i]))
-            if largest_change <= 4 * np.finfo(np.float64).eps * largest:
-                converged = True
+            converged, previous = fixed_point_done(change, q, previous)
+            if converged:
                 break
         if not converged:
             return NOT_CONVERGED

@@ -74,16 +74,6 @@ def store(out_t, out_y, row, t, q, v) -> None:
     out_y[row, n:] = v
 
 
-@njit(cache=True)
-def small_enough(change, size) -> bool:
-    """As ``formulations.one_step.converged``."""
-    largest_change, largest = 0.0, 1.0
-    for i in range(change.shape[0]):
-        largest_change = max(largest_change, abs(change[i]))
-        largest = max(largest, abs(size[i]))
-    return largest_change <= 4 * np.finfo(np.float64).eps * largest
-
-
 # N, K and the model functions are the globals ``kernel`` gives each copy. The step is
 # formulations.rattle.Rattle.step, line by line; see there for the method.
 def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations, out_t, out_y,
@@ -107,7 +97,7 @@ def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations,
             return recorded, 3, t
         free, per_lam = accelerations[:, 0].copy(), accelerations[:, 1:].copy()
         lam = np.zeros(K)  # noqa: F821
-        done = False
+        done, previous = False, np.inf
         for _ in range(iterations):
             q_new = q + step * (v + 0.5 * step * (free + per_lam @ lam))
             jacobian = constraint_matrix(t_next, q_new, p) @ (0.5 * step * step * per_lam)  # noqa: F821
@@ -115,8 +105,8 @@ def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations,
             if change.size == 0:
                 return recorded, 3, t
             lam += change[:, 0]
-            if small_enough(0.5 * step * step * per_lam @ change[:, 0].copy(), q_new):
-                done = True
+            done, previous = fixed_point_done(0.5 * step * step * per_lam @ change[:, 0].copy(), q_new, previous)
+            if done:
                 break
         if not done:
             return recorded, 1, t
@@ -128,7 +118,7 @@ def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations,
             return recorded, 3, t
         schur = G @ per_mu
         guess = v_half
-        done = False
+        done, previous = False, np.inf
         for _ in range(iterations):
             f = forces(t_next, q, guess, p)  # noqa: F821
             counts[0] += 1
@@ -140,7 +130,7 @@ def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations,
             if mu.size == 0:
                 return recorded, 3, t
             v_new = kicked + per_mu @ mu[:, 0].copy()
-            converged = small_enough(v_new - guess, v_new)
+            converged, previous = fixed_point_done(v_new - guess, v_new, previous)
             guess = v_new
             if converged:
                 carried = f

@@ -57,11 +57,6 @@ class OneStepFormulation(IndexOneMultipliers):
 EPS = np.finfo(float).eps
 
 
-def converged(change: np.ndarray, size: np.ndarray) -> bool:
-    """A Newton correction at the level of round-off of the quantity it corrects."""
-    return bool(np.max(np.abs(change), initial=0.0) <= 4 * EPS * max(1.0, np.max(np.abs(size))))
-
-
 class FixedPoint:
     """The end of a fixed-point iteration: a change at round-off, or one that stopped
     shrinking within a thousand round-offs of it (the iteration has reached the floor that

@@ -18,6 +18,7 @@ import numpy as np
 
 from simulate.errors import NumericalFailure
 from simulate.formulations.acceleration import Acceleration
+from simulate.formulations.one_step import FixedPoint
 
 MAX_ITERATIONS = 10
 
@@ -45,11 +46,14 @@ class Projection(Acceleration):
         model, p, n = self.model, self.p, self.n
         q, v = y[:n].copy(), y[n:].copy()
         if model.phi is not None:
+            # Newton stops at round-off, or where its step stalls at the floor phi's own round-off
+            # sets (links of a few metres: phi is known to ~1e-15 only, and the step never shrinks below)
+            end = FixedPoint()
             for _ in range(MAX_ITERATIONS):
                 position = model.phi(q, p)  # the holonomic rows of G; the velocity constraints' rows stay put
                 step = self._least_change(t, q, np.concatenate((-position, np.zeros(self.k - len(position)))))
                 q += step
-                if np.max(np.abs(step)) <= 4 * np.finfo(float).eps * max(1.0, np.max(np.abs(q))):
+                if end.done(step, q):
                     break
             else:
                 raise NumericalFailure(f"projection onto phi = 0 did not converge at t={t!r}")

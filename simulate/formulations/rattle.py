@@ -23,7 +23,7 @@ from __future__ import annotations
 import numpy as np
 
 from simulate.errors import NumericalFailure
-from simulate.formulations.one_step import NEWTON_ITERATIONS, OneStepFormulation, converged
+from simulate.formulations.one_step import NEWTON_ITERATIONS, FixedPoint, OneStepFormulation
 
 
 class Rattle(OneStepFormulation):
@@ -48,6 +48,7 @@ class Rattle(OneStepFormulation):
         accelerations = self.solve(M, np.column_stack((self._forces(t, q, v), G.T)), "M", t)
         free, per_lam = accelerations[:, 0], accelerations[:, 1:]  # M^-1 f and M^-1 G^T
         lam = np.zeros(self.k)
+        end = FixedPoint()  # round-off, or a step stalled at the floor phi's round-off sets
         for _ in range(NEWTON_ITERATIONS):
             v_half = v + 0.5 * h * (free + per_lam @ lam)
             q_new = q + h * v_half
@@ -55,7 +56,7 @@ class Rattle(OneStepFormulation):
             jacobian = model.constraint_matrix(t_next, q_new.tolist(), p) @ (0.5 * h * h * per_lam)
             change = self.solve(jacobian, -residual, "RATTLE's position Jacobian", t)
             lam += change
-            if converged(0.5 * h * h * per_lam @ change, q_new):
+            if end.done(0.5 * h * h * per_lam @ change, q_new):
                 break
         else:
             raise NumericalFailure(f"RATTLE's position stage did not converge at t={t!r} (step {h!r} too large?)")
@@ -71,11 +72,12 @@ class Rattle(OneStepFormulation):
         per_mu = self.solve(M, G.T, "M", t)  # M^-1 G^T
         schur = G @ per_mu
         v = v_half
+        end = FixedPoint()
         for _ in range(NEWTON_ITERATIONS):
             f = self._forces(t, q, v)
             kicked = v_half + 0.5 * h * self.solve(M, f, "M", t)
             v_new = kicked + per_mu @ self.solve(schur, -(G @ kicked), "G M^-1 G^T", t)
-            if converged(v_new - v, v_new):
+            if end.done(v_new - v, v_new):
                 # f is the force at v, equal to v_new to round-off: the next step starts with it
                 self._carried = (t, q, v_new, f)
                 return v_new
