@@ -30,6 +30,7 @@ from matplotlib.ticker import NullLocator
 from analyze.drift import PLOT_POINTS, Curve, Drift
 from analyze.recordings import Recording
 from analyze.recomputed import evaluate
+from analyze.sections import section_of
 
 FLOOR = 1e-17  # |r| = 0 exactly is drawn at this floor on log axes
 LINESTYLES = ("-", "--", ":", "-.")  # runs of one formulation that differ in something else
@@ -132,8 +133,8 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
                    colors: dict[str, str] | None = None) -> Figure:
     """max |drift measure| against function evaluations, one line per ``label`` (by default
     per formulation) over its tolerance ladder (down and to the left is better)."""
-    runs = [e for e in entries if e["model"] == model and e["status"] == "ok" and e["cost"]["nfev"]]
-    names = list(dict.fromkeys(name for e in entries if e["model"] == model for name in e["residuals"]))
+    runs = [e for e in entries if section_of(e) == model and e["status"] == "ok" and e["cost"]["nfev"]]
+    names = list(dict.fromkeys(name for e in entries if section_of(e) == model for name in e["residuals"]))
     fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(label(e), variant(e)) for e in runs])
@@ -160,7 +161,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(v.label, v.variant) for v in views])
     for ax, name in zip(axes, names):
-        for v in views:
+        for v in (v for v in views if name in v.residuals):  # a section's runs may measure different things
             curve = v.residuals[name]
             keep = (curve.t > 0) & np.isfinite(curve.t) & np.isfinite(curve.peak)  # NaN samples are not drawn
             ax.loglog(curve.t[keep], np.maximum(curve.peak[keep], FLOOR), lw=0.6, alpha=0.5, **style(v.label))
@@ -184,7 +185,7 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     """The motion: the paths of the model's described trail points (left, to scale), each
     coordinate against time (right) and, where the closed form applies (``analyze.exact``), the reaction's
     error against it."""
-    coordinates = [c for c in views[0].coordinates if c != "t"]
+    coordinates = list(dict.fromkeys(c for v in views for c in v.coordinates if c != "t"))  # runs may differ in them
     tension = any(v.tension_error is not None for v in views)
     paths = any(v.paths for v in views)
     rows = len(coordinates) + tension
@@ -210,9 +211,9 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     for i, name in enumerate(coordinates):
         ax = fig.add_subplot(column[i], sharex=shared)
         shared = shared or ax
-        for v in views:
+        for v in (v for v in views if name in v.coordinates):
             ax.plot(v.coordinates["t"], v.coordinates[name], lw=0.8, label=v.label, **style(v.label))
-        ax.set_ylabel(_label(name, views[0].units))
+        ax.set_ylabel(_label(name, next(v.units for v in views if name in v.coordinates)))
         ax.grid(True, alpha=0.3)
         axes.append(ax)
     if tension:

@@ -24,6 +24,7 @@ from analyze import figures
 from analyze.drift import AGREEMENT, ROUND_OFF, SAME_TIME, horizons, measure
 from analyze.output import OutputError, write_atomic
 from analyze.recordings import NoReadableRecording, Recording
+from analyze.sections import assign_sections, section_of, versions_note
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
 
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
@@ -63,9 +64,10 @@ class Grouping:
 
 
 def group(entries: list[dict], model: str) -> Grouping:
-    ours = [e for e in entries if e["model"] == model]
-    every = [settings(e) for e in ours]
-    keys = list(dict.fromkeys(k for s in every for k in s if k != "model"))
+    """The ``Grouping`` of one section's runs (``model``: the section, ``analyze.sections``)."""
+    ours = [e for e in entries if section_of(e) == model]
+    every = [settings(e) | _description_setting(e, ours) for e in ours]
+    keys = list(dict.fromkeys(k for s in every for k in s if k != "model" or _mixed(ours)))
     differing = [k for k in keys if len({s.get(k, "") for s in every}) > 1]
     # an option tells runs apart only among runs of its formulation (the others do not have it)
     differing = [k for k in differing if not k.startswith("option.") or any(
@@ -93,6 +95,18 @@ def group(entries: list[dict], model: str) -> Grouping:
         label_of[e["path"]] = label
     common = {k: every[0][k] for k in keys if all(s.get(k) == every[0].get(k) for s in every)}
     return Grouping(model, common, columns, rows, label_of, implied)
+
+
+def _mixed(ours: list[dict]) -> bool:
+    """A section of several models (one mechanism): the model is a setting that tells runs apart."""
+    return len({e["model"] for e in ours}) > 1
+
+
+def _description_setting(entry: dict, ours: list[dict]) -> dict[str, str]:
+    """In a section of several descriptions of one model name (a mechanism declared by two
+    versions of a file), the description's digest is a setting that tells runs apart."""
+    same_name = {e.get("description", "") for e in ours if e["model"] == entry["model"]}
+    return {"description": entry.get("description", "")} if len(same_name) > 1 else {}
 
 
 def _drop_implied(keys: list[str], every: list[dict[str, str]]) -> tuple[list[str], list[str]]:
@@ -207,7 +221,7 @@ def conclusions(entries: list[dict]) -> list[str]:
     """One sentence per model and row (a formulation and what else tells its runs apart):
     which constraint it keeps, at what cost."""
     lines = []
-    for model in dict.fromkeys(e["model"] for e in entries):
+    for model in dict.fromkeys(map(section_of, entries)):
         grouping = group(entries, model)
         for label, row in grouping.rows.items():
             runs = row["entries"]
@@ -216,7 +230,8 @@ def conclusions(entries: list[dict]) -> list[str]:
                 lines.append(f"**{md_text(model)}, {md_text(label)}** fails at once"
                              + (" (its reason: below)." if runs[0]["reason"] else ", with no reason recorded."))
                 continue
-            verdicts = "; ".join(_verdict(ok, name) for name in ok[0]["residuals"])
+            names = [name for name in ok[0]["residuals"] if all(name in e["residuals"] for e in ok)]
+            verdicts = "; ".join(_verdict(ok, name) for name in names)
             cost = _cost(ok, _baseline(grouping, label), runs[0]["formulation"] == BASELINE)
             lines.append(f"**{md_text(model)}, {md_text(label)}** {verdicts}{cost}.")
     return lines
@@ -228,13 +243,13 @@ def failures(entries: list[dict]) -> list[str]:
     lines = [f"**{md_text(e['model'])}** ({md_text(e['file'])}, {md_text(figures.variant(e))}) stopped "
              f"({md_text(e['status'])}): {md_text(e['reason'] or 'no reason recorded')}"
              for e in entries if e["status"] not in ("ok", "")]
-    for model in dict.fromkeys(e["model"] for e in entries):
-        carried = [e for e in entries if e["model"] == model and e["options"].get("on_singular") == "lstsq"
+    for model in dict.fromkeys(map(section_of, entries)):
+        carried = [e for e in entries if section_of(e) == model and e["options"].get("on_singular") == "lstsq"
                    and e["status"] == "ok" and e["diagnosis"]]
         if carried:
             worst = {name: max(e["residuals"][name]["max"] or 0 for e in carried) for name in carried[0]["residuals"]
                      if name not in carried[0]["invariants"]}
-            stopped = {e["reason"] for e in entries if e["model"] == model and e["status"] == "failed"}
+            stopped = {e["reason"] for e in entries if section_of(e) == model and e["status"] == "failed"}
             said = ("the same diagnosis" if any(carried[0]["diagnosis"] in r for r in stopped)
                     else f"the diagnosis '{md_text(carried[0]['diagnosis'])}'")
             lines.append(f"**{md_text(model)}, on_singular=lstsq** ({len(carried)} runs) carried on past {said}, "
@@ -272,7 +287,7 @@ def _growth_cell(name):
 
 
 def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, list[str], list[list[str]]]]:
-    ours = [e for e in entries if e["model"] == grouping.model]
+    ours = [e for e in entries if section_of(e) == grouping.model]
     names = list(dict.fromkeys(name for e in ours for name in e["residuals"]))
     tables = [(f"max |{name}|", *pivot(grouping, _residual_cell(name))) for name in names]
     tables += [(f"growth exponent p of |{name}|'s envelope ~ t^p [95% CI], R²",
@@ -297,7 +312,7 @@ def long_runs(entries: list[dict], grouping: Grouping) -> list[tuple[str, dict]]
     or tolerance and backend, goes with it), all set one duration of at least LONG_HORIZON.
     The long study (matched cost) is such a set; a tolerance ladder or a sweep over v0 is not."""
     rows = grouping.rows
-    ours = [e for e in entries if e["model"] == grouping.model]
+    ours = [e for e in entries if section_of(e) == grouping.model]
     if len(rows) < 2 or any(len(row["entries"]) != 1 for row in rows.values()):
         return []
     if not any(e["residuals"] for e in ours):  # nothing measured to race in
@@ -479,9 +494,10 @@ def _representative(views: list[figures.RunView], grouping: Grouping, entries: l
 def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tuple[str, str, str, bytes]]:
     """(model, file name, caption, PNG bytes) of every figure; ``views[i]`` is the run of
     ``entries[i]``. A formulation has one colour in every figure."""
+    assign_sections(entries)
     colors = figures.formulation_colors(map(figures.variant, entries))
     out = []
-    for number, model in enumerate(dict.fromkeys(e["model"] for e in entries)):
+    for number, model in enumerate(dict.fromkeys(map(section_of, entries))):
         grouping = group(entries, model)
         chosen = _representative(views, grouping, entries)
         stem = f"{number + 1:02d}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', model)}"
@@ -503,15 +519,18 @@ def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tup
 
 def _sections(entries: list[dict], unreadable: dict[Path, str]):
     """The report as (kind, payload) items, rendered to Markdown and HTML alike."""
+    assign_sections(entries)
     yield "h1", "driftlab drift report"
-    models = dict.fromkeys(e["model"] for e in entries)
-    counts = ", ".join(f"{md_text(m)}: {sum(e['model'] == m for e in entries)}" for m in models)
+    models = dict.fromkeys(map(section_of, entries))
+    counts = ", ".join(f"{md_text(m)}: {sum(section_of(e) == m for e in entries)}" for m in models)
     yield "p", (f"{len(entries)} runs ({counts}). "
                 "Every residual is recomputed from the recorded states with the formulas of the recording's own "
                 "model description, evaluated by the analysis side; a conserved quantity's drift is its value "
                 "minus its initial one. The growth law is the envelope max_{s≤t} |r(s)| fitted as a·t^p on log-log "
                 f"(t ≥ 1% of the horizon), not fitted where the residual stays below {ROUND_OFF:g} "
                 "(at round-off). Runs are never merged: each has its own cell.")
+    if versions_note(entries):
+        yield "p", md_text(versions_note(entries))
     if unreadable:
         yield "h2", "Files left out: they could not be read"
         yield "ul", [md_text(error) for error in unreadable.values()]  # each message names its file
@@ -549,7 +568,7 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
     for model in models:
         grouping = group(entries, model)
         yield "h2", md_text(model)
-        yield "p", md_text(_settings_sentence(grouping, sum(e["model"] == model for e in entries)))
+        yield "p", md_text(_settings_sentence(grouping, sum(section_of(e) == model for e in entries)))
         for title, header, rows in model_tables(entries, grouping):
             yield "h3", title  # fixed words and residual names (identifiers: nothing to escape)
             yield "table", (header, rows)

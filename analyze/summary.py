@@ -20,7 +20,9 @@ from tqdm import tqdm
 
 from analyze.drift import AGREEMENT, ROUND_OFF, Drift, cost, measure
 from analyze.recordings import Recording
+from analyze.sections import assign_sections, description_digest, description_mechanism, sections
 
+NOT_MEASURED = "n/a"  # a measure the run's description does not have (another model of its mechanism)
 REASON_WIDTH = 80  # characters of a failed run's reason in the terminal table
 
 
@@ -38,7 +40,9 @@ def run_summary(rec: Recording, drift: Drift | None = None) -> dict:
     drift = drift or measure(rec)
     check = drift.check
     return _clean({
-        "file": rec.path.name, "path": str(rec.path), "model": rec.model, "formulation": rec.formulation,
+        "file": rec.path.name, "path": str(rec.path), "model": rec.model,
+        "mechanism": description_mechanism(rec.description), "description": description_digest(rec.description),
+        "formulation": rec.formulation,
         "options": {key[len("option."):]: value for key, value in sorted(meta.items()) if key.startswith("option.")},
         "method": meta.get("method", ""), "backend": meta.get("backend", ""), "rtol": _number(meta.get("rtol")),
         "atol": _number(meta.get("atol")), "duration": _number(meta.get("duration")),
@@ -150,14 +154,16 @@ def _g(value, digits=3) -> str:
 
 
 def terminal_table(entries: list[dict]) -> str:
-    """Per model: one row per run with its file, status (and a failed run's reason), cost,
-    then per drift measure max / final / RMS and the growth exponent with its 95% CI and R²."""
+    """Per section (a mechanism, or a model: ``analyze.sections``): one row per run with its
+    file, status (and a failed run's reason), cost, then per drift measure max / final / RMS
+    and the growth exponent with its 95% CI and R². A measure a run's description does not
+    have reads "n/a", and a line under the table says which."""
     blocks = []
-    for model in dict.fromkeys(e["model"] for e in entries):
-        ours = [e for e in entries if e["model"] == model]
+    for section, ours in sections(assign_sections(entries)).items():
         rows = []
+        mixed = len({e["model"] for e in ours}) > 1
         for e in ours:
-            row = {"file": e["file"], "formulation": e["formulation"],
+            row = {"file": e["file"]} | ({"model": e["model"]} if mixed else {}) | {"formulation": e["formulation"],
                    "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
                    "method": e["method"], "rtol": _g(e["rtol"], 2), "status": e["status"]}
             if any(x["status"] != "ok" for x in ours):
@@ -176,5 +182,12 @@ def terminal_table(entries: list[dict]) -> str:
                 row["tension err"] = _g((e["tension_error"] or {}).get("max"))
             row["check"] = "ok" if e["recorded_residuals_agree"] else "DISAGREES"
             rows.append(row)
-        blocks.append(f"{model}:\n{pd.DataFrame(rows).to_string(index=False)}\n")
+        table = pd.DataFrame(rows)
+        table = table[[*[c for c in table.columns if c != "check"], "check"]]  # the check last, as for one model
+        missing = [column for column in table.columns if table[column].isna().any()]
+        block = f"{section}:\n{table.fillna(NOT_MEASURED).to_string(index=False)}\n"
+        if missing:
+            block += (f"({NOT_MEASURED}: the run's model description has no such measure; runs of one mechanism "
+                      "are compared on what they share)\n")
+        blocks.append(block)
     return "\n".join(blocks)

@@ -125,10 +125,14 @@ class Mechanism:
     recorded and how it is drawn. Every method checks what it is given at once, so that a
     mistake is reported at the line that makes it."""
 
-    def __init__(self, name: str, summary: str):
+    def __init__(self, name: str, summary: str, *, mechanism: str | None = None):
+        """``mechanism``: the name runs of this mechanism share whatever simulated or described
+        them (a MuJoCo model of it, another declaration): the report puts them in one section."""
         if not isinstance(name, str) or not MODEL_NAME.match(name):
             raise UsageError(f"model name {name!r}: must be letters, digits, '-' or '_', starting with a letter")
-        self.name, self.summary = name, str(summary)
+        if mechanism is not None and (not isinstance(mechanism, str) or not MODEL_NAME.match(mechanism)):
+            raise UsageError(f"mechanism {mechanism!r}: must be letters, digits, '-' or '_', starting with a letter")
+        self.name, self.summary, self.mechanism = name, str(summary), mechanism
         self.t = sp.Symbol("t", real=True)
         self.parameters: list[_Parameter] = []
         self.coordinates: list[sp.Symbol] = []
@@ -456,6 +460,7 @@ def description(m: Mechanism) -> dict:
         "schema": DESCRIPTION_SCHEMA,
         "name": m.name,
         "summary": m.summary,
+        **({"mechanism": m.mechanism} if m.mechanism else {}),
         "parameters": [{"name": p.name, "default": p.default, "help": p.help}
                        | ({"unit": p.unit} if p.unit else {}) | ({"positive": True} if p.positive else {})
                        for p in m.parameters],
