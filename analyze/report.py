@@ -20,7 +20,7 @@ from pathlib import Path
 from dataclasses import dataclass, replace
 from statistics import median
 
-from analyze import figures
+from analyze import comparison, figures
 from analyze.drift import AGREEMENT, ROUND_OFF, SAME_TIME, horizons, measure
 from analyze.output import OutputError, write_atomic
 from analyze.recordings import NoReadableRecording, Recording
@@ -510,11 +510,43 @@ def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tup
                          "per row of the tables", figures.residuals_in_time(chosen, model, colors)))
             made.append((f"{stem}_trajectories.png", f"{model}: trajectories at rtol {rtols}",
                          figures.trajectories(chosen, model, colors)))
+        made += _comparison_figures(views, entries, grouping, stem)
         for name, caption, fig in made:
             buffer = io.BytesIO()
             fig.savefig(buffer, format="png", dpi=90)  # a Figure without pyplot: rendered by Agg, no display needed
             out.append((model, name, caption, buffer.getvalue()))
     return out
+
+
+def _comparison_figures(views: list[figures.RunView], entries: list[dict], grouping: Grouping,
+                        stem: str) -> list[tuple[str, str, object]]:
+    """A section of several models (one mechanism simulated by MuJoCo and by driftlab, say):
+    every kind of run on one work-precision figure and against one time axis, on the drift
+    measures they share (``analyze.comparison``). None for a section of one model."""
+    ours = [e for e in entries if section_of(e) == grouping.model]
+    names = comparison.measures(ours)
+    if not comparison.applies(ours) or not names:
+        return []
+
+    def line_of(entry: dict) -> str:  # its row, without the knob the line runs over
+        key = {k: v for k, v in grouping.rows[grouping.label_of[entry["path"]]]["key"].items()
+               if k not in comparison.KNOBS}
+        return row_label(entry, key)
+
+    by_path = {e["path"]: v for v, e in zip(views, entries)}
+    representatives = comparison.representatives(ours, line_of)
+    chosen = [replace(by_path[e["path"]], label=line_of(e)) for e in representatives]
+    section = grouping.model
+    made = [(f"{stem}_side_by_side_work_precision.png", f"{section}: work-precision of every kind of run on what "
+             f"they share ({', '.join(names)}); cost: a simulator's steps (squares; an RK4 step is 4 evaluations), "
+             "driftlab's force evaluations (circles); one line per way of running over its tolerances or steps",
+             comparison.work_precision(entries, section, line_of))]
+    if chosen:
+        made.append((f"{stem}_side_by_side_in_time.png", f"{section}: {', '.join(names)} against one time axis, "
+                     "one curve per line of the work-precision figure (its run of median cost)",
+                     comparison.in_time(chosen, section, names, {line_of(e) for e in representatives
+                                                                 if comparison.cost(e)[1] == comparison.STEPS})))
+    return made
 
 
 def _sections(entries: list[dict], unreadable: dict[Path, str]):

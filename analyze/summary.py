@@ -44,6 +44,7 @@ def run_summary(rec: Recording, drift: Drift | None = None) -> dict:
         "mechanism": description_mechanism(rec.description), "description": description_digest(rec.description),
         "formulation": rec.formulation,
         "options": {key[len("option."):]: value for key, value in sorted(meta.items()) if key.startswith("option.")},
+        "simulator": meta.get("simulator", ""),  # another simulator's name, for a run recorded through the logging API
         "method": meta.get("method", ""), "backend": meta.get("backend", ""), "rtol": _number(meta.get("rtol")),
         "atol": _number(meta.get("atol")), "duration": _number(meta.get("duration")),
         "sample_dt": _number(meta.get("sample_dt")), "parameters": dict(rec.parameters),

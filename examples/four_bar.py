@@ -6,7 +6,7 @@ mass at the middle, moment of inertia m L^2 / 12 about it), gravity 9.81 m/s^2 a
 released at rest with the crank vertical. The coordinates are MuJoCo's joint angles: the
 crank's and the rocker's world angles from +x and the coupler's angle relative to the crank
 (the coupler hinge's qpos), so a MuJoCo run and a driftlab run of it compare coordinate for
-coordinate. The loop is closed at B as MuJoCo's ``<connect>`` closes it: the coupler's tip
+coordinate (named as its joints: ``crank``, ``coupler``, ``rocker``). The loop is closed at B as MuJoCo's ``<connect>`` closes it: the coupler's tip
 minus the rocker's tip, ``loop_x_residual`` and ``loop_y_residual`` in metres, the same
 quantity as MuJoCo's connect residual (whose z component is 0 in this plane).
 
@@ -26,9 +26,10 @@ L3 = m.parameter("rocker_length", 2.5, "rocker C-B", unit="m", positive=True)
 L0 = m.parameter("ground_length", 2.0, "ground O-C, along +x", unit="m", positive=True)
 rho = m.parameter("density", 1.0, "mass per length of every link (uniform thin rods)", unit="kg/m", positive=True)
 g = m.parameter("g", 9.81, "gravitational acceleration, along -y", unit="m/s^2")
-theta, w_theta = m.coordinate("crank_angle", "crank_rate", unit="rad")  # world angle of O-A
-alpha, w_alpha = m.coordinate("coupler_angle", "coupler_rate", unit="rad")  # A-B relative to the crank
-psi, w_psi = m.coordinate("rocker_angle", "rocker_rate", unit="rad")  # world angle of C-B
+# named as the MJCF file's joints and as the MuJoCo recording names their qpos and qvel
+theta, w_theta = m.coordinate("crank", "crank_dot", unit="rad")  # world angle of O-A
+alpha, w_alpha = m.coordinate("coupler", "coupler_dot", unit="rad")  # A-B relative to the crank
+psi, w_psi = m.coordinate("rocker", "rocker_dot", unit="rad")  # world angle of C-B
 q, v = sp.Matrix([theta, alpha, psi]), sp.Matrix([w_theta, w_alpha, w_psi])
 phi = theta + alpha  # the coupler's world angle
 
@@ -69,10 +70,11 @@ A0, C = sp.Matrix([0, L1]), sp.Matrix([L0, 0])
 d = sp.sqrt((C - A0).dot(C - A0))
 along = (L2**2 - L3**2 + d**2) / (2 * d)
 B0 = A0 + along * (C - A0) / d + sp.sqrt(L2**2 - along**2) * sp.Matrix([A0[1] - C[1], C[0] - A0[0]]) / d
-m.initial_state(crank_angle=sp.pi / 2, coupler_angle=sp.atan2(B0[1] - A0[1], B0[0] - A0[0]) - sp.pi / 2,
-                rocker_angle=sp.atan2(B0[1], B0[0] - L0))
+m.initial_state(crank=sp.pi / 2, coupler=sp.atan2(B0[1] - A0[1], B0[0] - A0[0]) - sp.pi / 2,
+                rocker=sp.atan2(B0[1], B0[0] - L0))
 m.run_defaults(duration=10.0, rtol=1e-6, atol=1e-9)
 m.draw(points={"O": (0, 0), "A": tuple(A), "B": tuple(coupler_tip), "B_rocker": tuple(rocker_tip), "C": (L0, 0)},
-       links=[("ground", "O", "C"), ("crank", "O", "A"), ("coupler", "A", "B"), ("rocker", "C", "B_rocker")],
+       links=[("ground", "O", "C"), ("crank_link", "O", "A"), ("coupler_link", "A", "B"),
+              ("rocker_link", "C", "B_rocker")],
        bodies=["A", "B"], arrows={"loop_force": ("B", (fx, fy))}, trails=["B"], size=L0 + L3, y_down=False)
 MODEL = m

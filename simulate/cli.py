@@ -27,6 +27,7 @@ from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS, get_model, loader
 from simulate.run import ATOL_PER_RTOL, Run, check, record  # light: the integrators load when a run starts
+from simulate.side_by_side import DURATION as SIDE_BY_SIDE_DURATION, SIDE_BY_SIDE_DIR
 from simulate.study import LONG_STUDY_DIR, RECORDINGS_DIR, STUDY_DIR, replacing, study_runs
 
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
@@ -60,12 +61,18 @@ def build_parser() -> argparse.ArgumentParser:
     commands.add_parser("models", help="list every model: built-in and installed (entry points driftlab.models)")
     study = commands.add_parser("study", help=f"every model x formulation x a tolerance ladder, into {STUDY_DIR}/")
     study.add_argument("--out", type=Path, default=STUDY_DIR, help=f"output folder (default {STUDY_DIR}, with --long "
-                       f"{LONG_STUDY_DIR}), replaced as a whole when the study is done")
-    study.add_argument("--models", type=_model_list, default=list(MODELS), metavar="NAME,...",
-                       help=f"the models to study: names or model files (default every built-in: {','.join(MODELS)})")
+                       f"{LONG_STUDY_DIR}, with --side-by-side {SIDE_BY_SIDE_DIR}), replaced as a whole when the study "
+                       "is done")
+    study.add_argument("--models", type=_model_list, metavar="NAME,...",
+                       help=f"the models to study: names or model files (default every built-in: {','.join(MODELS)}; "
+                       "with --side-by-side: the driftlab declarations of the MJCF file's mechanism)")
     study.add_argument("--long", action="store_true", help="instead: the conservative models over 10^4 s under every "
                        "formulation at matched cost (docs/structure-preserving.md)")
-    study.add_argument("--duration", type=float, metavar="SECONDS", help="with --long: the horizon (default 1e4)")
+    study.add_argument("--side-by-side", type=Path, metavar="MODEL.xml", help="instead: MuJoCo on this MJCF file (its "
+                       "integrators, timesteps, default and stiff solref) beside driftlab's formulations on the "
+                       "declarations --models names, which declare its mechanism (docs/side-by-side.md)")
+    study.add_argument("--duration", type=float, metavar="SECONDS", help="with --long: the horizon (default 1e4); with "
+                       f"--side-by-side: the horizon (default {SIDE_BY_SIDE_DURATION:g})")
     study.add_argument("--workers", type=int, metavar="N", help="worker processes (default: every core; 1: every "
                        "run in this process, one after the other)")
     sweep = commands.add_parser("sweep", help="a grid of runs from a TOML file, in parallel (local cores or Dask)",
@@ -301,8 +308,10 @@ def _list_models() -> int:
 
 
 def _run_study(args) -> int:
+    if args.side_by_side is not None:
+        return _run_side_by_side(args)
     if args.duration is not None and not args.long:
-        raise UsageError("--duration goes with --long (the default study's horizons are fixed)")
+        raise UsageError("--duration goes with --long or --side-by-side (the default study's horizons are fixed)")
     if args.long:
         from simulate.long_study import LONG_DURATION, long_study_runs
 
@@ -310,7 +319,7 @@ def _run_study(args) -> int:
         print("study: matching the cost of every formulation (short probe runs)...", file=sys.stderr)
         runs = long_study_runs(duration)
     else:
-        runs = study_runs(args.models)
+        runs = study_runs(args.models or list(MODELS))
     if args.long and args.out == Path(STUDY_DIR):  # the default: the long study has a folder of its own
         args.out = Path(LONG_STUDY_DIR)
     if args.workers is not None and args.workers < 1:
@@ -325,6 +334,42 @@ def _run_study(args) -> int:
         print(f"study: {stop}; {args.out}/ is left as it was", file=sys.stderr)
         return EXIT_INTERRUPTED
     print(f"study: {len(runs)} runs recorded in {args.out}/ ({failed} failed, recorded as such)")
+    return 0
+
+
+def _run_side_by_side(args) -> int:
+    """``simulate study --side-by-side MODEL.xml --models DECLARATION.py``: MuJoCo's runs one
+    after the other here (each a fraction of a second), then driftlab's as the study runs them."""
+    from simulate import side_by_side
+
+    if args.long:
+        raise UsageError("--side-by-side and --long are two different studies: give one")
+    if not args.models:
+        raise UsageError(f"--side-by-side {args.side_by_side}: give the driftlab declaration of the same mechanism "
+                         "with --models PATH.py (examples/four_bar.py declares examples/four-bar.xml's)")
+    if args.workers is not None and args.workers < 1:
+        raise UsageError(f"--workers must be >= 1, got {args.workers}")
+    duration = (side_by_side.DURATION if args.duration is None
+                else positive_number("duration", args.duration, (1e-3, 1e5)))
+    mechanism = side_by_side.check_mechanism(args.side_by_side, args.models)
+    mujoco_runs = side_by_side.mujoco_runs(args.side_by_side, duration)
+    runs = side_by_side.driftlab_runs(args.models, duration)
+    out = Path(SIDE_BY_SIDE_DIR) if args.out == Path(STUDY_DIR) else args.out
+    failed = 0
+    try:
+        with replacing(out) as folder:
+            for settings, filename in mujoco_runs:
+                STOP.check(0.0)
+                recorder = side_by_side.record_mujoco(args.side_by_side, settings, folder / filename)
+                if recorder.status != "ok":
+                    print(f"{filename}: {recorder.status}: {recorder.reason[:100]}", file=sys.stderr)
+                    failed += 1
+            failed += _study_here(runs, folder) if args.workers == 1 else _study_on_workers(runs, folder, args.workers)
+    except Interrupted as stop:
+        print(f"study: {stop}; {out}/ is left as it was", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(f"study: {mechanism}: {len(mujoco_runs)} MuJoCo runs and {len(runs)} driftlab runs recorded in {out}/ "
+          f"({failed} failed, recorded as such); analyze report {out}/ --out report/ shows them side by side")
     return 0
 
 

@@ -660,6 +660,24 @@ class MujocoRecorder:
                 "energy": np.array(energy, dtype=int)}
 
 
+def record_steps(model, path, duration: float, *, overwrite: bool = False) -> MujocoRecorder:
+    """Record ``duration`` seconds of ``model`` from its default state (``mj_resetData``), every
+    ``mj_step`` a sample; the closed recorder (its ``status``, ``reason``, ``path``, ``samples``)."""
+    mujoco = import_mujoco()
+    steps = round(duration / model.opt.timestep)
+    data = mujoco.MjData(model)
+    step = mujoco.mj_step
+    mujoco.set_mju_user_warning(lambda text: None)  # a warning is the reason of a failed run, said by the caller
+    with MujocoRecorder(model, data, path, overwrite=overwrite) as recorder:
+        done = 0
+        while done < steps and recorder.status == "ok":
+            for _ in range(min(BLOCK_ROWS, steps - done)):  # a diverged run is seen at the block's end
+                step(model, data)
+                recorder.sample()
+            done += BLOCK_ROWS
+    return recorder
+
+
 def command(args) -> int:
     """``simulate mujoco MODEL.xml [--duration --timestep --integrator --out --overwrite]``."""
     import sys
@@ -677,17 +695,7 @@ def command(args) -> int:
     path = args.out or Path(RECORDINGS_DIR) / f"{args.model.stem}-mujoco.mcap"
     if path.exists() and not args.overwrite:
         raise UsageError(f"{path} exists: give --overwrite to replace it, or another --out")
-    steps = round(duration / model.opt.timestep)
-    data = mujoco.MjData(model)
-    step = mujoco.mj_step
-    mujoco.set_mju_user_warning(lambda text: None)  # a warning is the reason of a failed run, said once below
-    with MujocoRecorder(model, data, path, overwrite=args.overwrite) as recorder:
-        done = 0
-        while done < steps and recorder.status == "ok":
-            for _ in range(min(BLOCK_ROWS, steps - done)):  # a diverged run is seen at the block's end
-                step(model, data)
-                recorder.sample()
-            done += BLOCK_ROWS
+    recorder = record_steps(model, path, duration, overwrite=args.overwrite)
     if recorder.status != "ok":
         print(f"simulate: {recorder.reason} (recorded in {recorder.path}, status {recorder.status!r})", file=sys.stderr)
         return 3
