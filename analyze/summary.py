@@ -19,6 +19,7 @@ import pandas as pd
 from tqdm import tqdm
 
 from analyze.drift import AGREEMENT, ROUND_OFF, Drift, cost, measure
+from analyze.output import printable
 from analyze.recordings import Recording
 from analyze.sections import assign_sections, description_digest, description_mechanism, sections
 
@@ -182,11 +183,11 @@ def terminal_table(entries: list[dict]) -> str:
             if any(x["tension_error"] for x in ours):
                 row["tension err"] = _g((e["tension_error"] or {}).get("max"))
             row["check"] = "ok" if e["recorded_residuals_agree"] else "DISAGREES"
-            rows.append(row)
+            rows.append({key: printable(value) if isinstance(value, str) else value for key, value in row.items()})
         table = pd.DataFrame(rows)
         table = table[[*[c for c in table.columns if c != "check"], "check"]]  # the check last, as for one model
         missing = [column for column in table.columns if table[column].isna().any()]
-        block = f"{section}:\n{table.fillna(NOT_MEASURED).to_string(index=False)}\n"
+        block = f"{printable(section)}:\n{table.fillna(NOT_MEASURED).to_string(index=False)}\n"
         if missing:
             block += (f"({NOT_MEASURED}: the run's model description has no such measure; runs of one mechanism "
                       "are compared on what they share)\n")
