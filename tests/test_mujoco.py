@@ -84,12 +84,17 @@ def test_the_four_bar_loop_residual_is_mujocos_own_at_every_sample(tmp_path, int
     recorded = run.data[["loop_x_residual", "loop_y_residual", "loop_z_residual"]].to_numpy()
     np.testing.assert_allclose(recorded, expected, rtol=0, atol=1e-14)
     assert np.abs(recorded[:, :2]).max() > 1e-6  # the loop opens: something was measured
-    # the first sample is the consistent start; the reactions are MuJoCo's equality forces there
-    assert np.abs(recorded[0]).max() < 1e-14
-    check = mujoco.MjData(model)
-    mujoco.mj_forward(model, check)
-    np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy()[0], check.efc_force[:3],
-                               rtol=1e-9, atol=1e-9)
+    assert np.abs(recorded[0]).max() < 1e-14  # the consistent start
+    # the same run again, with MuJoCo's forward at each state before its step: the recorded
+    # states are that run's, the reactions its equality forces at them
+    again = mujoco.MjData(model)
+    forces, states = np.empty((steps + 1, 3)), np.empty((steps + 1, 3))
+    for i in range(steps + 1):
+        mujoco.mj_forward(model, again)
+        forces[i], states[i] = again.efc_force[:3], again.qpos
+        mujoco.mj_step(model, again)
+    np.testing.assert_array_equal(qpos, states)
+    np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy(), forces, rtol=1e-12, atol=1e-9)
     # analyze recomputes every residual and the energy from the formulas: the same values
     recomputed = analyze.recomputed_residuals(run)
     for name in recomputed:
@@ -215,10 +220,44 @@ def test_the_command_records_and_the_pytest_plugin_bounds_it(tmp_path, capsys):
     assert "1 failed, 1 passed" in done.stdout, done.stdout + done.stderr
 
 
-def test_a_mujoco_replay_passes_rerun_verify(tmp_path, rerun_cli):
+def test_a_mujoco_replay_passes_rerun_verify_in_3d(tmp_path, rerun_cli):
+    from test_replay import contents, rows_of, views
+
+    from analyze.replay import run_names
+
     out = tmp_path / "fb.mcap"
     assert simulate_main(["mujoco", str(FOUR_BAR), "--duration", "0.2", "--out", str(out)]) == 0
     assert analyze_main(["replay", str(out), "--rrd", str(tmp_path / "fb.rrd")]) == 0
     verified = subprocess.run([rerun_cli, "rrd", "verify", str(tmp_path / "fb.rrd")], capture_output=True, text=True,
                               timeout=120)
     assert verified.returncode == 0, verified.stdout + verified.stderr
+    assert views(tmp_path / "fb.rrd")["four-bar scene"] == "3D"
+    run = analyze.load(out)
+    (name,) = run_names([run])
+    entities = {path: e for path, e in contents(tmp_path / "fb.rrd").items() if path.startswith(f"/scene/{name}/")}
+    kinds = {c.split(":")[0] for e in entities.values() for c in e["columns"] if ":" in c}
+    assert kinds <= {"Points3D", "LineStrips3D", "Arrows3D"} and {"Points3D", "LineStrips3D"} <= kinds
+    # the bodies where MuJoCo put them; the loop's two anchors, linked (the gap is the violation)
+    np.testing.assert_allclose(rows_of(entities[f"/scene/{name}/bodies/coupler"], "Points3D:positions"),
+                               run.data[["coupler_x", "coupler_y", "coupler_z"]].to_numpy(), rtol=0, atol=1e-6)
+    assert f"/scene/{name}/links/loop_gap" in entities and f"/scene/{name}/links/coupler_link" in entities
+
+
+def test_the_scene_option_draws_the_bodies_in_3d(tmp_path):
+    from test_scene import _row_at, _scene, _states, _xyz
+
+    out = tmp_path / "fb.mcap"
+    assert simulate_main(["mujoco", str(FOUR_BAR), "--duration", "1", "--scene", "--out", str(out)]) == 0
+    names, rows, log_times = _states(out, "four-bar")
+    state = _row_at(names, rows, log_times)
+    scene = _scene(out, "four-bar")
+    assert 25 <= len(scene) <= 31  # at most 30 per simulated second
+    for t, entities in scene:
+        s = state(t)
+        (coupler,) = entities["bodies/coupler"].spheres
+        np.testing.assert_allclose(_xyz(coupler.pose.position), [s["coupler_x"], s["coupler_y"], s["coupler_z"]],
+                                   rtol=0, atol=1e-12)
+        (gap,) = entities["links/loop_gap"].lines
+        np.testing.assert_allclose([_xyz(p) for p in gap.points],
+                                   [[s[f"coupler_tip_{c}"] for c in "xyz"], [s[f"rocker_tip_{c}"] for c in "xyz"]],
+                                   rtol=0, atol=1e-12)
