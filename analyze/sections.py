@@ -2,7 +2,8 @@
 
 Runs go together when they describe the same thing. A run whose model description declares a
 ``mechanism`` (a MuJoCo model and driftlab's declaration of it, two declarations of one
-mechanism) is in that mechanism's section, whatever its model's name. The other runs are in
+mechanism) is in that mechanism's section, whatever its model's name (the section is titled by
+the mechanism when it holds several descriptions, else by the model's name). The other runs are in
 their model's section; but two descriptions of one model name that differ in what the
 analysis reads (the fields, the residuals' and extras' formulas: a constraint renamed ``rod``
 -> ``cable``) are two models, each in a section of its own, told apart by their description's
@@ -40,23 +41,38 @@ def description_mechanism(description: Description) -> str:
 
 
 def assign_sections(entries: Iterable[dict]) -> list[dict]:
-    """Set ``entry["section"]`` on every ``run_summary`` entry (and return them): the declared
-    mechanism; else the model's name, with its description's digest when one folder holds
-    several descriptions of that name. A model section never takes a mechanism's title."""
+    """Set ``entry["section"]`` on every ``run_summary`` entry (and return them). Runs that
+    declare one mechanism are one section, titled by the mechanism when they are of several
+    descriptions (else by their model's name: one description needs no other word); every other
+    run is in its model's section, titled by the model's name, with its description's digest
+    when one folder holds several descriptions of that name. Two sections never share a title."""
     entries = list(entries)
+
+    def key(e: dict) -> tuple:
+        return ("mechanism", e["mechanism"]) if e.get("mechanism") else ("model", e["model"], e.get("description", ""))
+
+    groups: dict[tuple, list[dict]] = {}
+    for e in entries:
+        groups.setdefault(key(e), []).append(e)
     digests: dict[str, set[str]] = {}
-    for e in entries:
-        if not e.get("mechanism"):
-            digests.setdefault(e["model"], set()).add(e.get("description", ""))
-    mechanisms = {e["mechanism"] for e in entries if e.get("mechanism")}
-    for e in entries:
-        if e.get("mechanism"):
-            e["section"] = e["mechanism"]
-            continue
-        title = e["model"]
-        if len(digests[e["model"]]) > 1:
-            title = f"{title} (description {e.get('description', '')})"
-        e["section"] = f"{title} (model)" if title in mechanisms else title
+    for k in groups:
+        if k[0] == "model":
+            digests.setdefault(k[1], set()).add(k[2])
+
+    def title(k: tuple, ours: list[dict], plain: bool) -> str:
+        if k[0] == "mechanism":
+            versions = {(e["model"], e.get("description", "")) for e in ours}
+            return ours[0]["model"] if plain and len(versions) == 1 else k[1]
+        return k[1] if plain and len(digests[k[1]]) == 1 else f"{k[1]} (description {k[2]})"
+
+    titles = {k: title(k, ours, plain=True) for k, ours in groups.items()}
+    clashing = {t for t in titles.values() if list(titles.values()).count(t) > 1}
+    for k, ours in groups.items():
+        name = titles[k]
+        if name in clashing:  # a mechanism named as a model, say: each says what it is
+            name = f"{k[1]} (mechanism)" if k[0] == "mechanism" else title(k, ours, plain=False)
+        for e in ours:
+            e["section"] = name
     return entries
 
 

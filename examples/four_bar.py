@@ -1,14 +1,16 @@
-"""The planar four-bar of examples/four-bar.xml, declared for driftlab (docs/side-by-side.md).
+"""The planar four-bar of examples/four-bar.xml, declared for driftlab (docs/mujoco.md, "Side by side
+with driftlab").
 
 The same mechanism as the MJCF file, number for number: a crank O-A (1 m), a coupler A-B (3 m)
 and a rocker C-B (2.5 m) on a ground O-C (2 m), uniform thin rods of 1 kg per metre (centre of
 mass at the middle, moment of inertia m L^2 / 12 about it), gravity 9.81 m/s^2 along -y,
 released at rest with the crank vertical. The coordinates are MuJoCo's joint angles: the
 crank's and the rocker's world angles from +x and the coupler's angle relative to the crank
-(the coupler hinge's qpos), so a MuJoCo run and a driftlab run of it compare coordinate for
-coordinate (named as its joints: ``crank``, ``coupler``, ``rocker``). The loop is closed at B as MuJoCo's ``<connect>`` closes it: the coupler's tip
-minus the rocker's tip, ``loop_x_residual`` and ``loop_y_residual`` in metres, the same
-quantity as MuJoCo's connect residual (whose z component is 0 in this plane).
+(the coupler hinge's qpos), named as the joints (``crank``, ``coupler``, ``rocker``), so a MuJoCo
+run and a driftlab run of it compare coordinate for coordinate. The loop is closed at B as
+MuJoCo's ``<connect>`` closes it: the coupler's tip minus the rocker's tip, ``loop_x_residual``
+and ``loop_y_residual`` in metres, the same quantity as MuJoCo's connect residual (whose z
+component is 0 in this plane); the reactions ``loop_fx``, ``loop_fy`` are its ``efc_force``.
 
     simulate model examples/four_bar.py --formulation projection --rtol 1e-8
     simulate study --side-by-side examples/four-bar.xml --models examples/four_bar.py
@@ -38,7 +40,8 @@ A = sp.Matrix([L1 * sp.cos(theta), L1 * sp.sin(theta)])
 coupler_tip = A + L2 * sp.Matrix([sp.cos(phi), sp.sin(phi)])
 rocker_tip = sp.Matrix([L0 + L3 * sp.cos(psi), L3 * sp.sin(psi)])
 centres = [A / 2, A + L2 / 2 * sp.Matrix([sp.cos(phi), sp.sin(phi)]), (sp.Matrix([L0, 0]) + rocker_tip) / 2]
-masses, inertias, rates = (m1, m2, m3), (m1 * L1**2 / 12, m2 * L2**2 / 12, m3 * L3**2 / 12), (w_theta, w_theta + w_alpha, w_psi)
+masses, inertias = (m1, m2, m3), (m1 * L1**2 / 12, m2 * L2**2 / 12, m3 * L3**2 / 12)  # thin rods, about the centre
+rates = (w_theta, w_theta + w_alpha, w_psi)  # the links' angular velocities
 
 # Lagrange in the joint angles: T = sum of m |v_G|^2 / 2 + I w^2 / 2, V = sum of m g y_G; then
 # M = d2T/dv2 and f = d(T - V)/dq - (d(M v)/dq) v (the Coriolis and centrifugal terms)

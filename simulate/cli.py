@@ -70,7 +70,7 @@ def build_parser() -> argparse.ArgumentParser:
                        "formulation at matched cost (docs/structure-preserving.md)")
     study.add_argument("--side-by-side", type=Path, metavar="MODEL.xml", help="instead: MuJoCo on this MJCF file (its "
                        "integrators, timesteps, default and stiff solref) beside driftlab's formulations on the "
-                       "declarations --models names, which declare its mechanism (docs/side-by-side.md)")
+                       "declarations --models names, which declare its mechanism (docs/mujoco.md)")
     study.add_argument("--duration", type=float, metavar="SECONDS", help="with --long: the horizon (default 1e4); with "
                        f"--side-by-side: the horizon (default {SIDE_BY_SIDE_DURATION:g})")
     study.add_argument("--workers", type=int, metavar="N", help="worker processes (default: every core; 1: every "

@@ -1,5 +1,6 @@
 """``simulate study --side-by-side MODEL.xml --models DECLARATION.py``: MuJoCo and driftlab's
-formulations on one mechanism, recorded into one folder for one report (docs/side-by-side.md).
+formulations on one mechanism, recorded into one folder for one report (docs/mujoco.md, "Side by
+side with driftlab").
 
 MuJoCo runs the MJCF file under each of its integrators, over a ladder of timesteps, at the
 file's own ``solref`` and at a stiff one; driftlab runs the declaration (which must declare

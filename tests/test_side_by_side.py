@@ -1,5 +1,5 @@
-"""MuJoCo and driftlab on one mechanism (simulate/side_by_side.py, docs/side-by-side.md): the
-four-bar of examples/four-bar.xml and its declaration examples/four_bar.py, recorded by one
+"""MuJoCo and driftlab on one mechanism (simulate/side_by_side.py; docs/mujoco.md, "Side by side with
+driftlab"): the four-bar of examples/four-bar.xml and its declaration examples/four_bar.py, recorded by one
 command, reported in one section, replayed in one 3D view; and the check that the two are the
 same mechanism: MuJoCo's trajectory approaches driftlab's tight-tolerance one as its timestep
 (and with it the stiffest solref MuJoCo allows) shrinks."""
@@ -62,6 +62,15 @@ def test_one_command_records_mujoco_and_driftlab_on_one_mechanism(side_by_side, 
     gap = {r.path.name: float(np.hypot(r.data["loop_x_residual"], r.data["loop_y_residual"]).max()) for r in runs}
     assert max(v for k, v in gap.items() if "projection" in k or "rattle" in k) < 1e-13
     assert min(v for k, v in gap.items() if "mujoco" in k and "solref-file" in k) > 1e-5
+    # the reactions mean the same too: the force of the rocker on the coupler at B (MuJoCo's
+    # efc_force), once MuJoCo's soft constraint has taken the load (it starts at rest, unloaded)
+    ours = analyze.load(folder / "four-bar-driftlab_projection_RK45_rtol1e-08.mcap").data
+    theirs = analyze.load(folder / "mujoco_four-bar_RK4_dt0.00025_solref-0.002-1.mcap").data
+    for t in (0.2, 0.4):
+        mine = ours.iloc[int(np.argmin(np.abs(ours["t"] - t)))]
+        other = theirs.iloc[int(np.argmin(np.abs(theirs["t"] - mine["t"])))]
+        np.testing.assert_allclose(other[["loop_fx", "loop_fy"]].to_numpy(float), mine[["loop_fx", "loop_fy"]].to_numpy(float),
+                                   rtol=2e-3)
 
 
 @pytest.mark.slow  # the study's 33 runs and their report: about 15 s of CPU, shared by three tests
@@ -145,7 +154,7 @@ def crank_at_one_second(integrator: str, timestep: float) -> float:
 
 
 def test_mujoco_approaches_driftlab_as_its_timestep_and_solref_shrink():
-    """docs/side-by-side.md states the errors measured here (RK4: 1.5e-4, 7.6e-6, 4.4e-7 rad)."""
+    """docs/mujoco.md ("Side by side with driftlab") states the errors measured here."""
     reference = simulate(Run(model=str(FOUR_BAR_PY), formulation="acceleration", rtol=1e-10, atol=1e-12,
                              duration=1.0, sample_dt=1.0, backend="scipy"))
     assert reference.status == "ok" and reference.rows[-1, 0] == 1.0
