@@ -106,13 +106,14 @@ def _clean(value):
 
 
 def run_summaries(recordings: Iterable[Recording], progress: bool | None = False) -> list[dict]:
-    """``run_summary`` of each run; ``progress``: a tqdm bar (None: only on a terminal).
-    With ``load_each(...)`` one run at a time is in memory."""
+    """``run_summary`` of each run, each with its ``section`` (``analyze.sections``);
+    ``progress``: a tqdm bar (None: only on a terminal). With ``load_each(...)`` one run at a
+    time is in memory."""
     entries = []
     for recording in one_at_a_time(recordings, progress):
         entries.append(run_summary(recording))
         del recording  # before the next file is read
-    return entries
+    return assign_sections(entries)  # which runs go together depends on all of them
 
 
 def one_at_a_time(recordings: Iterable[Recording], progress: bool | None) -> Iterator[Recording]:
