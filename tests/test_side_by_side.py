@@ -104,18 +104,24 @@ def test_the_replay_passes_rerun_verify_with_mujoco_in_3d_beside_driftlab(side_b
     from analyze.replay import run_names
 
     folder, _ = side_by_side
-    names = ["mujoco_four-bar_RK4_dt0.001_solref-file.mcap", "four-bar-driftlab_projection_RK45_rtol1e-08.mcap"]
     rrd = tmp_path / "side-by-side.rrd"
-    assert analyze_main(["replay", *(str(folder / n) for n in names), "--rrd", str(rrd)]) == 0
+    assert analyze_main(["replay", str(folder), "--rrd", str(rrd)]) == 0  # the whole study
     verified = subprocess.run([rerun_cli, "rrd", "verify", str(rrd)], capture_output=True, text=True, timeout=120)
     assert verified.returncode == 0, verified.stdout + verified.stderr
-    assert views(rrd)["four-bar scene"] == "3D"  # one view for the mechanism
-    runs = [analyze.load(folder / n) for n in names]
-    mj, ours = run_names(runs)
+    assert [name for name, kind in views(rrd).items() if name.endswith("scene")] == ["four-bar scene"]
+    assert views(rrd)["four-bar scene"] == "3D"  # one view for the mechanism, in 3D
+    everything = [analyze.load(path) for path in sorted(folder.glob("*.mcap"))]
+    scene = dict(zip((r.path.name for r in everything), run_names(everything)))
     entities = contents(rrd)
-    kinds = {c.split(":")[0] for path, e in entities.items() if path.startswith(f"/scene/{mj}/") for c in e["columns"]
-             if ":" in c}
-    assert {"Points3D", "LineStrips3D"} <= kinds
+    for file, name in scene.items():  # every run drawn, MuJoCo's from its bodies, in 3D archetypes
+        kinds = {c.split(":")[0] for path, e in entities.items() if path.startswith(f"/scene/{name}/")
+                 for c in e["columns"] if ":" in c}
+        assert {"Points3D", "LineStrips3D"} <= kinds and not any(k.endswith("2D") for k in kinds), file
+        if file.startswith("mujoco"):
+            assert f"/scene/{name}/links/loop_gap" in entities and f"/scene/{name}/bodies/coupler" in entities
+    names = ["mujoco_four-bar_RK4_dt0.001_solref-file.mcap", "four-bar-driftlab_projection_RK45_rtol1e-08.mcap"]
+    runs = [analyze.load(folder / n) for n in names]
+    mj, ours = (scene[n] for n in names)
     # both draw the crank pin A in one frame (MuJoCo's coupler body starts there): where each
     # run's own states put it, at the start the same point
     mujoco_a = rows_of(entities[f"/scene/{mj}/bodies/coupler"], "Points3D:positions")
