@@ -22,6 +22,7 @@ import signal
 import sys
 from pathlib import Path
 
+from analyze.output import one_line
 from simulate.backends import SCIPY_METHODS as METHODS
 from simulate.errors import Interrupted, UsageError, positive_number
 from simulate.formulations import FORMULATIONS
@@ -31,11 +32,6 @@ from simulate.side_by_side import DURATION as SIDE_BY_SIDE_DURATION, SIDE_BY_SID
 from simulate.study import LONG_STUDY_DIR, RECORDINGS_DIR, STUDY_DIR, replacing, study_runs
 
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
-
-
-def one_line(message: str) -> str:
-    """A message that stays on one line whatever the user typed into it."""
-    return " ".join(message.splitlines())
 
 
 class _Parser(argparse.ArgumentParser):
@@ -229,7 +225,7 @@ def _record_with_progress(run: Run, path: Path, timing: bool = False, live=None,
             bar.update(t - bar.n)
             STOP.check(t)
         return record(run, path, timing=timing, on_progress=on_progress, also=live.write if live else None,
-                      scene=scene)
+                      scene=scene, overwrite=True)  # _run_one asked for --overwrite
 
 
 def _check_display() -> None:

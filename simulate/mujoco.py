@@ -18,9 +18,9 @@ is loaded, never by ``simulate --help``.
 
 Cost: after an Euler, implicit or implicitfast ``mj_step``, MuJoCo's derived quantities
 (positions, constraint forces, energy, ``qacc``) are those of the state *before* the step,
-so ``sample()`` copies three memory spans (the state and kinematics, the time/energy/warning
-counters, the equality rows' forces) and each row's derived quantities are taken from the
-next sample: no MuJoCo call per step. RK4 leaves its last stage's quantities, and a loop
+so ``sample()`` is one ``numpy.take`` of every recorded quantity's place in ``MjData``'s memory
+(the state, the kinematics, the time/energy/warning counters, the equality rows' forces) and
+each row's derived quantities are taken from the next sample: no MuJoCo call per step. RK4 leaves its last stage's quantities, and a loop
 that does not sample after every single step cannot be paired that way: those record the
 integration state per sample and recompute each row with ``mj_forward`` when written
 (exact, several times dearer).
@@ -406,14 +406,14 @@ class MujocoRecorder:
     """Records a loop you drive: construct it (the current state is the first sample), call
     ``sample()`` after every ``mj_step``, then ``close()`` (or use it as a context manager).
     ``every_step=False`` (or an RK4 model) records any loop: ``sample()`` whenever you like,
-    each row recomputed with ``mj_forward`` when written. ``scene_duration`` (s): also the
-    Foxglove scene channel, decimated over a run of that length. A state MuJoCo finds bad (its
+    each row recomputed with ``mj_forward`` when written. ``scene``: also the Foxglove scene
+    channel (docs/foxglove.md). A state MuJoCo finds bad (its
     BADQACC/BADQPOS/BADQVEL warnings, a non-finite state) ends the recording: it is written
     with status failed; ``status`` and ``reason`` say so and later samples are ignored."""
 
     def __init__(self, model, data, path, *, overwrite: bool = False, name: str | None = None,
                  mechanism: str | None = None, every_step: bool = True, settings: dict | None = None,
-                 scene_duration: float | None = None):
+                 scene: bool = False):
         from simulate.log import Simulator, open_recording
 
         mujoco = self.mujoco = import_mujoco()
@@ -432,7 +432,7 @@ class MujocoRecorder:
         self._scratch_memory = _Memory(mujoco, model, self._scratch, layout, self._rows, None)
         self._check_layout()
         self._recording = open_recording(path, layout.description(), simulator=simulator, overwrite=overwrite,
-                                         scene_duration=scene_duration)
+                                         scene=scene)
         self.path = self._recording.path
         self.status, self.reason = "ok", ""
         self._closed = False
@@ -457,7 +457,9 @@ class MujocoRecorder:
 
     def sample(self) -> None:
         """After an mj_step: the state now (its derived quantities come with the next sample).
-        (Each recorder replaces this with a closure doing the same: see ``_sampler``.)"""
+        Each recorder has its own ``sample``, a closure (``_sampler``): ``rec.sample()`` calls
+        it directly; this is for a call through the class."""
+        vars(self)["sample"]()
 
     def _sampler(self):
         """``sample`` as a closure, positional arguments only: at a few microseconds per call,
@@ -699,7 +701,7 @@ def record_steps(model, path, duration: float, *, overwrite: bool = False, scene
     data = mujoco.MjData(model)
     step = mujoco.mj_step
     mujoco.set_mju_user_warning(lambda text: None)  # a warning is the reason of a failed run, said by the caller
-    with MujocoRecorder(model, data, path, overwrite=overwrite, scene_duration=duration if scene else None) as recorder:
+    with MujocoRecorder(model, data, path, overwrite=overwrite, scene=scene) as recorder:
         done = 0
         while done < steps and recorder.status == "ok":
             for _ in range(min(BLOCK_ROWS, steps - done)):  # a diverged run is seen at the block's end

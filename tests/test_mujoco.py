@@ -40,11 +40,18 @@ COUPLED = """<mujoco model="coupled">
       <body name="forearm" pos="0.5 0 0"><joint name="j2" type="hinge" axis="0 1 0"/>
         <geom type="capsule" fromto="0 0 0 0.5 0 0" size="0.05" mass="1"/></body></body>
     <body name="pin" pos="0 -1 1"><joint type="ball"/><geom type="capsule" fromto="0 0 0 0 0 -0.5" size="0.05" mass="1"/></body>
+    <body name="slider1" pos="2 0 0"><joint name="s1" type="slide" axis="1 0 0"/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
+    <body name="slider2" pos="3 0 0"><joint name="s2" type="slide" axis="0 0 1"/><geom type="box" size="0.1 0.1 0.1" mass="1"/></body>
   </worldbody>
+  <tendon>
+    <fixed name="t1"><joint joint="s1" coef="1"/></fixed>
+    <fixed name="t2"><joint joint="s2" coef="0.5"/></fixed>
+  </tendon>
   <equality>
     <weld name="glue" body1="a" body2="b" torquescale="2" relpose="0.3 0 0 0.9 0.1 0.2 0.3"/>
     <connect body1="pin" body2="b" anchor="0 0 -0.5"/>
     <joint name="gear" joint1="j2" joint2="j1" polycoef="0.1 -0.5 0.2 0 0"/>
+    <tendon name="belt" tendon1="t1" tendon2="t2" polycoef="0.2 2 0 0 0"/>
   </equality>
 </mujoco>"""
 
@@ -145,22 +152,34 @@ def test_weld_connect_and_joint_equalities_record_mujocos_violations(tmp_path):
     run = analyze.load(tmp_path / "coupled.mcap")
     weld = [f"glue_{c}_residual" for c in ("x", "y", "z", "rx", "ry", "rz")]
     connect = [f"equality1_{c}_residual" for c in "xyz"]  # unnamed: its generated name
-    gear = ["gear_residual"]
+    gear = ["gear_residual", "belt_residual"]
     assert all(name in run.data for name in weld + connect + gear)
-    forces = [f"glue_f{c}" for c in "xyz"] + [f"glue_t{c}" for c in "xyz"] + [f"equality1_f{c}" for c in "xyz"] + ["gear_f"]
+    forces = [f"glue_f{c}" for c in "xyz"] + [f"glue_t{c}" for c in "xyz"] + [f"equality1_f{c}" for c in "xyz"] + ["gear_f", "belt_f"]
     assert all(name in run.data for name in forces)
     coordinates = list(run.description.coordinates)
     check = mujoco.MjData(model)
     for i in (0, 57, 200):
         check.qpos[:] = run.data[coordinates].to_numpy()[i]
         mujoco.mj_forward(model, check)
-        rows = check.efc_pos[:10]  # equality rows first, in order: weld 6, connect 3, joint 1
+        rows = check.efc_pos[:11]  # equality rows first, in order: weld 6, connect 3, joint 1, tendon 1
         np.testing.assert_allclose(run.data[weld + connect + gear].to_numpy()[i], rows, rtol=0, atol=1e-12)
     assert np.abs(run.data[weld[3:]].to_numpy()).max() > 1e-4  # the relpose is off the start: it pulls
+    assert np.abs(run.data["belt_residual"]).max() > 1e-3  # the tendons start 0.2 m off their coupling
+
+
+def test_simulate_help_does_not_import_mujoco():
+    code = "import sys, simulate.cli; simulate.cli.build_parser(); print('mujoco' in sys.modules)"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT)
+    assert done.stdout.strip() == "False", done.stderr
 
 
 def test_samples_must_follow_every_step_unless_told_otherwise(tmp_path):
     model = load_model(FOUR_BAR)
+    data = mujoco.MjData(model)
+    with MujocoRecorder(model, data, tmp_path / "unbound.mcap") as rec:
+        mujoco.mj_step(model, data)
+        MujocoRecorder.sample(rec)  # through the class: the same
+    assert len(analyze.load(tmp_path / "unbound.mcap").data) == 2
     with pytest.raises(UsageError, match="every single mj_step"):
         run_loop(model, tmp_path / "skip.mcap", 40, every=2)
     assert not (tmp_path / "skip.mcap").exists()
@@ -261,3 +280,38 @@ def test_the_scene_option_draws_the_bodies_in_3d(tmp_path):
         np.testing.assert_allclose([_xyz(p) for p in gap.points],
                                    [[s[f"coupler_tip_{c}"] for c in "xyz"], [s[f"rocker_tip_{c}"] for c in "xyz"]],
                                    rtol=0, atol=1e-12)
+
+
+def test_where_other_constraint_rows_come_and_go_the_reactions_are_still_the_equalitys(tmp_path):
+    """A joint limit the rocker runs into: limit rows appear after the equality's, and the
+    arena moves; the equality forces are read at each sample then."""
+    text = FOUR_BAR.read_text().replace('<joint name="rocker" ref="1.3097786178893278"/>',
+                                        '<joint name="rocker" ref="1.3097786178893278" limited="true" range="1.2 2"/>')
+    model = load_model(write(tmp_path, text, "limited.xml"))
+    steps = 1500
+    run_loop(model, tmp_path / "limited.mcap", steps)
+    run = analyze.load(tmp_path / "limited.mcap")
+    again = mujoco.MjData(model)
+    forces, limited = np.empty((steps + 1, 3)), 0
+    for i in range(steps + 1):
+        mujoco.mj_forward(model, again)
+        forces[i] = again.efc_force[:3]
+        limited += again.nefc > 3
+        mujoco.mj_step(model, again)
+    assert limited > 10  # the limit's rows came
+    np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy(), forces, rtol=1e-12, atol=1e-9)
+    assert run.description.extras and not run.description.extras[0].conserved  # a limit is not conservative
+
+
+def test_the_docs_example_runs_as_written(tmp_path):
+    import re
+    import shutil
+
+    (example,) = re.findall(r"## Your own loop\n\n```python\n(.*?)```", (ROOT / "docs/mujoco.md").read_text(), re.S)
+    (tmp_path / "examples").mkdir()
+    shutil.copy(FOUR_BAR, tmp_path / "examples")
+    done = subprocess.run([sys.executable, "-c", example], cwd=tmp_path, capture_output=True, text=True, timeout=120,
+                          env=os.environ | {"PYTHONPATH": str(ROOT)})
+    assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
+    run = analyze.load(tmp_path / "runs/mine.mcap")
+    assert len(run.data) == 10_001 and run.description.mechanism == "four-bar"

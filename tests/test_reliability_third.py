@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 from test_any_model import DESCRIPTION, RUN, crafted, dumbbell, write
 
 from simulate.models import loader
@@ -260,3 +262,278 @@ def test_under_the_plugin_a_bound_that_selects_nothing_is_a_failing_item(recordi
     assert "1 failed, 2 passed" in result.stdout and "bound[2]: selects no recording (model = 'pendulm'" in result.stdout
     missing = pytest_in(tmp_path, "--driftlab-bounds", bounds)
     assert missing.returncode == 4 and "--driftlab-bounds needs --driftlab-recordings" in missing.stderr
+
+
+# -- 5: formulas nested deep, long or with huge numbers ------------------------------------------
+
+SHAPES = {
+    "nested minus": lambda n: "-" * n + "x1",
+    "minus in parentheses": lambda n: "-(" * n + "x1" + ")" * n,
+    "power tower": lambda n: "**".join(["x1"] * n),
+    "flat sum": lambda n: " + ".join(["x1"] * n),
+    "nested calls": lambda n: "sin(" * n + "x1" + ")" * n,
+    "integer": lambda n: "1" * n + " * x1",
+}
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(shape=st.sampled_from(sorted(SHAPES)), n=st.integers(1, 6000))
+def test_any_nesting_or_size_of_formula_evaluates_or_is_one_clear_error(shape, n):
+    from analyze.expressions import ExpressionError, parse
+
+    text = SHAPES[shape](n)
+    try:
+        values = parse(text).evaluate({"x1": np.linspace(0.5, 1.5, 4)}, 4)
+    except ExpressionError as error:
+        message = str(error)
+        assert len(message) < 300 and "\n" not in message, message
+    else:
+        assert values.shape == (4,)
+
+
+HUGE_INTEGER = "1" + "0" * 400
+DEEP = {"rod_residual": "-" * 1000 + "((x2 - x1)**2 + (y2 - y1)**2 - L**2)",
+        "tower": "**".join(["x1"] * 1000), "sum": " + ".join(["x1"] * 1000)}
+
+
+def test_a_recording_whose_formula_is_too_large_is_skipped_and_deep_ones_are_measured(tmp_path, capsys):
+    folder = tmp_path / "in"
+    folder.mkdir()
+    t = np.linspace(0, 4, 41)
+    write(folder / "good.mcap", dumbbell(t, 1e-6), run=RUN)
+    write(folder / "huge.mcap", dumbbell(t, 1e-6), run=RUN,
+          description=crafted(lambda d: d["residuals"][0].update(expression=f"{HUGE_INTEGER} * x1")))
+
+    def deep(d):
+        d["residuals"][0].update(expression=DEEP["rod_residual"])
+        d["extras"][0].update(expression=DEEP["sum"])
+        d["geometry"]["points"]["centre"] = [DEEP["tower"], DEEP["sum"]]
+    write(folder / "deep.mcap", dumbbell(t, 1e-6), run=RUN, description=crafted(deep))
+    code, out, err = analyze_main(capsys, "report", folder, "--out", tmp_path / "report")
+    assert code == 4 and "huge.mcap" in err and "integer of 401 digits" in err and len(err.splitlines()) == 1, err
+    assert (tmp_path / "report/report.html").exists()
+    code, out, err = analyze_main(capsys, "summary", folder / "deep.mcap", "--json")
+    import json
+    (entry,) = json.loads(out)
+    assert code == 0 and entry["residuals"]["rod_residual"]["max"] > 0
+    code, out, err = analyze_main(capsys, "replay", folder / "deep.mcap", "--rrd", tmp_path / "deep.rrd")
+    assert code == 0, err
+    bounds = tmp_path / "b.toml"
+    bounds.write_text(f'[[bound]]\nmodel = "dumbbell"\nresidual = "*"\nmax = "{DEEP["sum"].replace("x1", "rtol")}"\n')
+    code, out, err = analyze_main(capsys, "check", folder / "deep.mcap", "--bounds", bounds)
+    assert code in (0, 1) and "checks on 1 of 1 recordings" in out and err == "", err  # measured, against 1000 rtol
+    bounds.write_text(f'[[bound]]\nmodel = "dumbbell"\nresidual = "*"\nmax = "{HUGE_INTEGER}"\n')
+    code, out, err = analyze_main(capsys, "check", folder / "deep.mcap", "--bounds", bounds)
+    assert code == 2 and len(err.splitlines()) == 1 and "bound[1].max" in err and "401 digits" in err, err
+
+
+# -- 6: geometry that evaluates to infinity -----------------------------------------------------
+
+
+def test_a_point_that_evaluates_to_infinity_leaves_the_figures_drawn(tmp_path, capsys):
+    def infinite(d):
+        d["geometry"]["points"]["centre"] = ["1e308 * x1 * 10", "(y1 + y2)/2"]  # +-inf where x1 != 0
+    path = write(tmp_path / "inf.mcap", dumbbell(np.linspace(0, 4, 41), 1e-6), run=RUN, description=crafted(infinite))
+    code, out, err = analyze_main(capsys, "report", path, "--out", tmp_path / "report")
+    assert code == 0, err
+    figures = sorted(p.name for p in (tmp_path / "report/figures").iterdir())
+    assert any("trajector" in name for name in figures), figures
+
+
+# -- 8: TOML nested thousands deep, numbers of hundreds of digits -------------------------------
+
+NESTED = "[" * 3000 + "]" * 3000
+
+
+def test_toml_nested_thousands_deep_and_huge_numbers_are_one_line_errors(recordings, tmp_path, capsys):
+    bounds = tmp_path / "deep.toml"
+    bounds.write_text(f"{BOUNDS}why = {NESTED}\n")
+    code, out, err = analyze_main(capsys, "check", recordings, "--bounds", bounds)
+    assert code == 2 and err == f"analyze: error: {bounds}: not valid TOML: nested too deeply\n", err
+    result = pytest_in(tmp_path, "--driftlab-bounds", bounds, "--driftlab-recordings", recordings, "-q")
+    assert result.returncode == 2 and "nested too deeply" in result.stdout and "RecursionError" not in result.stdout
+    sweep = tmp_path / "sweep.toml"
+    for text, named in ((f'[sweep]\nmodels = ["pendulum"]\nrtol = {NESTED}\n', "nested too deeply"),
+                        (f'[sweep]\nmodels = ["pendulum"]\nrtol = {"1" * 400}\n', "[sweep] rtol: an integer of 400"),
+                        (f'[sweep]\nmodels = ["pendulum"]\n[pendulum]\nv0 = [{"[" * 60 + "1" + "]" * 60}]\n',
+                         "[pendulum] v0: must be a number, got [[[[...]]]]")):
+        sweep.write_text(text)
+        code, out, err = simulate_main(capsys, "sweep", sweep, "--out", tmp_path / "swept")
+        assert code == 2 and len(err.splitlines()) == 1 and named in err and len(err) < 300, err
+        assert not (tmp_path / "swept").exists()
+
+
+# -- 13 and 11: a model file that exits, and model "files" that are devices or FIFOs ------------
+
+
+def test_a_model_file_that_calls_sys_exit_is_one_line_exit_2(tmp_path, capsys, monkeypatch):
+    monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
+    loader.cache_dir.cache_clear()
+    path = tmp_path / "quits.py"
+    path.write_text("import sys\n" + MODEL_TEXT + "\nsys.exit(0)\n")
+    try:
+        code, out, err = simulate_main(capsys, "model", path, "--out", tmp_path / "out.mcap")
+    finally:
+        loader.cache_dir.cache_clear()
+    assert code == 2 and len(err.splitlines()) == 1 and f"{path}:" in err and "sys.exit(0)" in err, err
+    assert not (tmp_path / "out.mcap").exists()
+
+
+def test_a_model_path_that_is_a_device_or_a_fifo_is_refused_at_once(tmp_path, capsys):
+    device, fifo = tmp_path / "zero.py", tmp_path / "fifo.py"
+    device.symlink_to("/dev/zero")
+    os.mkfifo(fifo)
+    big = tmp_path / "big.py"
+    with big.open("wb") as file:
+        file.truncate(loader.MAX_DECLARATION + 1)  # sparse: no disk used
+    for path, named in ((device, "not a regular file"), (fifo, "not a regular file"), (big, "larger than")):
+        code, out, err = simulate_main(capsys, "model", path)
+        assert code == 2 and len(err.splitlines()) == 1 and str(path) in err and named in err, err
+
+
+# -- 16: error lines are bounded -------------------------------------------------------------------
+
+
+def test_an_error_line_is_at_most_a_thousand_characters(tmp_path, capsys):
+    from analyze.output import MAX_MESSAGE
+
+    def claims(d):
+        d["reactions"] = [{"name": f"R{i}", "help": "x"} for i in range(200_000)]  # no such columns
+    path = write(tmp_path / "claims.mcap", dumbbell(np.linspace(0, 1, 11), 0.0), run=RUN, description=crafted(claims))
+    code, out, err = analyze_main(capsys, "summary", path)
+    assert code == 2 and len(err.splitlines()) == 1 and len(err) <= len("analyze: error: ") + MAX_MESSAGE + 1, err[:300]
+    assert str(path) in err and "characters)" in err
+    code, out, err = simulate_main(capsys, "pendulum", "--formulation", "x" * 100_000)
+    assert code == 2 and len(err) <= len("simulate: error: ") + MAX_MESSAGE + 1
+
+
+# -- 15: the Python API -------------------------------------------------------------------------
+
+
+def test_the_python_api_takes_one_path_paths_and_none_and_refuses_the_rest_by_name(recordings, tmp_path):
+    import re
+
+    import analyze
+    from simulate import Run, record
+    from simulate.errors import UsageError
+
+    assert sorted(r.path.name for r in analyze.load_all(str(recordings))) == ["p-baumgarte.mcap", "p-projection.mcap"]
+    assert len(analyze.load_each(recordings)) == 2
+    model = tmp_path / "mine.py"
+    model.write_text(MODEL_TEXT)
+    assert Run(model=model, duration=0.1).base_filename().startswith("my-pendulum_")
+    assert Run(parameters=None, initial_state=None).parameters == {}
+    with pytest.raises(UsageError, match=r"Run.initial_state: a mapping .* got str 'vx=2'"):
+        Run(initial_state="vx=2")
+    # every analyze.NAME the Python API's page shows exists
+    shown = set(re.findall(r"analyze\.([A-Za-z_]+)\(", (ROOT / "docs/python-api.md").read_text()))
+    assert shown and [name for name in sorted(shown) if not hasattr(analyze, name)] == []
+    # record() replaces a file only when told to, as the CLI's --overwrite
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"precious")
+    run = Run(duration=0.1, backend="scipy")
+    with pytest.raises(UsageError, match="exists"):
+        record(run, path)
+    assert path.read_bytes() == b"precious"
+    assert record(run, path, overwrite=True).status == "ok" and analyze.load(path).status == "ok"
+
+
+# -- 10: decompression bombs ------------------------------------------------------------------------
+
+
+def bomb_file(path: Path, zeros: int, declared: int, compression: str) -> Path:
+    """An MCAP file of one chunk: ``zeros`` zero bytes compressed, declaring ``declared``
+    bytes uncompressed (its records would be 9-byte nothings, each a turn of the reader's loop)."""
+    import struct
+
+    def text(value: str) -> bytes:
+        return struct.pack("<I", len(value)) + value.encode()
+
+    def record(opcode: int, content: bytes) -> bytes:
+        return struct.pack("<BQ", opcode, len(content)) + content
+
+    if compression == "zstd":
+        import zstandard
+
+        stream = zstandard.ZstdCompressor().compressobj()
+        data = b"".join(stream.compress(bytes(2**20)) for _ in range(zeros // 2**20)) + stream.flush()
+    else:
+        import lz4.frame
+
+        data = lz4.frame.compress(bytes(zeros))
+    chunk = struct.pack("<QQQI", 0, 0, declared, 0) + text(compression) + struct.pack("<Q", len(data)) + data
+    magic = b"\x89MCAP0\r\n"
+    path.write_bytes(magic + record(0x01, text("") + text("bomb")) + record(0x06, chunk)
+                     + record(0x0F, struct.pack("<QQI", 0, 0, 0)) + magic)
+    return path
+
+
+@pytest.mark.parametrize("compression, zeros, declared, named", [
+    ("zstd", 8 * 2**20, 8 * 2**20, "a decompression bomb"),  # 8 MiB of zeros in a few hundred bytes
+    ("lz4", 2**20, 1000, "does not match its size"),  # inflates past what it declares
+])
+def test_a_chunk_that_inflates_beyond_its_bounds_is_refused_at_once(compression, zeros, declared, named, tmp_path):
+    import time
+
+    import analyze
+    from analyze.recordings import inflation_limit
+
+    path = bomb_file(tmp_path / "bomb.mcap", zeros, declared, compression)
+    started = time.perf_counter()
+    with pytest.raises(analyze.RecordingError, match=named):
+        analyze.load(path)
+    assert time.perf_counter() - started < 1.0
+    assert inflation_limit(10) == 2**12 and inflation_limit(274) == 27_400 and inflation_limit(10**7) == 2**28
+
+
+# -- 18: the study folder is as readable as any folder the user makes -----------------------------
+
+
+def test_the_study_folder_gets_the_mode_mkdir_would_give_it(tmp_path, capsys, monkeypatch):
+    from simulate import study
+
+    monkeypatch.setattr(study, "RTOL_LADDER", (1e-4,))
+    monkeypatch.setattr(study, "HORIZONS", {"pendulum": 0.5})
+    monkeypatch.setattr(study, "VARIANTS", [("acceleration", {})])
+    monkeypatch.setattr(study, "FIXED_STEP", [])
+    previous = os.umask(0o022)
+    try:
+        code, out, err = simulate_main(capsys, "study", "--models", "pendulum", "--workers", "1",
+                                       "--out", tmp_path / "study")
+    finally:
+        os.umask(previous)
+    assert code == 0, err
+    assert stat.S_IMODE((tmp_path / "study").stat().st_mode) == 0o755
+
+
+# -- 20: Ctrl-C while the command is still importing ------------------------------------------------
+
+
+@pytest.mark.parametrize("program, argv", [("simulate", ["pendulum", "--duration", "1e6", "--backend", "scipy"]),
+                                           ("analyze", ["summary", "no-such-folder"])])
+def test_ctrl_c_at_any_moment_of_the_start_exits_130_in_one_line(program, argv, tmp_path):
+    """The installed command (pyproject's entry point), SIGINT at several delays after numpy
+    begins to import (``-X importtime`` says when): in the imports, the argument parsing or
+    the run."""
+    import signal
+    import time
+    import tomllib
+
+    module, function = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"][program].split(":")
+    for delay in (0.0, 0.05, 0.15, 0.3, 0.6):
+        process = subprocess.Popen([sys.executable, "-X", "importtime", "-c",
+                                    f"import sys; from {module} import {function}; sys.exit({function}())", *argv],
+                                   cwd=tmp_path, stderr=subprocess.PIPE, text=True,
+                                   env=os.environ | {"PYTHONPATH": str(ROOT)})
+        for line in process.stderr:  # until the heavy imports begin
+            if line.startswith("import time:") and " numpy" in line:
+                break
+        time.sleep(delay)
+        process.send_signal(signal.SIGINT)
+        rest = process.stderr.read()
+        process.wait(30)
+        said = [line for line in rest.splitlines() if not line.startswith("import time:")]
+        if program == "analyze" and process.returncode == 2:  # done before the signal came
+            continue
+        assert process.returncode == 130, (delay, process.returncode, said)
+        assert len(said) == 1 and "Traceback" not in rest and "interrupted" in said[0], (delay, said)
