@@ -16,7 +16,7 @@ from pathlib import Path
 
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
-from simulate.models import get_model
+from simulate.models import distinct_models, get_model
 from simulate.run import ATOL_PER_RTOL, Run
 
 SIDE_BY_SIDE_DIR = "recordings/side-by-side"
@@ -47,6 +47,7 @@ def mujoco_runs(xml: Path, duration: float) -> list[tuple[dict, str]]:
 def driftlab_runs(models: list[str], duration: float) -> list[tuple[Run, str]]:
     """(run, file name) of driftlab's formulations on each declaration."""
     runs = []
+    distinct_models(models, "--models")  # two of one name would write the same files
     for name in models:
         for formulation in FORMULATIONS_RTOL:
             for rtol in RTOL_LADDER:
@@ -56,9 +57,10 @@ def driftlab_runs(models: list[str], duration: float) -> list[tuple[Run, str]]:
             for step in TIMESTEPS:
                 run = Run(model=name, formulation=formulation, formulation_options={"step": step}, duration=duration)
                 runs.append((run, run.base_filename()))
-    for run, _ in runs:
-        if FORMULATIONS[run.formulation].refusal(get_model(run.model)):
-            raise UsageError(f"{run.model}: {FORMULATIONS[run.formulation].refusal(get_model(run.model))}")
+    for run, _ in runs:  # a declaration the formulations cannot run (no position constraint) is refused whole
+        refused = FORMULATIONS[run.formulation].refusal(get_model(run.model))
+        if refused:
+            raise UsageError(f"--side-by-side: {run.model}: {refused}")
     return runs
 
 

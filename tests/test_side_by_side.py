@@ -142,6 +142,8 @@ def test_bad_side_by_side_input_is_one_line_exit_2(tmp_path, capsys):
     assert err.count("\n") == 1 and "'pendulum' declares the mechanism None, not 'four-bar'" in err
     assert simulate_main(["study", "--side-by-side", str(tmp_path / "none.xml"), "--models", str(FOUR_BAR_PY)]) == 2
     assert "no such file" in capsys.readouterr().err
+    assert simulate_main([*args, "--models", f"{FOUR_BAR_PY},{FOUR_BAR_PY}"]) == 2
+    assert "two models named 'four-bar-driftlab'" in capsys.readouterr().err
     assert simulate_main([*args, "--models", str(FOUR_BAR_PY), "--long"]) == 2
     assert not (tmp_path / "out").exists()
 
