@@ -11,7 +11,7 @@ digest. Within a section the runs are compared on what they share.
 
     >>> from analyze.sections import assign_sections, section_of
     >>> assign_sections(entries)        # sets entry["section"] on run_summary entries
-    >>> section_of(entries[0])          # 'four-bar', or 'pendulum', or 'swing (description 3f2a91c0)'
+    >>> section_of(entries[0])          # 'four-bar', or 'my-crane', or 'swing (description 3f2a91c0)'
 """
 
 from __future__ import annotations
