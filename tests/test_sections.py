@@ -114,8 +114,8 @@ def test_two_versions_that_declare_one_mechanism_are_one_section(tmp_path, capsy
     body = markdown.split("## swing-mechanism\n")[1]
     # both runs have the same settings: their rows are told apart by their description
     def table(title):
-        rows = re.findall(r"^\| (hand-written[^|]*) \| ([^|]+) \|$", body.split(f"### {title}\n")[1].split("###")[0],
-                          flags=re.M)
+        section = re.split(rf"^### {re.escape(title)}(?: \[[^]]*\])?\n", body, flags=re.M)[1].split("###")[0]
+        rows = re.findall(r"^\| (hand-written[^|]*) \| ([^|]+) \|$", section, flags=re.M)  # [unit] or not
         assert len(rows) == 2 and all("description=" in label for label, _ in rows)
         return [value.strip() for _, value in rows]
 

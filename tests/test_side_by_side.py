@@ -81,7 +81,7 @@ def test_the_report_shows_them_in_one_section_grouped_by_integrator_timestep_and
     assert {e["section"] for e in entries} == {"four-bar"} and len(entries) == 33
     assert {e["model"] for e in entries} == {"four-bar", "four-bar-driftlab"}
     assert [line for line in markdown.splitlines() if line.startswith("## four-bar")] == ["## four-bar"]
-    table = markdown.split("### max |loop_x_residual|\n")[1].split("###")[0]
+    table = markdown.split("### max |loop_x_residual| [m]\n")[1].split("###")[0]
     labels = re.findall(r"^\| ([^|]+?) \|", table, flags=re.M)[1:]  # past the header
     for entry in entries:  # a row per MuJoCo run, named by what tells it apart
         if entry["formulation"] == "mujoco":
