@@ -33,6 +33,7 @@ from analyze.drift import PLOT_POINTS, Curve, Drift
 from analyze.exact import TENSION
 from analyze.recordings import Recording
 from analyze.recomputed import evaluate
+from analyze.sections import section_of
 
 FLOOR = 1e-17  # |r| = 0 exactly is drawn at this floor on log axes
 LINESTYLES = ("-", "--", ":", "-.")  # runs of one formulation that differ in something else
@@ -293,10 +294,10 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
                    colors: dict[str, str] | None = None, units: dict[str, str] | None = None) -> Figure:
     """max |drift measure| against function evaluations, one line per ``label`` (by default
     per formulation) over its tolerance ladder (down and to the left is better)."""
-    runs = [e for e in entries if e["model"] == model and e["status"] == "ok" and e["cost"]["nfev"]]
-    every = list(dict.fromkeys(name for e in entries if e["model"] == model for name in e["residuals"]))
+    runs = [e for e in entries if section_of(e) == model and e["status"] == "ok" and e["cost"]["nfev"]]
+    every = list(dict.fromkeys(name for e in entries if section_of(e) == model for name in e["residuals"]))
     names = _largest(every, lambda name: _largest_value(e["residuals"][name]["max"] for e in entries
-                                                        if e["model"] == model and name in e["residuals"]))
+                                                        if section_of(e) == model and name in e["residuals"]))
     fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(label(e), variant(e)) for e in runs])
@@ -326,7 +327,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(v.label, v.variant) for v in views])
     for ax, name in zip(axes, names):
-        for v in views:
+        for v in (v for v in views if name in v.residuals):  # a section's runs may measure different things
             curve = v.residuals[name]
             keep = (curve.t > 0) & np.isfinite(curve.t) & np.isfinite(curve.peak)  # NaN samples are not drawn
             ax.loglog(curve.t[keep], np.maximum(curve.peak[keep], FLOOR), lw=0.6, alpha=0.5, **style(v.label))
@@ -350,7 +351,7 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     """The motion: the paths of the model's described trail points (left, to scale), each
     coordinate against time (right) and, where the closed form applies (``analyze.exact``), the reaction's
     error against it."""
-    every = [c for c in views[0].coordinates if c != "t"]
+    every = list(dict.fromkeys(c for v in views for c in v.coordinates if c != "t"))  # runs may differ in them
     coordinates = every[:MAX_PANELS]
     tension = any(v.tension_error is not None for v in views)
     paths = any(v.paths for v in views)
@@ -380,10 +381,11 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     for i, name in enumerate(coordinates):
         ax = fig.add_subplot(column[i], sharex=shared)
         shared = shared or ax
-        for v in views:
+        for v in (v for v in views if name in v.coordinates):
             ax.plot(v.coordinates["t"], v.coordinates[name], lw=0.8, label=v.label, **style(v.label))
-        _limits(ax, [v.coordinates["t"] for v in views], [v.coordinates[name] for v in sound], xmargin=0.0)
-        ax.set_ylabel(_label(name, views[0].units))
+        _limits(ax, [v.coordinates["t"] for v in views if name in v.coordinates],
+                [v.coordinates[name] for v in sound if name in v.coordinates], xmargin=0.0)
+        ax.set_ylabel(_label(name, next(v.units for v in views if name in v.coordinates)))
         ax.grid(True, alpha=0.3)
         axes.append(ax)
     if tension:
