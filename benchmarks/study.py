@@ -1,7 +1,19 @@
-"""End to end: the default study (``simulate study``: every model x formulation x the rtol
-ladder, recorded to MCAP) against the same runs computed in memory without recording, in
-one run: the ratio is what recording costs on top of the numerics (1.0 would be free); and
-``simulate study`` on every core against ``--workers 1`` (the pendulum and the vehicle)."""
+"""The main job (the README's first command): ``simulate study`` then ``analyze report
+recordings/study/``, each in a fresh process, against the source's method: its scipy
+translation (``benchmarks.source_translation``, ``solve_ivp`` RK45 on the 5x5
+``np.linalg.solve``) of the 2000 s pendulum at rtol 1e-10, also in a fresh process, in the
+same run. The target: study + report cost at most the baseline (ratio >= 1). Measured in
+CPU time, user + sys of each process tree (``benchmarks.cpu``): the study's worker
+processes are counted, and a shared machine's load changes it far less than the wall time
+(printed beside it). The study runs twice: first with empty kernel and model caches (a
+fresh machine's first study: numba and llvmlite compile, sympy derives), then with them
+filled (every later study); the claim is on the second.
+
+Then the default study against the same runs computed in memory without recording, in one
+process: the ratio is what recording costs on top of the numerics (1.0 would be free); and
+``simulate study`` on every core against ``--workers 1`` (the pendulum and the vehicle).
+``--quick``: the main job of the pendulum alone (a smoke run: the baseline is the whole one)
+and the in-memory comparison on the two loosest tolerances."""
 
 from __future__ import annotations
 
@@ -12,8 +24,12 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks.compiled import ROOT, TRANSLATION
+from benchmarks.cpu import Cost, cost
 from simulate import study
 from simulate.run import record, simulate
+
+BASELINE_DURATION = 2000.0  # s of the pendulum at rtol 1e-10: 184,250 steps
 
 
 def _timed(job) -> float:
@@ -22,7 +38,39 @@ def _timed(job) -> float:
     return time.perf_counter() - started
 
 
+def main_job(quick: bool = False) -> list[dict]:
+    """study (caches empty, then filled), report and baseline, each a fresh process."""
+    python = sys.executable
+    models = ["--models", "pendulum"] if quick else []
+    with tempfile.TemporaryDirectory(prefix="driftlab-bench-main-") as folder:
+        out = Path(folder)
+        cold = {"NUMBA_CACHE_DIR": str(out / "numba-cache"), "DRIFTLAB_CACHE": str(out / "driftlab-cache")}
+        baseline = cost([python, "-c", TRANSLATION, f"{BASELINE_DURATION:g}"], cwd=ROOT)
+        first = cost([python, "-m", "simulate.cli", "study", *models, "--out", str(out / "study")], env=cold)
+        again = cost([python, "-m", "simulate.cli", "study", *models, "--out", str(out / "study")], env=cold)
+        report = cost([python, "-m", "analyze.cli", "report", str(out / "study"), "--out", str(out / "report")],
+                      env=cold)
+    scope = "pendulum only (--quick)" if quick else "every model"
+    against = f"the source's scipy translation, pendulum {BASELINE_DURATION:g} s rtol 1e-10, fresh process"
+
+    def row(name: str, ours: Cost, note: str = "") -> list[dict]:
+        return [{"benchmark": f"{name}, CPU", "driftlab": ours.cpu, "baseline": baseline.cpu, "unit": "s",
+                 "ratio": baseline.cpu / ours.cpu, "against": f"{against}: user+sys{note}"},
+                {"benchmark": f"{name}, wall", "driftlab": ours.wall, "baseline": baseline.wall, "unit": "s",
+                 "ratio": baseline.wall / ours.wall, "against": f"{against}: wall (context: the machine is shared)"}]
+
+    both = Cost(cpu=again.cpu + report.cpu, wall=again.wall + report.wall)
+    return (row(f"simulate study + analyze report, {scope}", both, " (target ratio >= 1)")
+            + row(f"simulate study, {scope}, caches filled", again)
+            + row(f"analyze report of the study, {scope}", report)
+            + row(f"simulate study, {scope}, caches empty", first, " (a fresh machine's first study)"))
+
+
 def run(quick: bool = False) -> list[dict]:
+    return main_job(quick) + recording_cost(quick)
+
+
+def recording_cost(quick: bool) -> list[dict]:
     runs = study.study_runs()
     if quick:  # the two loosest tolerances only
         runs = [(run, name) for run, name in runs if run.rtol is not None and run.rtol >= 1e-4]
@@ -43,3 +91,9 @@ def workers_against_one(models: str) -> dict:
     every_core, one = study_cli(), study_cli("--workers", "1")
     return {"benchmark": f"simulate study --models {models}, {os.cpu_count()} workers", "driftlab": every_core,
             "baseline": one, "unit": "s", "ratio": one / every_core, "against": "the same study with --workers 1"}
+
+
+if __name__ == "__main__":
+    for row in main_job(quick="--quick" in sys.argv):
+        print(f"{row['benchmark']:<58} {row['driftlab']:8.4g} {row['unit']} {row['baseline']:8.4g} {row['unit']} "
+              f"{row['ratio']:6.2f}x  {row['against']}", flush=True)
