@@ -29,6 +29,13 @@ MAX_STEPS = 10_000_000  # a run this long has stalled: stop it rather than hang
 # stays finite only for atol > 1e6 / sqrt(max float) ~ 1e-148 (below, IDA fails at t = 0 with
 # a message about tstop); 1e-140 leaves a margin
 ATOL_RANGE = (1e-140, 1e3)
+# A run that records every step and reports no progress (a sweep's or a study's point) runs
+# the whole horizon in one scikit-sundae call: its C loop, the same steps as one call a step
+# in a third of the time (docs/benchmarks.md), every step held in memory until the end. Past
+# this many residual calls per entry of Y (about 64 MB of steps) it starts again one step a
+# call, which streams.
+AT_ONCE_CALLS = 4_000_000
+BLOCK = 4096  # samples handed on at a time
 
 
 def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, method: str, rtol: float,
@@ -41,19 +48,32 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
     stats = {"nfev": 0}
     state_size = 2 * formulation.n
     fill = residual or _with_finite_check(formulation.residual)
+    most_calls = [None]  # while a run goes at once: its limit of residual calls
 
     def counted(t, Y, Yp, res):
         stats["nfev"] += 1
         if not fill(t, Y, Yp, res):  # IDA would shrink its step on NaN for ever: stop here
             raise NumericalFailure(f"the residual is not finite at t={float(t)!r}")
+        if most_calls[0] is not None and stats["nfev"] > most_calls[0]:
+            raise _TooLong
 
     try:
         formulation.check_start(0.0, y0)
         Y0, Yp0 = formulation.consistent_start(0.0, y0)
-        solver = IDA(counted, rtol=rtol, atol=formulation.absolute_tolerances(atol),
-                     algebraic_idx=formulation.algebraic_indices, max_num_steps=100_000)
-        result = _checked(solver.init_step(0.0, Y0, Yp0))
+        def started():
+            solver = IDA(counted, rtol=rtol, atol=formulation.absolute_tolerances(atol),
+                         algebraic_idx=formulation.algebraic_indices, max_num_steps=100_000)
+            return solver, _checked(solver.init_step(0.0, Y0, Yp0))
+
+        solver, result = started()
         on_samples(np.array([0.0]), y0[None, :])
+        if sample_dt is None and on_progress is None:
+            most_calls[0] = AT_ONCE_CALLS // Y0.size
+            try:
+                return _every_step_at_once(solver, Y0, Yp0, duration, state_size, on_samples, stats)
+            except (_TooLong, _ResidualFailed):  # the loop streams, and records the steps before a failure
+                stats["nfev"], most_calls[0] = 0, None
+                solver, result = started()
         if sample_dt is None:  # IDA's one-step mode: every internal step, counted here
             stats["steps"] = 0
             t = 0.0
@@ -80,6 +100,38 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
         return Outcome("interrupted", f"interrupted by {stop} at t={float(result.t)!r}", stats)
     except RuntimeError as error:  # scikit-sundae raises these from IDA's setup
         return Outcome("failed", f"IDA: {error}", stats)
+
+
+class _TooLong(Exception):
+    """A run at once has made ``AT_ONCE_CALLS`` residual calls: it goes on one step a call."""
+
+
+class _ResidualFailed(Exception):
+    """The residual failed in a run at once: it runs again one step a call, to that failure."""
+
+
+def _every_step_at_once(solver: IDA, Y0: np.ndarray, Yp0: np.ndarray, duration: float, state_size: int,
+                        on_samples: Callable[[np.ndarray, np.ndarray], None], stats: dict) -> Outcome:
+    """Every internal step to ``duration`` in one call (IDA's one-step mode to tstop, as the
+    loop below), handed on in blocks; the samples, counts and failures are the loop's: a
+    state that is not finite, or IDA's failure, ends the run after the last good step (a
+    failing residual raises ``_ResidualFailed``)."""
+    try:
+        result = solver.solve(np.array([0.0, duration]), Y0, Yp0)
+    except NumericalFailure:  # from the residual: the steps before it are lost with the call
+        raise _ResidualFailed from None
+    t, y = result.t[1:], result.y[1:, :state_size]
+    finite = np.isfinite(y).all(axis=1)
+    good = len(t) if finite.all() else int(np.argmin(finite))
+    for start in range(0, good, BLOCK):
+        on_samples(t[start:min(good, start + BLOCK)], y[start:min(good, start + BLOCK)])
+    stats["steps"] = good
+    if good < len(t):
+        raise NumericalFailure(f"the state is not finite at t={float(t[good])!r}")
+    if not result.success:
+        raise NumericalFailure(f"IDA failed at t={float(result.t[-1])!r}: {result.message}")
+    stats["njev"] = int(result.njev)
+    return Outcome("ok", stats=stats)
 
 
 def _with_finite_check(residual: Callable[[float, np.ndarray, np.ndarray, np.ndarray], None]):
