@@ -14,8 +14,30 @@ def test_rhs_benchmark_runs_and_compares_the_same_numbers():
 
 @pytest.mark.slow
 def test_study_benchmark_times_recording_against_the_same_runs_in_memory():
-    (row,) = study.run(quick=True)
+    (row,) = study.recording_cost(quick=True)
     assert row["unit"] == "s" and row["driftlab"] > 0 and row["baseline"] > 0
+
+
+def test_cpu_time_counts_every_process_of_the_tree(tmp_path):
+    """The main job's benchmark charges a command the CPU time of its worker processes too: a
+    forkserver pool's workers (grandchildren) spin for 4 x 0.5 s of CPU time, measured in
+    the workers themselves."""
+    import sys
+
+    from benchmarks.cpu import cost
+
+    spin = ("import multiprocessing, time\n"
+            "from concurrent.futures import ProcessPoolExecutor\n"
+            "def spin(seconds):\n"
+            "    started = time.process_time()\n"
+            "    while time.process_time() - started < seconds: pass\n"
+            "if __name__ == '__main__':\n"
+            "    with ProcessPoolExecutor(2, mp_context=multiprocessing.get_context('forkserver')) as pool:\n"
+            "        list(pool.map(spin, [0.5] * 4))\n")
+    script = tmp_path / "spin.py"  # (a pool's workers import their function from a file)
+    script.write_text(spin)
+    measured = cost([sys.executable, str(script)])
+    assert measured.cpu >= 4 * 0.5 and measured.wall > 0
 
 
 def test_the_benchmarks_page_shows_the_last_full_benchmark_run():
