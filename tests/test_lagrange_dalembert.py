@@ -9,7 +9,7 @@ from reference.knife_edge import knife_edge_reference
 from reference.vehicle_minimal import vehicle_reference
 
 import analyze
-from simulate import Run, UsageError, record, simulate
+from simulate import Run, UsageError, simulate
 from simulate.run import _Prepared
 
 
@@ -40,10 +40,13 @@ def test_knife_edge_second_order_against_the_closed_form():
 
 
 @pytest.fixture(scope="module")
-def knife_long(tmp_path_factory):
-    path = tmp_path_factory.mktemp("dla") / "knife.mcap"
-    assert record(dla_run("knife-edge", 0.01, 1e4, backend="numba", sample_dt=0.1), path).status == "ok"
-    return analyze.load(path).data
+def knife_long(long_study):
+    """The long study's Lagrange-d'Alembert run of the knife edge: 10^4 s at its default
+    step (0.01 s), a sample a second (the one shared run of the claims that need 10^4 s)."""
+    _, _, runs = long_study
+    recording = analyze.load(runs["knife-edge"]["lagrange-dalembert"])
+    assert float(recording.metadata["option.step"]) == 0.01
+    return recording.data
 
 
 @pytest.mark.slow

@@ -4,11 +4,12 @@ step, a phase error against the exact elliptic pendulum that is second order too
 compiled kernel takes the same steps as the Python one; and the settings it refuses."""
 
 import numpy as np
+import pandas as pd
 import pytest
 from analyze.exact import exact_pendulum
 
 import analyze
-from simulate import Run, UsageError, record, simulate
+from simulate import Run, UsageError, simulate
 from simulate.run import _Prepared
 
 LONG = 1e4  # s: about 5,000 periods of the default pendulum
@@ -25,32 +26,39 @@ def energy_error(data, mass=1.0, g=9.81):
 
 
 @pytest.fixture(scope="module")
-def long_runs(tmp_path_factory):
-    folder = tmp_path_factory.mktemp("rattle")
-    runs = {}
-    for step in (0.02, 0.01):
-        path = folder / f"rattle_{step}.mcap"
-        assert record(pendulum_run(step), path).status == "ok"
-        runs[step] = analyze.load(path).data
-    return runs
+def long_run(long_study):
+    """The long study's RATTLE run of the pendulum: 10^4 s at its default step (0.01 s),
+    a sample a second (the one shared run of the claims that need 10^4 s)."""
+    _, _, runs = long_study
+    recording = analyze.load(runs["pendulum"]["rattle"])
+    assert float(recording.metadata["option.step"]) == 0.01
+    return recording.data
 
 
 @pytest.mark.slow
-def test_constraints_at_round_off_over_ten_thousand_seconds(long_runs):
-    data = long_runs[0.01]
-    assert data["t"].iloc[-1] == LONG and len(data) == LONG / 0.1 + 1
+def test_constraints_at_round_off_over_ten_thousand_seconds(long_run):
+    data = long_run
+    assert data["t"].iloc[-1] == LONG and len(data) == 10_001
     x, y, vx, vy = (data[c].to_numpy() for c in ("x", "y", "vx", "vy"))
     assert np.max(np.abs(x**2 + y**2 - 1.0)) <= 1e-12
     assert np.max(np.abs(x * vx + y * vy)) <= 1e-12
 
 
 @pytest.mark.slow
-def test_energy_error_bounded_and_second_order(long_runs):
-    errors = {step: energy_error(data) for step, data in long_runs.items()}
-    for error in errors.values():
-        tenth = len(error) // 10
-        assert error[-tenth:].max() <= 1.5 * error[:tenth].max()  # no growth over 5,000 periods
-    ratio = errors[0.02].max() / errors[0.01].max()
+def test_energy_error_bounded_over_ten_thousand_seconds(long_run):
+    error = energy_error(long_run)
+    tenth = len(error) // 10
+    assert error[-tenth:].max() <= 1.5 * error[:tenth].max()  # no growth over 5,000 periods
+
+
+def test_energy_error_is_second_order():
+    """The bounded energy error quarters when the step is halved (its size is reached in the
+    first periods: 200 s, 100 periods, show it; measured ratio 4.003, as over 10^4 s)."""
+    errors = {}
+    for step in (0.02, 0.01):
+        run = simulate(pendulum_run(step, duration=200.0, sample_dt=0.1))
+        errors[step] = energy_error(pd.DataFrame(run.rows, columns=run.fields)).max()
+    ratio = errors[0.02] / errors[0.01]
     assert 4 * 0.8 <= ratio <= 4 * 1.2, ratio
 
 

@@ -5,8 +5,6 @@ description's scale formulas evaluated by sympy): nothing of the report's own co
 
 import json
 import re
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -14,37 +12,8 @@ import sympy
 from plain_mcap import read_with_plain_mcap
 from test_report import CHROMIUM, CHROMIUM_FLAGS, needs_chromium
 
-from analyze import cli as analyze_cli
-
 SECTION = "Long runs: which formulation wins at which horizon"
 ROUND_OFF = 1e-12  # below this every run ties (docs/report.md)
-
-
-@pytest.fixture(scope="session")
-def long_study(tmp_path_factory):
-    """``simulate study --long`` as it is: the three conservative models over 10^4 s under
-    every formulation that applies, at matched cost (the probes included), on the compiled
-    backends, and its report, made once for every xdist worker (``made_once``).
-    ``{model: {formulation: recording}}`` with the folders."""
-    from conftest import made_once
-    from mcap.reader import make_reader
-
-    def study_and_report(folder):
-        # in a process of its own, as a user runs it: the study's worker pool, numba's and
-        # CyRK's threads stay out of the pytest worker that the other tests then run in
-        done = subprocess.run([sys.executable, "-m", "simulate.cli", "study", "--long", "--out",
-                               str(folder / "recordings")], capture_output=True, text=True, timeout=3600)
-        assert done.returncode == 0, done.stderr[-2000:]
-        assert analyze_cli.main(["report", str(folder / "recordings"), "--out", str(folder / "report")]) == 0
-
-    folder = made_once(tmp_path_factory, "long-study", study_and_report)
-    recordings, out = folder / "recordings", folder / "report"
-    runs = {}
-    for path in sorted(recordings.glob("*.mcap")):
-        with open(path, "rb") as stream:
-            run = next(m.metadata for m in make_reader(stream).iter_metadata() if m.name == "run")
-        runs.setdefault(run["model"], {})[run["formulation"]] = path
-    return recordings, out, runs
 
 
 def read_section(page_path):
