@@ -5,9 +5,10 @@ translation (``benchmarks.source_translation``, ``solve_ivp`` RK45 on the 5x5
 same run. The target: study + report cost at most the baseline (ratio >= 1). Measured in
 CPU time, user + sys of each process tree (``benchmarks.cpu``): the study's worker
 processes are counted, and a shared machine's load changes it far less than the wall time
-(printed beside it). The study runs twice: first with empty kernel and model caches (a
-fresh machine's first study: numba and llvmlite compile, sympy derives), then with them
-filled (every later study); the claim is on the second.
+(printed beside it). The claim is on a study with the kernel and model caches filled (every
+study but a machine's first): every kernel and model of the study is loaded first on a
+0.5 s run; ``python -m benchmarks.study --cold`` also measures a first study with empty
+caches (numba and llvmlite compile, sympy derives: minutes of CPU time).
 
 Then the default study against the same runs computed in memory without recording, in one
 process: the ratio is what recording costs on top of the numerics (1.0 would be free); and
@@ -38,19 +39,42 @@ def _timed(job) -> float:
     return time.perf_counter() - started
 
 
-def main_job(quick: bool = False) -> list[dict]:
-    """study (caches empty, then filled), report and baseline, each a fresh process."""
+WARM_UP = """
+import sys
+from simulate.run import Run, simulate
+from simulate.study import study_runs
+seen = set()
+for run, _ in study_runs(sys.argv[1:] or None):
+    key = (run.model, run.formulation, tuple(sorted(run.formulation_options.items())), run.backend)
+    if key not in seen:  # each kernel compiled (an empty cache) or loaded, each model derived, once
+        seen.add(key)
+        simulate(Run(model=run.model, formulation=run.formulation, formulation_options=run.formulation_options,
+                     backend=run.backend, rtol=run.rtol, duration=0.5))
+"""
+
+
+def main_job(quick: bool = False, cold: bool = False) -> list[dict]:
+    """Study and report (each a fresh process), and the baseline; the caches filled first
+    (``WARM_UP``: every kernel and model of the study once, on a 0.5 s run), or, ``cold``,
+    also the first study with empty caches."""
     python = sys.executable
-    models = ["--models", "pendulum"] if quick else []
+    models = ["pendulum"] if quick else []
     with tempfile.TemporaryDirectory(prefix="driftlab-bench-main-") as folder:
         out = Path(folder)
-        cold = {"NUMBA_CACHE_DIR": str(out / "numba-cache"), "DRIFTLAB_CACHE": str(out / "driftlab-cache")}
         baseline = cost([python, "-c", TRANSLATION, f"{BASELINE_DURATION:g}"], cwd=ROOT)
-        first = cost([python, "-m", "simulate.cli", "study", *models, "--out", str(out / "study")], env=cold)
-        again = cost([python, "-m", "simulate.cli", "study", *models, "--out", str(out / "study")], env=cold)
+        study_command = [python, "-m", "simulate.cli", "study", *(["--models", *models] if models else []),
+                         "--out", str(out / "study")]
+        env = None
+        if cold:  # a fresh machine's first study: numba and llvmlite compile, sympy derives
+            env = {"NUMBA_CACHE_DIR": str(out / "numba-cache"), "DRIFTLAB_CACHE": str(out / "driftlab-cache")}
+            first = cost(study_command, env=env)
+        else:
+            cost([python, "-c", WARM_UP, *models], env=env)
+        again = cost(study_command, env=env)
         report = cost([python, "-m", "analyze.cli", "report", str(out / "study"), "--out", str(out / "report")],
-                      env=cold)
-    scope = "pendulum only (--quick)" if quick else "every model"
+                      env=env)
+        runs = len(list((out / "study").glob("*.mcap")))
+    scope = f"{runs} runs (pendulum only, --quick)" if quick else f"{runs} runs"
     against = f"the source's scipy translation, pendulum {BASELINE_DURATION:g} s rtol 1e-10, fresh process"
 
     def row(name: str, ours: Cost, note: str = "") -> list[dict]:
@@ -60,10 +84,11 @@ def main_job(quick: bool = False) -> list[dict]:
                  "ratio": baseline.wall / ours.wall, "against": f"{against}: wall (context: the machine is shared)"}]
 
     both = Cost(cpu=again.cpu + report.cpu, wall=again.wall + report.wall)
-    return (row(f"simulate study + analyze report, {scope}", both, " (target ratio >= 1)")
+    rows = (row(f"simulate study + analyze report, {scope}", both, " (target ratio >= 1)")
             + row(f"simulate study, {scope}, caches filled", again)
-            + row(f"analyze report of the study, {scope}", report)
-            + row(f"simulate study, {scope}, caches empty", first, " (a fresh machine's first study)"))
+            + row(f"analyze report of the study, {scope}", report))
+    return rows + (row(f"simulate study, {scope}, caches empty", first, " (a fresh machine's first study)")
+                   if cold else [])
 
 
 def run(quick: bool = False) -> list[dict]:
@@ -94,6 +119,6 @@ def workers_against_one(models: str) -> dict:
 
 
 if __name__ == "__main__":
-    for row in main_job(quick="--quick" in sys.argv):
+    for row in main_job(quick="--quick" in sys.argv, cold="--cold" in sys.argv):
         print(f"{row['benchmark']:<58} {row['driftlab']:8.4g} {row['unit']} {row['baseline']:8.4g} {row['unit']} "
               f"{row['ratio']:6.2f}x  {row['against']}", flush=True)
