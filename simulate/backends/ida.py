@@ -17,6 +17,7 @@ from collections.abc import Callable
 import numpy as np
 from sksundae.ida import IDA
 
+from analyze.text import number
 from simulate.backends import Outcome
 from simulate.errors import Interrupted, NumericalFailure
 from simulate.formulations.dae import DaeFormulation
@@ -53,7 +54,7 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
     def counted(t, Y, Yp, res):
         stats["nfev"] += 1
         if not fill(t, Y, Yp, res):  # IDA would shrink its step on NaN for ever: stop here
-            raise NumericalFailure(f"the residual is not finite at t={float(t)!r}")
+            raise NumericalFailure(f"the residual is not finite at t={number(t)}")
         if most_calls[0] is not None and stats["nfev"] > most_calls[0]:
             raise _TooLong
 
@@ -82,7 +83,7 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
                 t = float(result.t)
                 stats["steps"] += 1
                 if stats["steps"] > MAX_STEPS:
-                    raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={t!r}")
+                    raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={number(t)}")
                 on_samples(np.array([t]), result.y[None, :state_size])
                 if on_progress is not None:
                     on_progress(t)
@@ -97,7 +98,7 @@ def integrate(formulation: DaeFormulation, y0: np.ndarray, duration: float, *, m
     except NumericalFailure as failure:
         return Outcome("failed", str(failure), stats)
     except Interrupted as stop:
-        return Outcome("interrupted", f"interrupted by {stop} at t={float(result.t)!r}", stats)
+        return Outcome("interrupted", f"interrupted by {stop} at t={number(result.t)}", stats)
     except RuntimeError as error:  # scikit-sundae raises these from IDA's setup
         return Outcome("failed", f"IDA: {error}", stats)
 
@@ -127,9 +128,9 @@ def _every_step_at_once(solver: IDA, Y0: np.ndarray, Yp0: np.ndarray, duration: 
         on_samples(t[start:min(good, start + BLOCK)], y[start:min(good, start + BLOCK)])
     stats["steps"] = good
     if good < len(t):
-        raise NumericalFailure(f"the state is not finite at t={float(t[good])!r}")
+        raise NumericalFailure(f"the state is not finite at t={number(t[good])}")
     if not result.success:
-        raise NumericalFailure(f"IDA failed at t={float(result.t[-1])!r}: {result.message}")
+        raise NumericalFailure(f"IDA failed at t={number(result.t[-1])}: {result.message}")
     stats["njev"] = int(result.njev)
     return Outcome("ok", stats=stats)
 
@@ -144,7 +145,7 @@ def _with_finite_check(residual: Callable[[float, np.ndarray, np.ndarray, np.nda
 
 def _checked(result):
     if not result.success:
-        raise NumericalFailure(f"IDA failed at t={float(result.t)!r}: {result.message}")
+        raise NumericalFailure(f"IDA failed at t={number(result.t)}: {result.message}")
     if not np.all(np.isfinite(result.y)):
-        raise NumericalFailure(f"the state is not finite at t={float(result.t)!r}")
+        raise NumericalFailure(f"the state is not finite at t={number(result.t)}")
     return result
