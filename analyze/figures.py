@@ -33,9 +33,14 @@ from analyze.drift import PLOT_POINTS, Curve, Drift
 from analyze.exact import TENSION
 from analyze.recordings import Recording
 from analyze.recomputed import evaluate
+from analyze.sections import section_of
 
 FLOOR = 1e-17  # |r| = 0 exactly is drawn at this floor on log axes
 LINESTYLES = ("-", "--", ":", "-.")  # runs of one formulation that differ in something else
+# a figure's panels at most (drift measures, coordinates): matplotlib lays every axes out on
+# each draw, so a chain of 50 bodies (a hundred residuals and coordinates) took minutes to draw
+# whatever its samples; the tables list every one
+MAX_PANELS = 8
 # One colour per formulation, the same in every report (docs/report.md lists them): the
 # built-in formulations by name; any other (a model file's, another simulator's) from
 # FALLBACK, by a hash of its name, so that it too keeps its colour from report to report.
@@ -188,6 +193,35 @@ def _no_minor_ticks_over_decades(axes) -> None:
 _SUPERSCRIPTS = str.maketrans("0123456789-", "⁰¹²³⁴⁵⁶⁷⁸⁹⁻")
 
 
+def _largest(names: list[str], size: Callable[[str], float | None]) -> list[str]:
+    """``names`` when they fit in ``MAX_PANELS``, else the ``MAX_PANELS`` of largest
+    ``size`` (NaN or ``None``: smallest), in their own order."""
+    if len(names) <= MAX_PANELS:
+        return names
+
+    def key(name):
+        value = size(name)
+        return value if value is not None and not math.isnan(value) else -math.inf
+
+    kept = set(sorted(names, key=key, reverse=True)[:MAX_PANELS])
+    return [name for name in names if name in kept]
+
+
+def _of(shown: list, every: list, what: str) -> str:
+    """The title's note when a figure shows only some of its panels."""
+    return "" if len(shown) == len(every) else f" ({len(shown)} of {len(every)} {what}; the tables have every one)"
+
+
+def _largest_value(values: Iterable[float | None]) -> float | None:
+    kept = [v for v in values if v is not None and not math.isnan(v)]
+    return max(kept) if kept else None
+
+
+def _peak(curve: Curve) -> float | None:
+    drawn = curve.peak[~np.isnan(curve.peak)]
+    return float(drawn.max()) if drawn.size else None
+
+
 def unit_text(unit: str) -> str:
     """A recorded unit as it is printed: 'm^2/s' -> 'm²/s', 'kg m^-1' -> 'kg m⁻¹'."""
     return re.sub(r"\^(-?\d+)", lambda m: m.group(1).translate(_SUPERSCRIPTS), unit or "")
@@ -260,8 +294,10 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
                    colors: dict[str, str] | None = None, units: dict[str, str] | None = None) -> Figure:
     """max |drift measure| against function evaluations, one line per ``label`` (by default
     per formulation) over its tolerance ladder (down and to the left is better)."""
-    runs = [e for e in entries if e["model"] == model and e["status"] == "ok" and e["cost"]["nfev"]]
-    names = list(dict.fromkeys(name for e in entries if e["model"] == model for name in e["residuals"]))
+    runs = [e for e in entries if section_of(e) == model and e["status"] == "ok" and e["cost"]["nfev"]]
+    every = list(dict.fromkeys(name for e in entries if section_of(e) == model for name in e["residuals"]))
+    names = _largest(every, lambda name: _largest_value(e["residuals"][name]["max"] for e in entries
+                                                        if section_of(e) == model and name in e["residuals"]))
     fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(label(e), variant(e)) for e in runs])
@@ -279,18 +315,19 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
             _count_axis(ax)
     _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
-    fig.suptitle(f"{model}: work-precision")
+    fig.suptitle(f"{model}: work-precision{_of(names, every, 'drift measures, the largest')}")
     return fig
 
 
 def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] | None = None) -> Figure:
     """|drift measure|(t) on log-log axes, the runs overlaid (one tolerance)."""
-    names = list(dict.fromkeys(name for v in views for name in v.residuals))
+    every = list(dict.fromkeys(name for v in views for name in v.residuals))
+    names = _largest(every, lambda name: _largest_value(_peak(v.residuals[name]) for v in views if name in v.residuals))
     fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(v.label, v.variant) for v in views])
     for ax, name in zip(axes, names):
-        for v in views:
+        for v in (v for v in views if name in v.residuals):  # a section's runs may measure different things
             curve = v.residuals[name]
             keep = (curve.t > 0) & np.isfinite(curve.t) & np.isfinite(curve.peak)  # NaN samples are not drawn
             ax.loglog(curve.t[keep], np.maximum(curve.peak[keep], FLOOR), lw=0.6, alpha=0.5, **style(v.label))
@@ -306,7 +343,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
     _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
     rtols = sorted({v.rtol for v in views})
-    fig.suptitle(f"{model}: drift in time, rtol {', '.join(rtols)}")
+    fig.suptitle(f"{model}: drift in time, rtol {', '.join(rtols)}{_of(names, every, 'drift measures, the largest')}")
     return fig
 
 
@@ -314,7 +351,8 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     """The motion: the paths of the model's described trail points (left, to scale), each
     coordinate against time (right) and, where the closed form applies (``analyze.exact``), the reaction's
     error against it."""
-    coordinates = [c for c in views[0].coordinates if c != "t"]
+    every = list(dict.fromkeys(c for v in views for c in v.coordinates if c != "t"))  # runs may differ in them
+    coordinates = every[:MAX_PANELS]
     tension = any(v.tension_error is not None for v in views)
     paths = any(v.paths for v in views)
     rows = len(coordinates) + tension
@@ -343,10 +381,11 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     for i, name in enumerate(coordinates):
         ax = fig.add_subplot(column[i], sharex=shared)
         shared = shared or ax
-        for v in views:
+        for v in (v for v in views if name in v.coordinates):
             ax.plot(v.coordinates["t"], v.coordinates[name], lw=0.8, label=v.label, **style(v.label))
-        _limits(ax, [v.coordinates["t"] for v in views], [v.coordinates[name] for v in sound], xmargin=0.0)
-        ax.set_ylabel(_label(name, views[0].units))
+        _limits(ax, [v.coordinates["t"] for v in views if name in v.coordinates],
+                [v.coordinates[name] for v in sound if name in v.coordinates], xmargin=0.0)
+        ax.set_ylabel(_label(name, next(v.units for v in views if name in v.coordinates)))
         ax.grid(True, alpha=0.3)
         axes.append(ax)
     if tension:
@@ -361,5 +400,5 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     axes[-1].set_xlabel("t [s]")
     _no_minor_ticks_over_decades(axes)
     _legend_below(fig, axes)
-    fig.suptitle(f"{model}: trajectories")
+    fig.suptitle(f"{model}: trajectories{_of(coordinates, every, 'coordinates, the first')}")
     return fig

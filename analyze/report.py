@@ -20,11 +20,12 @@ from pathlib import Path
 from dataclasses import dataclass, replace
 from statistics import median
 
-from analyze import figures
+from analyze import comparison, figures
 from analyze.drift import AGREEMENT, ROUND_OFF, SAME_TIME, horizons, measure
 from analyze.exact import TENSION
 from analyze.output import OutputError, write_atomic
 from analyze.recordings import NoReadableRecording, Recording
+from analyze.sections import assign_sections, section_of, versions_note
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
 from analyze.text import count, shorten
 
@@ -90,9 +91,10 @@ class Grouping:
 
 
 def group(entries: list[dict], model: str) -> Grouping:
-    ours = [e for e in entries if e["model"] == model]
-    every = [settings(e) for e in ours]
-    keys = list(dict.fromkeys(k for s in every for k in s if k != "model"))
+    """The ``Grouping`` of one section's runs (``model``: the section, ``analyze.sections``)."""
+    ours = [e for e in entries if section_of(e) == model]
+    every = [settings(e) | _description_setting(e, ours) for e in ours]
+    keys = list(dict.fromkeys(k for s in every for k in s if k != "model" or _mixed(ours)))
     differing = [k for k in keys if len({s.get(k, "") for s in every}) > 1]
     # an option tells runs apart only among runs of its formulation (the others do not have it)
     differing = [k for k in differing if not k.startswith("option.") or any(
@@ -122,6 +124,18 @@ def group(entries: list[dict], model: str) -> Grouping:
         label_of[e["path"]] = label
     common = {k: every[0][k] for k in keys if all(s.get(k) == every[0].get(k) for s in every)}
     return Grouping(model, common, columns, rows, label_of, implied)
+
+
+def _mixed(ours: list[dict]) -> bool:
+    """A section of several models (one mechanism): the model is a setting that tells runs apart."""
+    return len({e["model"] for e in ours}) > 1
+
+
+def _description_setting(entry: dict, ours: list[dict]) -> dict[str, str]:
+    """In a section of several descriptions of one model name (a mechanism declared by two
+    versions of a file), the description's digest is a setting that tells runs apart."""
+    same_name = {e.get("description", "") for e in ours if e["model"] == entry["model"]}
+    return {"description": entry.get("description", "")} if len(same_name) > 1 else {}
 
 
 def _drop_implied(keys: list[str], every: list[dict[str, str]]) -> tuple[list[str], list[str]]:
@@ -250,7 +264,7 @@ def conclusions(entries: list[dict]) -> list[str]:
     """One sentence per model and row (a formulation and what else tells its runs apart):
     which constraint it keeps, at what cost."""
     lines = []
-    for model in dict.fromkeys(e["model"] for e in entries):
+    for model in dict.fromkeys(map(section_of, entries)):
         grouping = group(entries, model)
         for label, row in grouping.rows.items():
             runs = row["entries"]
@@ -259,7 +273,8 @@ def conclusions(entries: list[dict]) -> list[str]:
                 lines.append(f"**{md_text(model)}, {md_text(label)}** fails at once"
                              + (" (its reason: below)." if runs[0]["reason"] else ", with no reason recorded."))
                 continue
-            verdicts = "; ".join(_verdict(ok, name) for name in ok[0]["residuals"])
+            names = [name for name in ok[0]["residuals"] if all(name in e["residuals"] for e in ok)]
+            verdicts = "; ".join(_verdict(ok, name) for name in names)
             cost = _cost(ok, _baseline(grouping, label), runs[0]["formulation"] == BASELINE)
             lines.append(f"**{md_text(model)}, {md_text(label)}** {verdicts}{cost}.")
     return lines
@@ -271,13 +286,13 @@ def failures(entries: list[dict]) -> list[str]:
     lines = [f"**{md_text(e['model'])}** ({md_text(e['file'])}, {md_text(figures.variant(e))}) stopped "
              f"({md_text(e['status'])}): {md_text(e['reason'] or 'no reason recorded')}"
              for e in entries if e["status"] not in ("ok", "")]
-    for model in dict.fromkeys(e["model"] for e in entries):
-        carried = [e for e in entries if e["model"] == model and e["options"].get("on_singular") == "lstsq"
+    for model in dict.fromkeys(map(section_of, entries)):
+        carried = [e for e in entries if section_of(e) == model and e["options"].get("on_singular") == "lstsq"
                    and e["status"] == "ok" and e["diagnosis"]]
         if carried:
             worst = {name: max(e["residuals"][name]["max"] or 0 for e in carried) for name in carried[0]["residuals"]
                      if name not in carried[0]["invariants"]}
-            stopped = {e["reason"] for e in entries if e["model"] == model and e["status"] == "failed"}
+            stopped = {e["reason"] for e in entries if section_of(e) == model and e["status"] == "failed"}
             said = ("the same diagnosis" if any(carried[0]["diagnosis"] in r for r in stopped)
                     else f"the diagnosis '{md_text(carried[0]['diagnosis'])}'")
             lines.append(f"**{md_text(model)}, on_singular=lstsq** ({len(carried)} runs) carried on past {said}, "
@@ -320,9 +335,9 @@ def verdict(entries: list[dict]) -> tuple[list[str], list[list[str]]]:
     header = ["model", "constraint or conserved quantity", "kept best by", "its max |r| (worst tolerance)",
               "at what cost", "lost by, and why"]
     rows = []
-    for model in dict.fromkeys(e["model"] for e in entries):
+    for model in dict.fromkeys(map(section_of, entries)):
         grouping = group(entries, model)
-        ours = [e for e in entries if e["model"] == model]
+        ours = [e for e in entries if section_of(e) == model]
         names = list(dict.fromkeys(name for e in ours for name in e["residuals"]))
         for name in names:
             unit = _unit(ours, name)
@@ -397,7 +412,7 @@ def _growth_cell(name):
 
 
 def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, list[str], list[list[str]]]]:
-    ours = [e for e in entries if e["model"] == grouping.model]
+    ours = [e for e in entries if section_of(e) == grouping.model]
     names = list(dict.fromkeys(name for e in ours for name in e["residuals"]))
     tables = [(_header(f"max |{name}|", _unit(ours, name)), *pivot(grouping, _residual_cell(name))) for name in names]
     tables += [(f"growth exponent p of |{name}|'s envelope ~ t^p [95% CI], R²",
@@ -424,7 +439,7 @@ def long_runs(entries: list[dict], grouping: Grouping) -> list[tuple[str, dict]]
     or tolerance and backend, goes with it), all set one duration of at least LONG_HORIZON.
     The long study (matched cost) is such a set; a tolerance ladder or a sweep over v0 is not."""
     rows = grouping.rows
-    ours = [e for e in entries if e["model"] == grouping.model]
+    ours = [e for e in entries if section_of(e) == grouping.model]
     if len(rows) < 2 or any(len(row["entries"]) != 1 for row in rows.values()):
         return []
     if not any(e["residuals"] for e in ours):  # nothing measured to race in
@@ -621,22 +636,24 @@ def _representative(views: list[figures.RunView], grouping: Grouping, entries: l
 def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tuple[str, str, str, bytes]]:
     """(model, file name, caption, PNG bytes) of every figure; ``views[i]`` is the run of
     ``entries[i]``. A formulation has one colour in every figure."""
+    assign_sections(entries)
     colors = figures.formulation_colors(map(figures.variant, entries))
     out = []
-    for number, model in enumerate(dict.fromkeys(e["model"] for e in entries)):
+    for number, model in enumerate(dict.fromkeys(map(section_of, entries))):
         grouping = group(entries, model)
         chosen = _representative(views, grouping, entries)
         stem = f"{number + 1:02d}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', model)}"
         made = [(f"{stem}_work_precision.png", f"{model}: work-precision (max drift measure against function "
                  "evaluations, over the tolerance ladder)",
                  figures.work_precision(entries, model, lambda e: grouping.label_of[e["path"]], colors,
-                                        units=_units_of([e for e in entries if e["model"] == model])))]
+                                        units=_units_of([e for e in entries if section_of(e) == model])))]
         if chosen:
             rtols = ", ".join(sorted({v.rtol for v in chosen}))
             made.append((f"{stem}_residuals.png", f"{model}: drift in time at rtol {rtols}, log scales, one curve "
                          "per row of the tables", figures.residuals_in_time(chosen, model, colors)))
             made.append((f"{stem}_trajectories.png", f"{model}: trajectories at rtol {rtols}",
                          figures.trajectories(chosen, model, colors)))
+        made += _comparison_figures(views, entries, grouping, stem)
         for name, caption, fig in made:
             buffer = io.BytesIO()
             fig.savefig(buffer, format="png", dpi=90)  # a Figure without pyplot: rendered by Agg, no display needed
@@ -644,11 +661,43 @@ def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tup
     return out
 
 
+def _comparison_figures(views: list[figures.RunView], entries: list[dict], grouping: Grouping,
+                        stem: str) -> list[tuple[str, str, object]]:
+    """A section of several models (one mechanism simulated by MuJoCo and by driftlab, say):
+    every kind of run on one work-precision figure and against one time axis, on the drift
+    measures they share (``analyze.comparison``). None for a section of one model."""
+    ours = [e for e in entries if section_of(e) == grouping.model]
+    names = comparison.measures(ours)
+    if not comparison.applies(ours) or not names:
+        return []
+
+    def line_of(entry: dict) -> str:  # its row, without the knob the line runs over
+        key = {k: v for k, v in grouping.rows[grouping.label_of[entry["path"]]]["key"].items()
+               if k not in comparison.KNOBS}
+        return row_label(entry, key)
+
+    by_path = {e["path"]: v for v, e in zip(views, entries)}
+    representatives = comparison.representatives(ours, line_of)
+    chosen = [replace(by_path[e["path"]], label=line_of(e)) for e in representatives]
+    section = grouping.model
+    made = [(f"{stem}_side_by_side_work_precision.png", f"{section}: work-precision of every kind of run on what "
+             f"they share ({', '.join(names)}); cost: a simulator's steps (squares; an RK4 step is 4 evaluations), "
+             "driftlab's force evaluations (circles); one line per way of running over its tolerances or steps",
+             comparison.work_precision(entries, section, line_of))]
+    if chosen:
+        made.append((f"{stem}_side_by_side_in_time.png", f"{section}: {', '.join(names)} against one time axis, "
+                     "one curve per line of the work-precision figure (its run of median cost)",
+                     comparison.in_time(chosen, section, names, {line_of(e) for e in representatives
+                                                                 if comparison.cost(e)[1] == comparison.STEPS})))
+    return made
+
+
 def _sections(entries: list[dict], unreadable: dict[Path, str]):
     """The report as (kind, payload) items, rendered to Markdown and HTML alike."""
+    assign_sections(entries)
     yield "h1", "driftlab drift report"
-    models = dict.fromkeys(e["model"] for e in entries)
-    counts = ", ".join(f"{md_text(m)}: {sum(e['model'] == m for e in entries)}" for m in models)
+    models = dict.fromkeys(map(section_of, entries))
+    counts = ", ".join(f"{md_text(m)}: {sum(section_of(e) == m for e in entries)}" for m in models)
     yield "p", (f"{len(entries)} runs ({counts}). "
                 "Every residual is recomputed from the recorded states with the formulas of the recording's own "
                 "model description, evaluated by the analysis side; a conserved quantity's drift is its value "
@@ -656,6 +705,8 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
                 "time) fitted as a·t^p on log-log axes (t ≥ 1% of the horizon), not fitted where the residual stays "
                 f"below {ROUND_OFF:g} (at round-off). Runs are never merged: each has its own cell. Units are the "
                 "model description's; a residual divided by its scale is relative (no unit).")
+    if versions_note(entries):
+        yield "p", md_text(versions_note(entries))
     yield "h2", "Verdict: which formulation keeps each constraint best, at what cost, and which fail"
     yield "p", ("Per model and drift measure: the row (formulation, and what else tells its runs apart) with the "
                 "smallest max |r| over its tolerances (every row at round-off where the best is), that max, its cost, "
@@ -700,7 +751,7 @@ def _sections(entries: list[dict], unreadable: dict[Path, str]):
     for model in models:
         grouping = group(entries, model)
         yield "h2", md_text(model)
-        ours = [e for e in entries if e["model"] == model]
+        ours = [e for e in entries if section_of(e) == model]
         yield "p", md_text(_settings_sentence(grouping, len(ours), _units_of(ours)))
         for title, header, rows in model_tables(entries, grouping):
             yield "h3", title  # fixed words and residual names (identifiers: nothing to escape)

@@ -26,6 +26,7 @@ from numba import njit
 from simulate.kernels import dormand_prince, step_control
 from simulate.kernels.templates import instantiate, model_namespace, solve_in_place
 from simulate.kernels.abi import kernels_of
+from simulate.kernels.steps import fixed_point_done
 
 MAX_ITERATIONS = 10  # formulations.projection's
 ERROR_EXPONENT = 1.0 / (dormand_prince.ERROR_ESTIMATOR_ORDER + 1)
@@ -45,6 +46,7 @@ def kernel(model, formulation: str = "projection"):
     if key not in _kernels:
         namespace = model_namespace(model, kernels) | {name: value for name, value in globals().items()
                                                        if name.isupper()} | {"step_factor": step_factor}
+        namespace["fixed_point_done"] = fixed_point_done
         for name in ("_derivative", "_least_change", "_project", "_emit"):
             namespace[name] = instantiate(globals()[name], namespace, model, kernels.loop, njit)
         _kernels[key] = instantiate(_projection_blocks, namespace, model, kernels.loop, njit)
@@ -85,19 +87,17 @@ def _project(t, y, p) -> int:  # pragma: no cover (runs compiled)
     q, v = y[:N], y[N:]  # noqa: F821 (views: the corrections land in y)
     change, rhs = np.empty(N), np.zeros(K)  # noqa: F821
     if HOLONOMIC:  # noqa: F821
-        converged = False
+        converged, previous = False, np.inf
         for _ in range(MAX_ITERATIONS):
             position = phi(q, p)  # noqa: F821 -- the holonomic rows of G; the others' rows stay put
             for i in range(position.shape[0]):
                 rhs[i] = -position[i]
             if not _least_change(t, q, rhs, p, change):
                 return SINGULAR
-            largest_change, largest = 0.0, 1.0
             for i in range(N):  # noqa: F821
                 q[i] += change[i]
-                largest_change, largest = max(largest_change, abs(change[i])), max(largest, abs(q[i]))
-            if largest_change <= 4 * np.finfo(np.float64).eps * largest:
-                converged = True
+            converged, previous = fixed_point_done(change, q, previous)
+            if converged:
                 break
         if not converged:
             return NOT_CONVERGED
