@@ -197,7 +197,21 @@ def _is_number(value) -> bool:
     return isinstance(value, (int, float, np.integer, np.floating)) and not isinstance(value, bool)
 
 
-class Recorder:
+class ClosesOnExit:
+    """A recording as a ``with`` block: closed (written whole) when the block ends normally,
+    aborted (nothing left at the path) when it ends by an exception."""
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, kind, error, traceback) -> None:
+        if kind is None:
+            self.close()
+        else:
+            self.abort()
+
+
+class Recorder(ClosesOnExit):
     """An open recording (``open_recording``): ``append``, ``append_block``, ``fail``; closed
     by its ``with`` block (or ``close``). ``stats`` (steps, nfev, wall_time_s...) go to the run
     metadata as ``stats.<name>``, the cost the report shows; ``path`` is where the file is."""
@@ -335,15 +349,6 @@ class Recorder:
         if not self._closed:
             self._closed = True
             self._recorder.abort()
-
-    def __enter__(self) -> Recorder:
-        return self
-
-    def __exit__(self, kind, error, traceback) -> None:
-        if kind is None:
-            self.close()
-        else:
-            self.abort()
 
     def _open(self) -> None:
         if self._closed:

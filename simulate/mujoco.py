@@ -37,6 +37,7 @@ from pathlib import Path
 import numpy as np
 
 from simulate.errors import UsageError
+from simulate.log import ClosesOnExit
 
 EXTRA = "driftlab[mujoco]"
 BLOCK_ROWS = 4096
@@ -402,7 +403,7 @@ class _Raw:
         self.__array_interface__ = {"data": (address, True), "shape": (count,), "typestr": "<f8", "version": 3}
 
 
-class MujocoRecorder:
+class MujocoRecorder(ClosesOnExit):
     """Records a loop you drive: construct it (the current state is the first sample), call
     ``sample()`` after every ``mj_step``, then ``close()`` (or use it as a context manager).
     ``every_step=False`` (or an RK4 model) records any loop: ``sample()`` whenever you like,
@@ -638,15 +639,6 @@ class MujocoRecorder:
     def abort(self) -> None:
         self._closed = True
         self._recording.abort()
-
-    def __enter__(self) -> MujocoRecorder:
-        return self
-
-    def __exit__(self, kind, error, traceback) -> None:
-        if kind is None:
-            self.close()
-        else:
-            self.abort()
 
     # -- set up --------------------------------------------------------------------------------
 
