@@ -24,7 +24,7 @@ SCRIPT = (f"import sys; sys.path.insert(0, {str(Path(__file__).parent)!r}); from
 
 def simulate_cli(*args: str) -> subprocess.CompletedProcess:
     return subprocess.run([sys.executable, "-c", SCRIPT, *args], capture_output=True, text=True, timeout=300,
-                          env={"COLUMNS": "10000", **os.environ})
+                          env=os.environ | {"COLUMNS": "10000"})  # wide: one help line per option
 
 
 @pytest.fixture

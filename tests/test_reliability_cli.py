@@ -197,7 +197,7 @@ def test_a_replay_onto_a_full_disk_is_a_one_line_error_and_leaves_nothing(tmp_pa
 @pytest.mark.parametrize("program, argv, module", [
     ("simulate.cli", ["pendulum", "--duration", "1", "--backend", "scipy"], "scipy"),
     ("simulate.cli", ["pendulum", "--duration", "1"], "llvmlite.binding"),  # the default backend's compiler
-    ("simulate.cli", ["study"], "scipy.integrate"),
+    ("simulate.cli", ["study"], "simulate.sweep"),  # as the study starts its workers
     ("simulate.cli", ["pendulum", "--duration", "1"], "google.protobuf"),
 ])
 def test_ctrl_c_while_the_command_starts_gives_no_traceback(program, argv, module, tmp_path):

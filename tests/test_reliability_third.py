@@ -521,9 +521,11 @@ def test_ctrl_c_at_any_moment_of_the_start_exits_130_in_one_line(program, argv, 
 
     module, function = tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["scripts"][program].split(":")
     for delay in (0.0, 0.05, 0.15, 0.3, 0.6):
+        folder = tmp_path / str(delay)  # a run interrupted once it has started leaves its recording
+        folder.mkdir()
         process = subprocess.Popen([sys.executable, "-X", "importtime", "-c",
                                     f"import sys; from {module} import {function}; sys.exit({function}())", *argv],
-                                   cwd=tmp_path, stderr=subprocess.PIPE, text=True,
+                                   cwd=folder, stderr=subprocess.PIPE, text=True,
                                    env=os.environ | {"PYTHONPATH": str(ROOT)})
         for line in process.stderr:  # until the heavy imports begin
             if line.startswith("import time:") and " numpy" in line:

@@ -52,8 +52,9 @@ def test_the_plugin_checks_a_recording_given_twice_once(recordings, tmp_path, ca
              "--driftlab-recordings", recordings / "p[1].mcap")
     result = pytest_in(tmp_path, "--driftlab-bounds", bounds, *twice, "-q")
     assert "2 failed" in result.stdout, result.stdout
-    assert result.stdout.count("p-projection.mcap: position_residual: max |r|") == 1, result.stdout
-    assert result.stdout.count("p[1].mcap: position_residual: max |r|") == 1, result.stdout
+    # one item each (pytest's short summary repeats each failure's message, in full under CI=true)
+    assert result.stdout.count("FAILED b.toml::p-projection.mcap::") == 1, result.stdout
+    assert result.stdout.count("FAILED b.toml::p(1).mcap::") == 1, result.stdout
     # and analyze itself: each file once, however often it is named
     import analyze
     assert sorted(p.name for p in analyze.load_each([recordings, recordings, recordings / "p[1].mcap"]).paths) == \

@@ -103,8 +103,9 @@ def test_the_long_study_section_names_the_winners_an_independent_reader_finds(lo
                     assert value == pytest.approx(expected_value, rel=0.05), (model, horizon, cell, values)
                 else:  # the largest of the tied round-off values
                     assert value == pytest.approx(max(v for v in values.values() if v < ROUND_OFF), rel=0.05)
-        energy_table = tables[f"{model}: max |energy_drift| up to each horizon, and the growth exponent p of its "
-                              "envelope ~ t^p [95% CI], R²"]
+        (energy_table,) = [table for title, table in tables.items()  # the unit, where recorded, in brackets
+                           if re.fullmatch(rf"{re.escape(model)}: max \|energy_drift\|( \[[^]]+\])? up to each horizon, "
+                                           r"and the growth exponent p of its envelope ~ t\^p \[95% CI\], R²", title)]
         assert energy_table[0] == ["run", "10 s", "100 s", "1000 s", "10000 s", "p"]
         assert len(energy_table) == 1 + len(files)
         # summary.json carries each run's maxima by horizon: the same numbers to round-off
