@@ -120,16 +120,21 @@ def fastest_backend(formulation_class) -> str:
     return reference_backend(formulation_class.kind)
 
 
-def installed(module: str) -> bool:
-    """Whether ``module`` can be imported, found without importing it. A package that is
+def module_spec(module: str):
+    """``module``'s import spec, found without importing it, or None. A package that is
     missing (or hidden from the import system) is absent, never an error: every backend
     that needs one refuses with a line naming the extra, and the default rule passes it by."""
     import importlib.util
 
     try:
-        return importlib.util.find_spec(module) is not None
+        return importlib.util.find_spec(module)
     except (ImportError, ValueError):
-        return False
+        return None
+
+
+def installed(module: str) -> bool:
+    """Whether ``module`` can be imported (``module_spec``)."""
+    return module_spec(module) is not None
 
 
 def require_tested_version(package: str, tested: tuple[tuple[int, int], tuple[int, int]], needed_for: str) -> None:

@@ -18,7 +18,7 @@ import importlib.util
 from functools import cache
 from pathlib import Path
 
-from simulate.backends import installed
+from simulate.backends import module_spec
 from simulate.errors import UsageError
 
 # CyRK's ODEMethod enumeration (cy/cysolver_api.pxd): the methods driftlab runs on CyRK
@@ -73,7 +73,7 @@ class _Api:
 @cache
 def api() -> _Api:
     """CyRK's C API, loaded once per process."""
-    spec = importlib.util.find_spec("CyRK") if installed("CyRK") else None  # found, not imported
+    spec = module_spec("CyRK")  # found, not imported
     libraries = sorted(Path(spec.submodule_search_locations[0], "nb").glob("numba_c_api*.so")) if spec else []
     if not libraries:
         raise UsageError("backend 'cyrk' needs CyRK's C API (CyRK/nb/numba_c_api); pip install 'driftlab[fast]'")
