@@ -39,7 +39,10 @@ def run(program: str, module: str) -> int:
     from analyze.output import quiet_numerics
 
     quiet_numerics()
-    return main()
+    status = main()
+    for signum in SIGNALS:  # the command is done: a signal during the interpreter's exit must not replace its status
+        signal.signal(signum, signal.SIG_IGN)
+    return status
 
 
 def simulate() -> int:
