@@ -95,8 +95,8 @@ def run(quick: bool = False) -> list[dict]:
     return main_job(quick) + recording_cost(quick)
 
 
-def recording_cost(quick: bool) -> list[dict]:
-    runs = study.study_runs()
+def recording_cost(quick: bool, models: list[str] | None = None) -> list[dict]:
+    runs = study.study_runs(models)
     if quick:  # the two loosest tolerances only
         runs = [(run, name) for run, name in runs if run.rtol is not None and run.rtol >= 1e-4]
     with tempfile.TemporaryDirectory(prefix="driftlab-bench-study-") as out:

@@ -18,9 +18,40 @@ def run_cli(*args: str, cwd=None) -> subprocess.CompletedProcess:
                           cwd=cwd, timeout=300)
 
 
+# the shared runs' users, each run's as one xdist unit ("--dist loadgroup" in pyproject.toml):
+# spread over both workers, the second would wait, idle, for the first to make the run
+SHARED_RUNS = ("long_study", "full_study")
+
+
+def pytest_collection_modifyitems(config, items):
+    """Longest first, so that on xdist's workers nothing long starts last and holds the suite
+    up: the long study's users, the full study's, then the items marked slow, then the rest
+    as collected (a deterministic order: every worker must collect the same)."""
+    def rank(item):
+        shared = [name for name in SHARED_RUNS if name in item.fixturenames]
+        if shared:
+            item.add_marker(pytest.mark.xdist_group(shared[0]))
+            return SHARED_RUNS.index(shared[0])
+        return len(SHARED_RUNS) + (item.get_closest_marker("slow") is None)
+
+    items.sort(key=rank)
+
+
 @pytest.fixture
 def cli():
     return run_cli
+
+
+# ``python -c SCHEDULER_TIMEOUT SECONDS ARGS...``: ``simulate ARGS...`` in a fresh process with the
+# sweep's scheduler timeout at SECONDS (its default, 10 s, would only make a test wait longer
+# for the same give-up)
+SCHEDULER_TIMEOUT = """
+import runpy, sys
+import simulate.sweep
+simulate.sweep.SCHEDULER_TIMEOUT_S = float(sys.argv[1])
+sys.argv = ["simulate", *sys.argv[2:]]
+runpy.run_module("simulate.cli", run_name="__main__")
+"""
 
 
 @pytest.fixture(scope="session")

@@ -12,9 +12,9 @@ def test_rhs_benchmark_runs_and_compares_the_same_numbers():
     assert all(r["driftlab"] > 0 and r["baseline"] > 0 and r["ratio"] > 0 for r in results)
 
 
-@pytest.mark.slow
 def test_study_benchmark_times_recording_against_the_same_runs_in_memory():
-    (row,) = study.recording_cost(quick=True)
+    (row,) = study.recording_cost(quick=True, models=["pendulum"])  # the same code as every model's
+    assert row["benchmark"] == "default study, 13 runs, end to end"
     assert row["unit"] == "s" and row["driftlab"] > 0 and row["baseline"] > 0
 
 

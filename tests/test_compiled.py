@@ -85,20 +85,22 @@ def test_same_steps_and_states_as_scipy(model_name, formulation_name):
     np.testing.assert_allclose(compiled.rows, reference.rows, rtol=1e-9, atol=1e-9)
 
 
-RK_METHODS = [pytest.param("RK45"), pytest.param("DOP853"),
-              pytest.param("RK23", marks=pytest.mark.slow)]  # RK23: 14,000 to 148,000 steps a model, 4 to 50 s
+RK_METHODS = ["RK45", "DOP853", "RK23"]
+# RK23 at rtol 1e-10 takes up to 14,000 steps a simulated second: over 0.5 s it takes 900 to
+# 6,900 steps a model, more than RK45 over 20 s (336 to 5,939)
+HORIZON = {"RK45": 20.0, "DOP853": 20.0, "RK23": 0.5}
 
 
 @pytest.mark.parametrize("method", RK_METHODS)
 @pytest.mark.parametrize("model_name", list(MODELS))
 def test_identical_steps_on_both_backends(model_name, method):
     """Issue 12's "identical steps on both backends", for every explicit method both have
-    on every model: every step recorded over 20 s at rtol 1e-10 (atol 1e-13), the two
+    on every model: every step recorded over 20 s (RK23: 0.5 s) at rtol 1e-10 (atol 1e-13), the two
     backends take the same steps, max |dt| <= 1e-12 over the step times and max |dx| <=
     1e-10 over the states (measured: 0, bit for bit, on the chaotic double pendulum too).
     The scipy backend's steppers do CyRK's floating-point operations and both right-hand
     sides do the same ones (docs/compiled.md)."""
-    every_step = dict(model=model_name, method=method, **TIGHT)
+    every_step = dict(model=model_name, method=method, **(TIGHT | {"duration": HORIZON[method]}))
     reference = simulate(Run(backend="scipy", **every_step))
     compiled = simulate(Run(backend="cyrk", **every_step))
     assert compiled.status == reference.status == "ok"
@@ -106,7 +108,7 @@ def test_identical_steps_on_both_backends(model_name, method):
     assert compiled.stats["nfev"] == reference.stats["nfev"]
     assert compiled.rows.shape == reference.rows.shape == (reference.stats["steps"] + 1, len(reference.fields))
     assert reference.rows[1, 0] == compiled.rows[1, 0]  # the shared first step
-    assert reference.rows[-1, 0] == compiled.rows[-1, 0] == 20.0
+    assert reference.rows[-1, 0] == compiled.rows[-1, 0] == HORIZON[method]
     states = slice(1, 1 + 2 * len(MODELS[model_name].coordinates))
     assert np.max(np.abs(compiled.rows[:, 0] - reference.rows[:, 0])) <= 1e-12
     assert np.max(np.abs(compiled.rows[:, states] - reference.rows[:, states])) <= 1e-10

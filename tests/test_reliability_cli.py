@@ -257,6 +257,9 @@ def test_an_atol_that_ida_cannot_honour_is_refused_up_front(formulation, tmp_pat
 
 # -- item 20 and issue 14 item 1: no recording lost by accident -----------------------------------------
 
+SMALL = ("--models", "pendulum,vehicle")  # with small_study: the source's two models (15 runs), not all seven
+
+
 @pytest.fixture
 def small_study(monkeypatch):
     monkeypatch.setattr(study, "RTOL_LADDER", (1e-4,))
@@ -269,19 +272,19 @@ def listing(folder):
 
 def test_a_study_rerun_replaces_its_folder_as_a_whole(small_study, tmp_path, capsys):
     out = tmp_path / "recordings" / "study"
-    assert main(capsys, simulate_cli, "study", "--out", out)[0] == 0
+    assert main(capsys, simulate_cli, "study", *SMALL, "--out", out)[0] == 0
     first = listing(out)
-    assert main(capsys, simulate_cli, "study", "--out", out)[0] == 0
+    assert main(capsys, simulate_cli, "study", *SMALL, "--out", out)[0] == 0
     assert listing(out) == first  # no ...failed.mcap added by the second study
     assert not any(".failed." in name for name in first)
-    expected = {filename for _, filename in study.study_runs()}
+    expected = {filename for _, filename in study.study_runs(["pendulum", "vehicle"])}
     assert {name for name in first if name.endswith(".mcap")} == expected
     assert listing(tmp_path / "recordings") == ["study"]  # nothing left beside it
 
 
 def test_an_interrupted_study_leaves_the_previous_one_as_it_was(small_study, tmp_path, capsys, monkeypatch):
     out = tmp_path / "study"
-    assert main(capsys, simulate_cli, "study", "--out", out)[0] == 0
+    assert main(capsys, simulate_cli, "study", *SMALL, "--out", out)[0] == 0
     before = {name: (out / name).read_bytes() for name in listing(out)}
     runs = []
 
@@ -293,7 +296,7 @@ def test_an_interrupted_study_leaves_the_previous_one_as_it_was(small_study, tmp
         return record(run, path, **(kwargs | {"on_progress": ctrl_c} if len(runs) == 3 else kwargs))
 
     monkeypatch.setattr(simulate_cli, "record", interrupted_third)
-    code, _, err = main(capsys, simulate_cli, "study", "--out", out, "--workers", "1")  # (record is patched here)
+    code, _, err = main(capsys, simulate_cli, "study", *SMALL, "--out", out, "--workers", "1")  # (record is patched here)
     assert code == 130 and "Traceback" not in err
     assert {name: (out / name).read_bytes() for name in listing(out)} == before
     assert listing(tmp_path) == ["study"]

@@ -15,6 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import SCHEDULER_TIMEOUT
 
 import analyze
 from simulate import Run, record, sweep
@@ -221,11 +222,14 @@ def silent_listener():
 def test_a_scheduler_that_never_answers_is_given_up_on_within_the_timeout(tmp_path, silent_listener):
     address, accepted = silent_listener
     out = tmp_path / "out"
-    result = sweep_cli(write_config(tmp_path, QUICK), out, "--scheduler", address, timeout=60)
+    config = write_config(tmp_path, QUICK)
+    # the scheduler timeout at 1 s (default 10 s): the same give-up, sooner
+    result = subprocess.run([PYTHON, "-c", SCHEDULER_TIMEOUT, "1", "sweep", str(config), "--out", str(out),
+                             "--scheduler", address], capture_output=True, text=True, timeout=60)
     assert accepted  # the sweep did get through to the listener
     assert result.returncode == 2, result.stderr
     assert len(result.stderr.strip().splitlines()) == 1 and "Traceback" not in result.stderr, result.stderr
-    assert f"cannot reach the Dask scheduler {address!r}" in result.stderr and "no answer" in result.stderr
+    assert f"cannot reach the Dask scheduler {address!r}: no answer within 1 s" in result.stderr, result.stderr
     assert not out.exists()
 
 

@@ -11,6 +11,7 @@ import sys
 import time
 
 import pytest
+from conftest import SCHEDULER_TIMEOUT
 
 import analyze
 from simulate import UsageError, sweep
@@ -28,11 +29,14 @@ duration = 5
 VICTIM = "pendulum_projection_RK45_rtol1e-04_v0=4.mcap"  # the point the test hook kills
 
 
-def run_sweep_cli(tmp_path, config: str, *args: str, env: dict | None = None, name="sweep.toml"):
+def run_sweep_cli(tmp_path, config: str, *args: str, env: dict | None = None, name="sweep.toml",
+                  timeout_s: float | None = None):
+    """``simulate sweep`` in a fresh process; ``timeout_s``: its scheduler timeout (default 10 s)."""
     path = tmp_path / name
     path.write_text(config)
-    return subprocess.run([sys.executable, "-m", "simulate.cli", "sweep", str(path), "--out", str(tmp_path / "out"),
-                           *args], capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
+    program = ["-m", "simulate.cli"] if timeout_s is None else ["-c", SCHEDULER_TIMEOUT, str(timeout_s)]
+    return subprocess.run([sys.executable, *program, "sweep", str(path), "--out", str(tmp_path / "out"), *args],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
 
 
 def index(tmp_path) -> dict[str, dict]:
@@ -84,8 +88,8 @@ def test_bad_config_exits_2_with_one_line_and_nothing_written(tmp_path, config, 
 
 
 def test_an_unreachable_scheduler_is_bad_input_and_nothing_is_written(tmp_path):
-    port = _free_port()  # nobody listens there
-    result = run_sweep_cli(tmp_path, GRID, "--scheduler", f"tcp://127.0.0.1:{port}")
+    port = _free_port()  # nobody listens there: distributed retries until the timeout (1 s here)
+    result = run_sweep_cli(tmp_path, GRID, "--scheduler", f"tcp://127.0.0.1:{port}", timeout_s=1)
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert "cannot reach the Dask scheduler" in result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.toml"]
