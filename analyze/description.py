@@ -19,6 +19,7 @@ import json
 import re
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from functools import lru_cache
 
 from analyze.expressions import Expression, ExpressionError, parse
 
@@ -147,11 +148,21 @@ class Description:
 def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
     """Read and check a description (JSON text or the parsed object) against the state
     topic's ``fields``."""
-    if isinstance(source, str):
-        try:
-            source = json.loads(source)
-        except (ValueError, RecursionError) as error:
-            raise DescriptionError("description", f"not JSON ({error})") from None
+    if isinstance(source, str):  # a study's runs of one model carry the same text: parsed once (it is immutable)
+        return _described(source, tuple(fields))
+    return _describe(source, fields)
+
+
+@lru_cache(maxsize=64)
+def _described(text: str, fields: tuple[str, ...]) -> Description:
+    try:
+        source = json.loads(text)
+    except (ValueError, RecursionError) as error:
+        raise DescriptionError("description", f"not JSON ({error})") from None
+    return _describe(source, fields)
+
+
+def _describe(source: Mapping, fields: Sequence[str]) -> Description:
     reader = _Reader(source)
     if reader.text("schema") != SCHEMA:
         raise DescriptionError("description.schema", f"unknown schema {source.get('schema')!r} (known: {SCHEMA})")

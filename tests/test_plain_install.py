@@ -75,13 +75,15 @@ def test_without_the_compiled_packages_every_default_run_takes_the_references(tm
 def test_the_readme_first_command_after_a_plain_install(tmp_path):
     """A fresh virtual environment, ``pip install -e .`` as the README says (no extra), then
     the README's main job on a reduced study (one model): it runs, on the compiled backend
-    where CyRK has wheels."""
+    where CyRK has wheels. ``--no-compile``: the same packages and files, without pip writing
+    the .pyc of all 7,900 installed modules ahead of time (a third of pip's CPU time here);
+    Python writes those of the modules the commands import, as they import them."""
     env_dir = tmp_path / "venv"
     venv.create(env_dir, with_pip=True)
     python = env_dir / "bin" / "python"
     env = {key: value for key, value in os.environ.items() if key not in ("PYTHONPATH", "VIRTUAL_ENV")}
-    install = subprocess.run([python, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "-e",
-                              str(ROOT)], env=env, capture_output=True, text=True, timeout=1800)
+    install = subprocess.run([python, "-m", "pip", "install", "--quiet", "--disable-pip-version-check", "--no-compile",
+                              "-e", str(ROOT)], env=env, capture_output=True, text=True, timeout=1800)
     assert install.returncode == 0, install.stderr[-3000:]
     have = subprocess.run([python, "-c", "import importlib.util as u; print([m for m in ('pytest', 'CyRK') "
                            "if u.find_spec(m)])"], env=env, capture_output=True, text=True)
