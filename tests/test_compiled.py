@@ -1,6 +1,6 @@
 """The compiled backend (``--backend cyrk``) against the scipy reference.
 
-The kernels are compiled once per process (``simulate.compiled`` keeps them) and loaded
+The kernels are compiled once per process (``simulate.kernels.templates`` keeps them) and loaded
 from numba's disk cache after the first process, so these tests share them: the first
 test to build a kernel pays its compilation (seconds without a cache), the rest reuse it.
 """
@@ -14,11 +14,12 @@ import pytest
 
 pytest.importorskip("CyRK")  # a dependency where CyRK has wheels (x86-64 Linux: CI runs these)
 
-from simulate import Run, compiled, compiled_ir, simulate  # noqa: E402
+from simulate import Run, simulate  # noqa: E402
 from simulate.backends import cyrk_backend, scipy_ivp  # noqa: E402
 from simulate.errors import UsageError  # noqa: E402
 from simulate.formulations import FORMULATIONS  # noqa: E402
-from simulate.kernel_abi import control_block, kernel_args  # noqa: E402
+from simulate.kernels import llvm, templates  # noqa: E402
+from simulate.kernels.abi import control_block, kernel_args  # noqa: E402
 from simulate.models import MODELS  # noqa: E402
 
 PAIRS = [(model, formulation) for model in ("pendulum", "vehicle")
@@ -43,7 +44,7 @@ def _call_kernel(compiler, model, formulation, t, y):
 # numba's acceleration and baumgarte too: the backend falls back on them for a model
 # whose functions llvmlite's translation does not know (tests/test_compiled_ir.py)
 KERNELS = [(model, formulation, compiler) for model in MODELS for formulation in cyrk_backend.FORMULATIONS
-           for compiler in ("backend", "numba") if compiler == "backend" or formulation in compiled_ir.FORMULATIONS]
+           for compiler in ("backend", "numba") if compiler == "backend" or formulation in llvm.FORMULATIONS]
 
 
 @pytest.mark.parametrize("model_name,formulation_name,compiler_name", KERNELS)
@@ -55,9 +56,9 @@ def test_kernel_is_the_formulations_rhs(model_name, formulation_name, compiler_n
     values = {prm.name: prm.default * 1.3 + 0.1 for prm in model.parameters}
     formulation = FORMULATIONS[formulation_name](model, model.parameter_vector(values),
                                                  **OPTIONS.get(formulation_name, {}))
-    compiler = compiled if compiler_name == "numba" else cyrk_backend.compiler(formulation)
+    compiler = templates if compiler_name == "numba" else cyrk_backend.compiler(formulation)
     if compiler_name == "backend":  # every built-in model is translated, so a run needs no numba
-        assert compiler is (compiled_ir if formulation_name in compiled_ir.FORMULATIONS else compiled)
+        assert compiler is (llvm if formulation_name in llvm.FORMULATIONS else templates)
     rng = np.random.default_rng(6)
     for _ in range(20):
         t, y = rng.uniform(0, 10), rng.normal(size=2 * len(model.coordinates))
@@ -178,8 +179,8 @@ def test_cli_records_with_the_compiled_backend(cli, tmp_path):
 
 def test_a_second_process_loads_the_kernel_from_the_cache():
     # the kernel is a copy of one template with its own name, not a closure: a closure's
-    # cache key would change in every process (see simulate.compiled)
-    script = ("from simulate.compiled import rhs_address, _kernels; from simulate.models import MODELS;"
+    # cache key would change in every process (see simulate.kernels.templates)
+    script = ("from simulate.kernels.templates import rhs_address, _kernels; from simulate.models import MODELS;"
               "rhs_address(MODELS['vehicle'], 'baumgarte'); print(_kernels[('vehicle', 'baumgarte')].cache_hits)")
     hits = [subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout.strip()
             for _ in range(2)]

@@ -1,4 +1,4 @@
-"""``simulate.compiled_ir``: the right-hand side and rows compiled by llvmlite from the
+"""``simulate.kernels.llvm``: the right-hand side and rows compiled by llvmlite from the
 model's generated functions, and CyRK's C API reached without importing CyRK.
 
 Its right-hand sides are checked bit for bit against the Python formulations on every
@@ -18,11 +18,12 @@ import pytest
 
 pytest.importorskip("CyRK")  # a dependency where CyRK has wheels (x86-64 Linux: CI runs these)
 
-from simulate import Run, compiled, compiled_ir, simulate  # noqa: E402
+from simulate import Run, simulate  # noqa: E402
 from simulate.backends import cyrk_api, cyrk_backend  # noqa: E402
 from simulate.errors import UsageError  # noqa: E402
 from simulate.formulations import FORMULATIONS  # noqa: E402
-from simulate.kernel_abi import control_block, kernel_args  # noqa: E402
+from simulate.kernels import llvm, templates  # noqa: E402
+from simulate.kernels.abi import control_block, kernel_args  # noqa: E402
 from simulate.models import loader  # noqa: E402
 
 RHS = ctypes.CFUNCTYPE(None, ctypes.c_void_p, ctypes.c_double, ctypes.c_void_p, ctypes.c_void_p)
@@ -55,7 +56,7 @@ def _declaration(tmp_path, name: str, forces: str):
 def _rhs_mismatches(model, formulation_name: str, states: np.ndarray) -> int:
     options = {"omega": 3.5, "zeta": 0.7} if formulation_name == "baumgarte" else {}
     formulation = FORMULATIONS[formulation_name](model, model.parameter_vector({}), **options)
-    kernel, control = RHS(compiled_ir.rhs_address(model, formulation_name)), control_block()
+    kernel, control = RHS(llvm.rhs_address(model, formulation_name)), control_block()
     args = kernel_args(formulation, control)
     mismatches = 0
     for t, y in zip(np.linspace(0, 5, len(states)), states):
@@ -71,7 +72,7 @@ def test_conditionals_powers_and_atan2_are_python_bit_for_bit(tmp_path):
     # y**5 and (x*x)**(3/2) are libm's pow, as in Python
     model = _declaration(tmp_path, "odd-forces", "[sp.Piecewise((-vx, vx > 0), (-vy**5, True)), "
                                                  "mass * g + sp.atan2(vy, vx) * (x**2 + 0.1)**sp.Rational(3, 2)]")
-    assert compiled_ir.compiles(model, "acceleration")
+    assert llvm.compiles(model, "acceleration")
     states = np.random.default_rng(3).normal(size=(40, 4))
     assert _rhs_mismatches(model, "acceleration", states) == 0
     assert _rhs_mismatches(model, "baumgarte", states) == 0
@@ -81,11 +82,11 @@ def test_a_model_it_cannot_translate_runs_compiled_by_numba(tmp_path):
     # max() is not among what the translation knows: the backend compiles that model
     # with numba, and the run takes scipy's steps as every compiled run does
     model = _declaration(tmp_path, "max-forces", "[-sp.Max(vx, 0), mass * g]")
-    assert not compiled_ir.compiles(model, "acceleration")
+    assert not llvm.compiles(model, "acceleration")
     formulation = FORMULATIONS["acceleration"](model, model.parameter_vector({}))
-    assert cyrk_backend.compiler(formulation) is compiled
-    with pytest.raises(compiled_ir.Untranslatable, match="max"):
-        compiled_ir.rhs_address(model, "acceleration")
+    assert cyrk_backend.compiler(formulation) is templates
+    with pytest.raises(llvm.Untranslatable, match="max"):
+        llvm.rhs_address(model, "acceleration")
     run = dict(model=str(tmp_path / "max-forces.py"), rtol=1e-10, atol=1e-12, duration=3.0)
     reference, fast = simulate(Run(backend="scipy", **run)), simulate(Run(backend="cyrk", **run))
     assert fast.status == reference.status == "ok" and fast.stats["steps"] == reference.stats["steps"]
@@ -93,9 +94,9 @@ def test_a_model_it_cannot_translate_runs_compiled_by_numba(tmp_path):
 
 
 def _load_in_a_fresh_process(cache: str) -> str:
-    script = ("from simulate import compiled_ir; from simulate.models import MODELS;"
-              "compiled_ir.rhs_address(MODELS['vehicle'], 'baumgarte');"
-              "print(compiled_ir._kernels[('vehicle', 'baumgarte')].from_cache)")
+    script = ("from simulate.kernels import llvm; from simulate.models import MODELS;"
+              "llvm.rhs_address(MODELS['vehicle'], 'baumgarte');"
+              "print(llvm._kernels[('vehicle', 'baumgarte')].from_cache)")
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
                           env=os.environ | {loader.CACHE_ENV: cache})
     return done.stdout.strip()

@@ -1,5 +1,5 @@
 """``projection`` on the compiled backend (``--backend cyrk``): driftlab's own compiled RK45
-loop with the projection after every step (``simulate.compiled_projection``), against the
+loop with the projection after every step (``simulate.kernels.projection``), against the
 scipy backend's Python loop, which is derived separately (scipy's ``OdeSolver`` stepping,
 ``formulations.projection`` in numpy).
 

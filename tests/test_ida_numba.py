@@ -1,7 +1,7 @@
 """``--backend ida-numba``: IDA with ggl's and velocity's residual compiled by numba,
 against the Python residual and the ``ida`` backend.
 
-The kernels are compiled once per process (``simulate.compiled`` keeps them) and loaded
+The kernels are compiled once per process (``simulate.kernels.templates`` keeps them) and loaded
 from numba's disk cache after the first process; the first test to build one pays its
 compilation (a second or two per model and formulation).
 """
@@ -19,7 +19,7 @@ pytest.importorskip("numba")  # a dependency of driftlab (CI runs these)
 from analyze.text import number  # noqa: E402
 from simulate import Run, simulate  # noqa: E402
 from simulate.backends import ida_numba  # noqa: E402
-from simulate.compiled import dae_residual_function  # noqa: E402
+from simulate.kernels.templates import dae_residual_function  # noqa: E402
 from simulate.errors import Interrupted, UsageError  # noqa: E402
 from simulate.formulations import FORMULATIONS  # noqa: E402
 from simulate.models import MODELS, get_model  # noqa: E402
@@ -208,7 +208,7 @@ def test_a_formulation_it_does_not_compile_is_refused():
     with pytest.raises(UsageError, match="is an explicit ODE, which backend 'ida-numba' does not integrate"):
         check(Run(formulation="acceleration", backend="ida-numba"))
 
-    class Index3(FORMULATIONS["velocity"]):  # a DAE formulation simulate.compiled has no residual for
+    class Index3(FORMULATIONS["velocity"]):  # a DAE formulation simulate.kernels.templates has no residual for
         name = "index-3"
 
     with pytest.raises(UsageError, match="^backend 'ida-numba' has no compiled formulation 'index-3' "

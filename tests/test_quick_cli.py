@@ -33,7 +33,7 @@ def test_a_run_imports_what_it_needs(tmp_path):
 
 def test_a_compiled_run_loads_neither_numba_nor_scipy(tmp_path):
     """A cyrk run of acceleration compiles its right-hand side with llvmlite
-    (simulate.compiled_ir) and reaches CyRK's solver through ctypes, so neither numba nor
+    (simulate.kernels.llvm) and reaches CyRK's solver through ctypes, so neither numba nor
     CyRK's package (which imports numba) nor scipy loads; velocity-naive's least squares
     is compiled by numba."""
     pytest.importorskip("CyRK")

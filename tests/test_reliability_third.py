@@ -86,9 +86,9 @@ def test_a_kernel_file_put_in_anothers_place_is_not_loaded(tmp_path):
     """Each kernel's file is checked against a hash of its own name's key and its code: the
     machine code of another kernel (valid in itself) under a kernel's name is compiled afresh."""
     pytest.importorskip("llvmlite")
-    script = ("from simulate import compiled_ir; from simulate.models import MODELS;"
-              "compiled_ir.rhs_address(MODELS['pendulum'], {formulation!r});"
-              "print(compiled_ir._kernels[('pendulum', {formulation!r})].from_cache)")
+    script = ("from simulate.kernels import llvm; from simulate.models import MODELS;"
+              "llvm.rhs_address(MODELS['pendulum'], {formulation!r});"
+              "print(llvm._kernels[('pendulum', {formulation!r})].from_cache)")
     cache = tmp_path / "cache"
     for formulation in ("baumgarte", "acceleration"):
         done = python(script.format(formulation=formulation), DRIFTLAB_CACHE=str(cache))
