@@ -43,30 +43,14 @@ FIXED_STEP = [name for name, cls in FORMULATIONS.items() if cls.kind == "step"]
 DIAGNOSED_ONLY = ("velocity-naive", {})  # stops at its first evaluation: one run shows the diagnosis
 
 
-def fast_backend(formulation: str) -> str | None:
-    """The compiled backend that takes a formulation's reference steps, where its packages
-    are installed; None: the default rule's choice (which is already ``cyrk`` for
-    acceleration and baumgarte). numba for the fixed-step formulations (the same steps as
-    Python), ``cyrk`` for projection (scipy's steps on a compiled loop), ``ida-numba`` for
-    the DAEs (IDA with the residual compiled); docs/benchmarks.md has what it saves."""
-    from simulate.backends import installed
-
-    cls = FORMULATIONS[formulation]
-    if not installed("numba"):
-        return None
-    if cls.kind == "step":
-        return "numba"
-    if cls.kind == "dae":
-        return "ida-numba"
-    return "cyrk" if cls.corrects_state else None
-
-
 def study_runs(models: list[str] | None = None) -> list[tuple[Run, str]]:
     """The study's runs over ``models`` (names or model files; default every built-in), each
     with its file name (``Run.base_filename``: every run of the study has its model's horizon,
     so the folder needs no ``_duration=``); atol follows rtol."""
+    from simulate.backends import fastest_backend  # the long study's rule too: one rule, from the registry
+
     runs = []
-    backends = {name: fast_backend(name) for name in FORMULATIONS}
+    backends = {name: fastest_backend(cls) for name, cls in FORMULATIONS.items()}
     names = models or list(MODELS)
     for model_name, model in zip(names, distinct_models(names, "--models")):
         duration = HORIZONS.get(model.name, model.default_duration)
@@ -75,11 +59,11 @@ def study_runs(models: list[str] | None = None) -> list[tuple[Run, str]]:
                 continue
             for rtol in RTOL_LADDER[:1] if (formulation, options) == DIAGNOSED_ONLY else RTOL_LADDER:
                 run = Run(model=model_name, formulation=formulation, formulation_options=options, rtol=rtol,
-                          duration=duration, backend=backends.get(formulation))
+                          duration=duration, backend=backends[formulation])
                 runs.append((run, run.base_filename()))
         for formulation in FIXED_STEP:
             if not FORMULATIONS[formulation].refusal(model):
-                run = Run(model=model_name, formulation=formulation, duration=duration, backend=backends.get(formulation))
+                run = Run(model=model_name, formulation=formulation, duration=duration, backend=backends[formulation])
                 runs.append((run, run.base_filename()))
     return runs
 

@@ -108,8 +108,9 @@ def default_backend(model, formulation_class, method: str | None) -> str:
 
 
 def fastest_backend(formulation_class) -> str:
-    """The long study's choice: the first compiled backend of the formulation's kind that
-    takes it by its default method (installed, and running it), otherwise the reference."""
+    """The studies' choice (``simulate study`` and ``--long``, one rule): the first compiled
+    backend of the formulation's kind that takes it by its default method (installed, and
+    running it: its reference steps, docs/benchmarks.md), otherwise the reference."""
     for backend in BACKENDS.of_kind(formulation_class.kind):
         if backend.compiled:
             try:

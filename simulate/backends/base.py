@@ -5,7 +5,7 @@ subclass per backend module.
 A backend integrates a formulation of one ``kind`` ("ode", "dae" or "step") by one of its
 ``methods``, handing the samples to a sink as it computes them. What it can and cannot
 run is declared here, so that the run's validation (``refuse``), the command line's
-``--backend`` choices and help, the default-backend rule and the long study's choice
+``--backend`` choices and help, the default-backend rule and the studies' choice
 are all read from the same place (``simulate.backends.BACKENDS``). A backend module
 imports its integrator (scipy, SUNDIALS, a compiler) only inside ``solve``: the
 declarations are read by ``simulate --help``, which loads no integrator.
@@ -75,7 +75,7 @@ class Backend:
     # the formulations it runs (None: every one of its kind); a compiled backend reads them
     # from the formulations' declared kernels (formulations.base.Kernels), as a property
     formulations: ClassVar[tuple[str, ...] | None] = None
-    compiled: ClassVar[bool] = False  # compiled kernels: the long study's choice where one takes the formulation
+    compiled: ClassVar[bool] = False  # compiled kernels: the studies' choice where one takes the formulation
     reference: ClassVar[bool] = False  # the default for its kind (one per kind)
     packages: ClassVar[tuple[str, ...]] = ()  # the packages (import names) it needs, checked without importing them
     atol_range: ClassVar[tuple[float, float]] = ATOL_RANGE
