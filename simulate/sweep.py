@@ -61,12 +61,6 @@ OPTIONS = {opt.name: opt for cls in FORMULATIONS.values() for opt in cls.options
 LOST_TWICE = "worker lost twice"
 SCHEDULER_LOST = "lost with the Dask scheduler (rerun the sweep to resume)"
 SCHEDULER_TIMEOUT_S = 10  # to connect to a Dask scheduler and hear from it
-# Test hook: a worker about to compute the point with this file name kills its own process
-# (SIGKILL), as an out-of-memory killer or a lost node would. With KILL_ONCE_ENV naming a
-# marker file, it does so only while that file does not exist (and creates it first).
-# Set them before the first sweep of a process: local workers fork from a server that
-# keeps the environment it started with.
-KILL_ENV, KILL_ONCE_ENV = "DRIFTLAB_SWEEP_TEST_KILL", "DRIFTLAB_SWEEP_TEST_KILL_ONCE"
 INDEX_EVERY_S = 1.0  # the index is rewritten at most this often while points complete
 
 
@@ -235,7 +229,6 @@ def record_point(run: Run, file: str) -> tuple[dict, bytes]:
     """Compute one point (on a worker): its outcome and its recording's bytes."""
     global _point_folder
     quiet_numerics()  # a worker is a process of its own: the command's filter is not its
-    _test_kill_hook(file)
     with tempfile.TemporaryDirectory(prefix="driftlab-sweep-") as folder:
         _point_folder = folder  # for _exit_with_the_sweep to remove
         path = Path(folder) / file
@@ -244,17 +237,6 @@ def record_point(run: Run, file: str) -> tuple[dict, bytes]:
         except Exception as error:  # anything else is this point's failure, not the sweep's
             return _failed(f"{type(error).__name__}: {error}")
         return {"status": outcome.status, "reason": outcome.reason, "stats": outcome.stats}, path.read_bytes()
-
-
-def _test_kill_hook(file: str) -> None:
-    if os.environ.get(KILL_ENV) != file:
-        return
-    marker = os.environ.get(KILL_ONCE_ENV)
-    if marker:
-        if os.path.exists(marker):
-            return
-        Path(marker).touch()
-    os.kill(os.getpid(), signal.SIGKILL)
 
 
 # ---------------------------------------------------------------- running a sweep

@@ -9,6 +9,7 @@ import socket
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 import pytest
 
@@ -26,6 +27,16 @@ v0 = [1.0, 4.0]
 duration = 5
 """
 VICTIM = "pendulum_projection_RK45_rtol1e-04_v0=4.mcap"  # the point the test hook kills
+KILL_HOOK = Path(__file__).with_name("sweep_kill")  # its sitecustomize.py: the hook, which simulate knows nothing of
+
+
+def killing(point: str, once: Path | None = None) -> dict[str, str]:
+    """The environment in which a sweep's worker about to compute ``point`` kills its own
+    process (tests/sweep_kill/sitecustomize.py); with ``once``, only while that file does
+    not exist. The sweep's processes start with it, so its workers import the hook."""
+    path = os.pathsep.join(filter(None, [str(KILL_HOOK), os.environ.get("PYTHONPATH")]))
+    return {"PYTHONPATH": path, "DRIFTLAB_TEST_KILL_POINT": point,
+            **({"DRIFTLAB_TEST_KILL_POINT_ONCE": str(once)} if once else {})}
 
 
 def run_sweep_cli(tmp_path, config: str, *args: str, env: dict | None = None, name="sweep.toml"):
@@ -173,7 +184,7 @@ def test_a_failed_point_is_recorded_as_failed_and_the_rest_go_on(tmp_path):
 def test_a_killed_local_worker_costs_one_retry(tmp_path):
     marker = tmp_path / "killed-once"
     result = run_sweep_cli(tmp_path, GRID, "--workers", "2",
-                           env={sweep.KILL_ENV: VICTIM, sweep.KILL_ONCE_ENV: str(marker)})
+                           env=killing(VICTIM, once=marker))
     assert result.returncode == 0, result.stderr
     assert marker.exists()  # the hook did kill a worker
     entries = index(tmp_path)
@@ -182,7 +193,7 @@ def test_a_killed_local_worker_costs_one_retry(tmp_path):
 
 
 def test_a_point_that_kills_its_worker_twice_is_marked_failed(tmp_path):
-    result = run_sweep_cli(tmp_path, GRID, "--workers", "2", env={sweep.KILL_ENV: VICTIM})
+    result = run_sweep_cli(tmp_path, GRID, "--workers", "2", env=killing(VICTIM))
     assert result.returncode == 3, result.stderr
     entries = index(tmp_path)
     assert entries.pop(VICTIM)["reason"] == sweep.LOST_TWICE
@@ -221,7 +232,7 @@ def dask_cluster(tmp_path_factory, request):
     dask = os.path.join(os.path.dirname(sys.executable), "dask")
     address = f"tcp://127.0.0.1:{_free_port()}"
     env = {**os.environ, "DASK_DISTRIBUTED__SCHEDULER__ALLOWED_FAILURES": "0",
-           "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0", sweep.KILL_ENV: VICTIM}
+           "DASK_DISTRIBUTED__SCHEDULER__WORKER_SATURATION": "1.0", **killing(VICTIM)}
     processes = []
     request.addfinalizer(lambda: [_stop(p) for p in reversed(processes)])
 
