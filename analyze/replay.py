@@ -17,8 +17,9 @@ formulation; ``<name>`` the geometry's names)::
 
 Everything that changes with time is sent with ``send_columns`` on the ``sim_time``
 duration timeline, a block of samples per call (never one ``log`` per row); style (colours,
-radii, series names) is logged once, statically. The same functions serve the live stream of
-``simulate ... --rerun`` (``simulate/live.py``), block by block as the run is computed.
+radii, series names) is logged once, statically. The live stream of ``simulate ... --rerun``
+(``simulate/live.py``) draws the same way through the public ``new_stream``, ``RunStream``
+(one run, block by block as it is computed) and ``check_rrd_path``.
 
 A scene view per mechanism (``mechanism_key``): a planar model is drawn with the 2D
 archetypes in a 2D view, a spatial one (points of three formulas, z up) with Points3D,
@@ -272,6 +273,45 @@ def scene_bounds(size: float, extents) -> tuple[np.ndarray, np.ndarray]:
     return (np.min([low for low, _ in extents], axis=0) - margin, np.max([high for _, high in extents], axis=0) + margin)
 
 
+def new_stream() -> rr.RecordingStream:
+    """A Rerun recording stream of driftlab's (its application id), neither the default nor
+    the thread's: a replay's or a live run's, with sinks of the caller's choosing."""
+    return rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
+
+
+class RunStream:
+    """One run sent to ``rec`` block by block as its samples come, drawn as a replay draws it
+    (the live stream of ``simulate ... --rerun``, ``simulate/live.py``): the blueprint at once,
+    the viewer's time cursor following the newest sample; the run's style and its arrow scale
+    with the first block (set by that block's forces, then kept: a later block cannot rescale
+    what was sent); each block with ``send_columns``."""
+
+    def __init__(self, rec: rr.RecordingStream, description: Description, label: str,
+                 parameters: Mapping[str, float], metadata: Mapping[str, str] | None = None):
+        self.rec, self.description, self.label = rec, description, label
+        self.name = safe_name(label)  # its entity paths: /scene/<name>/..., /plots/<quantity>/<name>
+        self.parameters, self.metadata = dict(parameters), dict(metadata or {})
+        self._scale: float | None = None
+        self._previous: dict[str, np.ndarray] | None = None
+        rec.send_blueprint(blueprint([(description, self.name)], play_state="following"))
+
+    def send(self, data: Mapping[str, np.ndarray]) -> None:
+        """Send a block of samples (``data``: column -> array, ``t`` included), in pieces of
+        ``BLOCK_ROWS``."""
+        n = len(data["t"])
+        if not n:
+            return
+        if self._scale is None:
+            self._scale = arrow_scale(mechanism_size(self.description, self.parameters, data),
+                                      typical_force(self.description, self.parameters, data))
+            log_run_style(self.rec, self.description, self.name, color(0), self.parameters, self._scale,
+                          self.metadata, f"{self.label} (live)")
+        for start in range(0, n, BLOCK_ROWS):
+            self._previous = send_block(self.rec, self.description, self.name,
+                                        {key: value[start:start + BLOCK_ROWS] for key, value in data.items()},
+                                        self.parameters, self._scale, self._previous)
+
+
 def send_recordings(rec: rr.RecordingStream, recordings: Iterable[Recording]) -> int:
     """Send every run of ``recordings`` to ``rec``, blueprint included; returns the number of
     samples. ``recordings`` is iterated twice: first for what the blueprint and the arrows
@@ -347,7 +387,7 @@ def write_rrd(recordings: Iterable[Recording], path: str | Path) -> int:
     check_rrd_path(path)
     remove_stale_temporaries(path)  # what killed replays to this path left
     with LockedTemporary(path) as temporary:  # (discarded if anything below raises)
-        rec = rr.RecordingStream(APPLICATION_ID, make_default=False, make_thread_default=False)
+        rec = new_stream()
         sink = _PipeToFile(temporary.file)
         try:
             rec.save(sink.path)
@@ -404,6 +444,8 @@ class _PipeToFile(threading.Thread):
 
 
 def check_rrd_path(path: Path) -> None:
+    """Raise ``ReplayError`` (one line, naming it) unless ``path`` can be a .rrd written here:
+    its suffix, not a folder, in a writable folder that exists."""
     if path.suffix != ".rrd":
         raise ReplayError(f"output path {str(path)!r} must end in .rrd")
     if path.is_dir():
@@ -422,9 +464,10 @@ def _rtol(recording: Recording) -> str:
 
 
 def safe_name(name: str) -> str:
+    """``name`` as one segment of an entity path (letters, digits, ``_.-``)."""
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "run"
 
 
-__all__ = ["write_rrd", "send_recordings", "send_block", "log_run_style", "blueprint", "run_names", "plotted",
+__all__ = ["write_rrd", "send_recordings", "new_stream", "RunStream", "check_rrd_path", "send_block", "log_run_style", "blueprint", "run_names", "plotted",
            "scene_entities", "mechanism_size", "typical_force", "arrow_scale", "safe_name", "ReplayError", "TIMELINE",
            "PREVIEW_SAMPLES", "mechanism_key", "view_dimensions"]

@@ -1,7 +1,7 @@
 """``simulate ... --rerun``: stream a run to a Rerun viewer while it is computed.
 
-The scene, the time series and the blueprint are ``analyze replay``'s (``analyze/replay.py``),
-sent block by block with ``send_columns`` as the run hands its recorded rows on::
+The scene, the time series and the blueprint are ``analyze replay``'s, sent block by block
+(``analyze.replay.RunStream``) as the run hands its recorded rows on::
 
     from simulate.live import LiveRerun      # imports rerun: only when --rerun is given
     parameters = {prm.name: value for prm, value in zip(prepared.model.parameters, prepared.p)}
@@ -41,17 +41,13 @@ class LiveRerun:
         # what is drawn comes from the model's description (docs/model-description.md), as in a replay
         self.description = describe(description, fields)
         self.model, self.fields, self.label = model_name, tuple(fields), run_label
-        self.name = replay.safe_name(run_label)
-        self.parameters = {prm.name: prm.default for prm in self.description.parameters} | dict(parameters or {})
-        self.metadata = dict(metadata or {})
+        parameters = {prm.name: prm.default for prm in self.description.parameters} | dict(parameters or {})
         self.samples = 0
-        self._scale: float | None = None
-        self._previous: dict[str, np.ndarray] | None = None
         self._path = None if rrd_path is None else Path(rrd_path)
         self._temporary = None if self._path is None else self._path.with_name(f".{self._path.name}.{os.getpid()}.tmp")
         if self._path is not None:
             replay.check_rrd_path(self._path)
-        self.recording = rr.RecordingStream(replay.APPLICATION_ID, make_default=False, make_thread_default=False)
+        self.recording = replay.new_stream()
         if spawn:  # the viewer, then the stream to it through a gRPC sink (and to the file)
             viewer = Path(sys.executable).with_name("rerun")  # rerun-sdk's, even if its folder is not on PATH
             rr.spawn(connect=False, recording=self.recording, executable_path=str(viewer) if viewer.exists() else None)
@@ -60,8 +56,7 @@ class LiveRerun:
             self.recording.save(self._temporary)
         else:
             raise ValueError("LiveRerun needs spawn=True or an rrd_path")
-        # "following": the viewer's time cursor stays on the newest sample as the run goes on
-        self.recording.send_blueprint(replay.blueprint([(self.description, self.name)], play_state="following"))
+        self.stream = replay.RunStream(self.recording, self.description, run_label, parameters, metadata)
 
     def write(self, rows: np.ndarray) -> None:
         """Send a block of recorded rows (shape (n, len(fields)), column order ``fields``)."""
@@ -70,16 +65,7 @@ class LiveRerun:
             raise ValueError(f"rows must have shape (n, {len(self.fields)}), got {rows.shape}")
         if not len(rows):
             return
-        data = {name: rows[:, i] for i, name in enumerate(self.fields)}
-        if self._scale is None:  # arrows are scaled by the first block's forces, then kept
-            self._scale = replay.arrow_scale(replay.mechanism_size(self.description, self.parameters, data),
-                                             replay.typical_force(self.description, self.parameters, data))
-            replay.log_run_style(self.recording, self.description, self.name, replay.color(0), self.parameters,
-                                 self._scale, self.metadata, f"{self.label} (live)")
-        for start in range(0, len(rows), replay.BLOCK_ROWS):
-            self._previous = replay.send_block(self.recording, self.description, self.name,
-                                               {k: v[start:start + replay.BLOCK_ROWS] for k, v in data.items()},
-                                               self.parameters, self._scale, self._previous)
+        self.stream.send({name: rows[:, i] for i, name in enumerate(self.fields)})
         self.samples += len(rows)
 
     def close(self, complete: bool = True) -> None:
