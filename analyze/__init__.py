@@ -8,7 +8,7 @@ topics) and measures how well each run kept its constraints.
     >>> run.description.residuals                   # what the recording says of its model
     >>> r = analyze.residuals(run)                  # t and every residual (energy as E(t) - E(0))
     >>> analyze.growth_law(r["t"], r["position_residual"]).p
-    >>> analyze.tension_error(run)["relative"]      # against the closed form (analyze.exact), where it applies
+    >>> analyze.reference_errors(run)               # per closed form its description names, where it applies
     >>> analyze.run_summary(run)                    # every metric: one entry of summary.json
     >>> analyze.write_report(analyze.load_each(["recordings/"]), "report/")   # one run in memory at a time
     >>> for block in analyze.read_blocks("long.mcap"): ...   # a chunk's samples at a time, whatever the run
@@ -16,7 +16,8 @@ topics) and measures how well each run kept its constraints.
 
 One module per job: recordings (MCAP -> Recording), description (the recorded model
 description, checked), expressions (the safe evaluator of its formulas), recomputed (them,
-recomputed), exact (a closed-form solution, where its premises hold), drift (the per-run
+recomputed), references (closed forms a description may name to compare a field with;
+exact: the pendulum's), drift (the per-run
 metrics), summary (one entry per run), figures, report (HTML, Markdown, summary.json),
 replay (Rerun), bounds (bounds files, ``analyze check``), pytest_plugin, cli. Nothing here
 is written for a model by name: what a model is comes from its recording.
@@ -32,8 +33,8 @@ _EXPORTS = {
     "analyze.recordings": ("Recording", "RecordingError", "load", "load_all", "load_each", "read_blocks"),
     "analyze.description": ("Description", "DescriptionError", "describe"),
     "analyze.recomputed": ("recomputed_residuals",),
-    "analyze.drift": ("Drift", "GrowthLaw", "cost", "drift_measures", "envelope", "exact_tension", "growth_law",
-                      "measure", "residual_check", "residual_stats", "residuals", "tension_error"),
+    "analyze.drift": ("Drift", "GrowthLaw", "cost", "drift_measures", "envelope", "growth_law", "measure",
+                      "reference_errors", "residual_check", "residual_stats", "residuals"),
     "analyze.output": ("OutputError",),
     "analyze.report": ("write_report",),
     "analyze.summary": ("run_summaries", "run_summary", "summarize"),

@@ -6,7 +6,7 @@ A bounds file is TOML, a list of ``[[bound]]`` tables (docs/bounds.md)::
     [[bound]]
     model = "crane"                 # a model's name, or "*"
     formulation = "projection"      # optional, as are method, backend and rtol
-    residual = "cable_residual"     # or "*" (every residual of the run), or "reaction_error"
+    residual = "cable_residual"     # or "*" (every residual of the run), or a reference error ("tension_error")
     max = "1e-12"                   # a number, or an expression of rtol, atol and T
     growth_max = 1.2                # optional: the growth law's exponent at most this
 
@@ -46,7 +46,9 @@ from analyze.recordings import Recording, load
 SELECTORS = ("model", "formulation", "method", "backend")  # each: a value of the run record, or "*"
 # also "options", a table: the formulation's options (the run record's "option.<name>" entries)
 EXPRESSION_NAMES = {"rtol": "rtol", "atol": "atol", "T": "duration"}  # name -> the run record's entry
-REACTION_ERROR = "reaction_error"  # max / final |reaction - reference|, where a reference applies
+# the former name of the one reference error there was (the pendulum's tension against its closed
+# form): it stands for the run's reference errors of a reaction, whatever their names
+REACTION_ERROR = "reaction_error"
 ANY = "*"
 STATUS = "status"  # the residual and quantity of the check that a run finished as expected
 
@@ -73,7 +75,7 @@ QUANTITIES = {
     "quarter_growth_min": Quantity("max |r| in the last quarter / in the first", upper=False, scaled=False, ratio=True),
     "last_quarter_min": Quantity("max |r| in the last quarter", upper=False, scaled=True, ratio=True),
 }
-REACTION_QUANTITIES = ("max", "final")  # the reaction error has no growth law and no quarters
+REFERENCE_QUANTITIES = ("max", "final")  # a reference error has no growth law and no quarters
 KEYS = (*SELECTORS, "options", "rtol", "residual", *QUANTITIES, "expect", "why", "may_match_nothing")
 
 
@@ -90,7 +92,7 @@ class Bound:
     select: tuple[tuple[str, str], ...]  # (selector, required value); absent selectors match any run
     options: tuple[tuple[str, str | float], ...]  # (formulation option, required value)
     rtols: tuple[float, ...] | None  # only runs at these tolerances; None: any
-    residual: str  # a residual's name, ANY, or REACTION_ERROR
+    residual: str  # a drift measure's name, a reference error's, ANY, or REACTION_ERROR
     limits: tuple[tuple[str, Expression | float], ...]  # (a key of QUANTITIES, its expression or number)
     expect: str  # "ok"; or "failed" for a run that must fail (nothing measured then)
     why: str
@@ -190,11 +192,11 @@ def _check_limits(where: str, expect: str, residual: str | None, keys: list[str]
             raise BoundsError(f"{where}: expect = \"failed\" takes no residual or limit (a failed run is not measured)")
         return
     if residual is None:
-        raise BoundsError(f"{where}: no 'residual' (a residual's name, \"*\", or {REACTION_ERROR!r})")
+        raise BoundsError(f"{where}: no 'residual' (a residual's name, \"*\", or a reference error's)")
     if not keys:
         raise BoundsError(f"{where}: no limit (one of {', '.join(QUANTITIES)})")
-    if residual == REACTION_ERROR and not set(keys) <= set(REACTION_QUANTITIES):
-        wrong = next(key for key in keys if key not in REACTION_QUANTITIES)
+    if residual == REACTION_ERROR and not set(keys) <= set(REFERENCE_QUANTITIES):
+        wrong = next(key for key in keys if key not in REFERENCE_QUANTITIES)
         raise BoundsError(f"{where}.{wrong}: the reaction error is bounded by max and final only")
 
 
@@ -258,7 +260,7 @@ class Check:
 
     path: Path  # the recording
     bound: Bound
-    residual: str  # the residual, REACTION_ERROR, or STATUS
+    residual: str  # the drift measure, the reference error (as the bound names it), or STATUS
     quantity: str  # a key of QUANTITIES, or STATUS
     expression: str  # the limit as written ("50 * rtol"; "ok" / "failed" for the status)
     limit: float | str  # its value for this run
@@ -322,7 +324,7 @@ def check(recordings: Iterable[Recording], bounds: list[Bound],
             continue
         drift = measure(recording)
         for bound in applicable:
-            found.setdefault(bound.where, set()).update(_measured_names(drift))
+            found.setdefault(bound.where, set()).update(_measured_names(recording, drift))
         checks.extend(check_run(recording, applicable, drift))
         del recording, drift  # before the next file is read
     for bound in bounds:
@@ -358,8 +360,25 @@ def check_run(recording: Recording, bounds: list[Bound], drift: Drift | None = N
     return [check for bound in applicable for check in _bound_checks(recording, bound, drift, quarters)]
 
 
-def _measured_names(drift: Drift) -> set[str]:
-    return set(drift.residuals) | ({REACTION_ERROR} if drift.tension_error is not None else set())
+def _measured_names(recording: Recording, drift: Drift) -> set[str]:
+    alias = {REACTION_ERROR} if _reaction_errors(recording, drift) else set()
+    return set(drift.residuals) | set(drift.references) | alias
+
+
+def _reaction_errors(recording: Recording, drift: Drift) -> list[str]:
+    """What REACTION_ERROR stands for in a run: its reference errors of a reaction."""
+    reactions = {reaction.name for reaction in recording.description.reactions}
+    return [name for name, error in drift.references.items() if error["field"] in reactions]
+
+
+def _named(bound: Bound, recording: Recording, drift: Drift) -> list[tuple[str, str]]:
+    """(name in the check, name measured) of what ``bound`` bounds in this run."""
+    if bound.residual == ANY:
+        return [(name, name) for name in drift.residuals]
+    if bound.residual == REACTION_ERROR and REACTION_ERROR not in drift.references:
+        errors = _reaction_errors(recording, drift)
+        return [(REACTION_ERROR if len(errors) == 1 else name, name) for name in errors]
+    return [(bound.residual, bound.residual)]
 
 
 def _bound_checks(recording: Recording, bound: Bound, drift: Drift, quarters: _Quarters) -> list[Check]:
@@ -369,23 +388,25 @@ def _bound_checks(recording: Recording, bound: Bound, drift: Drift, quarters: _Q
         shown = status if holds or not recording.reason else f"{status}: {recording.reason}"  # why, where it matters
         return [Check(recording.path, bound, STATUS, STATUS, bound.expect, bound.expect, shown, holds)]
     checks = []
-    for name in list(drift.residuals) if bound.residual == ANY else [bound.residual]:
-        stats = drift.tension_error if name == REACTION_ERROR else drift.residuals.get(name)
+    for label, name in _named(bound, recording, drift):
+        stats = drift.references.get(name) or drift.residuals.get(name)
         if stats is None:  # not this run's (another run the bound applies to has it)
             continue
         for key, limit in bound.limits:
             where = f"{recording.path}: {bound.where}.{key}"
+            if name in drift.references and key not in REFERENCE_QUANTITIES:
+                raise BoundsError(f"{bound.where}.{key}: {name!r} is a reference error, bounded by max and final only")
             value = limit if not isinstance(limit, Expression) else \
                 _limit_value(limit, _expression_values(recording, limit, where), where)
             measured = _measured(key, stats, lambda: quarters.of(name))
             holds = measured is not None and (measured <= value if QUANTITIES[key].upper else measured >= value)
             text = limit.text if isinstance(limit, Expression) else repr(limit)
-            checks.append(Check(recording.path, bound, name, key, text, value, measured, holds))
+            checks.append(Check(recording.path, bound, label, key, text, value, measured, holds))
     return checks
 
 
 def _measured(key: str, stats: dict, quarters) -> float | None:
-    """The value that limit ``key`` bounds, from a residual's (or the reaction error's) stats;
+    """The value that limit ``key`` bounds, from a residual's (or a reference error's) stats;
     ``quarters()``: max |r| over each quarter of the run. None where it cannot be measured."""
     if key in ("max", "final"):
         value = stats[key]
@@ -525,7 +546,7 @@ def write_junit_xml(checks: list[Check], path: str | Path) -> None:
 
 def assert_bounds(recording: Recording | str | Path, bounds: Mapping[str, object]) -> list[Check]:
     """Assert that one run keeps its bounds: ``bounds`` maps a residual (or "*", or
-    "reaction_error") to its max (a number or an expression of rtol, atol and T) or to a
+    a reference error, such as "tension_error") to its max (a number or an expression of rtol, atol and T) or to a
     table of limits ({"max": "50 * rtol", "growth_max": 1.2}). Raises AssertionError
     listing every limit exceeded; returns the checks."""
     if not isinstance(recording, Recording):

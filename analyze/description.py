@@ -70,6 +70,17 @@ class Extra:
 
 
 @dataclass(frozen=True)
+class Reference:
+    """A recorded field to be compared with a closed form (``analyze.references``)."""
+
+    name: str  # the error's name, e.g. "tension_error"
+    field: str  # the recorded field
+    closed_form: str  # the closed form's registered name, e.g. "planar_pendulum"
+    quantity: str  # what of the closed form's solution the field is compared with (default: the field's name)
+    inputs: dict[str, str]  # the closed form's input -> the model's parameter or field, where the names differ
+
+
+@dataclass(frozen=True)
 class Link:
     name: str
     start: str  # point names
@@ -117,6 +128,7 @@ class Description:
     geometry: Geometry
     measured: tuple[str, ...] = ()  # recorded fields with no formula (a simulator's own world positions)
     mechanism: str = ""  # runs of one mechanism described differently (other simulators) share it
+    references: tuple[Reference, ...] = ()  # closed forms its fields are compared with, where they apply
 
     @property
     def fields(self) -> tuple[str, ...]:
@@ -182,6 +194,8 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
             raise DescriptionError(item.key(key), f"the formula of {itself!r} names {itself!r} itself")
         return expression
 
+    residual_names = tuple(n for _, n in residuals)
+    measures = (*residual_names, *(f"{n}_drift" for item, n in extras if item.flag("conserved")))
     return Description(
         name=reader.model_name("name"), summary=reader.text("summary", ""), parameters=parameters,
         coordinates=coordinates, velocities=velocities, reactions=reactions,
@@ -191,7 +205,28 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
         units=reader.mapping("units"),
         geometry=_geometry(reader.child("geometry"), known),
         measured=measured, mechanism=reader.text("mechanism", ""),
+        references=_references(reader, fields, known, measures),
     )
+
+
+def _references(reader: _Reader, fields: Sequence[str], known: Sequence[str],
+                measures: Sequence[str]) -> tuple[Reference, ...]:
+    """The optional ``references``: each error's name is its own (no drift measure's), and it
+    names a recorded field and, for the closed form's inputs, parameters or fields."""
+    found: list[Reference] = []
+    for item in reader.items("references", required=False):
+        name = item.name("name")
+        if name in measures or name in (r.name for r in found):
+            raise DescriptionError(item.key("name"), f"{name!r} is already a drift measure's or a reference's name")
+        field = item.text("field")
+        if field not in fields or field == "t":
+            raise DescriptionError(item.key("field"), f"no recorded field {field!r}")
+        inputs = item.mapping("inputs")
+        for own, ours in inputs.items():
+            if ours not in known:
+                raise DescriptionError(f"{item.key('inputs')}.{own}", f"{ours!r} is no parameter or field")
+        found.append(Reference(name, field, item.text("closed_form"), item.text("quantity", field), inputs))
+    return tuple(found)
 
 
 def _geometry(reader: _Reader, known: Sequence[str]) -> Geometry:
@@ -337,4 +372,4 @@ _KINDS = {str: "a string", bool: "true or false", list: "a list", dict: "an obje
 
 
 __all__ = ["Description", "DescriptionError", "describe", "Geometry", "Residual", "Extra", "Reaction", "Parameter",
-           "Link", "Arrow", "SCHEMA"]
+           "Reference", "Link", "Arrow", "SCHEMA"]

@@ -6,7 +6,7 @@
     >>> analyze.residual_stats(r["position_residual"])  # {'max': ..., 'final': ..., 'rms': ...}
     >>> law = analyze.growth_law(r["t"], r["position_residual"])
     >>> law.p, law.ci, law.r2                           # |r| envelope ~ a t^p, 95% CI of p, R^2
-    >>> analyze.tension_error(run)                      # against the closed form (analyze.exact), or None
+    >>> analyze.reference_errors(run)                   # {name: {max, relative, final, field, unit}}: closed forms
     >>> analyze.residual_check(run)                     # recorded channels vs recomputed
     >>> analyze.cost(run)                               # steps, nfev, ... (wall time if recorded)
     >>> analyze.measure(run)                            # all of them at once (what the report uses)
@@ -14,7 +14,7 @@
 Every residual is recomputed from the recorded states (``analyze.residuals``), never read
 from the residual channels the simulator wrote; ``residual_check`` compares the two.
 ``residuals`` gives whole columns, for plotting; ``measure`` (behind the summary, the report,
-``tension_error`` and ``residual_check``) works through a run a block of samples at a time,
+``reference_errors`` and ``residual_check``) works through a run a block of samples at a time,
 so that a run of 10^7 samples is measured in about the memory that holds its columns.
 """
 
@@ -27,7 +27,7 @@ import numpy as np
 import pandas as pd
 from scipy.special import stdtrit
 
-from analyze import exact
+from analyze import references
 from analyze.recordings import Recording
 from analyze.recomputed import evaluate, recomputed_residuals
 
@@ -174,16 +174,12 @@ def least_squares_line(x: np.ndarray, y: np.ndarray) -> tuple[float, float, floa
     return slope, y_mean - slope * x_mean, r * r, stderr
 
 
-def exact_tension(recording: Recording, rows: slice = slice(None)) -> np.ndarray | None:
-    """The closed form's tension at the recorded times (``rows`` of them), or None where
-    the closed form does not apply (``analyze.exact.applies``)."""
-    return exact.exact_tension(recording, rows)
-
-
-def tension_error(recording: Recording) -> dict[str, float] | None:
-    """max |R - R_exact| and that relative to max |R_exact|; None where the exact solution
-    does not apply (``analyze.exact.applies``: another model, another start, g <= 0...)."""
-    return measure(recording).tension_error
+def reference_errors(recording: Recording) -> dict[str, dict]:
+    """Per reference of the run's description that applies (``analyze.references``: a closed
+    form whose premises the run meets), by the error's name: max |field - exact|, that
+    relative to max |exact|, |field - exact| at the end, the field and its unit. Empty where
+    none applies (a model without one; the pendulum started off the bottom, or with g <= 0)."""
+    return measure(recording).references
 
 
 def residual_check(recording: Recording) -> dict[str, float]:
@@ -214,8 +210,8 @@ class Drift:
     residuals: dict[str, dict]  # per residual: max, final, rms, growth (a GrowthLaw or None)
     curves: dict[str, Curve]  # per residual: |r| over log-spaced buckets of time
     check: dict[str, float]  # as ``residual_check``
-    tension_error: dict[str, float] | None  # as ``tension_error``
-    tension_curve: Curve | None  # |R - R_exact| over linearly spaced buckets of time
+    references: dict[str, dict]  # as ``reference_errors``: per closed-form comparison that applies
+    reference_curves: dict[str, Curve]  # per comparison: |field - exact| over linearly spaced buckets of time
     # per horizon the run reached (``horizons`` of its duration): {"t": H, "max": max |r| up to H per
     # drift measure, "scaled": per residual that max over the largest |scale| up to H}
     by_horizon: list[dict]
@@ -290,12 +286,34 @@ class _Track:
                 "rms": float(np.sqrt(self.squares / self.count)), "growth": law}
 
 
+class _Error:
+    """One closed-form comparison, block by block: max |field - exact|, max |exact|, the last
+    error, and the per-bucket maxima of the error over linearly spaced times."""
+
+    def __init__(self, comparison: references.Comparison, t: np.ndarray):
+        self.comparison, self.peaks = comparison, _Peaks(t, np.linspace(t[0], t[-1], PLOT_POINTS))
+        self.largest = self.largest_exact = self.final = 0.0
+
+    def add(self, first: int, recorded: np.ndarray, t: np.ndarray) -> None:
+        exact = self.comparison.exact(t)
+        error = np.abs(recorded - exact)
+        self.peaks.add(first, error)
+        self.largest = float(np.maximum(self.largest, error.max()))  # NaN stays NaN
+        self.largest_exact = float(np.maximum(self.largest_exact, np.abs(exact).max()))
+        self.final = float(error[-1])
+
+    def result(self) -> dict:
+        relative = self.largest / self.largest_exact if self.largest_exact > 0 else math.nan
+        return {"max": self.largest, "relative": relative, "final": self.final, "field": self.comparison.field,
+                "unit": self.comparison.unit, "closed_form": self.comparison.closed_form_name}
+
+
 def measure(recording: Recording) -> Drift:
     """Every drift metric of a run, computed ``BLOCK`` samples at a time: memory holds the
     run's columns and a few blocks' temporaries, however long the run."""
     names = drift_measures(recording)
     if recording.data.empty:
-        return Drift({name: dict(NO_SAMPLES) for name in names}, {}, {}, None, None, [])
+        return Drift({name: dict(NO_SAMPLES) for name in names}, {}, {}, {}, {}, [])
     data = recording.data
     t = data["t"].to_numpy()
     grid = _fit_grid(t)
@@ -304,9 +322,7 @@ def measure(recording: Recording) -> Drift:
     tracks = {name: _Track(t, grid, log_buckets, marks) for name in names}
     # each residual's scale (its description's formula of the state), as its running maximum at the marks
     scale_envelopes = {r.name: (r.scale, _Envelope(marks)) for r in recording.description.residuals}
-    applies = exact.applies(recording)
-    tension = _Peaks(t, np.linspace(t[0], t[-1], PLOT_POINTS)) if applies else None
-    largest_error = largest_exact = 0.0
+    compared = {c.name: _Error(c, t) for c in references.comparisons(recording)}
     differences: dict[str, float] = {}
     scales: dict[str, float] = {}
     start: dict[str, float] = {}  # each conserved extra's first value
@@ -323,19 +339,14 @@ def measure(recording: Recording) -> Drift:
             track.add(first, frame[name].to_numpy())
         for formula, envelope in scale_envelopes.values() if marks.size else ():
             envelope.add(first, np.abs(evaluate(recording, formula, rows)))
-        if applies:
-            exact_r = exact.exact_tension(recording, rows)
-            error = np.abs(data[exact.TENSION].to_numpy()[rows] - exact_r)
-            tension.add(first, error)
-            largest_error = float(np.maximum(largest_error, error.max()))
-            largest_exact = float(np.maximum(largest_exact, np.abs(exact_r).max()))
+        for error in compared.values():
+            error.add(first, data[error.comparison.field].to_numpy()[rows], t[rows])
     return Drift(
         residuals={name: track.result() for name, track in tracks.items()},
         curves={name: track.peaks.curve() for name, track in tracks.items()},
         check={name: differences[name] / scales[name] for name in differences},
-        tension_error={"max": largest_error, "relative": largest_error / largest_exact, "final": float(error[-1])}
-        if applies else None,
-        tension_curve=tension.curve() if applies else None,
+        references={name: error.result() for name, error in compared.items()},
+        reference_curves={name: error.peaks.curve() for name, error in compared.items()},
         by_horizon=[{"t": horizon,
                      "max": {name: float(track.at_horizons.at[i]) for name, track in tracks.items()},
                      "scaled": {name: float(tracks[name].at_horizons.at[i] / _size(envelope.at[i]))

@@ -83,37 +83,28 @@ def exact_pendulum(t, length, mass, g, v0):
             "vx": sign * vx, "vy": vy, "R": R}
 
 
-# -- where the closed form applies to a recording ------------------------------------------
-# The one place in ``analyze`` that knows a model by name: the closed form above is the
-# built-in pendulum's, and is compared only where its premises hold.
-
-TENSION = "R"  # the recorded reaction the exact tension is compared with
-PENDULUM_FIELDS = {"coordinates": ("x", "y"), "velocities": ("vx", "vy"), "reactions": (TENSION,)}
+# -- the closed form as a reference (analyze.references) ---------------------------------
+# A description names it (``"closed_form": "planar_pendulum"``) for its reaction; nothing
+# here knows which model does.
 
 
-def applies(recording) -> bool:
-    """The recording is of the pendulum (its name and fields), with g, length and mass > 0,
-    started at the bottom (x0 = 0, y0 = length, vy0 = 0), with samples."""
-    description = recording.model_description
-    if description is None or description.name != "pendulum" or recording.data.empty:
-        return False
-    if (description.coordinates, description.velocities, tuple(r.name for r in description.reactions)) != tuple(
-            PENDULUM_FIELDS.values()):
-        return False
-    prm = recording.parameters
-    if not all(prm.get(name, 0.0) > 0 for name in ("length", "mass", "g")):
-        return False
-    initial = {key[len("initial."):]: float(value) for key, value in recording.metadata.items()
-               if key.startswith("initial.")}
-    return (initial.get("x") == 0.0 and initial.get("vy") == 0.0 and "vx" in initial
-            and abs(initial.get("y", 0.0) - prm["length"]) <= 1e-12 * prm["length"])
+class PlanarPendulum:
+    """The closed form above as a ``references.ClosedForm``: for a run started at the bottom
+    (x0 = 0, y0 = length, vy0 = 0) with length, mass and g > 0: the angle, the state and the
+    tension R."""
+
+    parameters = ("length", "mass", "g")
+    initial = ("x", "y", "vx", "vy")
+    quantities = ("theta", "x", "y", "vx", "vy", "R")
+
+    def applies(self, values) -> bool:
+        if not all(values[name] > 0 for name in self.parameters):
+            return False
+        return (values["x"] == 0.0 and values["vy"] == 0.0
+                and abs(values["y"] - values["length"]) <= 1e-12 * values["length"])
+
+    def solution(self, quantity: str, t, values) -> np.ndarray:
+        return exact_pendulum(t, values["length"], values["mass"], values["g"], values["vx"])[quantity]
 
 
-def exact_tension(recording, rows: slice = slice(None)) -> np.ndarray | None:
-    """The exact pendulum's tension at the recorded times (``rows`` of them), or None where
-    the closed form does not apply."""
-    if not applies(recording):
-        return None
-    prm = recording.parameters
-    t = recording.data["t"].to_numpy()[rows]
-    return exact_pendulum(t, prm["length"], prm["mass"], prm["g"], float(recording.metadata["initial.vx"]))["R"]
+PLANAR_PENDULUM = PlanarPendulum()

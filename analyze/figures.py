@@ -30,7 +30,6 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
 
 from analyze.drift import PLOT_POINTS, Curve, Drift
-from analyze.exact import TENSION
 from analyze.recordings import Recording
 from analyze.recomputed import evaluate
 from analyze.sections import section_of
@@ -60,7 +59,7 @@ class RunView:
     rtol: str
     t_end: float
     residuals: dict[str, Curve]  # max |r| per log-spaced bucket of time, per drift measure
-    tension_error: Curve | None  # max |R - R_exact| per bucket of time, where the exact solution applies
+    references: dict[str, tuple[str, Curve]]  # per closed-form comparison: its field, max |field - exact| per bucket
     coordinates: dict[str, np.ndarray]  # "t" and each coordinate, every k-th sample
     paths: dict[str, tuple[np.ndarray, np.ndarray]]  # each described trail point's (x, y), every k-th sample
     units: dict[str, str]
@@ -79,7 +78,9 @@ def view(recording: Recording, drift: Drift, label: str | None = None) -> RunVie
     return RunView(label=label or variant(recording), variant=variant(recording),
                    rtol=recording.metadata.get("rtol", ""),
                    t_end=float(recording.data["t"].iloc[-1]) if len(recording.data) else 0.0,
-                   residuals=drift.curves, tension_error=drift.tension_curve,
+                   residuals=drift.curves,
+                   references={name: (drift.references[name]["field"], curve)
+                               for name, curve in drift.reference_curves.items()},
                    coordinates={c: _finite(recording.data[c].to_numpy()[rows]) for c in columns},
                    # a spatial model's path as seen from above (x, y; z is up)
                    paths={point: tuple(_finite(evaluate(recording, xy, rows)) for xy in geometry.points[point][:2])
@@ -349,13 +350,13 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
 
 def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None = None) -> Figure:
     """The motion: the paths of the model's described trail points (left, to scale), each
-    coordinate against time (right) and, where the closed form applies (``analyze.exact``), the reaction's
-    error against it."""
+    coordinate against time (right) and, per closed-form comparison that applies to a run
+    (``analyze.references``), the field's error against it."""
     every = list(dict.fromkeys(c for v in views for c in v.coordinates if c != "t"))  # runs may differ in them
     coordinates = every[:MAX_PANELS]
-    tension = any(v.tension_error is not None for v in views)
+    compared = list(dict.fromkeys(name for v in views for name in v.references))
     paths = any(v.paths for v in views)
-    rows = len(coordinates) + tension
+    rows = len(coordinates) + len(compared)
     fig = Figure(figsize=(12 if paths else 9, max(4.5, 1.6 * rows + 1.2)), layout="constrained")
     grid = fig.add_gridspec(1, 2 if paths else 1, width_ratios=[1, 1.3] if paths else None)
     style = _Styles(colors, [(v.label, v.variant) for v in views])
@@ -388,13 +389,12 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
         ax.set_ylabel(_label(name, next(v.units for v in views if name in v.coordinates)))
         ax.grid(True, alpha=0.3)
         axes.append(ax)
-    if tension:
-        ax = fig.add_subplot(column[rows - 1], sharex=shared)
-        for v in views:
-            if v.tension_error is not None:
-                ax.semilogy(v.tension_error.t, np.maximum(v.tension_error.peak, FLOOR), lw=0.8, label=v.label,
-                            **style(v.label))
-        ax.set_ylabel(_label(TENSION, views[0].units, f"|{TENSION} − {TENSION}_exact|"))
+    for i, name in enumerate(compared, start=len(coordinates)):
+        ax = fig.add_subplot(column[i], sharex=shared)
+        for v in (v for v in views if name in v.references):
+            field, curve = v.references[name]
+            ax.semilogy(curve.t, np.maximum(curve.peak, FLOOR), lw=0.8, label=v.label, **style(v.label))
+        ax.set_ylabel(_label(field, views[0].units, f"|{field} − {field}_exact|"))
         ax.grid(True, alpha=0.3)
         axes.append(ax)
     axes[-1].set_xlabel("t [s]")

@@ -22,11 +22,10 @@ from statistics import median
 
 from analyze import comparison, figures
 from analyze.drift import AGREEMENT, ROUND_OFF, SAME_TIME, horizons, measure
-from analyze.exact import TENSION
 from analyze.output import OutputError, write_atomic
 from analyze.recordings import NoReadableRecording, Recording
 from analyze.sections import assign_sections, section_of, versions_note
-from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
+from analyze.summary import error_label, growth_text, one_at_a_time, run_summary, setting_label, settings
 from analyze.text import count, shorten
 
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
@@ -421,14 +420,21 @@ def model_tables(entries: list[dict], grouping: Grouping) -> list[tuple[str, lis
         f"{count(e['cost']['nfev'])} ({count(e['cost']['steps'])})"))))
     if any(e["cost"]["wall_time_s"] for e in ours):
         tables.append(("wall time [s]", *pivot(grouping, lambda e: _g(e["cost"]["wall_time_s"]))))
-    if any(e["tension_error"] for e in ours):
-        unit = _unit(ours, TENSION)
-        tables.append((f"tension error max |{TENSION} − {TENSION}_exact|{f' [{unit}]' if unit else ''} against the "
-                       f"closed form (relative to max {TENSION}_exact)",
-                       *pivot(grouping, lambda e: (f"{_g(e['tension_error']['max'], 2)} "
-                                                   f"({_g(e['tension_error']['relative'], 2)})"
-                                                   if e["tension_error"] else "–"))))
+    tables += [_reference_table(ours, grouping, name)
+               for name in dict.fromkeys(name for e in ours for name in e["reference_errors"])]
     return tables
+
+
+def _reference_table(ours: list[dict], grouping: Grouping, name: str) -> tuple[str, list[str], list[list[str]]]:
+    """One closed-form comparison's error (``analyze.references``), with its relative size."""
+    field = next(e["reference_errors"][name]["field"] for e in ours if name in e["reference_errors"])
+    unit = _unit(ours, field)
+
+    def cell(e):
+        error = e["reference_errors"].get(name)
+        return f"{_g(error['max'], 2)} ({_g(error['relative'], 2)})" if error else "–"
+    return (f"{error_label(name)} max |{field} − {field}_exact|{f' [{unit}]' if unit else ''} against the closed "
+            f"form (relative to max {field}_exact)", *pivot(grouping, cell))
 
 
 # -- long runs: which formulation wins at which horizon -------------------------------------

@@ -57,7 +57,7 @@ def run_summary(rec: Recording, drift: Drift | None = None) -> dict:
                       for name, stats in drift.residuals.items()},
         "invariants": [e.drift_name for e in rec.description.extras if e.conserved],  # which residuals are drifts
         "units": rec.description.measure_units,  # field, drift measure, parameter -> unit, as described
-        "tension_error": drift.tension_error,
+        "reference_errors": drift.references,  # per closed-form comparison that applies (analyze.references)
         "horizons": drift.by_horizon,
         "recorded_residuals_agree": all(d <= AGREEMENT for d in check.values()), "recorded_disagreement": check,
     })
@@ -83,6 +83,11 @@ def setting_label(key: str) -> str:
     """How a setting is named to a reader: ``omega``, ``v0``, ``x0``, ``rtol``."""
     kind, _, name = key.partition(".")
     return {"option": name, "parameter": name, "initial": f"{name}0"}.get(kind, key) if name else key
+
+
+def error_label(name: str) -> str:
+    """How a reference error is named to a reader: ``tension_error`` -> "tension error"."""
+    return name.replace("_", " ")
 
 
 def growth_text(residual: dict) -> str:
@@ -146,7 +151,6 @@ def flatten(entries: list[dict]) -> pd.DataFrame:
                 if k not in ("recorded_disagreement", "parameters", "initial", "invariants", "horizons", "units")},
              "parameters": e["parameters"], "initial": e["initial"],
              "options": " ".join(f"{k}={v}" for k, v in e["options"].items()),
-             "tension_error": e["tension_error"] or {"max": None, "relative": None, "final": None},
              "residuals": {name: {**res, "growth": growth(res["growth"])} for name, res in e["residuals"].items()}}
             for e in entries]
     return pd.json_normalize(rows)
@@ -183,8 +187,8 @@ def terminal_table(entries: list[dict]) -> str:
                 row[f"{short} final"] = _g(res["final"])
                 row[f"{short} rms"] = _g(res["rms"])
                 row[f"{short} p [95% CI] R²"] = growth_text(res).replace(" R² ", " ")
-            if any(x["tension_error"] for x in ours):
-                row["tension err"] = _g((e["tension_error"] or {}).get("max"))
+            for name in dict.fromkeys(name for x in ours for name in x["reference_errors"]):
+                row[error_label(name).replace(" error", " err")] = _g(e["reference_errors"].get(name, {}).get("max"))
             row["check"] = "ok" if e["recorded_residuals_agree"] else "DISAGREES"
             rows.append({key: printable(value) if isinstance(value, str) else value for key, value in row.items()})
         table = pd.DataFrame(rows)

@@ -133,7 +133,7 @@ def test_summary_measures_an_unseen_model_from_its_description(recorded):
         "rod_residual", "spin_residual", "kinetic"}
     exact = entries["exact.mcap"]
     assert exact["residuals"]["rod_residual"]["max"] < 1e-13 and exact["residuals"]["kinetic_drift"]["max"] < 1e-13
-    assert exact["tension_error"] is None and exact["invariants"] == ["kinetic_drift"]
+    assert exact["reference_errors"] == {} and exact["invariants"] == ["kinetic_drift"]
 
 
 def test_report_and_summary_cli_take_an_unseen_model(recorded, tmp_path, cli):

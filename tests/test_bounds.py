@@ -159,6 +159,8 @@ MALFORMED = {
     "no limit": ('model = "pendulum"\nresidual = "position_residual"', "bound[1]: no limit"),
     "growth of the reaction error": ('model = "pendulum"\nresidual = "reaction_error"\ngrowth_max = 1.0',
                                      "bound[1].growth_max"),
+    "growth of a reference error": ('model = "pendulum"\nresidual = "tension_error"\ngrowth_max = 1.0',
+                                    "bound[1].growth_max: 'tension_error' is a reference error"),
 }
 
 
@@ -266,6 +268,23 @@ def test_reaction_error_and_growth_limits(runs):
         analyze.assert_bounds(rec, {"position_residual": {"growth_max": p - 0.1}})
     with pytest.raises(AssertionError, match="reaction_error: max"):
         analyze.assert_bounds(rec, {"reaction_error": reaction_error / 2})
+
+
+def test_a_reference_error_is_bounded_by_its_name_and_by_the_former_key(runs):
+    # the description names the pendulum's comparison "tension_error"; "reaction_error", the key
+    # before references were generic, still bounds it (docs/bounds.md)
+    rec = analyze.load(runs["pendulum_acceleration_RK45_rtol1e-04.mcap"])
+    prm, data = rec.parameters, rec.data
+    exact = exact_pendulum(data["t"].to_numpy(), prm["length"], prm["mass"], prm["g"], prm["v0"])["R"]
+    error = np.abs(data["R"].to_numpy() - exact)
+    by_name = analyze.assert_bounds(rec, {"tension_error": {"max": 2 * error.max(), "final": 2 * error[-1]}})
+    former = analyze.assert_bounds(rec, {"reaction_error": {"max": 2 * error.max(), "final": 2 * error[-1]}})
+    assert [(c.residual, c.quantity) for c in by_name] == [("tension_error", "max"), ("tension_error", "final")]
+    assert [(c.residual, c.quantity) for c in former] == [("reaction_error", "max"), ("reaction_error", "final")]
+    assert [c.measured for c in by_name] == [c.measured for c in former] == pytest.approx([error.max(), error[-1]],
+                                                                                         rel=1e-12)
+    with pytest.raises(AssertionError, match="tension_error: max"):
+        analyze.assert_bounds(rec, {"tension_error": error.max() / 2})
 
 
 def test_final_limits_read_the_last_sample(runs):

@@ -56,8 +56,11 @@ def test_blocks_give_the_numbers_of_whole_columns(monkeypatch):
         assert curve.peak.max() == np.max(np.abs(r)) and 1000 < curve.t.size <= drift.PLOT_POINTS + 1
     assert found.residuals["position_residual"]["growth"].p == pytest.approx(1.5, abs=0.1)
     error = np.abs(d["R"].to_numpy() - exact_pendulum(d["t"], LENGTH, MASS, G, V0)["R"])
-    assert found.tension_error["max"] == pytest.approx(1e-3, rel=1e-6) and found.tension_error["max"] == error.max()
-    assert found.tension_curve.peak.max() == error.max()
+    tension = found.references["tension_error"]  # the description's reference: R against the closed form
+    assert tension["max"] == pytest.approx(1e-3, rel=1e-6) and tension["max"] == error.max()
+    assert tension["final"] == error[-1] and tension["field"] == "R" and tension["unit"] == "N"
+    assert tension["relative"] == error.max() / np.max(np.abs(exact_pendulum(d["t"], LENGTH, MASS, G, V0)["R"]))
+    assert found.reference_curves["tension_error"].peak.max() == error.max()
     assert all(value < 1e-12 for value in found.check.values()) and set(found.check) == {
         "position_residual", "velocity_residual", "energy"}
 
@@ -105,7 +108,7 @@ def test_a_run_without_samples_measures_to_nothing():
     run.data = run.data.iloc[:0]
     found = analyze.measure(run)
     assert found.residuals["position_residual"] == {"max": None, "final": None, "rms": None, "growth": None}
-    assert found.curves == {} and found.check == {} and found.tension_error is None
+    assert found.curves == {} and found.check == {} and found.references == {} == found.reference_curves
 
 
 def test_load_each_reads_a_file_only_when_the_iteration_reaches_it(tmp_path, monkeypatch):
@@ -130,7 +133,7 @@ def test_a_non_finite_sample_is_not_measured_away(monkeypatch):
     entry = analyze.run_summary(run)
     assert entry["residuals"]["position_residual"]["max"] is None  # NaN, which JSON cannot hold
     assert entry["recorded_residuals_agree"] is False and entry["recorded_disagreement"]["position_residual"] is None
-    assert entry["tension_error"]["max"] is None
+    assert entry["reference_errors"]["tension_error"]["max"] is None
 
 
 def test_summary_and_report_hold_one_run_at_a_time(tmp_path, monkeypatch):

@@ -15,6 +15,7 @@ from plain_mcap import read_with_plain_mcap
 
 import analyze
 from analyze import cli as analyze_cli
+from analyze import references
 
 CHROMIUM = Path("/usr/bin/chromium")
 CHROMIUM_FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-background-networking",
@@ -167,8 +168,9 @@ def test_acceleration_growth_exponents_come_with_their_fit_quality(study):
         assert low < growth["p"] < high and growth["p"] > 0.5 and 0 <= growth["r2"] <= 1  # it grows; how well
     projection = [e for e in entries if e["formulation"] == "projection"]
     assert all(r["max"] < 1e-12 for e in projection for n, r in e["residuals"].items() if n != "energy_drift")
-    assert all(e["tension_error"] is not None for e in entries if e["model"] == "pendulum" and e["samples"])
-    assert all(e["tension_error"] is None for e in entries if e["model"] == "vehicle")
+    assert all(set(e["reference_errors"]) == {"tension_error"} for e in entries
+               if e["model"] == "pendulum" and e["samples"])
+    assert all(e["reference_errors"] == {} for e in entries if e["model"] == "vehicle")  # it names no closed form
 
 
 def test_acceleration_level_pendulum_drifts_as_a_power_law_over_a_long_run(tmp_path):
@@ -215,7 +217,7 @@ def test_python_api_flattens_the_same_entries(study):
     recordings, _ = study
     table = analyze.summarize(analyze.load_all([recordings]))
     assert {"residuals.position_residual.max", "residuals.position_residual.growth.p", "cost.nfev",
-            "tension_error.max"} <= set(table.columns)
+            "reference_errors.tension_error.max"} <= set(table.columns)
 
 
 @pytest.mark.parametrize("case", ["missing", "not-mcap", "unwritable-out"])
@@ -267,11 +269,11 @@ def test_exact_tension_only_for_a_pendulum_started_at_the_bottom(study, tmp_path
 
     path = tmp_path / "high.mcap"
     record(Run(model="pendulum", initial_state={"x": 0.6, "y": 0.8, "vx": 0.8, "vy": -0.6}, duration=1.0), path)
-    assert analyze.tension_error(analyze.load(path)) is None
+    assert analyze.reference_errors(analyze.load(path)) == {}
     recordings, _ = study
     bottom = analyze.load(next(recordings.glob("pendulum_ggl_*1e-07.mcap")))
-    error = analyze.tension_error(bottom)
-    assert error["relative"] < 1e-4
+    error = analyze.reference_errors(bottom)["tension_error"]
+    assert error["relative"] < 1e-4 and error["field"] == "R" and error["unit"] == "N"
 
 
 # -- the report never merges runs ------------------------------------------------------------
@@ -383,7 +385,7 @@ def test_a_pendulum_whose_premises_fail_is_analysed_without_the_closed_form(tmp_
     for g in (0.0, -9.81):
         record(Run(model="pendulum", parameters={"g": g}, duration=1.0), tmp_path / "runs" / f"g{g:g}.mcap")
     for run in analyze.load_all([tmp_path / "runs"]):
-        assert analyze.tension_error(run) is None and analyze.exact_tension(run) is None
+        assert analyze.reference_errors(run) == {} and references.comparisons(run) == []
         assert analyze.run_summary(run)["residuals"]["position_residual"]["max"] < 1e-2
     assert analyze_cli.main(["summary", str(tmp_path / "runs")]) == 0
     assert analyze_cli.main(["report", str(tmp_path / "runs"), "--out", str(tmp_path / "report")]) == 0

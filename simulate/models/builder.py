@@ -144,6 +144,7 @@ class Mechanism:
         self.residuals: list[_Channel] = []
         self.extras: list[_Channel] = []
         self.drawing: _Drawing | None = None
+        self.references: list[dict] = []  # the description's "references": closed forms to compare with
         self.rtol, self.atol, self.duration = 1e-6, 1e-9, 10.0
         self._mass_matrix: sp.Matrix | None = None
         self._forces: sp.Matrix | None = None
@@ -397,6 +398,42 @@ class Mechanism:
         symbol = sp.Symbol(name, real=True)
         self._extra_definitions[symbol] = expression
         return symbol
+
+    def reference(self, name: str, field: str, closed_form: str, *, quantity: str | None = None,
+                  inputs: Mapping[str, str] | None = None) -> None:
+        """Compare the recorded ``field`` with a closed form the analysis knows
+        (``analyze.references``, e.g. ``planar_pendulum``) in every run that meets its
+        premises, as the error ``name``. ``quantity``: what of its solution the field is
+        (default: the field's name); ``inputs``: its input -> this model's parameter,
+        coordinate or velocity, where the names differ."""
+        from analyze import references  # numpy only; the closed form itself loads when checked
+
+        self._claim(name, "reference")
+        recorded = [s.name for s in self.coordinates + self.velocities] + list(self.reactions) + \
+            [c.name for c in self.residuals + self.extras]
+        if field not in recorded:
+            raise UsageError(f"reference {name!r}: no recorded field {field!r} (fields: {', '.join(recorded)})")
+        solution = references.closed_form(closed_form)
+        if solution is None:
+            raise UsageError(f"reference {name!r}: unknown closed form {closed_form!r} "
+                             f"(known: {', '.join(references.known())})")
+        quantity = field if quantity is None else quantity
+        if quantity not in solution.quantities:
+            raise UsageError(f"reference {name!r}: closed form {closed_form!r} gives no {quantity!r} "
+                             f"(it gives: {', '.join(solution.quantities)})")
+        inputs = dict(inputs or {})
+        for own in inputs:
+            if own not in (*solution.parameters, *solution.initial):
+                raise UsageError(f"reference {name!r}: closed form {closed_form!r} has no input {own!r}")
+        parameters, state = {p.name for p in self.parameters}, {s.name for s in self.coordinates + self.velocities}
+        for own in (*solution.parameters, *solution.initial):
+            ours, kind = inputs.get(own, own), ("parameter" if own in solution.parameters else "coordinate or velocity")
+            if ours not in (parameters if own in solution.parameters else state):
+                raise UsageError(f"reference {name!r}: input {own!r} of {closed_form!r} needs a {kind} "
+                                 f"{ours!r}, which the model has not (map it: inputs={{{own!r}: ...}})")
+        self.references.append({"name": name, "field": field, "closed_form": closed_form}
+                               | ({"quantity": quantity} if quantity != field else {})
+                               | ({"inputs": inputs} if inputs else {}))
 
     def initial_state(self, **values) -> None:
         """The default initial state: numbers or formulas of the parameters, by coordinate
@@ -746,6 +783,7 @@ def description(m: Mechanism) -> dict:
                       for r in m.residuals],
         "extras": [{"name": e.name, "expression": str(e.expression)} | ({"conserved": True} if e.conserved else {})
                    for e in m.extras],
+        **({"references": m.references} if m.references else {}),
         "geometry": _geometry(m),
     }
 

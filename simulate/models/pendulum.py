@@ -28,6 +28,8 @@ m.residual("position_residual", x**2 + y**2 - length**2, scale=length**2, level=
 m.residual("velocity_residual", x * vx + y * vy, scale=length * sp.sqrt(vx**2 + vy**2), level="velocity",
            unit="m^2/s")
 m.extra("energy", mass * (vx**2 + vy**2) / 2 - mass * g * y, unit="J", conserved=True)
+# the tension against the closed form (analyze/exact.py), in every run started at the bottom
+m.reference("tension_error", "R", "planar_pendulum")
 m.initial_state(x=0, y=length, vx=v0, vy=0)  # at the bottom, moving sideways
 m.run_defaults(duration=10.0, rtol=1e-3, atol=1e-6)  # MATLAB ode45's defaults, as the source runs it
 m.draw(points={"pivot": (0, 0), "mass": (x, y)}, links=[("cable", "pivot", "mass")], bodies=["mass"],
