@@ -17,7 +17,7 @@ topics) and measures how well each run kept its constraints.
 One module per job: recordings (MCAP -> Recording), description (the recorded model
 description, checked), expressions (the safe evaluator of its formulas), recomputed (them,
 recomputed), references (closed forms a description may name to compare a field with;
-exact: the pendulum's), drift (the per-run
+exact: the one built in), drift (the per-run
 metrics), summary (one entry per run), figures, report (HTML, Markdown, summary.json),
 replay (Rerun), bounds (bounds files, ``analyze check``), pytest_plugin, cli. Nothing here
 is written for a model by name: what a model is comes from its recording.

@@ -46,8 +46,8 @@ from analyze.recordings import Recording, load
 SELECTORS = ("model", "formulation", "method", "backend")  # each: a value of the run record, or "*"
 # also "options", a table: the formulation's options (the run record's "option.<name>" entries)
 EXPRESSION_NAMES = {"rtol": "rtol", "atol": "atol", "T": "duration"}  # name -> the run record's entry
-# the former name of the one reference error there was (the pendulum's tension against its closed
-# form): it stands for the run's reference errors of a reaction, whatever their names
+# the former name of the one reference error there was (a reaction against its closed form): it
+# stands for the run's reference errors of a reaction, whatever their names
 REACTION_ERROR = "reaction_error"
 ANY = "*"
 STATUS = "status"  # the residual and quantity of the check that a run finished as expected

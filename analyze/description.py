@@ -75,7 +75,7 @@ class Reference:
 
     name: str  # the error's name, e.g. "tension_error"
     field: str  # the recorded field
-    closed_form: str  # the closed form's registered name, e.g. "planar_pendulum"
+    closed_form: str  # the closed form's registered name (analyze.references)
     quantity: str  # what of the closed form's solution the field is compared with (default: the field's name)
     inputs: dict[str, str]  # the closed form's input -> the model's parameter or field, where the names differ
 

@@ -178,7 +178,8 @@ def reference_errors(recording: Recording) -> dict[str, dict]:
     """Per reference of the run's description that applies (``analyze.references``: a closed
     form whose premises the run meets), by the error's name: max |field - exact|, that
     relative to max |exact|, |field - exact| at the end, the field and its unit. Empty where
-    none applies (a model without one; the pendulum started off the bottom, or with g <= 0)."""
+    none applies (a description that names none; a run whose start or parameters break the
+    closed form's premises)."""
     return measure(recording).references
 
 

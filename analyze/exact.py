@@ -31,6 +31,8 @@ V0 < 0 follows by symmetry x -> -x: theta, x, vx change sign; y, vy, R do not.
 import numpy as np
 from scipy.special import ellipj, ellipk
 
+from analyze import references
+
 
 def _ellipj_reduced(u, m):
     """ellipj with u reduced to [-2K, 2K] first (sn, cn have period 4K).
@@ -108,3 +110,4 @@ class PlanarPendulum:
 
 
 PLANAR_PENDULUM = PlanarPendulum()
+references.register("planar_pendulum", PLANAR_PENDULUM)

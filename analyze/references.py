@@ -3,9 +3,10 @@ description asks for it and the solution's premises hold.
 
 A description names its comparisons (``references``, docs/model-description.md): a name for
 the error (``tension_error``), the recorded field (``R``), a closed form by the name it is
-registered under here (``planar_pendulum``) and, where the model's names are not the closed
-form's, which parameter or field each of its inputs is. Nothing here knows a model: any model
-whose description names a closed form gets the comparison. The error is measured with the
+registered under here and, where the model's names are not the closed form's, which
+parameter or field each of its inputs is. Nothing here knows a model: any model whose
+description names a closed form gets the comparison. The built-in closed forms register
+themselves when their module (``BUILT_IN``) is first needed. The error is measured with the
 rest of the drift (``analyze.measure(run).references``: name -> max, relative, final, field,
 unit; ``reference_curves``: name -> the error over time).
 
@@ -42,8 +43,9 @@ class ClosedForm(Protocol):
         """``quantity`` at the times ``t``."""
 
 
-# name -> the closed form, or "module:attribute" where it is (imported when first used)
-_CLOSED_FORMS: dict[str, ClosedForm | str] = {"planar_pendulum": "analyze.exact:PLANAR_PENDULUM"}
+BUILT_IN = ("analyze.exact",)  # modules that register closed forms (scipy's special functions: loaded when needed)
+_CLOSED_FORMS: dict[str, ClosedForm] = {}
+_loaded = False
 
 
 def register(name: str, closed_form: ClosedForm) -> None:
@@ -51,19 +53,24 @@ def register(name: str, closed_form: ClosedForm) -> None:
     _CLOSED_FORMS[name] = closed_form
 
 
+def _registered() -> dict[str, ClosedForm]:
+    global _loaded
+    if not _loaded:
+        for module in BUILT_IN:
+            importlib.import_module(module)
+        _loaded = True
+    return _CLOSED_FORMS
+
+
 def closed_form(name: str) -> ClosedForm | None:
     """The closed form registered as ``name``, or None: a reader that does not know a closed
     form leaves its comparison out, as it would any other it cannot make."""
-    found = _CLOSED_FORMS.get(name)
-    if isinstance(found, str):
-        module, attribute = found.split(":")
-        found = _CLOSED_FORMS[name] = getattr(importlib.import_module(module), attribute)
-    return found
+    return _registered().get(name)
 
 
 def known() -> tuple[str, ...]:
     """The names of the registered closed forms."""
-    return tuple(_CLOSED_FORMS)
+    return tuple(_registered())
 
 
 @dataclass(frozen=True)
