@@ -50,10 +50,10 @@ def study_runs(models: list[str] | None = None) -> list[tuple[Run, str]]:
     from simulate.backends import fastest_backend  # the long study's rule too: one rule, from the registry
 
     runs = []
-    backends = {name: fastest_backend(cls) for name, cls in FORMULATIONS.items()}
     names = models or list(MODELS)
     for model_name, model in zip(names, distinct_models(names, "--models")):
         duration = HORIZONS.get(model.name, model.default_duration)
+        backends = {name: fastest_backend(cls, model) for name, cls in FORMULATIONS.items()}
         for formulation, options in VARIANTS:
             if FORMULATIONS[formulation].refusal(model):
                 continue

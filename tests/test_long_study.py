@@ -24,6 +24,23 @@ def test_each_kind_of_formulation_runs_on_its_fast_backend():
     assert _backend("ggl") == _backend("velocity") == "ida-numba"
 
 
+def test_the_study_chooses_its_backends_by_the_long_studys_rule():
+    """``simulate study`` and ``--long`` choose by one rule (``backends.fastest_backend``): the
+    same backends, but velocity-naive's, which the long study leaves out and the study keeps on
+    scipy (llvmlite does not translate it, and numba's compile outlasts the study's runs of it)."""
+    import importlib.util
+
+    from simulate.long_study import _backend
+    from simulate.study import study_runs
+
+    if importlib.util.find_spec("CyRK") is None or importlib.util.find_spec("numba") is None:
+        pytest.skip("needs CyRK and numba")
+    chosen = {run.formulation: run.backend for run, _ in study_runs(["pendulum"])}
+    assert chosen.pop("velocity-naive") == "scipy"
+    assert chosen == {formulation: _backend(formulation) for formulation in chosen}
+    assert set(chosen.values()) == {"cyrk", "ida-numba", "numba"}
+
+
 def test_without_numba_the_daes_run_on_ida(monkeypatch):
     import importlib.util
 

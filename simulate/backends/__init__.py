@@ -107,18 +107,23 @@ def default_backend(model, formulation_class, method: str | None) -> str:
     return reference_backend(formulation_class.kind)
 
 
-def fastest_backend(formulation_class) -> str:
+def fastest_backend(formulation_class, model=None) -> str:
     """The studies' choice (``simulate study`` and ``--long``, one rule): the first compiled
     backend of the formulation's kind that takes it by its default method (installed, and
-    running it: its reference steps, docs/benchmarks.md), otherwise the reference."""
+    running it: its reference steps, docs/benchmarks.md) and finds it worth compiling
+    (``Backend.worth_compiling``), otherwise the default rule's for ``model`` (without one,
+    the reference)."""
     for backend in BACKENDS.of_kind(formulation_class.kind):
         if backend.compiled:
             try:
                 backend.refuse(formulation_class, backend.default_method)
             except UsageError:
                 continue
-            return backend.name
-    return reference_backend(formulation_class.kind)
+            if backend.worth_compiling(formulation_class, model):
+                return backend.name
+    if model is None:
+        return reference_backend(formulation_class.kind)
+    return default_backend(model, formulation_class, None)
 
 
 def module_spec(module: str):

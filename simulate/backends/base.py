@@ -120,6 +120,12 @@ class Backend:
         reference (``run.default_backend``)."""
         return False
 
+    def worth_compiling(self, formulation_class, model=None) -> bool:
+        """Whether the studies run ``formulation_class`` here, where this (compiled) backend
+        takes it: its kernels load at a cost the study's runs of it recoup (``model``: the
+        study's model, where one is known)."""
+        return True
+
     def check_plan(self, formulation, duration: float, sample_dt: float | None) -> None:
         """Raise ``UsageError`` for settings of a valid combination that this backend cannot
         carry out (a fixed step longer than the run, say); called before any work."""

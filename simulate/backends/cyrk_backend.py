@@ -91,6 +91,16 @@ class Cyrk(Backend):
 
         return llvm.compiles(model, formulation_name)
 
+    def worth_compiling(self, formulation_class: type[Formulation], model: Model | None = None) -> bool:
+        """A correction's compiled loop, and a right-hand side that llvmlite compiles (for the
+        model, where one is given: ``runs_by_default``); numba's right-hand side of a formulation
+        it does not translate takes longer to compile than scipy takes for the study's runs."""
+        if formulation_class.corrects_state:
+            return True
+        if model is None:
+            return formulation_class.kernels is not None and formulation_class.kernels.translated
+        return self.runs_by_default(model, formulation_class.name, None)
+
     def block_rows(self, formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         """The recorded columns of a block of samples, computed by the compiled formulation."""
         return compiler(formulation).sample_rows_function(formulation.model, formulation)
