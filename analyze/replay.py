@@ -468,6 +468,7 @@ def safe_name(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.-]+", "_", name).strip("_") or "run"
 
 
-__all__ = ["write_rrd", "send_recordings", "new_stream", "RunStream", "check_rrd_path", "send_block", "log_run_style", "blueprint", "run_names", "plotted",
-           "scene_entities", "mechanism_size", "typical_force", "arrow_scale", "safe_name", "ReplayError", "TIMELINE",
-           "PREVIEW_SAMPLES", "mechanism_key", "view_dimensions"]
+__all__ = ["write_rrd", "send_recordings", "new_stream", "RunStream", "check_rrd_path", "send_block",
+           "log_run_style", "blueprint", "run_names", "plotted", "scene_entities", "mechanism_size", "typical_force",
+           "arrow_scale", "safe_name", "ReplayError", "TIMELINE", "PREVIEW_SAMPLES", "mechanism_key",
+           "view_dimensions"]
