@@ -157,9 +157,7 @@ class ChunkWriter:
         self._field_count = field_count
         self._chunk_size = chunk_size
         # level -5 (zstd's fast mode): zstd is most of a chunk's cost, and doubles hardly
-        # compress at any level. Measured on 10^7 pendulum samples: 81% of the raw size at
-        # -5, 74% at 1, 67% at the default 3; -5 compresses 2.2x faster than 1 and reads
-        # back 1.4x faster (the file is 9% larger)
+        # compress at any level (figures: docs/recordings.md)
         self._compressor = zstandard.ZstdCompressor(level=-5)
         # a chunk is compressed on a thread of its own while the next one fills (zstd and
         # crc32 let go of the GIL): at most one chunk waits, and it is written before
