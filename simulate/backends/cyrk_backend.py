@@ -34,8 +34,9 @@ from functools import cache
 import numpy as np
 
 from analyze.text import number
-from simulate.backends import grid_points, installed, require_tested_version
+from simulate.backends import grid_blocks, installed, require_tested_version
 from simulate.backends.base import Backend, Integration
+from simulate.backends.cyrk_api import BUDGET_SPENT
 from simulate.backends.first_step import EVALUATIONS, first_step
 from simulate.errors import Interrupted, NumericalFailure, UsageError
 from simulate.formulations import compiled_formulations, get_formulation
@@ -43,6 +44,9 @@ from simulate.formulations.base import Formulation
 from simulate.models.base import Model
 
 BLOCK = 4096  # samples handed on at a time, with a progress report after each block
+SEGMENT_STEPS = 65536  # steps of one CyRK call at most: what it stores before they are handed on
+SEGMENT_DENSE_STEPS = 16384  # on a --sample-dt grid, which keeps each step's interpolant too
+MAX_RAM_MB = 256  # what CyRK may store in one call (it stops there), for a call without a budget
 PROGRESS_S = 0.1  # while CyRK runs, the t it has reached is reported this often
 INTERNALS_TESTED = ((0, 20), (0, 21))  # the CyRK versions whose C API _solve was tested with
 NO_COUNTS = {"steps": 0, "corrections": 0, "nfev": 0, "njev": 0, "nlu": 0}
@@ -125,104 +129,171 @@ def _can_run() -> bool:
 
 
 def _solve_compiled(run: Integration) -> None:
+    """The run as a sequence of CyRK calls of at most ``SEGMENT_STEPS`` steps each (on a
+    grid ``SEGMENT_DENSE_STEPS``), every one handed on before the next starts, so that
+    memory stays bounded however long the run, and a stop hands on one call's steps at most. Each call starts where the last one
+    stopped, with the step size its solver would have tried next (``cyrk_api.next_step_size``),
+    so the steps are those of one call: the derivative at the start is the one the last step
+    ended with, and the step-size control carries nothing else from step to step."""
     from simulate.backends.cyrk_api import api
     from simulate.kernels.abi import control_block, kernel_args
 
-    formulation, y0, duration, method, rtol, atol, sample_dt = (run.formulation, run.y0, run.duration, run.method,
-                                                                run.rtol, run.atol, run.sample_dt)
+    formulation, y0, duration, sample_dt = run.formulation, run.y0, float(run.duration), run.sample_dt
     run.stats = NO_COUNTS
     formulation.check_start(0.0, y0)  # as on scipy: a failure here fails the run before its first sample
-    step = first_step(formulation.rhs, y0, duration, method=method, rtol=rtol, atol=atol)
-    y0 = np.ascontiguousarray(y0, dtype=np.float64)
+    step = first_step(formulation.rhs, y0, duration, method=run.method, rtol=run.rtol, atol=run.atol)
     control = control_block()
-    args = kernel_args(formulation, control)
-    address = compiler(formulation).rhs_address(formulation.model, formulation.name)
-    cyrk = api()
-    result, stop = _solve_watched(lambda: _solve(cyrk, address, y0, float(duration), method, args, rtol, atol, step,
-                                                 dense=sample_dt is not None), control, run.on_progress)
-    if not result:
-        raise MemoryError("CyRK could not allocate its solver")
+    solve = _Segments(api(), compiler(formulation).rhs_address(formulation.model, formulation.name),
+                      kernel_args(formulation, control), control, run)
+    t, y = 0.0, np.ascontiguousarray(y0, dtype=np.float64)
+    grid = None if sample_dt is None else _Grid(sample_dt, duration)
+    run.on_samples(np.array([0.0]), y[None, :])
+    steps = evaluations = 0
     try:
-        size, steps = cyrk.size(result), cyrk.steps(result)
-        t = np.ctypeslib.as_array(cyrk.t(result), (size,)).copy()
-        y = np.ctypeslib.as_array(cyrk.y(result), (size, cyrk.num_dy(result))).copy()
-        run.stats = {"steps": int(steps), "corrections": 0, "nfev": int(control[2]) + EVALUATIONS, "njev": 0,
-                     "nlu": 0}
-        # CyRK may store the step it failed on (NaN from a singular system, say): keep the
-        # states before the first non-finite one (y0 is finite, so at least y0)
-        finite = np.all(np.isfinite(y), axis=1)
-        kept = size if finite.all() else int(np.argmin(finite))
-        t, y = t[:kept], y[:kept]
-        run.t = float(t[-1])  # where a stop during the solve is reported
-        reason = ""
-        if stop is None and not cyrk.success(result):
-            reason = f"CyRK {method} gave up after t={number(t[-1])}: {cyrk.message(cyrk.status(result))}"
-        elif stop is None and kept < size:
-            reason = f"the state is not finite after t={number(t[-1])}"
-        if sample_dt is None:
-            blocks = ((t[start:start + BLOCK], y[start:start + BLOCK]) for start in range(0, t.size, BLOCK))
-        else:
-            sampled_to = float(t[-1])
-            if not cyrk.success(result):
-                # CyRK keeps no dense output of a solve that failed or was stopped: solve again
-                # to the last grid time the first one passed. It takes the same steps (they
-                # depend on the states only) but its last, cut to end there, so the grid is
-                # scipy's to round-off but in that last step (to the integration error)
-                cyrk.free(result)
-                result = 0  # freed: not again below, whatever _solve_again does
-                grid = grid_points(max(1, int(sampled_to / sample_dt) - 1), sample_dt, sampled_to, finished=False)
-                sampled_to = float(grid[-1]) if grid.size else 0.0
-                result = _solve_again(cyrk, address, formulation, y0, sampled_to, method, rtol, atol, step)
-            blocks = _dense_blocks(cyrk, result, y0, sample_dt, sampled_to, finished=not reason and stop is None)
-        _hand_on(blocks, run, report=stop is None)
+        while True:
+            segment = solve(t, y, step, grid)
+            steps += segment.steps
+            # a later call's first evaluation (the derivative where it starts) repeats the last step's last
+            evaluations += segment.evaluations - (t > 0.0)
+            run.stats = {"steps": steps, "corrections": 0, "nfev": evaluations + EVALUATIONS, "njev": 0, "nlu": 0}
+            if segment.end[0] > t:
+                run.t = segment.end[0]  # where a stop is reported, and a failure on a grid
+            _hand_on(segment.blocks, run, report=segment.stop is None)
+            if segment.stop is not None:
+                raise segment.stop
+            if segment.failure:
+                raise NumericalFailure(segment.failure)
+            if segment.done:
+                return
+            t, y, step = segment.end
     finally:
-        if result:
-            cyrk.free(result)
-    if stop is not None:
-        raise stop
-    if reason:
-        raise NumericalFailure(reason)
+        solve.free()
 
 
-def _solve_again(cyrk, address: int, formulation: Formulation, y0: np.ndarray, end: float, method: str,
-                 rtol: float, atol: float, step: float) -> int:
-    """A second solve from 0 to ``end`` with the same first step (at most half the span, as
-    CyRK accepts), kept for its dense output: its result, or 0 if it did not succeed either
-    (then the grid has only the initial state). It takes as long as the first took to get
-    there; a second Ctrl-C stops it (``_solve_watched``)."""
-    from simulate.kernels.abi import control_block, kernel_args
+class _Segment:
+    """One CyRK call's part of the run: its blocks of samples to hand on, its steps and
+    evaluations, how it ended (``done``, ``stop``, ``failure``) and, if the run goes on,
+    where the next call starts: ``end`` = (t, y, step size to try)."""
 
-    if end <= 0.0:
-        return 0
-    control = control_block()  # the first one's stop is set
-    args = kernel_args(formulation, control)
-    result, stop = _solve_watched(lambda: _solve(cyrk, address, y0, end, method, args, rtol, atol,
-                                                 min(step, end / 2), dense=True), control, None)
-    if result and (stop is not None or not cyrk.success(result)):
-        cyrk.free(result)
-        return 0
-    return result or 0
+    def __init__(self, blocks, steps: int, evaluations: float, end: tuple, done=False, stop=None, failure=""):
+        self.blocks, self.steps, self.evaluations, self.end = blocks, steps, evaluations, end
+        self.done, self.stop, self.failure = done, stop, failure
 
 
-def _dense_blocks(api, result, y0: np.ndarray, sample_dt: float, t_end: float, finished: bool):
-    """The initial state, then the ``sample_dt`` grid up to ``t_end`` from CyRK's dense
-    output, ``BLOCK`` points at a time: a 10^7-sample run never holds more than a block.
-    Without a result (``_solve_again``'s 0), the initial state only."""
-    yield np.array([0.0]), y0[None, :]
-    if not result:
-        return
-    first = max(1, int(t_end / sample_dt) - 1)  # the grid's last points, to count it without making it
-    count = first - 1 + grid_points(first, sample_dt, t_end, finished).size
-    for start in range(1, count + 1, BLOCK):
-        times = np.arange(start, min(start + BLOCK, count + 1)) * sample_dt  # as grid_points computes them
-        states = np.empty((times.size, y0.size))
-        # the last k * dt may pass t_end by a rounding (grid_blocks leaves it room): CyRK's
-        # dense output refuses a t outside the solve, so that one is taken at t_end itself
-        queried = np.minimum(times, t_end)
-        status = api.call_vectorized(result, queried.ctypes.data, times.size, states.ctypes.data)
-        if status != api.NO_ERROR:  # states would hold whatever memory np.empty gave
-            raise RuntimeError(f"CyRK's dense output at t={number(times[0])}..{number(times[-1])}: {api.message(status)}")
-        yield times, states
+class _Grid:
+    """The ``sample_dt`` grid of a run: ``next`` is the index of the first grid time not yet sampled."""
+
+    def __init__(self, dt: float, duration: float):
+        self.dt, self.duration, self.next = dt, duration, 1
+
+    def blocks(self, cyrk, result: int, y0: np.ndarray, to: float, finished: bool):
+        """The grid times up to ``to`` not yet sampled, and the states there from the call's
+        dense output, ``BLOCK`` at a time (one step of a run at rest may span the whole grid)."""
+        for times in grid_blocks(self.next, self.dt, to, finished):
+            states = np.empty((times.size, y0.size))
+            # the last k * dt may pass the end by a rounding (grid_blocks leaves it room): CyRK's
+            # dense output refuses a t outside the solve, so that one is taken at the end itself
+            queried = np.minimum(times, self.duration)
+            status = cyrk.call_vectorized(result, queried.ctypes.data, times.size, states.ctypes.data)
+            if status != cyrk.NO_ERROR:  # states would hold whatever memory np.empty gave
+                raise RuntimeError(f"CyRK's dense output at t={number(times[0])}..{number(times[-1])}: "
+                                   f"{cyrk.message(status)}")
+            self.next += times.size
+            yield times, states
+
+
+class _Segments:
+    """Calls of CyRK from a state to the end of the run, each on a budget of steps."""
+
+    def __init__(self, cyrk, address: int, args: np.ndarray, control: np.ndarray, run: Integration):
+        self.cyrk, self.address, self.args, self.control, self.run = cyrk, address, args, control, run
+        self.result = 0  # the last call's result, whose solver is kept (for its step size)
+
+    def free(self) -> None:
+        if self.result:
+            self.cyrk.free(self.result)
+            self.result = 0
+
+    def __call__(self, t: float, y: np.ndarray, step: float, grid: _Grid | None) -> _Segment:
+        """The next segment from (t, y), starting with ``step``: one call, or, where CyRK
+        could not start the next one where it ended (a step size longer than half of what
+        is left), solved again to end a step earlier, then 2, 4, ... steps (the same steps,
+        fewer of them; at worst, the rest of the run in one call)."""
+        budget, fewer = (SEGMENT_STEPS if grid is None else SEGMENT_DENSE_STEPS), 1
+        while True:
+            segment = self._segment(t, y, step, grid, budget)
+            if segment is not None:
+                return segment
+            budget, fewer = max(0, self.steps - fewer), 2 * fewer
+
+    def _call(self, t: float, y: np.ndarray, step: float, budget: int, dense: bool):
+        """One call from (t, y) with ``step`` on ``budget`` steps (0: CyRK's memory bound
+        only): copies of the times and states it stored, its status, and the Interrupted,
+        if there was one (``self.steps``, ``self.evaluations``: its counts)."""
+        self.free()
+        cyrk, run = self.cyrk, self.run
+        self.control[0] = 0.0  # the previous call's end set it
+        before = float(self.control[2])
+        result, stop = _solve_watched(lambda: _solve(cyrk, self.address, t, y, run.duration, run.method, self.args,
+                                                     run.rtol, run.atol, step, budget, dense),
+                                      self.control, run.on_progress)
+        if not result:
+            raise MemoryError("CyRK could not allocate its solver")
+        self.result = result
+        self.steps, self.evaluations = int(cyrk.steps(result)), int(self.control[2] - before)
+        size = cyrk.size(result)
+        stored_t = np.ctypeslib.as_array(cyrk.t(result), (size,)).copy() if size else np.empty(0)
+        stored_y = np.ctypeslib.as_array(cyrk.y(result), (size, y.size)).copy() if size else np.empty((0, y.size))
+        return stored_t, stored_y, cyrk.status(result), stop
+
+    def _end(self) -> tuple[float, np.ndarray, float]:
+        """Where the last call stopped, and the step size its solver would try next."""
+        cyrk, result = self.cyrk, self.result
+        return (float(cyrk.t_now(result)), np.ctypeslib.as_array(cyrk.y_now(result), (self.run.y0.size,)).copy(),
+                cyrk.next_step_size(result))
+
+    def _segment(self, t: float, y: np.ndarray, step: float, grid: _Grid | None, budget: int) -> _Segment | None:
+        """One call as a ``_Segment``, or None if it must be solved again on fewer steps."""
+        cyrk, method, duration = self.cyrk, self.run.method, self.run.duration
+        stored_t, stored_y, status, stop = self._call(t, y, step, budget, dense=grid is not None)
+        success, spent = cyrk.success(self.result), status in BUDGET_SPENT
+        end = (t, None, 0.0)
+        if spent:
+            end = self._end()
+            if end[2] > 0.5 * abs(duration - end[0]):  # CyRK's limit on a first step
+                if budget == 0:
+                    raise NumericalFailure(f"CyRK {method} cannot go on after t={number(end[0])}: its next step is "
+                                           "more than half of what is left, and it stored as many steps as it may")
+                return None
+        # the first state stored is where the call started (already handed on). CyRK may
+        # store the step it failed on (NaN from a singular system, say): keep the states
+        # before the first non-finite one
+        finite = np.all(np.isfinite(stored_y), axis=1)
+        kept = finite.size if finite.all() else int(np.argmin(finite))
+        reached = float(stored_t[kept - 1]) if kept else t
+        if not spent:
+            end = (reached, None, 0.0)
+        failure = ""
+        if stop is None and not success and not spent:
+            failure = f"CyRK {method} gave up after t={number(reached)}: {cyrk.message(status)}"
+        elif stop is None and kept < finite.size:
+            failure = f"the state is not finite after t={number(reached)}"
+        if grid is None:
+            blocks = _blocks(stored_t[1:kept], stored_y[1:kept])
+        else:
+            # the grid up to the end of the call, or up to the step before the one it failed or
+            # stopped on (a step it stores too, with the interpolant of a step it did not accept)
+            last = kept - 1 if success or spent else min(kept, finite.size - 1) - 1
+            sampled_to = float(stored_t[last]) if last >= 0 else t
+            cyrk.allow_dense_output(self.result)
+            blocks = grid.blocks(cyrk, self.result, y, sampled_to, finished=success and not failure)
+        return _Segment(blocks, self.steps, self.evaluations, end, done=success and not failure, stop=stop,
+                        failure=failure)
+
+
+def _blocks(t: np.ndarray, y: np.ndarray):
+    """``t`` and ``y`` in blocks of ``BLOCK`` samples."""
+    return ((t[start:start + BLOCK], y[start:start + BLOCK]) for start in range(0, t.size, BLOCK))
 
 
 def _hand_on(blocks, run: Integration, report: bool) -> None:
@@ -248,22 +319,23 @@ def compiler(formulation: Formulation):
     return templates
 
 
-def _solve(api, address: int, y0: np.ndarray, duration: float, method: str, args: np.ndarray,
-           rtol: float, atol: float, step: float, dense: bool) -> int:
-    """One call of CyRK's C solver from t = 0 to ``duration`` with the compiled
-    right-hand side at ``address``, starting with ``step``: the solver's result (a
-    pointer, kept alive, as the dense output needs it; the caller frees it)."""
+def _solve(api, address: int, t_start: float, y0: np.ndarray, t_end: float, method: str, args: np.ndarray,
+           rtol: float, atol: float, step: float, budget: int, dense: bool) -> int:
+    """One call of CyRK's C solver from ``t_start`` to ``t_end`` with the compiled
+    right-hand side at ``address``, starting with ``step``, on ``budget`` steps (0: its
+    memory bound only): the solver's result (a pointer, with the solver kept for its step
+    size and the dense output; the caller frees it)."""
     rtols, atols, no_t_eval = np.array([rtol]), np.array([atol]), np.empty(0)
     from simulate.backends.cyrk_api import METHOD_NUMBERS
 
     return api.solve(
-        address, 0.0, duration, y0.ctypes.data, y0.size, METHOD_NUMBERS[method],
+        address, t_start, t_end, y0.ctypes.data, y0.size, METHOD_NUMBERS[method],
         0, 0,  # expected size (0: CyRK guesses), extra outputs
-        args.ctypes.data, args.nbytes, 0, 2000,  # max steps (0: no limit), max RAM [MB]
+        args.ctypes.data, args.nbytes, budget, MAX_RAM_MB,  # max steps, max RAM [MB] (bounds budget 0)
         dense, no_t_eval.ctypes.data, 0,  # dense output (for a grid); no t_eval
         None, None, 0,  # pre-evaluation hook, events
         rtols.ctypes.data, 1, atols.ctypes.data, 1, np.inf, step,  # max step, first step
-        True)  # keep the solver: the dense output needs it
+        True)  # keep the solver: its step size goes on to the next call
 
 
 def _solve_watched(solve: Callable[[], int], control: np.ndarray,
