@@ -51,33 +51,30 @@ def test_a_grid_is_scipys_across_the_calls(monkeypatch):
 
 
 PEAK_RSS = """
-    import resource, sys
+    import resource
     from simulate.backends import cyrk_backend
     from simulate.formulations import FORMULATIONS
     from simulate.models import MODELS
     model = MODELS["pendulum"]
     p = model.parameter_vector({})
     formulation = FORMULATIONS["acceleration"](model, p)
-    outcome = cyrk_backend.integrate(formulation, model.consistent_initial_state(p, {}), float(sys.argv[1]),
-                                     method="RK45", rtol=1e-13, atol=1e-300, on_samples=lambda t, y: None)
-    print(outcome.status, outcome.stats["steps"], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    for duration in (1.0, 650.0, 2600.0):  # (the first one loads the kernel)
+        outcome = cyrk_backend.integrate(formulation, model.consistent_initial_state(p, {}), duration, method="RK45",
+                                         rtol=1e-13, atol=1e-300, on_samples=lambda t, y: None)
+        print(outcome.status, outcome.stats["steps"], resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 
 def test_memory_stays_bounded_as_the_steps_grow():
-    # 250,000 and 1,000,000 steps, every one handed on (to a sink that keeps none): the peak
-    # stays where it was, where one call storing them all grew by 68 MB (40 bytes a step,
-    # and its copy). Measured: +6 MB (the first calls' allocations settling)
-    peaks = {}
-    for duration in (650, 2600):
-        done = subprocess.run([sys.executable, "-c", textwrap.dedent(PEAK_RSS), str(duration)], capture_output=True,
-                              text=True, timeout=300)
-        status, steps, peak_kb = done.stdout.split()
-        assert done.returncode == 0 and status == "ok", done.stderr
-        peaks[int(steps)] = int(peak_kb) / 1024
-    (few, few_mb), (many, many_mb) = sorted(peaks.items())
-    assert many > 3.9 * few > 900_000
-    assert many_mb - few_mb < 16, peaks  # the 750,000 more steps alone are 30 MB
+    # 250,000 then 1,000,000 steps in one process, every one handed on (to a sink that keeps
+    # none): the peak stays where the first run left it, where one call storing them all
+    # grew by 68 MB (40 bytes a step, and its copy). Measured: +6 MB
+    done = subprocess.run([sys.executable, "-c", textwrap.dedent(PEAK_RSS)], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr
+    _, (first, few, few_kb), (last, many, many_kb) = [line.split() for line in done.stdout.splitlines()]
+    assert first == last == "ok" and int(many) > 3.9 * int(few) > 900_000
+    assert (int(many_kb) - int(few_kb)) / 1024 < 16, done.stdout  # the 750,000 more steps alone are 30 MB
 
 
 def test_a_run_under_a_memory_limit_completes(tmp_path):
