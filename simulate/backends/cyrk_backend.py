@@ -9,11 +9,14 @@ control. The two backends take the same steps bit for bit: the first step is com
 once by driftlab's rule (``first_step``) and given to both, the scipy backend steps these
 methods in CyRK's floating-point operations (``explicit_rk``), and the Python and the
 compiled right-hand sides do the same operations (``docs/compiled.md``; the tests check it).
-The whole integration is one C++ call, which is what makes it fast and also why
-``projection`` cannot run on CyRK: there is no hook between steps to correct the state, so
-it runs on a compiled RK45 loop of driftlab's own instead (``cyrk_projection``). The call
-runs on a thread of its own, so that this one reports progress and takes Ctrl-C; a stop
-reaches the solver through the compiled right-hand side (``simulate.kernels.abi``).
+A run is a sequence of C++ calls of up to 65,536 steps each (``SEGMENT_STEPS``), each
+handed on before the next, which goes on with the step size the last one would have tried
+next, so memory stays bounded and the steps are those of one call (docs/compiled.md). Many
+steps per call are what make it fast, and also why ``projection`` cannot run on CyRK: there
+is no hook between steps to correct the state, so it runs on a compiled RK45 loop of
+driftlab's own instead (``cyrk_projection``). Each call runs on a thread of its own, so that
+this one reports progress and takes Ctrl-C; a stop reaches the solver through the compiled
+right-hand side (``simulate.kernels.abi``).
 
 The solver is called through CyRK's C API with ctypes (``cyrk_api``), rather than through
 its public ``nbsolve2_ivp``: that function is itself numba-compiled with the API's
@@ -101,7 +104,7 @@ class Cyrk(Backend):
 
     def solve(self, run: Integration) -> None:
         """The initial state and every accepted step (or the ``sample_dt`` grid, from dense
-        output) to ``on_samples``, after the solve; ``on_progress(t)`` during the solve too."""
+        output) to ``on_samples``, after each call; ``on_progress(t)`` during the calls too."""
         if run.formulation.corrects_state:
             from simulate.backends import cyrk_projection
             return cyrk_projection.solve(run)
@@ -131,10 +134,11 @@ def _can_run() -> bool:
 def _solve_compiled(run: Integration) -> None:
     """The run as a sequence of CyRK calls of at most ``SEGMENT_STEPS`` steps each (on a
     grid ``SEGMENT_DENSE_STEPS``), every one handed on before the next starts, so that
-    memory stays bounded however long the run, and a stop hands on one call's steps at most. Each call starts where the last one
-    stopped, with the step size its solver would have tried next (``cyrk_api.next_step_size``),
-    so the steps are those of one call: the derivative at the start is the one the last step
-    ended with, and the step-size control carries nothing else from step to step."""
+    memory stays bounded however long the run, and a stop hands on one call's steps at most.
+    Each call starts where the last one stopped, with the step size its solver would have
+    tried next (``cyrk_api.next_step_size``), so the steps are those of one call: the
+    derivative at the start is the one the last step ended with, and the step-size control
+    carries nothing else from step to step."""
     from simulate.backends.cyrk_api import api
     from simulate.kernels.abi import control_block, kernel_args
 
