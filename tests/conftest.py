@@ -28,7 +28,7 @@ def pytest_collection_modifyitems(config, items):
     up: the long study's users, the full study's, then the items marked slow, then the rest
     as collected (a deterministic order: every worker must collect the same)."""
     def rank(item):
-        shared = [name for name in SHARED_RUNS if name in item.fixturenames]
+        shared = [name for name in SHARED_RUNS if name in getattr(item, "fixturenames", ())]  # (a plugin's items have none)
         if shared:
             item.add_marker(pytest.mark.xdist_group(shared[0]))
             return SHARED_RUNS.index(shared[0])
