@@ -28,6 +28,8 @@ integration state per sample and recompute each row with ``mj_forward`` when wri
 
 from __future__ import annotations
 
+import functools
+import itertools
 import keyword
 import math
 import operator
@@ -196,9 +198,10 @@ class Layout:
             else:
                 self.site_point[s] = self._measure_vector(names, base, "site_xpos", s)
             self.point_of[("site", s)] = points(base)
-        self._body_quat, self._tendon_length = {}, {}
+        self._body_quat, self._tendon_length, self._vertex_point = {}, {}, {}
         self.residuals, self.reactions, self.anchors = [], {}, []
-        self.reaction_rows = 0
+        self.flex_links: list[tuple[str, str, str]] = []  # (name, point, point): a flex equality's edges
+        self.equality_rows: list[int] = []  # efc rows of each equality while it is active
         for e in range(m.neq):
             self._equality(names, e)
         self.residuals += self.norm_residuals
@@ -247,8 +250,17 @@ class Layout:
             self._tendon_length[tendon] = name
         return self._tendon_length[tendon]
 
+    def _point_of_vertex(self, names, flex: str, vertex: int, local: int) -> str:
+        """A flex vertex's world position (flexvert_xpos) as measured fields: its point's name."""
+        if vertex not in self._vertex_point:
+            xyz = self._measure_vector(names, f"{flex}_v{local}", "flexvert_xpos", vertex)
+            self._vertex_point[vertex] = (self.point_names(f"{flex}_v{local}"), xyz)
+        return self._vertex_point[vertex][0]
+
     def _equality(self, names, e: int) -> None:
-        """Equality ``e``'s residual formulas and reaction rows, as mj_instantiateEquality computes them."""
+        """Equality ``e``'s residual formulas and reaction rows, as mj_instantiateEquality computes
+        them; each component times the equality's activity (``<eq>_active``, MuJoCo's
+        ``eq_active``): an equality switched off holds nothing, so its gap is not drift."""
         mujoco, m = self.mujoco, self.model
         eq = mujoco.mjtEq
         kind, data = eq(int(m.eq_type[e])), m.eq_data[e]
@@ -294,22 +306,40 @@ class Layout:
                 formula += " - (" + " + ".join(f"{_num(data[k])}*{dif}**{k}" for k in range(1, 5)) + ")"
             parts = [(names(label), formula, unit, "position")]
             forces = [(f"{label}_f", "N m" if unit == "rad" else "N")]
+        elif kind == eq.mjEQ_FLEX:
+            # a row per edge that is not rigid, the edge's length minus its rest length (efc_pos);
+            # the length from the two vertices' world positions, as mj_flex computes it
+            flex = _object_name(mujoco, m, mujoco.mjtObj.mjOBJ_FLEX, id1, "flex")
+            first, vertex0 = int(m.flex_edgeadr[id1]), int(m.flex_vertadr[id1])
+            parts, forces = [], []
+            for k in range(int(m.flex_edgenum[id1])):
+                if m.flexedge_rigid[first + k]:
+                    continue
+                va, vb = (vertex0 + int(v) for v in m.flex_edge[first + k])
+                a, b = (self._point_of_vertex(names, flex, v, v - vertex0) for v in (va, vb))
+                length = " + ".join(f"({p} - {q})**2" for p, q in zip(self._vertex_point[va][1], self._vertex_point[vb][1]))
+                parts.append((names(f"{label}_e{k}"), f"sqrt({length}) - {_num(m.flexedge_length0[first + k])}", "m",
+                              "position"))
+                forces.append((f"{label}_f{k}", "N"))
+                self.flex_links.append((f"{label}_e{k}", a, b))
         else:
             raise UsageError(f"equality {label!r}: {kind.name} equalities are not recorded (connect, weld, "
-                             "joint and tendon are)")
-        self.residuals += parts
-        if m.eq_active0[e]:  # an inactive equality has no constraint rows
-            self.reactions |= {names(f): unit for f, unit in forces}
-            self.reaction_rows += len(forces)
+                             "joint, tendon and flex are)")
+        active = names(f"{label}_active")
+        self.measured[active] = "1"
+        self.sources.append(("eq_active", e, 0))
+        self.residuals += [(name, f"{active}*({formula})", unit, level) for name, formula, unit, level in parts]
+        self.reactions |= {names(f): unit for f, unit in forces}  # 0 while the equality is off
+        self.equality_rows.append(len(forces))
 
     def _conservative(self) -> bool:
         """Whether the ideal model conserves its energy: nothing dissipates or drives it."""
         m, mujoco = self.model, self.mujoco
         contacts = not (m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)) and (
-            m.npair > 0 or bool(np.any(m.geom_contype) and np.any(m.geom_conaffinity)))
+            m.npair > 0 or m.nflex > 0 or bool(np.any(m.geom_contype) and np.any(m.geom_conaffinity)))
         return not (contacts or m.nu or np.any(m.dof_damping) or np.any(m.dof_frictionloss) or np.any(m.jnt_limited)
                     or np.any(m.tendon_damping) or np.any(m.tendon_limited) or m.opt.viscosity or m.opt.density
-                    or np.any(m.body_gravcomp))
+                    or np.any(m.body_gravcomp) or (m.nflex and (np.any(m.flex_damping) or np.any(m.flex_edgedamping))))
 
     def description(self):
         from simulate.log import Description
@@ -327,6 +357,9 @@ class Layout:
             name = self.point_of[("site", s)]
             points[name] = xyz
             links.append((f"{name}_link", point(int(m.site_bodyid[s])), name))
+        for vertex_name, xyz in self._vertex_point.values():  # a flex equality's vertices and edges
+            points[vertex_name] = xyz
+        links += self.flex_links
         trails = []
         for label, p1, p2 in self.anchors:
             first, second = self.point_names(f"{label}_anchor1"), self.point_names(f"{label}_anchor2")
@@ -368,11 +401,11 @@ class _Memory:
     def __init__(self, mujoco, model, data, layout: Layout, efc_rows: int, efc_address: int | None):
         self.data = data
         pieces = {name: getattr(data, name) for name in ("qpos", "qvel", "qacc_warmstart", "qacc")}
-        width = {"xpos": 3, "site_xpos": 3, "xquat": 4, "ten_length": 1}
+        width = {"xpos": 3, "site_xpos": 3, "xquat": 4, "ten_length": 1, "flexvert_xpos": 3}
         addresses: dict[str, list[int]] = {name: [a.ctypes.data + 8 * k for k in range(a.size)]
                                            for name, a in pieces.items()}
         addresses["measured"] = [getattr(data, field).ctypes.data + 8 * (width[field] * index + k)
-                                 for field, index, k in layout.sources if field != "energy"]
+                                 for field, index, k in layout.sources if field not in ("energy", "eq_active")]
         energy = data.energy.ctypes.data  # mjData: mjtNum time; mjtNum energy[2]: adjacent
         addresses["time"] = [energy - 8]
         addresses["energy"] = [energy + 8 * k for field, _, k in layout.sources if field == "energy"]
@@ -426,7 +459,19 @@ class MujocoRecorder(ClosesOnExit):
                                   {**simulator.settings, **settings})
         self._scratch = mujoco.MjData(model)  # for the last row's forward and the exact path
         self._fast = every_step and int(model.opt.integrator) != int(mujoco.mjtIntegrator.mjINT_RK4)
-        self._rows = layout.reaction_rows
+        # the equalities active now: their efc rows are read at each sample; a row recorded while
+        # another set is active has its equality forces recomputed when written (_forces_of)
+        self._active0 = np.array(data.eq_active, dtype=np.uint8)
+        self._eq_rows = np.array(layout.equality_rows, dtype=int)
+        self._eq_start = np.concatenate([[0], np.cumsum(self._eq_rows)]).astype(int)
+        self._rows = int(self._eq_rows[self._active0 == 1].sum()) if model.neq else 0
+        self._columns_now = np.array([c for e in range(model.neq) if self._active0[e]
+                                      for c in range(self._eq_start[e], self._eq_start[e + 1])], dtype=int)
+        # the measured columns, in the description's order, of [taken, activities, energies]
+        kinds = [field for field, _, _ in layout.sources]
+        taken = [i for i, f in enumerate(kinds) if f not in ("eq_active", "energy")]
+        order = taken + [i for i, f in enumerate(kinds) if f == "eq_active"] + [i for i, f in enumerate(kinds) if f == "energy"]
+        self._measured_order = np.argsort(order)
         self._bad_warnings = [int(getattr(mujoco.mjtWarning, name)) for name in BAD_STATE_WARNINGS]
         efc_address = self._efc_layout()
         self._memory = _Memory(mujoco, model, data, layout, self._rows, efc_address)
@@ -437,7 +482,6 @@ class MujocoRecorder(ClosesOnExit):
         self.path = self._recording.path
         self.status, self.reason = "ok", ""
         self._closed = False
-        self._eq_active0 = np.array(model.eq_active0, dtype=np.uint8)
         self._warnings0 = np.array(data.warning.number)
         rows = BLOCK_ROWS + 1  # one more: the scratch forward of the last state
         self._block = np.zeros((rows, self._memory.width))
@@ -458,14 +502,21 @@ class MujocoRecorder(ClosesOnExit):
 
     def sample(self) -> None:
         """After an mj_step: the state now (its derived quantities come with the next sample).
-        Each recorder has its own ``sample``, a closure (``_sampler``): ``rec.sample()`` calls
-        it directly; this is for a call through the class."""
+        Each recorder has its own ``sample`` (``_sampler``): ``rec.sample()`` calls it
+        directly; this is for a call through the class."""
         vars(self)["sample"]()
 
     def _sampler(self):
-        """``sample`` as a closure, positional arguments only: at a few microseconds per call,
-        attribute look-ups and keyword parsing were most of its cost."""
+        """``sample`` as a callable made of C-level parts where it can be: ``next`` of a ``map``
+        that calls ``take`` into each row of the block in turn, the rows chained block after
+        block by ``_cursors`` (which writes a full block): no Python frame per step, the
+        frame and the look-ups being most of a closure's cost at a few microseconds a step
+        (docs/mujoco.md). Otherwise a closure, positional arguments only."""
         take, index, following, full = self._memory.memory.take, self._memory.index, self._next, self._full
+        if self._fast and not (self._rows and not self._memory.efc_in_row):
+            rows = itertools.chain.from_iterable(self._cursors())
+            return functools.partial(next, map(take, itertools.repeat(index), itertools.repeat(None), rows,
+                                               itertools.repeat("clip")))
         if not self._fast:
             get_state, model, data, spec = self.mujoco.mj_getState, self.model, self.data, self._spec
 
@@ -475,7 +526,7 @@ class MujocoRecorder(ClosesOnExit):
                 except StopIteration:
                     full()
                     get_state(model, data, following[0](), spec)
-        elif self._rows and not self._memory.efc_in_row:  # the constraint rows move between steps
+        else:  # the constraint rows move between steps: efc_force is read at each
             data, rows, efc = self.data, self._rows, self._efc_next
 
             def sample():
@@ -484,15 +535,16 @@ class MujocoRecorder(ClosesOnExit):
                 except StopIteration:
                     full()
                     take(index, None, following[0](), "clip")
-                efc[0]()[:] = data.efc_force[:rows]
-        else:
-            def sample():
-                try:
-                    take(index, None, following[0](), "clip")  # the indices are in range: no check
-                except StopIteration:
-                    full()
-                    take(index, None, following[0](), "clip")
+                forces = data.efc_force[:rows]
+                efc[0]()[:len(forces)] = forces  # fewer while fewer equalities are on: recomputed when written
         return sample
+
+    def _cursors(self):
+        """The block's free rows, then (once they are taken) the next block's, for ever: each
+        time a block is full it is written (``_full``), which restarts ``_cursor``."""
+        while True:
+            yield self._cursor
+            self._full()
 
     def _restart(self, start: int) -> None:
         """The cursor from row ``start`` to the block's last row."""
@@ -529,7 +581,8 @@ class MujocoRecorder(ClosesOnExit):
         memory = self._scratch_memory
         memory.memory.take(memory.index, out=self._row[i][:memory.width], mode="clip")
         if self._rows:
-            self._efc[i] = self._scratch.efc_force[:self._rows]
+            forces = self._scratch.efc_force[:self._rows]
+            self._efc[i, :len(forces)] = forces  # fewer while fewer equalities are on: recomputed when written
 
     def _flush(self, final: bool = False) -> None:
         n = self._n
@@ -558,13 +611,16 @@ class MujocoRecorder(ClosesOnExit):
         seg = self._memory.segments
         now, then = self._block[states], self._block[derived]
         T, Q, V = now[:, seg["time"]][:, 0], now[:, seg["qpos"]], now[:, seg["qvel"]]
-        measured = np.concatenate([then[:, seg["measured"]], then[:, seg["energy"]]], axis=1)
+        neq = self.model.neq
+        active = np.ascontiguousarray(then[:, seg["eq_active"]]).view(np.uint8)[:, :neq]  # (bytes, 8 to a double)
+        measured = np.concatenate([then[:, seg["measured"]], active, then[:, seg["energy"]]], axis=1)
+        measured = measured[:, self._measured_order]
         if self._memory.efc_in_row:
-            forces = then[:, seg["efc"]]
+            read = then[:, seg["efc"]]
             if scratch_last:
-                forces[-1] = self._efc[derived.stop - 1]
+                read[-1] = self._efc[derived.stop - 1]
         else:
-            forces = self._efc[derived]
+            read = self._efc[derived]
         bad = ~(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(then[:, seg["qacc"]]).all(axis=1))
         bad |= T < np.concatenate([[self._last_t], T[:-1]])  # MuJoCo reset the state (its autoreset after a bad one)
         counts = np.ascontiguousarray(then[:, seg["warnings"]]).view(np.int32)[:, 1::2]  # (lastinfo, number) pairs
@@ -577,17 +633,37 @@ class MujocoRecorder(ClosesOnExit):
         n = int(failed[0]) if len(failed) else len(T)
         if len(failed):
             self._fail(float(T[n]), warnings[n] if warned[n] else None)
-        if self.model.neq and n:
-            active = np.ascontiguousarray(then[:n, seg["eq_active"]]).view(np.uint8)[:, :self.model.neq]
-            switched = np.flatnonzero((active != self._eq_active0).any(axis=1))
-            if len(switched):
-                raise UsageError(f"MuJoCo recording: an equality was switched on or off at t = {T[switched[0]]:.6g} s; "
-                                 "a recording keeps the equalities as the model starts them")
+        forces = None
+        if self._eq_start[-1] and n:  # every equality's columns, 0 while it is off
+            forces = np.zeros((n, self._eq_start[-1]))
+            forces[:, self._columns_now] = read[:n]
+            for i in np.flatnonzero((active[:n] != self._active0).any(axis=1)):
+                forces[i] = self._forces_of(Q[i], V[i], then[i, seg["qacc"]], active[i])
         if n:
-            self._recording.append_block(T[:n], Q[:n], V[:n], reactions=forces[:n] if self._rows else None,
+            self._recording.append_block(T[:n], Q[:n], V[:n], reactions=forces,
                                          measured=measured[:n] if measured.shape[1] else None)
             self._last_t = float(T[n - 1])
         return n
+
+    def _forces_of(self, qpos, qvel, qacc, active) -> np.ndarray:
+        """The equality forces of a state recorded while other equalities were on than at the
+        start (its efc rows are not where they were read): MuJoCo's constraint rows of the state
+        (mj_fwdPosition, mj_fwdVelocity on the scratch data) and the step's qacc give them as the
+        solver's last update does, -D (J qacc - aref) for an equality row."""
+        mujoco, m, scratch = self.mujoco, self.model, self._scratch
+        scratch.qpos[:], scratch.qvel[:], scratch.eq_active[:] = qpos, qvel, active
+        mujoco.mj_fwdPosition(m, scratch)
+        mujoco.mj_fwdVelocity(m, scratch)
+        on = np.flatnonzero(active)
+        k = int(self._eq_rows[on].sum())
+        if list(scratch.efc_id[:k]) != [e for e in on for _ in range(self._eq_rows[e])]:
+            raise RuntimeError("MuJoCo's equality rows are not first in efc, in equality order")
+        jac_qacc = np.empty(scratch.nefc)
+        mujoco.mj_mulJacVec(m, scratch, jac_qacc, np.ascontiguousarray(qacc))
+        forces = np.zeros(self._eq_start[-1])
+        forces[[c for e in on for c in range(self._eq_start[e], self._eq_start[e + 1])]] = \
+            -scratch.efc_D[:k] * (jac_qacc[:k] - scratch.efc_aref[:k])
+        return forces
 
     def _check_pairing(self, T, next_t, then, failing, scratch_last: bool) -> None:
         """A row's derived quantities are its successor's only if one mj_step came between them:
@@ -665,13 +741,12 @@ class MujocoRecorder(ClosesOnExit):
         if not self._rows:
             return None
         ids, types = self._scratch.efc_id[:self._rows], self._scratch.efc_type[:self._rows]
-        expected = [e for e in range(m.neq) if m.eq_active0[e]
-                    for _ in range({mujoco.mjtEq.mjEQ_CONNECT: 3, mujoco.mjtEq.mjEQ_WELD: 6}.get(mujoco.mjtEq(int(m.eq_type[e])), 1))]
+        expected = [e for e in range(m.neq) if self._active0[e] for _ in range(self._eq_rows[e])]
         if len(ids) < self._rows or list(ids) != expected or np.any(types != int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)):
             raise UsageError("MuJoCo recording: an equality has no constraint rows (it moves no degree of freedom)")
         other = (m.njnt and np.any(m.jnt_limited)) or np.any(m.tendon_limited) or np.any(m.dof_frictionloss) \
             or np.any(m.tendon_frictionloss) or not (m.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_CONTACT)) and (
-                m.npair > 0 or bool(np.any(m.geom_contype) and np.any(m.geom_conaffinity)))
+                m.npair > 0 or m.nflex > 0 or bool(np.any(m.geom_contype) and np.any(m.geom_conaffinity)))
         if other or not self._fast:
             return None
         if len(self.data.efc_force) < self._rows:  # never stepped: a forward (derived quantities only)
@@ -680,7 +755,8 @@ class MujocoRecorder(ClosesOnExit):
         return self._efc_address
 
     def _check_efc_address(self) -> None:
-        if self._memory.efc_in_row and self.data.efc_force.ctypes.data != self._efc_address:
+        if self._memory.efc_in_row and self.data.efc_force.ctypes.data != self._efc_address \
+                and np.array_equal(self.data.eq_active, self._active0):  # (another set has rows elsewhere)
             raise RuntimeError("MuJoCo moved its constraint rows during the run; record with every_step=False")
 
 

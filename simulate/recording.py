@@ -205,7 +205,10 @@ class ChunkWriter:
         self._channel = channel
         self._encoder = PayloadEncoder(self._field_count, self._channel.id)
         self._chunk_rows = max(1, self._chunk_size // self._encoder.record_size)
-        self._buffer = self._encoder.empty(self._chunk_rows)
+        # two chunk buffers, filled in turn: the one the chunk thread compresses is never the one
+        # being filled (at most one chunk is pending), so a chunk goes to zstd without a copy
+        self._buffers = [self._encoder.empty(self._chunk_rows) for _ in range(2)]
+        self._buffer = self._buffers[0]
         self._log_times = np.empty(self._chunk_rows, dtype=np.uint64)
         return self._channel.id
 
@@ -286,7 +289,9 @@ class ChunkWriter:
         entries = np.empty((count, 2), dtype="<u8")
         entries[:, 0] = self._log_times[:count]
         entries[:, 1] = np.arange(count, dtype=np.uint64) * self._encoder.record_size
-        self._emit_chunk(self._buffer[:count].tobytes(), {self._channel.id: entries})
+        records = self._buffer.view(np.uint8)[:count * self._encoder.record_size]
+        self._emit_chunk(memoryview(records), {self._channel.id: entries})
+        self._buffer = self._buffers[self._buffer is self._buffers[0]]
 
     def _finish_messages_chunk(self) -> None:
         if not self._messages:
@@ -296,13 +301,13 @@ class ChunkWriter:
         self._emit_chunk(records, {channel_id: np.array(entries, dtype="<u8").reshape(-1, 2)
                                    for channel_id, entries in sorted(indexes.items())})
 
-    def _emit_chunk(self, records: bytes, indexes: dict[int, np.ndarray]) -> None:
+    def _emit_chunk(self, records, indexes: dict[int, np.ndarray]) -> None:
         """A zstd chunk of ``records``, then a message index per channel in it (entries: log
         time, offset): compressed on the chunk thread, written by the next ``_emit``."""
         self._write_pending()
         self._pending = (self._compressing.submit(self._compress, records), len(records), indexes)
 
-    def _compress(self, records: bytes) -> tuple[bytes, int]:
+    def _compress(self, records) -> tuple[bytes, int]:
         return self._compressor.compress(records), zlib.crc32(records)
 
     def _write_pending(self) -> None:

@@ -315,3 +315,90 @@ def test_the_docs_example_runs_as_written(tmp_path):
     assert done.returncode == 0 and done.stdout.strip() == "ok", done.stderr
     run = analyze.load(tmp_path / "runs/mine.mcap")
     assert len(run.data) == 10_001 and run.description.mechanism == "four-bar"
+
+
+def loop_switched(i: int) -> int:
+    """The four-bar's loop equality: off for the steps from 300 to 599, on otherwise."""
+    return 0 if 300 <= i < 600 else 1
+
+
+@pytest.mark.parametrize("every_step", [True, False])
+def test_an_equality_switched_off_and_on_records_its_activity_and_no_drift_while_off(tmp_path, every_step):
+    model = load_model(FOUR_BAR)
+    steps = 900
+    data = mujoco.MjData(model)
+    with MujocoRecorder(model, data, tmp_path / "fb.mcap", every_step=every_step) as rec:
+        for i in range(steps):
+            data.eq_active[0] = loop_switched(i)
+            mujoco.mj_step(model, data)
+            rec.sample()
+    run = analyze.load(tmp_path / "fb.mcap")
+    assert run.status == "ok" and len(run.data) == steps + 1
+    # MuJoCo itself, with a forward at each state before its step: the activity, the loop's gap
+    # by its own kinematics and its equality forces (none while the loop is off). Sampling every
+    # step, a row has what the step from it used; otherwise what its sample saw (mj_getState),
+    # the switch one row later
+    again = mujoco.MjData(model)
+    active, gap, forces = np.empty(steps + 1), np.empty((steps + 1, 3)), np.zeros((steps + 1, 3))
+    for i in range(steps + 1):
+        again.eq_active[0] = loop_switched(min(i, steps - 1)) if every_step else loop_switched(i - 1) if i else 1
+        mujoco.mj_forward(model, again)
+        active[i] = again.eq_active[0]
+        gap[i] = again.site("coupler_tip").xpos - again.site("rocker_tip").xpos
+        if active[i]:
+            forces[i] = again.efc_force[:3]
+        again.eq_active[0] = loop_switched(i)
+        mujoco.mj_step(model, again)
+    np.testing.assert_array_equal(run.data["loop_active"].to_numpy(), active)
+    residual = run.data[["loop_x_residual", "loop_y_residual", "loop_z_residual"]].to_numpy()
+    np.testing.assert_allclose(residual, active[:, None] * gap, rtol=0, atol=1e-14)
+    off = active == 0
+    assert off.sum() == 300 and np.abs(gap[off]).max() > 1e-2  # the loop opened while off: recorded as positions
+    recorded_gap = run.data[["coupler_tip_x", "coupler_tip_y"]].to_numpy() - run.data[["rocker_tip_x", "rocker_tip_y"]].to_numpy()
+    np.testing.assert_allclose(recorded_gap, gap[:, :2], rtol=0, atol=1e-14)
+    np.testing.assert_allclose(run.data[["loop_fx", "loop_fy", "loop_fz"]].to_numpy(), forces, rtol=1e-9, atol=1e-8)
+    assert np.abs(forces[600:]).max() > 1  # pulled shut again: the forces after the switch back were recomputed
+    recomputed = analyze.recomputed_residuals(run)
+    for name in recomputed:
+        np.testing.assert_array_equal(recomputed[name].to_numpy(), run.data[name].to_numpy(), err_msg=name)
+
+
+CLOTH = """<mujoco model="cloth">
+  <option timestep="0.001"><flag contact="disable"/></option>
+  <worldbody>
+    <flexcomp name="cloth" type="grid" count="3 3 1" spacing="0.1 0.1 0.1" mass="0.1" radius="0.005" dim="2">
+      <edge equality="true"/>
+      <pin id="0 1"/>
+    </flexcomp>
+  </worldbody>
+</mujoco>"""
+
+
+def test_a_flex_equality_records_each_edges_violation_as_mujoco_does(tmp_path):
+    model = load_model(write(tmp_path, CLOTH, "cloth.xml"))
+    assert mujoco.mjtEq(int(model.eq_type[0])) == mujoco.mjtEq.mjEQ_FLEX
+    label = mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_EQUALITY, 0) or "equality0"
+    free = np.flatnonzero(~model.flexedge_rigid)  # pinned vertices 0 and 1: their edge is rigid, no row
+    assert 0 < len(free) < model.nflexedge
+    steps = 300
+    run_loop(model, tmp_path / "cloth.mcap", steps)
+    run = analyze.load(tmp_path / "cloth.mcap")
+    names = [f"{label}_e{k}_residual" for k in free]
+    assert [r.name for r in run.description.residuals] == names
+    coordinates = list(run.description.coordinates)
+    check, again = mujoco.MjData(model), mujoco.MjData(model)
+    forces = np.empty((steps + 1, len(free)))
+    for i in range(steps + 1):
+        mujoco.mj_forward(model, again)
+        forces[i] = again.efc_force[:len(free)]
+        mujoco.mj_step(model, again)
+    for i in (0, 120, 300):  # MuJoCo's own violation of each row: efc_pos at the recorded state
+        check.qpos[:] = run.data[coordinates].to_numpy()[i]
+        mujoco.mj_forward(model, check)
+        rows = (check.efc_type == int(mujoco.mjtConstraint.mjCNSTR_EQUALITY)) & (check.efc_id == 0)
+        np.testing.assert_allclose(run.data[names].to_numpy()[i], check.efc_pos[rows], rtol=0, atol=1e-14)
+    assert np.abs(run.data[names].to_numpy()).max() > 1e-4  # the cloth sags: its edges stretch
+    np.testing.assert_allclose(run.data[[f"{label}_f{k}" for k in free]].to_numpy(), forces, rtol=1e-12, atol=1e-9)
+    recomputed = analyze.recomputed_residuals(run)
+    for name in names:
+        np.testing.assert_array_equal(recomputed[name].to_numpy(), run.data[name].to_numpy(), err_msg=name)
