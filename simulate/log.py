@@ -217,7 +217,7 @@ class Recorder(ClosesOnExit):
     metadata as ``stats.<name>``, the cost the report shows; ``path`` is where the file is."""
 
     def __init__(self, path: Path, description: dict, parameters: dict[str, float], simulator: Simulator,
-                 scene: bool = False):
+                 scene: bool = False, compression: str = "zstd"):
         from simulate.recording import McapRecorder  # mcap and protobuf: only to write
 
         self.description, self.simulator, self.parameters = description, simulator, parameters
@@ -245,7 +245,7 @@ class Recorder(ClosesOnExit):
             from simulate.scene import SceneStream
 
             drawing = SceneStream(description["name"], description, self.fields, parameters, None)
-        self._recorder = McapRecorder(path, description["name"], self.fields, record, drawing)
+        self._recorder = McapRecorder(path, description["name"], self.fields, record, drawing, compression)
         self.path = path
 
     # -- samples -----------------------------------------------------------------------------
@@ -423,14 +423,20 @@ def _parameter_entries(parameters: Mapping[str, float]) -> dict[str, str]:
 
 
 def open_recording(path, model, *, simulator: Simulator, overwrite: bool = False,
-                   parameters: Mapping[str, float] | None = None, scene: bool = False) -> Recorder:
+                   parameters: Mapping[str, float] | None = None, scene: bool = False,
+                   compression: str = "zstd") -> Recorder:
     """Open ``path`` (``.mcap``) to record a run of ``model``: a ``Description``, a declared
     ``Mechanism`` or a built-in model's name, with ``parameters`` overriding its values.
     An existing file is replaced only with ``overwrite=True``; ``scene``: also the Foxglove
-    scene channel ``/<model>/scene`` (as ``simulate --scene``). Use it as a context manager:
+    scene channel ``/<model>/scene`` (as ``simulate --scene``); ``compression``: the chunks'
+    (``"zstd"``, or ``"none"``: larger files, less CPU per sample). Use it as a context manager:
     leaving the block writes the file whole, an exception leaves nothing."""
     if not isinstance(simulator, Simulator):
         raise UsageError(f"simulator must be a simulate.Simulator, got {type(simulator).__name__}")
+    from simulate.recording import COMPRESSIONS
+
+    if compression not in COMPRESSIONS:
+        raise UsageError(f"compression {compression!r}: must be one of {', '.join(map(repr, COMPRESSIONS))}")
     description = _description_of(model)
     checked(description)
     values = {p["name"]: p["default"] for p in description["parameters"]}
@@ -449,7 +455,7 @@ def open_recording(path, model, *, simulator: Simulator, overwrite: bool = False
     check_writable(path)
     if path.exists() and not overwrite:
         raise UsageError(f"{str(path)!r} exists: pass overwrite=True to replace it")
-    return Recorder(path, description, values, simulator, scene)
+    return Recorder(path, description, values, simulator, scene, compression)
 
 
 def _description_of(model) -> dict:

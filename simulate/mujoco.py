@@ -441,13 +441,14 @@ class MujocoRecorder(ClosesOnExit):
     ``sample()`` after every ``mj_step``, then ``close()`` (or use it as a context manager).
     ``every_step=False`` (or an RK4 model) records any loop: ``sample()`` whenever you like,
     each row recomputed with ``mj_forward`` when written. ``scene``: also the Foxglove scene
-    channel (docs/foxglove.md). A state MuJoCo finds bad (its
+    channel (docs/foxglove.md); ``compression="none"``: chunks written as they are (docs/mujoco.md:
+    what it saves). A state MuJoCo finds bad (its
     BADQACC/BADQPOS/BADQVEL warnings, a non-finite state) ends the recording: it is written
     with status failed; ``status`` and ``reason`` say so and later samples are ignored."""
 
     def __init__(self, model, data, path, *, overwrite: bool = False, name: str | None = None,
                  mechanism: str | None = None, every_step: bool = True, settings: dict | None = None,
-                 scene: bool = False):
+                 scene: bool = False, compression: str = "zstd"):
         from simulate.log import Simulator, open_recording
 
         mujoco = self.mujoco = import_mujoco()
@@ -471,14 +472,14 @@ class MujocoRecorder(ClosesOnExit):
         kinds = [field for field, _, _ in layout.sources]
         taken = [i for i, f in enumerate(kinds) if f not in ("eq_active", "energy")]
         order = taken + [i for i, f in enumerate(kinds) if f == "eq_active"] + [i for i, f in enumerate(kinds) if f == "energy"]
-        self._measured_order = np.argsort(order)
+        self._measured_order = None if order == sorted(order) else np.argsort(order)
         self._bad_warnings = [int(getattr(mujoco.mjtWarning, name)) for name in BAD_STATE_WARNINGS]
         efc_address = self._efc_layout()
         self._memory = _Memory(mujoco, model, data, layout, self._rows, efc_address)
         self._scratch_memory = _Memory(mujoco, model, self._scratch, layout, self._rows, None)
         self._check_layout()
         self._recording = open_recording(path, layout.description(), simulator=simulator, overwrite=overwrite,
-                                         scene=scene)
+                                         scene=scene, compression=compression)
         self.path = self._recording.path
         self.status, self.reason = "ok", ""
         self._closed = False
@@ -614,7 +615,8 @@ class MujocoRecorder(ClosesOnExit):
         neq = self.model.neq
         active = np.ascontiguousarray(then[:, seg["eq_active"]]).view(np.uint8)[:, :neq]  # (bytes, 8 to a double)
         measured = np.concatenate([then[:, seg["measured"]], active, then[:, seg["energy"]]], axis=1)
-        measured = measured[:, self._measured_order]
+        if self._measured_order is not None:
+            measured = measured[:, self._measured_order]
         if self._memory.efc_in_row:
             read = then[:, seg["efc"]]
             if scratch_last:
@@ -635,10 +637,14 @@ class MujocoRecorder(ClosesOnExit):
             self._fail(float(T[n]), warnings[n] if warned[n] else None)
         forces = None
         if self._eq_start[-1] and n:  # every equality's columns, 0 while it is off
-            forces = np.zeros((n, self._eq_start[-1]))
-            forces[:, self._columns_now] = read[:n]
-            for i in np.flatnonzero((active[:n] != self._active0).any(axis=1)):
-                forces[i] = self._forces_of(Q[i], V[i], then[i, seg["qacc"]], active[i])
+            switched = np.flatnonzero((active[:n] != self._active0).any(axis=1))
+            if len(self._columns_now) == self._eq_start[-1] and not len(switched):
+                forces = read[:n]  # every equality on, as at the start: the rows as read
+            else:
+                forces = np.zeros((n, self._eq_start[-1]))
+                forces[:, self._columns_now] = read[:n]
+                for i in switched:
+                    forces[i] = self._forces_of(Q[i], V[i], then[i, seg["qacc"]], active[i])
         if n:
             self._recording.append_block(T[:n], Q[:n], V[:n], reactions=forces,
                                          measured=measured[:n] if measured.shape[1] else None)

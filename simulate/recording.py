@@ -30,7 +30,7 @@ import zstandard
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Message, Metadata, MetadataIndex, Schema,
+from mcap.records import (Channel, ChunkIndex, DataEnd, Header, Message, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC as MCAP_MAGIC
 from mcap_protobuf.schema import register_schema
@@ -41,6 +41,7 @@ from analyze.mcap_wire import HEADER_FIELDS, MESSAGE_HEADER, fixed_layout
 from simulate.errors import UsageError
 
 SCHEMA_PACKAGE = "driftlab"
+COMPRESSIONS = ("zstd", "none")  # of a recording's chunks
 RUN_METADATA = "run"
 MODEL_METADATA = "model"  # the model's description (docs/model-description.md), written before the samples
 
@@ -152,7 +153,10 @@ class ChunkWriter:
     ``mcap_protobuf.schema.register_schema`` and ``McapRecorder`` use either.
     """
 
-    def __init__(self, stream, field_count: int, chunk_size: int = 1024 * 1024):
+    def __init__(self, stream, field_count: int, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression {compression!r}: must be one of {', '.join(map(repr, COMPRESSIONS))}")
+        self._compression = "" if compression == "none" else compression  # MCAP's name for none is ""
         self._stream = stream
         self._field_count = field_count
         self._chunk_size = chunk_size
@@ -308,7 +312,8 @@ class ChunkWriter:
         self._pending = (self._compressing.submit(self._compress, records), len(records), indexes)
 
     def _compress(self, records) -> tuple[bytes, int]:
-        return self._compressor.compress(records), zlib.crc32(records)
+        crc = zlib.crc32(records)
+        return (self._compressor.compress(records) if self._compression else records), crc
 
     def _write_pending(self) -> None:
         if self._pending is None:
@@ -317,10 +322,15 @@ class ChunkWriter:
         compressed, crc = future.result()
         start = min(int(entries[:, 0].min()) for entries in indexes.values())
         end = max(int(entries[:, 0].max()) for entries in indexes.values())
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=crc, uncompressed_size=size)
+        # the Chunk record (mcap.records.Chunk's layout) written as its header and the data itself:
+        # the data is not copied into a record builder first
+        kind = self._compression.encode()
+        header = struct.pack(f"<BQQQQII{len(kind)}sQ", Opcode.CHUNK, 8 * 3 + 4 + 4 + len(kind) + 8 + len(compressed),
+                             start, end, size, crc, len(kind), kind, len(compressed))
         chunk_offset = self._offset
-        chunk_length = self._emit_record(chunk)
+        self._emit(header)
+        self._emit(compressed)
+        chunk_length = len(header) + len(compressed)
         index_offsets, index_start = {}, self._offset
         for channel_id, entries in indexes.items():
             index_offsets[channel_id] = self._offset
@@ -329,7 +339,7 @@ class ChunkWriter:
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
             chunk_length=chunk_length, message_index_offsets=index_offsets,
-            message_index_length=self._offset - index_start, compression="zstd", compressed_size=len(compressed),
+            message_index_length=self._offset - index_start, compression=self._compression, compressed_size=len(compressed),
             uncompressed_size=size))
         stats = self._statistics
         stats.message_start_time = start if stats.chunk_count == 0 else min(start, stats.message_start_time)
@@ -359,14 +369,14 @@ class McapRecorder:
     written on their own channel when the file is finished."""
 
     def __init__(self, path: Path, model_name: str, fields: tuple[str, ...], model: dict[str, str] | None = None,
-                 scene=None):
+                 scene=None, compression: str = "zstd"):
         self.path = Path(path)
         remove_stale_temporaries(self.path)
         try:
             self._temporary = LockedTemporary(self.path)
         except OSError as error:
             raise UsageError(f"cannot write {str(self.path)!r}: {error.strerror}") from None
-        self._writer = ChunkWriter(self._temporary.file, len(fields))
+        self._writer = ChunkWriter(self._temporary.file, len(fields), compression=compression)
         self._writer.start(profile="", library="driftlab")
         schema_id = register_schema(self._writer, message_class(model_name, fields))
         self._writer.register_channel(topic(model_name), "protobuf", schema_id)
