@@ -1,10 +1,13 @@
 """The cost of recording a MuJoCo run (simulate/mujoco.py): a 10^5-step four-bar
 (examples/four-bar.xml) stepped by ``mj_step`` in a Python loop, with ``MujocoRecorder.sample()``
-after every step (the file written whole, closing included), against the same loop without
-it, timed alternately in the same run. The ratio is loop / recording overhead: at least 4
-means the recording costs at most 0.25x MuJoCo's own loop (issue 22). A second row times the
-logging API alone writing the same rows (``append_block`` of the recorded values, the
-description's formulas, MCAP encoding and zstd): the floor under the recording's cost."""
+after every step, from the recorder's construction to the file written whole (``close``
+included), against the same loop without it, timed alternately in the same run. Measured in
+wall time and in CPU time (``time.process_time``: every thread of the process, the chunk
+thread that compresses and checksums too). The ratio is loop / recording overhead: at least 4
+means the recording costs at most 0.25x MuJoCo's own loop (issue 22). Rows: the default
+recording (zstd chunks) and one with ``compression="none"``, both in wall and CPU time.
+Printed besides (not rows): ``sample()`` alone, its blocks never written, and the logging
+API alone writing the same rows (``append_block``, formulas, MCAP encoding, zstd)."""
 
 from __future__ import annotations
 
@@ -15,8 +18,9 @@ from pathlib import Path
 STEPS = 100_000
 
 
-def _loop(model, steps: int, path: Path | None) -> tuple[float, float]:
-    """(wall time, CPU time of the process: every thread, the compressing one too)."""
+def _loop(model, steps: int, path: Path | None, compression: str = "zstd", write: bool = True) -> tuple[float, float]:
+    """(wall time, CPU time of the process) of ``steps`` mj_step calls, each followed by a sample
+    unless ``path`` is None; ``write=False``: the samples only, every full block dropped."""
     import mujoco
 
     from simulate.mujoco import MujocoRecorder
@@ -28,11 +32,15 @@ def _loop(model, steps: int, path: Path | None) -> tuple[float, float]:
         for _ in range(steps):
             step(model, data)
     else:
-        with MujocoRecorder(model, data, path, overwrite=True) as recorder:
+        with MujocoRecorder(model, data, path, overwrite=True, compression=compression) as recorder:
+            if not write:  # a full block starts over instead of being written (nothing is written)
+                recorder._full = lambda: recorder._restart(0)
             sample = recorder.sample
             for _ in range(steps):
                 step(model, data)
                 sample()
+            if not write:
+                recorder.abort()
     return time.perf_counter() - start, time.process_time() - cpu
 
 
@@ -41,37 +49,48 @@ def run(quick: bool) -> list[dict]:
 
     model = load_model(Path(__file__).resolve().parents[1] / "examples" / "four-bar.xml")
     steps = STEPS // 10 if quick else STEPS
-    bare, recorded = [], []
+    kinds = ("bare", "zstd", "none", "samples")
+    times: dict[str, list[tuple[float, float]]] = {kind: [] for kind in kinds}
     with tempfile.TemporaryDirectory() as folder:
         path = Path(folder) / "four-bar.mcap"
-        for _ in range(2 if quick else 5):  # alternately, so that the machine's load falls on both alike
-            bare.append(_loop(model, steps, None))
-            recorded.append(_loop(model, steps, path))
+        for _ in range(2 if quick else 5):  # alternately, so that the machine's load falls on all alike
+            times["bare"].append(_loop(model, steps, None))
+            times["zstd"].append(_loop(model, steps, path, "zstd"))
+            times["none"].append(_loop(model, steps, path, "none"))
+            times["samples"].append(_loop(model, steps, path, write=False))
+        _loop(model, steps, path, "zstd")
         import analyze
         from simulate.log import open_recording
         from simulate.mujoco import Layout
 
         layout = Layout(model)
-        run = analyze.load(path)
+        recorded = analyze.load(path)
         description = layout.description()
         columns = [list(getattr(description, role)) for role in ("coordinates", "velocities", "reactions", "measured")]
-        T, (Q, V, R, M) = run.data["t"].to_numpy(), (run.data[c].to_numpy() for c in columns)
+        T, (Q, V, R, M) = recorded.data["t"].to_numpy(), (recorded.data[c].to_numpy() for c in columns)
         writes = []
         for _ in range(2 if quick else 5):
-            start = time.perf_counter()
+            start, cpu = time.perf_counter(), time.process_time()
             with open_recording(Path(folder) / "again.mcap", description, simulator=layout.simulator(),
                                 overwrite=True) as rec:
                 rec.append_block(T, Q, V, reactions=R, measured=M)
-            writes.append(time.perf_counter() - start)
-    (loop, loop_cpu), (with_recording, recording_cpu) = min(bare), min(recorded)
-    overhead, overhead_cpu = with_recording - loop, recording_cpu - loop_cpu
-    write = min(writes)
-    print(f"mujoco: {steps} steps, mj_step loop {loop:.3f} s, recorded {with_recording:.3f} s: the recording costs "
-          f"{overhead / loop:.3f}x the loop (CPU time, all threads: {overhead_cpu / loop_cpu:.3f}x), of which writing "
-          f"the rows alone {write / loop:.3f}x")
-    return [{"benchmark": f"mujoco record {steps:.0e} steps", "driftlab": overhead, "baseline": loop, "unit": "s",
-             "ratio": loop / overhead if overhead > 0 else float("inf"),
-             "against": "MuJoCo's own mj_step loop (driftlab: the recording's extra time; >= 4: at most 0.25x)"},
-            {"benchmark": f"mujoco rows written {steps:.0e}", "driftlab": write, "baseline": loop, "unit": "s",
-             "ratio": loop / write, "against": "MuJoCo's own mj_step loop (driftlab: the logging API writing the same "
-             "rows, no MuJoCo)"}]
+            writes.append((time.perf_counter() - start, time.process_time() - cpu))
+    # the minimum of each measure over the repetitions: the least disturbed by others' load
+    best = {kind: (min(w for w, _ in values), min(c for _, c in values)) for kind, values in times.items()}
+    loop, loop_cpu = best["bare"]
+    over = {kind: (best[kind][0] - loop, best[kind][1] - loop_cpu) for kind in kinds[1:]}
+    write = (min(w for w, _ in writes), min(c for _, c in writes))
+    print(f"mujoco: {steps} steps, mj_step loop {loop:.3f} s wall, {loop_cpu:.3f} s CPU; the recording costs, "
+          "wall / CPU (every thread): "
+          f"zstd chunks {over['zstd'][0] / loop:.3f}x / {over['zstd'][1] / loop_cpu:.3f}x, uncompressed "
+          f"{over['none'][0] / loop:.3f}x / {over['none'][1] / loop_cpu:.3f}x; of which sample() alone "
+          f"{over['samples'][0] / loop:.3f}x / {over['samples'][1] / loop_cpu:.3f}x; the logging API writing the "
+          f"rows alone {write[0] / loop:.3f}x / {write[1] / loop_cpu:.3f}x")
+    rows = []
+    for kind, what in (("zstd", "zstd chunks"), ("none", "chunks uncompressed")):
+        for clock, (baseline, extra) in (("wall", (loop, over[kind][0])), ("CPU", (loop_cpu, over[kind][1]))):
+            rows.append({"benchmark": f"mujoco record {steps:.0e} steps, {what}, {clock}", "driftlab": extra,
+                         "baseline": baseline, "unit": "s", "ratio": baseline / extra if extra > 0 else float("inf"),
+                         "against": f"MuJoCo's own mj_step loop, {clock} time (driftlab: the recording's extra "
+                                    "time; >= 4: at most 0.25x)"})
+    return rows

@@ -14,7 +14,7 @@ from collections import deque
 from collections.abc import Callable, Mapping
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
-from functools import cached_property
+from functools import cached_property, lru_cache
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -260,6 +260,13 @@ class _Prepared:
 
 
 def package_versions() -> dict[str, str]:
+    """The versions a run's metadata records (a copy: they are read once per process, since
+    reading a package's metadata costs milliseconds, the whole of a short recording's set-up)."""
+    return dict(_package_versions())
+
+
+@lru_cache(maxsize=1)
+def _package_versions() -> dict[str, str]:
     import importlib.metadata  # here: importing it costs more than numpy on some machines
 
     versions = {"python": platform.python_version()}

@@ -116,6 +116,25 @@ def test_a_block_appended_at_once_is_the_same_file(recorded, tmp_path):
     assert again.read_bytes() == path.read_bytes()
 
 
+def test_uncompressed_chunks_hold_the_same_rows(recorded, tmp_path):
+    path, (T, Q, V, pull, radius) = recorded
+    plain = tmp_path / "plain.mcap"
+    with open_recording(plain, pendulum_description(), simulator=SIMULATOR, compression="none") as rec:
+        rec.append_block(T, Q, V, reactions=pull, measured=radius)
+        rec.stats["steps"] = len(T) - 1
+    summary, _, names, rows, log_times, _ = read_with_plain_mcap(plain)  # a third party's reader
+    assert {c.compression for c in summary.chunk_indexes} == {""}
+    _, _, names_z, rows_z, log_times_z, _ = read_with_plain_mcap(path)
+    assert names == names_z
+    np.testing.assert_array_equal(rows, rows_z)
+    np.testing.assert_array_equal(log_times, log_times_z)
+    assert analyze.load(plain).data.equals(analyze.load(path).data)
+    assert plain.stat().st_size > path.stat().st_size
+    with pytest.raises(UsageError, match="compression 'lz5'"):
+        open_recording(tmp_path / "bad.mcap", pendulum_description(), simulator=SIMULATOR, compression="lz5")
+    assert not (tmp_path / "bad.mcap").exists()
+
+
 def test_summary_report_replay_check_and_the_plugin_take_it(recorded, tmp_path, capsys):
     path, _ = recorded
     assert analyze_main(["summary", str(path)]) == 0
