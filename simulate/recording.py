@@ -23,6 +23,7 @@ import re
 import struct
 import zlib
 from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -44,6 +45,45 @@ SCHEMA_PACKAGE = "driftlab"
 COMPRESSIONS = ("zstd", "none")  # of a recording's chunks
 RUN_METADATA = "run"
 MODEL_METADATA = "model"  # the model's description (docs/model-description.md), written before the samples
+
+
+CRC_POLYNOMIAL = 0xEDB88320  # CRC-32 (zlib's), reflected
+
+
+def _multiply_mod_p(a: int, b: int) -> int:
+    """a b modulo the CRC-32 polynomial, both as reflected polynomials (zlib's multmodp)."""
+    m, product = 1 << 31, 0
+    while True:
+        if a & m:
+            product ^= b
+            if not a & (m - 1):
+                return product
+        m >>= 1
+        b = (b >> 1) ^ CRC_POLYNOMIAL if b & 1 else b >> 1
+
+
+_X_TO_2_TO_K = [1 << 30]  # x^(2^k) modulo the polynomial, k = 0..31
+for _ in range(31):
+    _X_TO_2_TO_K.append(_multiply_mod_p(_X_TO_2_TO_K[-1], _X_TO_2_TO_K[-1]))
+
+
+@lru_cache(maxsize=64)
+def _shift(length: int) -> int:
+    """x^(8 length) modulo the polynomial: multiply by x^(2^k) for each bit k of 8 length
+    (chunks written as they are all have one length: this is computed once)."""
+    power, n, k = 1 << 31, length, 3
+    while n:
+        if n & 1:
+            power = _multiply_mod_p(_X_TO_2_TO_K[k & 31], power)
+        n >>= 1
+        k += 1
+    return power
+
+
+def crc32_combine(crc1: int, crc2: int, length2: int) -> int:
+    """The CRC-32 of A + B from crc1 of A, crc2 of B and B's length (zlib's crc32_combine,
+    which Python's zlib does not expose): a chunk's bytes need not be read twice."""
+    return _multiply_mod_p(_shift(length2), crc1) ^ crc2
 
 
 def topic(model_name: str) -> str:
@@ -311,15 +351,20 @@ class ChunkWriter:
         self._write_pending()
         self._pending = (self._compressing.submit(self._compress, records), len(records), indexes)
 
-    def _compress(self, records) -> tuple[bytes, int]:
+    def _compress(self, records) -> tuple[bytes, int, int]:
+        """(the chunk's data, the CRC of its records, the CRC of its data): both CRCs here, on
+        the chunk thread, so that the data section's CRC only combines them (crc32_combine)."""
         crc = zlib.crc32(records)
-        return (self._compressor.compress(records) if self._compression else records), crc
+        if not self._compression:
+            return records, crc, crc
+        data = self._compressor.compress(records)
+        return data, crc, zlib.crc32(data)
 
     def _write_pending(self) -> None:
         if self._pending is None:
             return
         (future, size, indexes), self._pending = self._pending, None
-        compressed, crc = future.result()
+        compressed, crc, data_crc = future.result()
         start = min(int(entries[:, 0].min()) for entries in indexes.values())
         end = max(int(entries[:, 0].max()) for entries in indexes.values())
         # the Chunk record (mcap.records.Chunk's layout) written as its header and the data itself:
@@ -329,7 +374,9 @@ class ChunkWriter:
                              start, end, size, crc, len(kind), kind, len(compressed))
         chunk_offset = self._offset
         self._emit(header)
-        self._emit(compressed)
+        self._stream.write(compressed)  # (_emit, with the CRC the chunk thread computed)
+        self._crc = crc32_combine(self._crc, data_crc, len(compressed))
+        self._offset += len(compressed)
         chunk_length = len(header) + len(compressed)
         index_offsets, index_start = {}, self._offset
         for channel_id, entries in indexes.items():

@@ -51,6 +51,19 @@ def test_file_layout_is_indexed_zstd_with_summary(tmp_path):
     assert summary.metadata_indexes[0].offset < summary.chunk_indexes[0].chunk_start_offset
 
 
+def test_the_data_sections_crc_combined_from_its_parts_is_zlibs():
+    """The writer combines each chunk's CRC into the data section's (recording.crc32_combine)
+    rather than reading its bytes twice: the same value as zlib's CRC of the bytes joined."""
+    import zlib
+
+    from simulate.recording import crc32_combine
+
+    generator = np.random.default_rng(3)
+    for first, second in [(0, 0), (1, 0), (0, 7), (13, 1), (1000, 123_457), (5, 1 << 20)]:
+        a, b = generator.bytes(first), generator.bytes(second)
+        assert crc32_combine(zlib.crc32(a), zlib.crc32(b), len(b)) == zlib.crc32(a + b)
+
+
 def test_same_run_twice_gives_identical_bytes(tmp_path):
     first, second = tmp_path / "a.mcap", tmp_path / "b.mcap"
     for path in (first, second):
