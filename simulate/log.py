@@ -374,7 +374,7 @@ class Recorder(ClosesOnExit):
         if self._first_row is None:
             self._first_row = rows[0].copy()
         self.samples += n
-        self._recorder.write(rows)
+        self._recorder.write(rows, owned=True)  # made here for this block alone
 
     def _metadata(self) -> dict[str, str]:
         from simulate.run import package_versions

@@ -22,6 +22,7 @@ import os
 import re
 import struct
 import zlib
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
 from functools import lru_cache
 from pathlib import Path
@@ -43,6 +44,7 @@ from simulate.errors import UsageError
 
 SCHEMA_PACKAGE = "driftlab"
 COMPRESSIONS = ("zstd", "none")  # of a recording's chunks
+BLOCKS_IN_FLIGHT = 2  # blocks of rows handed to the chunk thread and not yet encoded: bounds the memory held
 RUN_METADATA = "run"
 MODEL_METADATA = "model"  # the model's description (docs/model-description.md), written before the samples
 
@@ -203,11 +205,13 @@ class ChunkWriter:
         # level -5 (zstd's fast mode): zstd is most of a chunk's cost, and doubles hardly
         # compress at any level (figures: docs/recordings.md)
         self._compressor = zstandard.ZstdCompressor(level=-5)
-        # a chunk is compressed on a thread of its own while the next one fills (zstd and
-        # crc32 let go of the GIL): at most one chunk waits, and it is written before
-        # anything that follows it in the file (_emit writes it first)
+        # the rows' blocks are encoded, compressed, checksummed and written on a thread of their
+        # own (numpy's copies, zstd and crc32 let go of the GIL), in the order handed on; the
+        # caller's thread waits for them (_drain) before it writes any record itself, and meets
+        # an error of theirs at its next add_rows or record
         self._compressing = ThreadPoolExecutor(1, thread_name_prefix="mcap-chunk")
-        self._pending = None  # (future of (compressed, crc), the chunk's records' size, indexes)
+        self._in_flight: deque = deque()  # futures of the blocks handed on, oldest first
+        self._broken = False  # a block failed on the thread: the later ones are not written
         self._offset = 0
         self._crc = 0  # of the data section, for the DataEnd record
         self._schemas: list[Schema] = []
@@ -225,10 +229,12 @@ class ChunkWriter:
         self._message_index: dict[int, list[tuple[int, int]]] = {}  # channel id -> (log time, offset) in it
 
     def start(self, profile: str = "", library: str = "driftlab") -> None:
+        self._drain()
         self._emit(MCAP_MAGIC)
         self._emit_record(Header(profile=profile, library=library))
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self._drain()
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
         self._schemas.append(schema)
         self._statistics.schema_count += 1
@@ -237,6 +243,7 @@ class ChunkWriter:
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata=None) -> int:
         """The first channel registered takes ``add_rows``; any later one, ``add_message``."""
+        self._drain()
         channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
                           schema_id=schema_id, metadata=dict(metadata or {}))
         self._channels.append(channel)
@@ -247,15 +254,41 @@ class ChunkWriter:
         self._channel = channel
         self._encoder = PayloadEncoder(self._field_count, self._channel.id)
         self._chunk_rows = max(1, self._chunk_size // self._encoder.record_size)
-        # two chunk buffers, filled in turn: the one the chunk thread compresses is never the one
-        # being filled (at most one chunk is pending), so a chunk goes to zstd without a copy
-        self._buffers = [self._encoder.empty(self._chunk_rows) for _ in range(2)]
-        self._buffer = self._buffers[0]
+        # one chunk buffer, only ever touched by the chunk thread: filled, compressed and written there
+        self._buffer = self._encoder.empty(self._chunk_rows)
         self._log_times = np.empty(self._chunk_rows, dtype=np.uint64)
         return self._channel.id
 
-    def add_rows(self, rows: np.ndarray) -> None:
-        """One message per row (column 0 is t in s, the log and publish time)."""
+    def add_rows(self, rows: np.ndarray, owned: bool = False) -> None:
+        """One message per row (column 0 is t in s, the log and publish time), encoded on the
+        chunk thread; ``owned``: the caller never changes ``rows`` again (else they are copied)."""
+        rows = np.asarray(rows, dtype=float) if owned else np.array(rows, dtype=float)
+        if rows.ndim != 2 or rows.shape[1] != self._field_count:
+            raise ValueError(f"rows of shape {rows.shape}: must be (n, {self._field_count})")
+        self._collect(BLOCKS_IN_FLIGHT - 1)
+        self._in_flight.append(self._compressing.submit(self._add_rows, rows))
+
+    def _collect(self, keep: int) -> None:
+        """Wait until at most ``keep`` blocks are in flight; a finished block's error is raised here."""
+        in_flight = self._in_flight
+        while in_flight and (len(in_flight) > keep or in_flight[0].done()):
+            in_flight.popleft().result()
+
+    def _drain(self) -> None:
+        """Every block handed on, written (or its error raised): the file's state is this thread's again."""
+        self._collect(0)
+
+    def _add_rows(self, rows: np.ndarray) -> None:
+        """On the chunk thread: ``rows`` into the chunk being filled, each full chunk into the file."""
+        if self._broken:
+            return
+        try:
+            self._fill_rows(rows)
+        except BaseException:
+            self._broken = True
+            raise
+
+    def _fill_rows(self, rows: np.ndarray) -> None:
         done = 0
         while done < len(rows):
             take = min(len(rows) - done, self._chunk_rows - self._filled)
@@ -272,6 +305,7 @@ class ChunkWriter:
         """One serialized message on a channel other than the rows' (the ``mcap`` Writer's signature)."""
         if not 1 < channel_id <= len(self._channels):
             raise ValueError(f"channel {channel_id} is not a registered channel of messages")
+        self._drain()
         self._message_index.setdefault(channel_id, []).append((log_time, len(self._messages)))
         builder = RecordBuilder()
         Message(channel_id=channel_id, log_time=log_time, data=data, publish_time=publish_time,
@@ -288,7 +322,7 @@ class ChunkWriter:
         self._statistics.metadata_count += 1
 
     def finish(self) -> None:
-        self._finish_chunk()
+        self._finish_chunk()  # (its _drain raises a block's error before anything more is written)
         self._emit_record(DataEnd(data_section_crc=self._crc))
         summary_start = self._offset
         builder, offsets = RecordBuilder(), []
@@ -313,15 +347,17 @@ class ChunkWriter:
         self._compressing.shutdown()
 
     def abandon(self) -> None:
-        """Stop without completing the file (its temporary is discarded): the chunk thread ends."""
-        self._pending = None
-        self._compressing.shutdown(wait=False, cancel_futures=True)
+        """Stop without completing the file (its temporary is discarded): the blocks not started are
+        dropped, the one in progress finishes (it may be writing), and the chunk thread ends."""
+        self._broken = True
+        self._in_flight.clear()
+        self._compressing.shutdown(wait=True, cancel_futures=True)
 
     def _finish_chunk(self) -> None:
         """Every chunk in progress into the file, before a record whose offset or CRC counts it."""
+        self._drain()
         self._finish_rows_chunk()
         self._finish_messages_chunk()
-        self._write_pending()
 
     def _finish_rows_chunk(self) -> None:
         count, self._filled = self._filled, 0
@@ -333,7 +369,6 @@ class ChunkWriter:
         entries[:, 1] = np.arange(count, dtype=np.uint64) * self._encoder.record_size
         records = self._buffer.view(np.uint8)[:count * self._encoder.record_size]
         self._emit_chunk(memoryview(records), {self._channel.id: entries})
-        self._buffer = self._buffers[self._buffer is self._buffers[0]]
 
     def _finish_messages_chunk(self) -> None:
         if not self._messages:
@@ -345,24 +380,15 @@ class ChunkWriter:
 
     def _emit_chunk(self, records, indexes: dict[int, np.ndarray]) -> None:
         """A zstd chunk of ``records``, then a message index per channel in it (entries: log
-        time, offset): compressed on the chunk thread, written by the next ``_emit``."""
-        self._write_pending()
-        self._pending = (self._compressing.submit(self._compress, records), len(records), indexes)
-
-    def _compress(self, records) -> tuple[bytes, int, int]:
-        """(the chunk's data, the CRC of its records, the CRC of its data): both CRCs here, on
-        the chunk thread, so that the data section's CRC only combines them (crc32_combine)."""
+        time, offset). Both CRCs are taken of the bytes at hand, so that the data section's
+        CRC only combines them (crc32_combine) rather than reading the chunk again."""
+        size = len(records)
         crc = zlib.crc32(records)
-        if not self._compression:
-            return records, crc, crc
-        data = self._compressor.compress(records)
-        return data, crc, zlib.crc32(data)
-
-    def _write_pending(self) -> None:
-        if self._pending is None:
-            return
-        (future, size, indexes), self._pending = self._pending, None
-        compressed, crc, data_crc = future.result()
+        if self._compression:
+            compressed = self._compressor.compress(records)
+            data_crc = zlib.crc32(compressed)
+        else:
+            compressed, data_crc = records, crc
         start = min(int(entries[:, 0].min()) for entries in indexes.values())
         end = max(int(entries[:, 0].max()) for entries in indexes.values())
         # the Chunk record (mcap.records.Chunk's layout) written as its header and the data itself:
@@ -402,7 +428,6 @@ class ChunkWriter:
         return len(data)
 
     def _emit(self, data: bytes) -> None:
-        self._write_pending()  # a chunk still compressing comes first
         self._stream.write(data)
         self._crc = zlib.crc32(data, self._crc)
         self._offset += len(data)
@@ -436,8 +461,9 @@ class McapRecorder:
         # like a run that never started
         self._temporary.file.flush()
 
-    def write(self, rows: np.ndarray) -> None:
-        self._writer.add_rows(rows)  # encoded into the chunk in progress: nothing accumulates
+    def write(self, rows: np.ndarray, owned: bool = False) -> None:
+        """``rows`` into the file (on the chunk thread: ``owned``, the caller never changes them again)."""
+        self._writer.add_rows(rows, owned)  # encoded into the chunk in progress: at most two blocks wait
         if self._scene is not None:
             self._scene.take(rows)  # keeps a decimated few
 
