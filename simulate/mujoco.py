@@ -623,21 +623,30 @@ class MujocoRecorder(ClosesOnExit):
                 read[-1] = self._efc[derived.stop - 1]
         else:
             read = self._efc[derived]
-        bad = ~(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(then[:, seg["qacc"]]).all(axis=1))
-        bad |= T < np.concatenate([[self._last_t], T[:-1]])  # MuJoCo reset the state (its autoreset after a bad one)
-        counts = np.ascontiguousarray(then[:, seg["warnings"]]).view(np.int32)[:, 1::2]  # (lastinfo, number) pairs
-        warnings = counts[:, self._bad_warnings]
-        warned = (warnings > self._warnings0[self._bad_warnings]).any(axis=1)
-        failing = bad | warned
+        qacc = then[:, seg["qacc"]]
+        counts = then[:, seg["warnings"]].view(np.int32)[:, 1::2]  # (lastinfo, number) pairs
+        warnings, warnings0 = counts[:, self._bad_warnings], self._warnings0[self._bad_warnings]
+        # the usual block first, each test one pass without a per-row result: every value finite,
+        # time never going back (MuJoCo's autoreset after a bad state), no bad warning counted;
+        # only a block that fails one is examined row by row
+        if np.isfinite(Q).all() and np.isfinite(V).all() and np.isfinite(qacc).all() and (T[:1] >= self._last_t).all() \
+                and (T[1:] >= T[:-1]).all() and not (warnings > warnings0).any():
+            failing = warned = None
+        else:
+            bad = ~(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(qacc).all(axis=1))
+            bad |= T < np.concatenate([[self._last_t], T[:-1]])
+            warned = (warnings > warnings0).any(axis=1)
+            failing = bad | warned
         if self._fast:
             self._check_pairing(T, then[:, seg["time"]][:, 0], then, failing, scratch_last)
-        failed = np.flatnonzero(failing)
+        failed = np.flatnonzero(failing) if failing is not None else ()
         n = int(failed[0]) if len(failed) else len(T)
         if len(failed):
             self._fail(float(T[n]), warnings[n] if warned[n] else None)
         forces = None
         if self._eq_start[-1] and n:  # every equality's columns, 0 while it is off
-            switched = np.flatnonzero((active[:n] != self._active0).any(axis=1))
+            same = (active[:n] == self._active0).all()  # the usual block: no row to examine
+            switched = () if same else np.flatnonzero((active[:n] != self._active0).any(axis=1))
             if len(self._columns_now) == self._eq_start[-1] and not len(switched):
                 forces = read[:n]  # every equality on, as at the start: the rows as read
             else:
@@ -677,9 +686,13 @@ class MujocoRecorder(ClosesOnExit):
         (mj_step leaves it in qacc_warmstart; an mj_forward since would have replaced qacc)."""
         h = self.model.opt.timestep
         seg = self._memory.segments
+        if (next_t == T + h).all() and np.array_equal(then[:, seg["qacc"]], then[:, seg["qacc_warmstart"]]):
+            return  # every row paired (the usual block): one pass each, no per-row result
         paired = (next_t == T + h) & (then[:, seg["qacc"]] == then[:, seg["qacc_warmstart"]]).all(axis=1)
         if scratch_last:
             paired[-1] = True
+        if failing is None:
+            failing = np.zeros(len(T), dtype=bool)
         wrong = np.flatnonzero(~paired & ~failing)
         if len(wrong) and not failing[:wrong[0] + 1].any():
             i = int(wrong[0])
