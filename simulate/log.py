@@ -318,6 +318,17 @@ class Recorder(ClosesOnExit):
         self._write(T, [blocks[role] for role in self._widths])
         self._last_t = float(T[-1])
 
+    def _append_checked(self, T: np.ndarray, inputs: list[np.ndarray]) -> None:
+        """Samples whose times the caller has checked (finite, in order, not before the last):
+        ``inputs`` the blocks of the input columns in field order, copied straight into the rows
+        (``MujocoRecorder``'s blocks, read from MuJoCo's memory in pieces)."""
+        self._open()
+        self._flush()
+        if sum(values.shape[1] for values in inputs) != len(self._inputs) - 1 or any(len(v) != len(T) for v in inputs):
+            raise RuntimeError(f"{[v.shape for v in inputs]}: not the description's {len(self._inputs) - 1} input columns")
+        self._write(T, inputs)
+        self._last_t = float(T[-1])
+
     def fail(self, reason: str) -> None:
         """Mark the run failed (it diverged, the simulator gave up), with ``reason``: the file is
         still written, with status ``failed``, as ``simulate`` writes a failed run."""

@@ -473,6 +473,7 @@ class MujocoRecorder(ClosesOnExit):
         taken = [i for i, f in enumerate(kinds) if f not in ("eq_active", "energy")]
         order = taken + [i for i, f in enumerate(kinds) if f == "eq_active"] + [i for i, f in enumerate(kinds) if f == "energy"]
         self._measured_order = None if order == sorted(order) else np.argsort(order)
+        self._ones = np.ones(model.nq + model.nv)  # the block's finite screen (_write)
         self._bad_warnings = [int(getattr(mujoco.mjtWarning, name)) for name in BAD_STATE_WARNINGS]
         efc_address = self._efc_layout()
         self._memory = _Memory(mujoco, model, data, layout, self._rows, efc_address)
@@ -614,9 +615,10 @@ class MujocoRecorder(ClosesOnExit):
         T, Q, V = now[:, seg["time"]][:, 0], now[:, seg["qpos"]], now[:, seg["qvel"]]
         neq = self.model.neq
         active = np.ascontiguousarray(then[:, seg["eq_active"]]).view(np.uint8)[:, :neq]  # (bytes, 8 to a double)
-        measured = np.concatenate([then[:, seg["measured"]], active, then[:, seg["energy"]]], axis=1)
+        # the measured columns as pieces copied straight into the rows (reordered: one array)
+        measured = [then[:, seg["measured"]], active, then[:, seg["energy"]]]
         if self._measured_order is not None:
-            measured = measured[:, self._measured_order]
+            measured = [np.concatenate(measured, axis=1)[:, self._measured_order]]
         if self._memory.efc_in_row:
             read = then[:, seg["efc"]]
             if scratch_last:
@@ -626,10 +628,12 @@ class MujocoRecorder(ClosesOnExit):
         qacc = then[:, seg["qacc"]]
         counts = then[:, seg["warnings"]].view(np.int32)[:, 1::2]  # (lastinfo, number) pairs
         warnings, warnings0 = counts[:, self._bad_warnings], self._warnings0[self._bad_warnings]
-        # the usual block first, each test one pass without a per-row result: every value finite,
-        # time never going back (MuJoCo's autoreset after a bad state), no bad warning counted;
-        # only a block that fails one is examined row by row
-        if np.isfinite(Q).all() and np.isfinite(V).all() and np.isfinite(qacc).all() and (T[:1] >= self._last_t).all() \
+        # the usual block first, each test one pass without a per-row result: every value finite
+        # (a row's sum is, by IEEE arithmetic, if its values are; an overflow only sends the block
+        # row by row), time never going back (MuJoCo's autoreset after a bad state), no bad
+        # warning counted; only a block that fails one is examined row by row
+        if np.isfinite(now[:, seg["qpos"].start:seg["qvel"].stop] @ self._ones[:self.model.nq + self.model.nv]).all() \
+                and np.isfinite(qacc @ self._ones[:self.model.nv]).all() and (T[:1] >= self._last_t).all() \
                 and (T[1:] >= T[:-1]).all() and not (warnings > warnings0).any():
             failing = warned = None
         else:
@@ -654,9 +658,9 @@ class MujocoRecorder(ClosesOnExit):
                 forces[:, self._columns_now] = read[:n]
                 for i in switched:
                     forces[i] = self._forces_of(Q[i], V[i], then[i, seg["qacc"]], active[i])
-        if n:
-            self._recording.append_block(T[:n], Q[:n], V[:n], reactions=forces,
-                                         measured=measured[:n] if measured.shape[1] else None)
+        if n:  # checked here (finite, in time order) and shaped by the layout: append_block's checks are not repeated
+            self._recording._append_checked(T[:n], [Q[:n], V[:n], *([] if forces is None else [forces]),
+                                                    *(piece[:n] for piece in measured)])
             self._last_t = float(T[n - 1])
         return n
 
@@ -686,9 +690,11 @@ class MujocoRecorder(ClosesOnExit):
         (mj_step leaves it in qacc_warmstart; an mj_forward since would have replaced qacc)."""
         h = self.model.opt.timestep
         seg = self._memory.segments
-        if (next_t == T + h).all() and np.array_equal(then[:, seg["qacc"]], then[:, seg["qacc_warmstart"]]):
+        qacc, warmstart = then[:, seg["qacc"]], then[:, seg["qacc_warmstart"]]
+        if (next_t == T + h).all() and qacc.shape[1] and np.array_equal(  # (each row's qacc as one value of its bytes)
+                qacc.view(f"V{8 * qacc.shape[1]}")[:, 0], warmstart.view(f"V{8 * qacc.shape[1]}")[:, 0]):
             return  # every row paired (the usual block): one pass each, no per-row result
-        paired = (next_t == T + h) & (then[:, seg["qacc"]] == then[:, seg["qacc_warmstart"]]).all(axis=1)
+        paired = (next_t == T + h) & (qacc == warmstart).all(axis=1)
         if scratch_last:
             paired[-1] = True
         if failing is None:
