@@ -321,12 +321,13 @@ class Recorder(ClosesOnExit):
     def _append_checked(self, T: np.ndarray, inputs: list[np.ndarray]) -> None:
         """Samples whose times the caller has checked (finite, in order, not before the last):
         ``inputs`` the blocks of the input columns in field order, copied straight into the rows
-        (``MujocoRecorder``'s blocks, read from MuJoCo's memory in pieces)."""
+        on the chunk thread (``MujocoRecorder``'s blocks, read from MuJoCo's memory in pieces,
+        left alone until ``recording.BLOCKS_IN_FLIGHT`` more blocks are handed on)."""
         self._open()
         self._flush()
         if sum(values.shape[1] for values in inputs) != len(self._inputs) - 1 or any(len(v) != len(T) for v in inputs):
             raise RuntimeError(f"{[v.shape for v in inputs]}: not the description's {len(self._inputs) - 1} input columns")
-        self._write(T, inputs)
+        self._write(T, inputs, later=True)
         self._last_t = float(T[-1])
 
     def fail(self, reason: str) -> None:
@@ -370,22 +371,32 @@ class Recorder(ClosesOnExit):
         if n:
             self._write(self._t[:n], [self._buffers[role][:n] for role in self._widths])
 
-    def _write(self, t: np.ndarray, inputs: list[np.ndarray]) -> None:
+    def _write(self, t: np.ndarray, inputs: list[np.ndarray], later: bool = False) -> None:
+        """The rows of ``t`` and ``inputs`` with their formulas' columns, into the file; ``later``:
+        assembled on the chunk thread (``McapRecorder.write_made``: the caller leaves ``t`` and
+        ``inputs`` alone until ``BLOCKS_IN_FLIGHT`` more blocks are handed on)."""
         n = len(t)
-        rows = np.empty((n, len(self.fields)))
-        rows[:, 0] = t
-        column = 1
-        for values in inputs:
-            rows[:, column:column + values.shape[1]] = values
-            column += values.shape[1]
-        columns = {name: rows[:, i] for i, name in enumerate(self._inputs)} | self.parameters
-        for name, expression in self._formulas:  # in field order: a formula may use those before it
-            rows[:, column] = columns[name] = expression.evaluate(columns, size=n)
-            column += 1
-        if self._first_row is None:
-            self._first_row = rows[0].copy()
+        if self._first_row is None:  # (the initial state's inputs, for the run metadata)
+            self._first_row = np.concatenate([t[:1], *(values[0] for values in inputs)])
         self.samples += n
-        self._recorder.write(rows, owned=True)  # made here for this block alone
+
+        def rows() -> np.ndarray:
+            rows = np.empty((n, len(self.fields)))
+            rows[:, 0] = t
+            column = 1
+            for values in inputs:
+                rows[:, column:column + values.shape[1]] = values
+                column += values.shape[1]
+            columns = {name: rows[:, i] for i, name in enumerate(self._inputs)} | self.parameters
+            for name, expression in self._formulas:  # in field order: a formula may use those before it
+                rows[:, column] = columns[name] = expression.evaluate(columns, size=n)
+                column += 1
+            return rows
+
+        if later:
+            self._recorder.write_made(rows)
+        else:
+            self._recorder.write(rows(), owned=True)  # made here for this block alone
 
     def _metadata(self) -> dict[str, str]:
         from simulate.run import package_versions

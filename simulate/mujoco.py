@@ -450,6 +450,7 @@ class MujocoRecorder(ClosesOnExit):
                  mechanism: str | None = None, every_step: bool = True, settings: dict | None = None,
                  scene: bool = False, compression: str = "zstd"):
         from simulate.log import Simulator, open_recording
+        from simulate.recording import BLOCKS_IN_FLIGHT
 
         mujoco = self.mujoco = import_mujoco()
         self.model, self.data = model, data
@@ -486,10 +487,14 @@ class MujocoRecorder(ClosesOnExit):
         self._closed = False
         self._warnings0 = np.array(data.warning.number)
         rows = BLOCK_ROWS + 1  # one more: the scratch forward of the last state
-        self._block = np.zeros((rows, self._memory.width))
-        self._row = list(self._block)  # the rows as views, made once: sample() only picks one
-        self._efc = np.zeros((rows, self._rows))
-        self._efc_rows, self._efc_next = list(self._efc), [None]
+        # blocks filled in turn: one handed on is read on the chunk thread (its rows assembled
+        # there) until BLOCKS_IN_FLIGHT more are, so it is filled again only after that
+        self._blocks = [np.zeros((rows, self._memory.width)) for _ in range(BLOCKS_IN_FLIGHT + 1)]
+        self._efcs = [np.zeros((rows, self._rows)) for _ in self._blocks]
+        self._row_lists = [list(block) for block in self._blocks]  # the rows as views, made once: sample() picks one
+        self._efc_lists = [list(efc) for efc in self._efcs]
+        self._efc_next = [None]
+        self._use_block(0)
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._states = None if self._fast else np.empty((rows, mujoco.mj_stateSize(model, self._spec)))
         self._state_rows = None if self._fast else list(self._states)
@@ -604,9 +609,20 @@ class MujocoRecorder(ClosesOnExit):
             self._check_efc_address()
             count = self._write(slice(0, n - 1), slice(1, n), scratch_last=False)
             # the last state waits for its derived quantities, which the next step brings
-            self._block[0], self._efc[0] = self._block[n - 1], self._efc[n - 1]
+            last_state, last_efc = self._block[n - 1], self._efc[n - 1]
+            self._use_block(self._block_index + 1)
+            self._block[0], self._efc[0] = last_state, last_efc
             self._restart(1 if self.status == "ok" else 0)
         self.samples += count
+        if not self._fast:
+            self._use_block(self._block_index + 1)
+            self._restart(0)
+
+    def _use_block(self, k: int) -> None:
+        """Fill block ``k`` (of ``_blocks``, in turn) from now on: the last one handed on stays as it is."""
+        self._block_index = k = k % len(self._blocks)
+        self._block, self._efc = self._blocks[k], self._efcs[k]
+        self._row, self._efc_rows = self._row_lists[k], self._efc_lists[k]
 
     def _write(self, states: slice, derived: slice, scratch_last: bool) -> int:
         """Rows ``states`` with the derived quantities of rows ``derived``; stops at a failure."""

@@ -263,10 +263,14 @@ class ChunkWriter:
         """One message per row (column 0 is t in s, the log and publish time), encoded on the
         chunk thread; ``owned``: the caller never changes ``rows`` again (else they are copied)."""
         rows = np.asarray(rows, dtype=float) if owned else np.array(rows, dtype=float)
-        if rows.ndim != 2 or rows.shape[1] != self._field_count:
-            raise ValueError(f"rows of shape {rows.shape}: must be (n, {self._field_count})")
         self._collect(BLOCKS_IN_FLIGHT - 1)
         self._in_flight.append(self._compressing.submit(self._add_rows, rows))
+
+    def add_rows_made(self, make) -> None:
+        """The rows ``make()`` returns, made on the chunk thread: what it reads must stay as it is
+        until ``BLOCKS_IN_FLIGHT`` more blocks have been handed on (at most that many are in flight)."""
+        self._collect(BLOCKS_IN_FLIGHT - 1)
+        self._in_flight.append(self._compressing.submit(self._add_rows, make))
 
     def _collect(self, keep: int) -> None:
         """Wait until at most ``keep`` blocks are in flight; a finished block's error is raised here."""
@@ -283,6 +287,9 @@ class ChunkWriter:
         if self._broken:
             return
         try:
+            rows = rows() if callable(rows) else rows
+            if rows.ndim != 2 or rows.shape[1] != self._field_count:
+                raise ValueError(f"rows of shape {rows.shape}: must be (n, {self._field_count})")
             self._fill_rows(rows)
         except BaseException:
             self._broken = True
@@ -466,6 +473,14 @@ class McapRecorder:
         self._writer.add_rows(rows, owned)  # encoded into the chunk in progress: at most two blocks wait
         if self._scene is not None:
             self._scene.take(rows)  # keeps a decimated few
+
+    def write_made(self, make) -> None:
+        """The rows ``make()`` returns (``ChunkWriter.add_rows_made``): made on the chunk thread
+        unless a scene must see them here."""
+        if self._scene is not None:
+            self.write(make(), owned=True)
+            return
+        self._writer.add_rows_made(make)
 
     def finish(self, metadata: dict[str, str], path: Path | None = None) -> None:
         """Complete the file and move it to ``path`` (default: the path it was opened for)."""

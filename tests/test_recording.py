@@ -148,3 +148,32 @@ def test_an_interrupted_run_leaves_no_file_and_keeps_the_old_one(tmp_path, monke
         record(RUNS["pendulum"], path, on_progress=interrupt, overwrite=True)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["run.mcap"]  # the temporary file is gone
+
+
+def test_a_write_failing_on_the_chunk_thread_is_raised_at_the_next_block_and_leaves_no_file(tmp_path):
+    """Blocks are encoded and written on the chunk thread: its error reaches the caller at its
+    next hand-over (or at finish), and the temporary file is discarded, the old file kept."""
+    from simulate.models import MODELS
+    from simulate.recording import McapRecorder
+
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"the old file")
+    fields = MODELS["pendulum"].fields
+    recorder = McapRecorder(path, "pendulum", fields)
+
+    class Full:  # a disk that fills once the header and schema are on it
+        def __init__(self, file):
+            self.file = file
+
+        def write(self, data):
+            raise OSError(28, "No space left on device")
+
+    recorder._writer._stream = Full(recorder._writer._stream)
+    rows = np.zeros((20_000, len(fields))) + np.arange(20_000)[:, None]  # more than a chunk
+    with pytest.raises(OSError, match="No space"):
+        for _ in range(4):  # the first failure surfaces at one of the next hand-overs at the latest
+            recorder.write(rows)
+        recorder.finish({"status": "ok"})
+    recorder.abort()
+    assert path.read_bytes() == b"the old file"
+    assert [p.name for p in tmp_path.iterdir()] == ["run.mcap"]
