@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 from analyze.expressions import Expression, ExpressionError, parse
@@ -175,6 +175,7 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
     known = (*fields, *(p.name for p in parameters))
     if len(set(known)) != len(known):
         raise DescriptionError("description.parameters", "a parameter has the name of a field")
+    known = frozenset(known)  # every formula is checked against it
 
     def formula(item: _Reader, key: str, itself: str | None = None) -> Expression:
         expression = item.formula(key, known)
@@ -194,7 +195,7 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
     )
 
 
-def _geometry(reader: _Reader, known: Sequence[str]) -> Geometry:
+def _geometry(reader: _Reader, known: Collection[str]) -> Geometry:
     points = {}
     for name, item in reader.child("points").entries():
         points[name] = item.pair(known, len(next(iter(points.values()))) if points else None)
@@ -303,10 +304,10 @@ class _Reader:
         return [(name if name.isidentifier() else _raise(self.path, f"{name!r} is not a name"),
                  _Reader(value, f"{self.path}.{name}")) for name, value in self.value.items()]
 
-    def formula(self, key: str, known: Sequence[str]) -> Expression:
+    def formula(self, key: str, known: Collection[str]) -> Expression:
         return _parse(self.text(key), known, self.key(key))
 
-    def pair(self, known: Sequence[str], dimensions: int | None = None) -> tuple[Expression, ...]:
+    def pair(self, known: Collection[str], dimensions: int | None = None) -> tuple[Expression, ...]:
         """[x, y] or [x, y, z] formulas; ``dimensions``: as many as the geometry's first point has."""
         allowed = (2, 3) if dimensions is None else (dimensions,)
         if not (isinstance(self.value, list) and len(self.value) in allowed):
@@ -316,9 +317,9 @@ class _Reader:
         return tuple(_parse(text, known, f"{self.path}[{i}]") for i, text in enumerate(self.value))
 
 
-def _parse(text, known: Sequence[str], key: str) -> Expression:
+def _parse(text, known: Collection[str], key: str) -> Expression:
     try:
-        return parse(text, [*known])
+        return parse(text, known)
     except ExpressionError as error:
         raise DescriptionError(key, str(error)) from None
 

@@ -69,7 +69,8 @@ class Expression:
 
 
 def parse(text: str, names: Collection[str] | None = None) -> Expression:
-    """Parse and validate ``text``; with ``names``, every free name must be among them."""
+    """Parse and validate ``text``; with ``names`` (best a set: many formulas check against
+    one), every free name must be among them."""
     if not isinstance(text, str):
         raise ExpressionError(f"an expression must be a string, got {repr(text)[:80]}")
     if len(text) > MAX_LENGTH:
@@ -87,8 +88,8 @@ def parse(text: str, names: Collection[str] | None = None) -> Expression:
     callees = {id(node.func) for node in nodes if isinstance(node, ast.Call)}
     for node in nodes:
         _check(node, text, used, id(node) in callees)
-    if names is not None:
-        unknown = sorted(used - set(names))
+    if names is not None:  # a set is looked up as it is: a copy per formula made a description's cost its size squared
+        unknown = sorted(used.difference(names) if isinstance(names, (set, frozenset)) else used - set(names))
         if unknown:
             raise ExpressionError(f"expression {_quoted(text)}: unknown name {', '.join(map(repr, unknown))}"
                                   f" (known: {', '.join(sorted(names))})")

@@ -16,9 +16,9 @@ from analyze.recordings import Recording
 
 def evaluate(recording: Recording, expression: Expression, rows: slice = slice(None)) -> np.ndarray:
     """``expression`` over the recording's ``rows``: a float array, one value per sample."""
-    data = recording.data.iloc[rows]
-    columns = {name: data[name].to_numpy() for name in expression.names if name in data}
-    return evaluate_columns(expression, columns, recording.parameters, len(data))
+    data = recording.data  # only the columns it names are sliced: a copy of every row would cost the whole frame
+    columns = {name: data[name].to_numpy()[rows] for name in expression.names if name in data}
+    return evaluate_columns(expression, columns, recording.parameters, len(range(*rows.indices(len(data)))))
 
 
 def evaluate_columns(expression: Expression, columns: Mapping[str, np.ndarray], parameters: Mapping[str, float],

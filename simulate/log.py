@@ -406,7 +406,7 @@ def _formulas(description: Mapping, inputs: Sequence[str]) -> list:
     inputs, the parameters and the channels before it (they are computed in that order)."""
     from analyze.expressions import ExpressionError, parse
 
-    known = [*inputs, *(p["name"] for p in description.get("parameters", ()))]
+    known = {*inputs, *(p["name"] for p in description.get("parameters", ()))}  # a set: checked once per formula
     found = []
     for kind in ("residuals", "extras"):
         for item in description.get(kind, ()):
@@ -414,7 +414,7 @@ def _formulas(description: Mapping, inputs: Sequence[str]) -> list:
                 found.append((item["name"], parse(item["expression"], known)))
             except ExpressionError as error:
                 raise UsageError(f"the formula of {item['name']!r}: {error}") from None
-            known.append(item["name"])
+            known.add(item["name"])
     return found
 
 
