@@ -15,9 +15,10 @@ import json
 import math
 import re
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
 from dataclasses import dataclass, replace
+from functools import partial
 from statistics import median
 
 from analyze import comparison, figures
@@ -27,7 +28,7 @@ from analyze.output import OutputError, write_atomic
 from analyze.recordings import NoReadableRecording, Recording
 from analyze.sections import assign_sections, section_of, versions_note
 from analyze.summary import growth_text, one_at_a_time, run_summary, setting_label, settings
-from analyze.text import count, shorten
+from analyze.text import count, progress_bar, shorten
 
 LOST = 1e-2  # above this at every tolerance a residual is "lost"
 GOOD_FIT = 0.8  # R^2 from which a growth exponent is read as a law
@@ -633,36 +634,53 @@ def _representative(views: list[figures.RunView], grouping: Grouping, entries: l
     return chosen
 
 
-def build_figures(views: list[figures.RunView], entries: list[dict]) -> list[tuple[str, str, str, bytes]]:
+def build_figures(views: list[figures.RunView], entries: list[dict],
+                  progress: bool | None = False) -> list[tuple[str, str, str, bytes]]:
     """(model, file name, caption, PNG bytes) of every figure; ``views[i]`` is the run of
-    ``entries[i]``. A formulation has one colour in every figure."""
+    ``entries[i]``. A formulation has one colour in every figure. ``progress``: a bar per
+    figure drawn (None: only on a terminal): drawing is most of a large report's time."""
+    plan = _figure_plan(views, entries)
+    out = []
+    with progress_bar(len(plan), "drawing", "figure", progress) as bar:
+        for model, name, caption, draw in plan:
+            buffer = io.BytesIO()
+            draw().savefig(buffer, format="png", dpi=90)  # a Figure without pyplot: rendered by Agg, no display needed
+            out.append((model, name, caption, buffer.getvalue()))
+            bar.update()
+    return out
+
+
+def _figure_plan(views: list[figures.RunView], entries: list[dict]) -> list[tuple[str, str, str, Callable]]:
+    """(model, file name, caption, a function that draws the Figure) of every figure: all
+    of them are known before the first is drawn, so that a progress bar has its total."""
     assign_sections(entries)
     colors = figures.formulation_colors(map(figures.variant, entries))
-    out = []
+    plan = []
     for number, model in enumerate(dict.fromkeys(map(section_of, entries))):
         grouping = group(entries, model)
         chosen = _representative(views, grouping, entries)
         stem = f"{number + 1:02d}_{re.sub(r'[^A-Za-z0-9_.-]+', '_', model)}"
+        units = _units_of([e for e in entries if section_of(e) == model])
         made = [(f"{stem}_work_precision.png", f"{model}: work-precision (max drift measure against function "
                  "evaluations, over the tolerance ladder)",
-                 figures.work_precision(entries, model, lambda e: grouping.label_of[e["path"]], colors,
-                                        units=_units_of([e for e in entries if section_of(e) == model])))]
+                 partial(figures.work_precision, entries, model, partial(_label, grouping), colors, units=units))]
         if chosen:
             rtols = ", ".join(sorted({v.rtol for v in chosen}))
             made.append((f"{stem}_residuals.png", f"{model}: drift in time at rtol {rtols}, log scales, one curve "
-                         "per row of the tables", figures.residuals_in_time(chosen, model, colors)))
+                         "per row of the tables", partial(figures.residuals_in_time, chosen, model, colors)))
             made.append((f"{stem}_trajectories.png", f"{model}: trajectories at rtol {rtols}",
-                         figures.trajectories(chosen, model, colors)))
+                         partial(figures.trajectories, chosen, model, colors)))
         made += _comparison_figures(views, entries, grouping, stem)
-        for name, caption, fig in made:
-            buffer = io.BytesIO()
-            fig.savefig(buffer, format="png", dpi=90)  # a Figure without pyplot: rendered by Agg, no display needed
-            out.append((model, name, caption, buffer.getvalue()))
-    return out
+        plan += [(model, name, caption, draw) for name, caption, draw in made]
+    return plan
+
+
+def _label(grouping: Grouping, entry: dict) -> str:
+    return grouping.label_of[entry["path"]]
 
 
 def _comparison_figures(views: list[figures.RunView], entries: list[dict], grouping: Grouping,
-                        stem: str) -> list[tuple[str, str, object]]:
+                        stem: str) -> list[tuple[str, str, Callable]]:
     """A section of several models (one mechanism simulated by MuJoCo and by driftlab, say):
     every kind of run on one work-precision figure and against one time axis, on the drift
     measures they share (``analyze.comparison``). None for a section of one model."""
@@ -683,12 +701,12 @@ def _comparison_figures(views: list[figures.RunView], entries: list[dict], group
     made = [(f"{stem}_side_by_side_work_precision.png", f"{section}: work-precision of every kind of run on what "
              f"they share ({', '.join(names)}); cost: a simulator's steps (squares; an RK4 step is 4 evaluations), "
              "driftlab's force evaluations (circles); one line per way of running over its tolerances or steps",
-             comparison.work_precision(entries, section, line_of))]
+             partial(comparison.work_precision, entries, section, line_of))]
     if chosen:
         made.append((f"{stem}_side_by_side_in_time.png", f"{section}: {', '.join(names)} against one time axis, "
                      "one curve per line of the work-precision figure (its run of median cost)",
-                     comparison.in_time(chosen, section, names, {line_of(e) for e in representatives
-                                                                 if comparison.cost(e)[1] == comparison.STEPS})))
+                     partial(comparison.in_time, chosen, section, names, {line_of(e) for e in representatives
+                                                                          if comparison.cost(e)[1] == comparison.STEPS})))
     return made
 
 
@@ -841,7 +859,7 @@ def write_report(recordings: Iterable[Recording], out: str | Path, progress: boo
         for folder in made:  # innermost first
             folder.rmdir()
         raise
-    images = build_figures(views, entries)
+    images = build_figures(views, entries, progress)
     markdown, page = render(entries, images, dict(unreadable or {}))
     paths = {"html": out / "report.html", "markdown": out / "report.md", "json": out / "summary.json"}
     try:

@@ -16,13 +16,12 @@ import math
 from collections.abc import Iterable, Iterator, Sized
 
 import pandas as pd
-from tqdm import tqdm
 
 from analyze.drift import AGREEMENT, ROUND_OFF, Drift, cost, measure
 from analyze.output import printable
 from analyze.recordings import Recording
 from analyze.sections import assign_sections, description_digest, description_mechanism, sections
-from analyze.text import shorten
+from analyze.text import progress_bar, shorten
 
 NOT_MEASURED = "n/a"  # a measure the run's description does not have (another model of its mechanism)
 REASON_WIDTH = 80  # characters of a failed run's reason in the terminal table
@@ -123,7 +122,7 @@ def one_at_a_time(recordings: Iterable[Recording], progress: bool | None) -> Ite
     keeping no reference to a run once the caller moves on (``tqdm(recordings)`` would keep
     the last one while the next file is read; the caller must ``del`` its own)."""
     total = len(recordings) if isinstance(recordings, Sized) else None
-    with tqdm(total=total, desc="analysing", unit="run", disable=None if progress is None else not progress) as bar:
+    with progress_bar(total, "analysing", "run", progress) as bar:
         for recording in recordings:
             yield recording
             del recording

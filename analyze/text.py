@@ -1,5 +1,6 @@
 """Numbers and messages as people read them, on both sides (``simulate`` uses these too:
-nothing here imports more than the standard library).
+nothing here imports more than the standard library, but for ``progress_bar``'s tqdm when
+one is made).
 
     >>> number(89.62308440418708), count(20000), shorten("the 8x8 system is singular", 20)
     ('89.6231', '20,000', 'the 8x8 system is…')
@@ -43,3 +44,12 @@ def shorten(text: str, width: int) -> str:
     if not text[width - 1].isspace() and " " in cut:  # the cut falls inside a word: back to its start
         cut = cut.rsplit(" ", 1)[0]
     return cut.rstrip(" ,;:") + "…"
+
+
+def progress_bar(total: int | None, desc: str, unit: str, progress: bool | None = None):
+    """A tqdm bar on stderr, shown where ``progress`` is True, hidden where it is False and,
+    where it is None (the commands' choice, as ``simulate study``'s), shown only when stderr
+    is a terminal: a script's stderr keeps its one line per error."""
+    from tqdm import tqdm  # on first use: ``simulate --help`` loads no tqdm
+
+    return tqdm(total=total, desc=desc, unit=unit, disable=None if progress is None else not progress)

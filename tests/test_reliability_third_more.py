@@ -104,3 +104,110 @@ def test_a_model_of_many_residuals_draws_a_bounded_number_of_panels(tmp_path):
     for fig in (figures.residuals_in_time([view], "dumbbell"), figures.work_precision([entry], "dumbbell")):
         assert [ax.get_title() for ax in fig.axes] == largest, [ax.get_title() for ax in fig.axes]
         assert f"{figures.MAX_PANELS} of 23 drift measures" in fig._suptitle.get_text()
+
+
+def chain(n: int) -> "Description":
+    """A planar chain of ``n`` masses on rods hanging from a pivot, described as a user
+    describes their own loop's model: two residuals per rod, one point per mass."""
+    from simulate import Description
+
+    residuals = []
+    for i in range(n):
+        px, py, pu, pw = ("0", "0", "0", "0") if i == 0 else (f"x{i-1}", f"y{i-1}", f"u{i-1}", f"w{i-1}")
+        dx, dy = f"(x{i} - {px})", f"(y{i} - {py})"
+        residuals += [(f"rod{i}", f"({dx}**2 + {dy}**2 - length**2)/2", "m^2", "position", "length**2"),
+                      (f"rod{i}_rate", f"{dx}*(u{i} - {pu}) + {dy}*(w{i} - {pw})", "m^2/s", "velocity")]
+    points = {"pivot": ["0", "0"]} | {f"b{i}": [f"x{i}", f"y{i}"] for i in range(n)}
+    names = list(points)
+    return Description(name=f"chain{n}", summary=f"planar chain of {n} masses", parameters={"length": (1.0, "m")},
+                       coordinates={f"{a}{i}": "m" for i in range(n) for a in "xy"},
+                       velocities={f"{a}{i}": "m/s" for i in range(n) for a in "uw"}, residuals=residuals,
+                       geometry={"points": points, "links": [(names[i], names[i + 1]) for i in range(n)],
+                                 "bodies": names[1:], "size": f"{n}*length"})
+
+
+def record_chain(folder: Path, n: int, samples: int = 46) -> Path:
+    """A run of the chain swinging as one rod, its rods stretching as 1 + 10^-6 t^2, with
+    ``samples`` samples, and two copies of it (three runs, each a row of the report)."""
+    import shutil
+
+    import numpy as np
+
+    from simulate import Simulator, open_recording
+
+    folder.mkdir()
+    t = np.linspace(0.0, 1.0, samples)
+    angle, rate = 0.3 * np.cos(t), -0.3 * np.sin(t)
+    reach, reach_rate = np.arange(1, n + 1) * (1 + 1e-6 * t[:, None] ** 2), np.arange(1, n + 1) * 2e-6 * t[:, None]
+    s, c = np.sin(angle)[:, None], np.cos(angle)[:, None]
+    q = np.stack([reach * s, -reach * c], axis=2).reshape(samples, 2 * n)
+    v = np.stack([reach_rate * s + reach * c * rate[:, None], -reach_rate * c + reach * s * rate[:, None]],
+                 axis=2).reshape(samples, 2 * n)
+    with open_recording(folder / "a.mcap", chain(n), simulator=Simulator(name="mine", version="1",
+                                                                          integrator="exact", timestep=0.02)) as rec:
+        rec.append_block(t, q, v)
+        rec.stats["steps"] = samples
+    for copy in ("b.mcap", "c.mcap"):
+        shutil.copy(folder / "a.mcap", folder / copy)
+    return folder
+
+
+def test_a_reports_cost_grows_with_the_description_not_its_square(tmp_path):
+    """At fixed samples (46), a chain 8 times as long costs a report at most about 8 times as
+    much (the figures' panels are bounded: less). Each formula copied every column of its
+    rows, and checked its names against a fresh copy of all of them: 33 times as much,
+    43 s of CPU for 400 bodies (docs/reliability.md)."""
+    import json
+    import time
+
+    import analyze
+    from analyze.report import write_report
+
+    folders = {n: record_chain(tmp_path / f"chain{n}", n) for n in (50, 400)}
+    write_report(analyze.load_each([folders[50]]), tmp_path / "warm")  # matplotlib's first figure loads its fonts
+    cpu = {}
+    for n, folder in folders.items():
+        started = time.process_time()
+        write_report(analyze.load_each([folder]), tmp_path / f"report{n}")
+        cpu[n] = time.process_time() - started
+    entries = json.loads((tmp_path / "report400" / "summary.json").read_text())
+    assert len(entries) == 3 and len(entries[0]["residuals"]) == 800  # every rod's two residuals measured
+    assert cpu[400] < 10 * cpu[50], cpu  # linear: at most 8; a square: 64
+
+
+def test_the_report_shows_its_progress_on_a_terminals_stderr(tmp_path):
+    """On a terminal, `analyze report` shows a bar for the runs it reads and one for the
+    figures it draws (most of a large report's time), on stderr only: stdout keeps its one
+    line. Where stderr is no terminal (a script's), nothing is added."""
+    import fcntl
+    import pty
+    import select
+    import struct
+    import termios
+
+    folder = record_chain(tmp_path / "chain", 3)
+    command = [sys.executable, "-m", "analyze.cli", "report", str(folder)]
+    leader, follower = pty.openpty()
+    fcntl.ioctl(follower, termios.TIOCSWINSZ, struct.pack("HHHH", 24, 80, 0, 0))  # a new pty is 0 wide: tqdm draws nothing
+    process = subprocess.Popen([*command, "--out", str(tmp_path / "shown")], stdout=subprocess.PIPE,
+                               stderr=follower, text=True)
+    os.close(follower)
+    shown = b""
+    while True:  # read as it comes: a full terminal buffer would block the command
+        if select.select([leader], [], [], 300)[0]:
+            try:
+                chunk = os.read(leader, 4096)
+            except OSError:  # the command has ended and closed its side
+                break
+            if not chunk:
+                break
+            shown += chunk
+    os.close(leader)
+    stdout = process.stdout.read()
+    assert process.wait(timeout=300) == 0
+    assert stdout == f"report: {tmp_path}/shown/report.html, {tmp_path}/shown/report.md, {tmp_path}/shown/summary.json\n"
+    text = shown.decode()
+    assert "analysing: 100%" in text and "3/3 [" in text, text
+    assert "drawing: 100%" in text and "figure" in text, text
+    quiet = subprocess.run([*command, "--out", str(tmp_path / "quiet")], capture_output=True, text=True, timeout=300)
+    assert quiet.returncode == 0 and quiet.stderr == "" and quiet.stdout.startswith("report: "), quiet
