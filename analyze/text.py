@@ -46,10 +46,11 @@ def shorten(text: str, width: int) -> str:
     return cut.rstrip(" ,;:") + "…"
 
 
-def progress_bar(total: int | None, desc: str, unit: str, progress: bool | None = None):
+def progress_bar(total: int | None, desc: str, unit: str, progress: bool | None = None, delay: float = 0.0):
     """A tqdm bar on stderr, shown where ``progress`` is True, hidden where it is False and,
     where it is None (the commands' choice, as ``simulate study``'s), shown only when stderr
-    is a terminal: a script's stderr keeps its one line per error."""
+    is a terminal: a script's stderr keeps its one line per error. ``delay``: shown only
+    from the first update that many seconds on (quick work says nothing)."""
     from tqdm import tqdm  # on first use: ``simulate --help`` loads no tqdm
 
-    return tqdm(total=total, desc=desc, unit=unit, disable=None if progress is None else not progress)
+    return tqdm(total=total, desc=desc, unit=unit, disable=None if progress is None else not progress, delay=delay)

@@ -211,3 +211,60 @@ def test_the_report_shows_its_progress_on_a_terminals_stderr(tmp_path):
     assert "drawing: 100%" in text and "figure" in text, text
     quiet = subprocess.run([*command, "--out", str(tmp_path / "quiet")], capture_output=True, text=True, timeout=300)
     assert quiet.returncode == 0 and quiet.stderr == "" and quiet.stdout.startswith("report: "), quiet
+
+
+CHAIN_DECLARATION = '''"""A planar chain of three masses on rods, declared by its energies."""
+from simulate.models.builder import Mechanism
+
+m = Mechanism("chain-of-three", "three masses on rods hanging from a pivot")
+l = m.parameter("length", 1.0, "rod length", unit="m", positive=True)
+g = m.parameter("g", 9.81, "gravity along -y", unit="m/s^2")
+q = [m.coordinate(f"{a}{i}", f"v{a}{i}", unit="m") for i in range(3) for a in "xy"]
+xs, ys = [x for x, _ in q[0::2]], [y for y, _ in q[1::2]]
+m.kinetic_energy(sum(v**2 for _, v in q) / 2)
+m.potential_energy(g * sum(ys))
+for i in range(3):
+    before = (xs[i - 1], ys[i - 1]) if i else (0, 0)
+    m.holonomic(f"rod{i}", ((xs[i] - before[0])**2 + (ys[i] - before[1])**2 - l**2) / 2, unit="m^2")
+m.initial_state(**{f"y{i}": -(i + 1) * l for i in range(3)})
+m.run_defaults(duration=1.0, rtol=1e-6, atol=1e-9)
+m.draw(points={f"b{i}": (xs[i], ys[i]) for i in range(3)}, links=[("r1", "b0", "b1"), ("r2", "b1", "b2")])
+MODEL = m
+'''
+
+
+def test_a_slow_derivation_shows_its_steps_on_a_terminal(tmp_path, monkeypatch):
+    """A derivation that is slow (here: at once, SLOW_S = 0) says so on a terminal and shows
+    a bar of its steps (each generated function a step), which names the step it is at."""
+    import io
+
+    from simulate.models import loader
+
+    class Terminal(io.StringIO):
+        def isatty(self):
+            return True
+
+    (tmp_path / "chain.py").write_text(CHAIN_DECLARATION)
+    monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
+    monkeypatch.setattr(loader, "SLOW_S", 0.0)
+    monkeypatch.setattr(sys, "stderr", Terminal())
+    model = loader.load(tmp_path / "chain.py")
+    shown = sys.stderr.getvalue()
+    assert model.name == "chain-of-three"
+    assert shown.startswith(f"simulate: deriving the model of {tmp_path / 'chain.py'}"), shown
+    assert "deriving chain-of-three: 100%" in shown and "19/19" in shown, shown
+    assert "equations of motion" in shown and "batch code of forces" in shown, shown  # the steps, by name
+    assert shown.rstrip().splitlines()[-1].startswith("simulate: derived in "), shown
+
+
+def test_a_quick_derivation_or_a_script_sees_no_bar(tmp_path, capsys):
+    """Only a slow derivation on a terminal shows its bar: with its delay unreached, or on a
+    stderr that is not a terminal, nothing is printed."""
+    from simulate.models import builder
+
+    namespace = {"__name__": "__driftlab_model__"}
+    exec(CHAIN_DECLARATION, namespace)
+    source = builder.module_source(builder.declared_mechanism(namespace), "chain.py", progress=True, delay=600)
+    quiet = builder.module_source(builder.declared_mechanism(namespace), "chain.py", progress=None)
+    assert source == quiet and "def batch_forces(" in source
+    assert capsys.readouterr().err == ""

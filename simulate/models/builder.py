@@ -38,6 +38,7 @@ from sympy.printing.numpy import NumPyPrinter
 from sympy.printing.precedence import precedence
 from sympy.printing.pycode import PythonCodePrinter
 
+from analyze.text import progress_bar
 from simulate.errors import UsageError
 
 DESCRIPTION_SCHEMA = "driftlab.model/1"
@@ -635,7 +636,10 @@ def derive(m: Mechanism) -> Equations:
                    for c in constraints])
     v = sp.Matrix(m.velocities)
     # dG/dt along the motion: through q (dG/dq_j v_j) and through t itself (a steering input)
-    G_rate = sum((G.diff(q) * vj for q, vj in zip(m.coordinates, m.velocities)), sp.zeros(*G.shape)) + G.diff(m.t)
+    # entry by entry, through the coordinates it has: G.diff(q) for every q was a chain's n^3
+    index = {q: i for i, q in enumerate(m.coordinates)}
+    G_rate = G.applyfunc(lambda entry: sp.Add(*(entry.diff(q) * m.velocities[index[q]] for q in _in_order(
+        entry.free_symbols, index))) + entry.diff(m.t))
     gamma = -(G_rate * v)
     return Equations(
         mass_matrix=mass_matrix, forces=forces, constraint_matrix=G, gamma=gamma,
@@ -662,21 +666,48 @@ def lagrange(m: Mechanism) -> tuple[sp.Matrix, sp.Matrix]:
     def tidy(expression):
         return sp.expand(expression) if polynomial else expression
 
-    M = sp.hessian(m._kinetic, v).applyfunc(tidy)
-    dM = [M.diff(qk) for qk in q]  # dM[k][i, j] = d M_ij / d q_k
-    quadratic = []
-    for i in range(n):
-        terms = []
-        for j in range(n):
-            for k in range(j, n):
-                symbol = dM[k][i, j] + dM[j][i, k] - dM[i][j, k] if j != k else dM[j][i, j] - dM[i][j, j] / 2
-                symbol = tidy(symbol)
-                if symbol != 0:
-                    terms.append(-symbol * v[j] * v[k])
-        quadratic.append(sp.Add(*terms))
+    M = hessian(m._kinetic, v).applyfunc(tidy)
+    # d M_ij / d q_k, only where M_ij has q_k: a chain's M is constant, its n^3 derivatives all 0
+    index = {qk: k for k, qk in enumerate(q)}
+    dM = {}
+    for (i, j), entry in M.todok().items():
+        for qk in _in_order(entry.free_symbols, index):
+            if (derivative := entry.diff(qk)) != 0:
+                dM[index[qk], i, j] = derivative
+    zero = sp.Integer(0)
+    d = lambda k, i, j: dM.get((k, i, j), zero)  # noqa: E731  (d M_ij / d q_k)
+    # the Christoffel symbol of (i, j <= k) has d(k, i, j), d(j, i, k) and d(i, j, k): only those
+    # that name a nonzero one can be nonzero; d(a, b, c) is in those of (b, {a, c}) and (a, {b, c})
+    named = set()
+    for a, b, c in dM:
+        named |= {(b, *sorted((c, a))), (a, *sorted((b, c)))}
+    terms: list[list] = [[] for _ in range(n)]
+    for i, j, k in sorted(named):
+        symbol = d(k, i, j) + d(j, i, k) - d(i, j, k) if j != k else d(j, i, j) - d(i, j, j) / 2
+        symbol = tidy(symbol)
+        if symbol != 0:
+            terms[i].append(-symbol * v[j] * v[k])
+    quadratic = [sp.Add(*row) for row in terms]
     applied = m._generalized if m._generalized is not None else sp.zeros(n, 1)
     forces = applied - sp.Matrix([m._potential]).jacobian(sp.Matrix(q)).T + sp.Matrix(quadratic)
     return M, forces
+
+
+def hessian(f, variables) -> sp.Matrix:
+    """sympy's ``hessian(f, variables)``, with ``f`` differentiated once per row (sympy's
+    does it again for every entry: n^2 derivatives of all of ``f``, a chain's minutes)."""
+    n = len(variables)
+    gradient = [sp.diff(f, x) for x in variables]
+    H = sp.zeros(n, n)
+    for i in range(n):
+        for j in range(i, n):
+            H[i, j] = H[j, i] = sp.diff(gradient[i], variables[j])
+    return H
+
+
+def _in_order(symbols: set, index: Mapping) -> list:
+    """Those of ``symbols`` that ``index`` numbers (coordinates), in its order."""
+    return sorted((s for s in symbols if s in index), key=index.__getitem__)
 
 
 def _short(expression) -> str:
@@ -690,7 +721,7 @@ def _check_quadratic_form(T, velocities) -> None:
     velocities, or terms of degree 0 or 1 in them (a moving frame's). With a Hessian free of
     ``v``, ``T - v^T M v / 2`` is affine in ``v``: it vanishes if its value and gradient at
     ``v = 0`` do (substitutions, cheap where expanding the whole of ``T`` is not)."""
-    H = sp.hessian(T, velocities)
+    H = hessian(T, velocities)
     if any(set(velocities) & entry.free_symbols for entry in H):
         raise UsageError("kinetic energy: not quadratic in the velocities (its Hessian depends on them)")
     at_rest = {v: 0 for v in velocities}
@@ -880,24 +911,36 @@ def _initial_state(m: Mechanism, eq: Equations) -> str:
     return f"{q0}\n\n\n{v0}\n\n\ndef initial_state(_p):\n    return _initial_q(_p), _initial_v(_p)"
 
 
-def module_source(m: Mechanism, origin: str) -> str:
-    """The Python module that defines ``MODEL``, the ``Model`` of declaration ``m``."""
-    eq = derive(m)
-    check_initial_state(m, eq)
-    describe = description(m)  # before anything is printed: the drawing is checked here
-    functions = _functions(m, eq)
-    parts = [f'"""The model {m.name!r}, generated by simulate.models.builder from {origin}. Do not edit:\n'
-             f'the builder writes it again whenever that file or the builder changes."""',
-             "import functools  # noqa: F401 (the batch printer may call functools.reduce)\n"
-             "import math  # noqa: F401\n\nimport numpy\n\n"
-             "from simulate.models.base import BatchFunctions, Model, Parameter",
-             _initial_state(m, eq)]
-    parts += [_scalar(m, function) for function in functions]
-    if eq.phi is not None:
-        parts.append(_plain(m, "phi", ("_q", "_p"), list(eq.phi)))
-    parts.append(_plain(m, "residual_scales", ("_q", "_v", "_p"), eq.residual_scales))
-    parts += [_batch(m, function) for function in functions]
-    parts.append(_model(m, functions, eq, describe))
+def module_source(m: Mechanism, origin: str, progress: bool | None = False, delay: float = 0.0) -> str:
+    """The Python module that defines ``MODEL``, the ``Model`` of declaration ``m``.
+    ``progress``: a bar of its steps on stderr (None: only on a terminal), shown once they
+    have taken ``delay`` seconds (a chain of 200 bodies takes minutes; a pendulum, none)."""
+    with progress_bar(None, f"deriving {m.name}", "step", progress, delay=delay) as bar:
+        def step(what: str, make, *args):
+            shown = not bar.disable and bar.last_print_t >= bar.start_t + bar.delay  # a refresh would show it now
+            bar.set_postfix_str(what, refresh=shown)
+            value = make(*args)
+            bar.update()
+            return value
+
+        eq = step("equations of motion", derive, m)
+        step("initial state", check_initial_state, m, eq)
+        describe = step("description", description, m)  # before anything is printed: the drawing is checked here
+        functions = _functions(m, eq)
+        bar.total = 5 + 2 * len(functions)  # the steps above, and below: each function twice, the scales, the model
+        parts = [f'"""The model {m.name!r}, generated by simulate.models.builder from {origin}. Do not edit:\n'
+                 f'the builder writes it again whenever that file or the builder changes."""',
+                 "import functools  # noqa: F401 (the batch printer may call functools.reduce)\n"
+                 "import math  # noqa: F401\n\nimport numpy\n\n"
+                 "from simulate.models.base import BatchFunctions, Model, Parameter",
+                 _initial_state(m, eq)]
+        parts += [step(f"code of {function.name}", _scalar, m, function) for function in functions]
+        if eq.phi is not None:
+            parts.append(_plain(m, "phi", ("_q", "_p"), list(eq.phi)))
+        parts.append(step("code of the residual scales", _plain, m, "residual_scales", ("_q", "_v", "_p"),
+                          eq.residual_scales))
+        parts += [step(f"batch code of {function.name}", _batch, m, function) for function in functions]
+        parts.append(step("the model", _model, m, functions, eq, describe))
     return "\n\n\n".join(parts) + "\n"
 
 

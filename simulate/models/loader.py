@@ -109,7 +109,9 @@ def _said_if_slow(what: str):
 
     def notice():
         if not done.wait(SLOW_S):
-            print(f"simulate: {what}...", file=sys.stderr, flush=True)
+            from tqdm import tqdm  # its write: a line above the builder's bar, not into it
+
+            tqdm.write(f"simulate: {what}...", file=sys.stderr)
             done.wait()
             print(f"simulate: derived in {time.monotonic() - started:.0f} s", file=sys.stderr, flush=True)
 
@@ -130,7 +132,8 @@ def generate(path: Path, declaration: bytes) -> str:
     namespace = {"__name__": "__driftlab_model__", "__file__": str(path)}
     try:
         exec(compile(declaration, str(path), "exec"), namespace)
-        source = builder.module_source(builder.declared_mechanism(namespace), origin=str(path))
+        source = builder.module_source(builder.declared_mechanism(namespace), origin=str(path), progress=None,
+                                       delay=SLOW_S)  # its steps on a bar, on a terminal, once it is slow
     except SyntaxError as error:
         raise UsageError(f"{path}:{error.lineno}: syntax error: {error.msg}") from None
     except UsageError as error:
