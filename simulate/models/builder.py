@@ -328,7 +328,7 @@ class Mechanism:
         self._check_symbols(f"constraint {name!r}", [phi], self._parameter_symbols() | set(self.coordinates))
         multiplier = self._constraint(name, "holonomic", phi, reaction)
         if residuals:
-            row = [sp.diff(phi, q) for q in self.coordinates]
+            row = [_partial(phi, q) for q in self.coordinates]
             self.residual(f"{name}_residual", phi, scale=scale, level="position", unit=unit)
             self.residual(f"{name}_velocity_residual", self._dot(row), scale=self._bound(row), level="velocity",
                           unit=f"{unit}/s" if unit else None)
@@ -669,7 +669,7 @@ def derive(m: Mechanism) -> Equations:
         raise UsageError("no constraint declared (holonomic(...) or nonholonomic(...))")
     constraints = m.in_row_order()
     holonomic = [c for c in constraints if c.kind == "holonomic"]
-    G = sp.Matrix([[sp.diff(c.expression, q) for q in m.coordinates] if c.kind == "holonomic" else c.expression
+    G = sp.Matrix([[_partial(c.expression, q) for q in m.coordinates] if c.kind == "holonomic" else c.expression
                    for c in constraints])
     v = sp.Matrix(m.velocities)
     # dG/dt along the motion: through q (dG/dq_j v_j) and through t itself (a steering input)
@@ -738,8 +738,15 @@ def hessian(f, variables) -> sp.Matrix:
     H = sp.zeros(n, n)
     for i in range(n):
         for j in range(i, n):
-            H[i, j] = H[j, i] = sp.diff(gradient[i], variables[j])
+            H[i, j] = H[j, i] = _partial(gradient[i], variables[j])
     return H
+
+
+def _partial(expression, symbol):
+    """d expression / d symbol: 0 at once where the symbol is not in it (sympy's diff costs
+    a millisecond even then; a chain's rows are mostly such zeros)."""
+    expression = sp.sympify(expression)
+    return sp.diff(expression, symbol) if symbol in expression.free_symbols else sp.Integer(0)
 
 
 def _in_order(symbols: set, index: Mapping) -> list:
