@@ -91,7 +91,7 @@ def _read_declaration(path: Path) -> bytes:
     return declaration
 
 
-SLOW_S = 2.0  # a derivation that takes longer says so on stderr (a 200-body chain takes minutes)
+SLOW_S = 2.0  # a derivation that takes longer says so on stderr, with a bar of its steps
 
 
 @contextmanager
