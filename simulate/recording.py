@@ -23,6 +23,7 @@ import re
 import struct
 import zlib
 from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +31,7 @@ import zstandard
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Message, Metadata, MetadataIndex, Schema,
+from mcap.records import (Channel, ChunkIndex, DataEnd, Header, Message, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC as MCAP_MAGIC
 from mcap_protobuf.schema import register_schema
@@ -41,8 +42,48 @@ from analyze.mcap_wire import HEADER_FIELDS, MESSAGE_HEADER, fixed_layout
 from simulate.errors import UsageError
 
 SCHEMA_PACKAGE = "driftlab"
+COMPRESSIONS = ("zstd", "none")  # of a recording's chunks
 RUN_METADATA = "run"
 MODEL_METADATA = "model"  # the model's description (docs/model-description.md), written before the samples
+
+
+CRC_POLYNOMIAL = 0xEDB88320  # CRC-32 (zlib's), reflected
+
+
+def _multiply_mod_p(a: int, b: int) -> int:
+    """a b modulo the CRC-32 polynomial, both as reflected polynomials (zlib's multmodp)."""
+    m, product = 1 << 31, 0
+    while True:
+        if a & m:
+            product ^= b
+            if not a & (m - 1):
+                return product
+        m >>= 1
+        b = (b >> 1) ^ CRC_POLYNOMIAL if b & 1 else b >> 1
+
+
+_X_TO_2_TO_K = [1 << 30]  # x^(2^k) modulo the polynomial, k = 0..31
+for _ in range(31):
+    _X_TO_2_TO_K.append(_multiply_mod_p(_X_TO_2_TO_K[-1], _X_TO_2_TO_K[-1]))
+
+
+@lru_cache(maxsize=64)
+def _shift(length: int) -> int:
+    """x^(8 length) modulo the polynomial: multiply by x^(2^k) for each bit k of 8 length
+    (chunks written as they are all have one length: this is computed once)."""
+    power, n, k = 1 << 31, length, 3
+    while n:
+        if n & 1:
+            power = _multiply_mod_p(_X_TO_2_TO_K[k & 31], power)
+        n >>= 1
+        k += 1
+    return power
+
+
+def crc32_combine(crc1: int, crc2: int, length2: int) -> int:
+    """The CRC-32 of A + B from crc1 of A, crc2 of B and B's length (zlib's crc32_combine,
+    which Python's zlib does not expose): a chunk's bytes need not be read twice."""
+    return _multiply_mod_p(_shift(length2), crc1) ^ crc2
 
 
 def topic(model_name: str) -> str:
@@ -152,7 +193,10 @@ class ChunkWriter:
     ``mcap_protobuf.schema.register_schema`` and ``McapRecorder`` use either.
     """
 
-    def __init__(self, stream, field_count: int, chunk_size: int = 1024 * 1024):
+    def __init__(self, stream, field_count: int, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression {compression!r}: must be one of {', '.join(map(repr, COMPRESSIONS))}")
+        self._compression = "" if compression == "none" else compression  # MCAP's name for none is ""
         self._stream = stream
         self._field_count = field_count
         self._chunk_size = chunk_size
@@ -203,7 +247,10 @@ class ChunkWriter:
         self._channel = channel
         self._encoder = PayloadEncoder(self._field_count, self._channel.id)
         self._chunk_rows = max(1, self._chunk_size // self._encoder.record_size)
-        self._buffer = self._encoder.empty(self._chunk_rows)
+        # two chunk buffers, filled in turn: the one the chunk thread compresses is never the one
+        # being filled (at most one chunk is pending), so a chunk goes to zstd without a copy
+        self._buffers = [self._encoder.empty(self._chunk_rows) for _ in range(2)]
+        self._buffer = self._buffers[0]
         self._log_times = np.empty(self._chunk_rows, dtype=np.uint64)
         return self._channel.id
 
@@ -284,7 +331,9 @@ class ChunkWriter:
         entries = np.empty((count, 2), dtype="<u8")
         entries[:, 0] = self._log_times[:count]
         entries[:, 1] = np.arange(count, dtype=np.uint64) * self._encoder.record_size
-        self._emit_chunk(self._buffer[:count].tobytes(), {self._channel.id: entries})
+        records = self._buffer.view(np.uint8)[:count * self._encoder.record_size]
+        self._emit_chunk(memoryview(records), {self._channel.id: entries})
+        self._buffer = self._buffers[self._buffer is self._buffers[0]]
 
     def _finish_messages_chunk(self) -> None:
         if not self._messages:
@@ -294,26 +343,39 @@ class ChunkWriter:
         self._emit_chunk(records, {channel_id: np.array(entries, dtype="<u8").reshape(-1, 2)
                                    for channel_id, entries in sorted(indexes.items())})
 
-    def _emit_chunk(self, records: bytes, indexes: dict[int, np.ndarray]) -> None:
+    def _emit_chunk(self, records, indexes: dict[int, np.ndarray]) -> None:
         """A zstd chunk of ``records``, then a message index per channel in it (entries: log
         time, offset): compressed on the chunk thread, written by the next ``_emit``."""
         self._write_pending()
         self._pending = (self._compressing.submit(self._compress, records), len(records), indexes)
 
-    def _compress(self, records: bytes) -> tuple[bytes, int]:
-        return self._compressor.compress(records), zlib.crc32(records)
+    def _compress(self, records) -> tuple[bytes, int, int]:
+        """(the chunk's data, the CRC of its records, the CRC of its data): both CRCs here, on
+        the chunk thread, so that the data section's CRC only combines them (crc32_combine)."""
+        crc = zlib.crc32(records)
+        if not self._compression:
+            return records, crc, crc
+        data = self._compressor.compress(records)
+        return data, crc, zlib.crc32(data)
 
     def _write_pending(self) -> None:
         if self._pending is None:
             return
         (future, size, indexes), self._pending = self._pending, None
-        compressed, crc = future.result()
+        compressed, crc, data_crc = future.result()
         start = min(int(entries[:, 0].min()) for entries in indexes.values())
         end = max(int(entries[:, 0].max()) for entries in indexes.values())
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=crc, uncompressed_size=size)
+        # the Chunk record (mcap.records.Chunk's layout) written as its header and the data itself:
+        # the data is not copied into a record builder first
+        kind = self._compression.encode()
+        header = struct.pack(f"<BQQQQII{len(kind)}sQ", Opcode.CHUNK, 8 * 3 + 4 + 4 + len(kind) + 8 + len(compressed),
+                             start, end, size, crc, len(kind), kind, len(compressed))
         chunk_offset = self._offset
-        chunk_length = self._emit_record(chunk)
+        self._emit(header)
+        self._stream.write(compressed)  # (_emit, with the CRC the chunk thread computed)
+        self._crc = crc32_combine(self._crc, data_crc, len(compressed))
+        self._offset += len(compressed)
+        chunk_length = len(header) + len(compressed)
         index_offsets, index_start = {}, self._offset
         for channel_id, entries in indexes.items():
             index_offsets[channel_id] = self._offset
@@ -322,7 +384,7 @@ class ChunkWriter:
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
             chunk_length=chunk_length, message_index_offsets=index_offsets,
-            message_index_length=self._offset - index_start, compression="zstd", compressed_size=len(compressed),
+            message_index_length=self._offset - index_start, compression=self._compression, compressed_size=len(compressed),
             uncompressed_size=size))
         stats = self._statistics
         stats.message_start_time = start if stats.chunk_count == 0 else min(start, stats.message_start_time)
@@ -352,14 +414,14 @@ class McapRecorder:
     written on their own channel when the file is finished."""
 
     def __init__(self, path: Path, model_name: str, fields: tuple[str, ...], model: dict[str, str] | None = None,
-                 scene=None):
+                 scene=None, compression: str = "zstd"):
         self.path = Path(path)
         remove_stale_temporaries(self.path)
         try:
             self._temporary = LockedTemporary(self.path)
         except OSError as error:
             raise UsageError(f"cannot write {str(self.path)!r}: {error.strerror}") from None
-        self._writer = ChunkWriter(self._temporary.file, len(fields))
+        self._writer = ChunkWriter(self._temporary.file, len(fields), compression=compression)
         self._writer.start(profile="", library="driftlab")
         schema_id = register_schema(self._writer, message_class(model_name, fields))
         self._writer.register_channel(topic(model_name), "protobuf", schema_id)
