@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import json
 import re
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 
 from analyze.expressions import Expression, ExpressionError, parse
@@ -187,6 +187,7 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
     known = (*fields, *(p.name for p in parameters))
     if len(set(known)) != len(known):
         raise DescriptionError("description.parameters", "a parameter has the name of a field")
+    known = frozenset(known)  # every formula is checked against it
 
     def formula(item: _Reader, key: str, itself: str | None = None) -> Expression:
         expression = item.formula(key, known)
@@ -209,7 +210,7 @@ def describe(source: str | Mapping, fields: Sequence[str]) -> Description:
     )
 
 
-def _references(reader: _Reader, fields: Sequence[str], known: Sequence[str],
+def _references(reader: _Reader, fields: Sequence[str], known: Collection[str],
                 measures: Sequence[str]) -> tuple[Reference, ...]:
     """The optional ``references``: each error's name is its own (no drift measure's), and it
     names a recorded field and, for the closed form's inputs, parameters or fields."""
@@ -229,7 +230,7 @@ def _references(reader: _Reader, fields: Sequence[str], known: Sequence[str],
     return tuple(found)
 
 
-def _geometry(reader: _Reader, known: Sequence[str]) -> Geometry:
+def _geometry(reader: _Reader, known: Collection[str]) -> Geometry:
     points = {}
     for name, item in reader.child("points").entries():
         points[name] = item.pair(known, len(next(iter(points.values()))) if points else None)
@@ -338,10 +339,10 @@ class _Reader:
         return [(name if name.isidentifier() else _raise(self.path, f"{name!r} is not a name"),
                  _Reader(value, f"{self.path}.{name}")) for name, value in self.value.items()]
 
-    def formula(self, key: str, known: Sequence[str]) -> Expression:
+    def formula(self, key: str, known: Collection[str]) -> Expression:
         return _parse(self.text(key), known, self.key(key))
 
-    def pair(self, known: Sequence[str], dimensions: int | None = None) -> tuple[Expression, ...]:
+    def pair(self, known: Collection[str], dimensions: int | None = None) -> tuple[Expression, ...]:
         """[x, y] or [x, y, z] formulas; ``dimensions``: as many as the geometry's first point has."""
         allowed = (2, 3) if dimensions is None else (dimensions,)
         if not (isinstance(self.value, list) and len(self.value) in allowed):
@@ -351,9 +352,9 @@ class _Reader:
         return tuple(_parse(text, known, f"{self.path}[{i}]") for i, text in enumerate(self.value))
 
 
-def _parse(text, known: Sequence[str], key: str) -> Expression:
+def _parse(text, known: Collection[str], key: str) -> Expression:
     try:
-        return parse(text, [*known])
+        return parse(text, known)
     except ExpressionError as error:
         raise DescriptionError(key, str(error)) from None
 
