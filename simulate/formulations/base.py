@@ -15,6 +15,7 @@ import numpy as np
 
 from analyze.text import number
 from simulate.errors import NumericalFailure, UsageError, positive_number
+from simulate.formulations.elimination import solve_in_place
 from simulate.models.base import Model
 
 
@@ -128,7 +129,7 @@ class Formulation:
         """``solve_augmented``'s solution as a list."""
         model, p, k = self.model, self.p, self.k
         G = model.constraint_matrix(t, q, p).tolist()
-        # the system as simulate.kernels.templates builds it, solved by the same elimination, so that
+        # the system as the compiled kernels build it, solved by the same elimination, so that
         # both backends' right-hand sides are equal bit for bit (docs/compiled.md)
         A = [row + [-G[i][j] for i in range(k)] for j, row in enumerate(model.mass_matrix(q, p).tolist())]
         A += [row + [0.0] * k for row in G]
@@ -149,40 +150,6 @@ class Formulation:
         A[:, n:, :n] = G
         b = np.concatenate((batch.forces(t, Q, V, p), C), axis=1)
         return np.linalg.solve(A, b[:, :, None])[:, :, 0]
-
-
-def solve_in_place(A: list[list[float]], b: list[float]) -> bool:
-    """Solve ``A x = b`` by Gaussian elimination with partial pivoting; ``b`` becomes ``x``;
-    False if ``A`` is singular. The operations of ``simulate.kernels.templates.solve_in_place`` in
-    the same order, in Python floats (which round as the compiled code does: numba does
-    not fuse multiply-adds), so that the Python and compiled right-hand sides agree bit for
-    bit (its cost against LAPACK's dgesv: docs/compiled.md)."""
-    size = len(b)
-    for col in range(size):
-        pivot = col
-        for row in range(col + 1, size):
-            if abs(A[row][col]) > abs(A[pivot][col]):
-                pivot = row
-        if A[pivot][col] == 0.0:
-            return False
-        if pivot != col:
-            A[col], A[pivot] = A[pivot], A[col]
-            b[col], b[pivot] = b[pivot], b[col]
-        pivot_row, pivot_value, pivot_b = A[col], A[col][col], b[col]
-        for row in range(col + 1, size):
-            target = A[row]
-            factor = target[col] / pivot_value
-            if factor == 0.0:  # nothing to eliminate (a diagonal mass matrix: most rows)
-                continue
-            for j in range(col, size):
-                target[j] -= factor * pivot_row[j]
-            b[row] -= factor * pivot_b
-    for row in range(size - 1, -1, -1):
-        total, coefficients = b[row], A[row]
-        for j in range(row + 1, size):
-            total -= coefficients[j] * b[j]
-        b[row] = total / coefficients[row]
-    return True
 
 
 class IndexOneMultipliers(Formulation):

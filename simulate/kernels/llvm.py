@@ -12,7 +12,7 @@ functions, ``abs``, conditional expressions, and one ``numpy.array((...))`` retu
 is translated from its source (``_Translation``) into IR that does the same floating-point
 operations in the same order, calling the same libm (constants are folded in Python, as
 Python folds them); the system and its elimination are emitted as
-``formulations.base.solve_in_place`` does them. So the compiled right-hand side equals the
+``formulations.elimination.solve_in_place`` does them. So the compiled right-hand side equals the
 Python one bit for bit (tests/test_compiled.py), as numba's does. A function with anything
 else (a call of a helper, say) raises ``Untranslatable``, and the backend compiles that
 model with numba instead.
@@ -404,8 +404,16 @@ def _emit_rows(module: ir.Module, model: Model, functions: dict, solution, stack
 
 
 def _solve_function(module: ir.Module, size: int) -> ir.Function:
-    """``solve(A, b)``: ``formulations.base.solve_in_place`` on a ``size`` x ``size`` array,
-    unrolled: the same pivots, eliminations and skipped zero factors. False if singular."""
+    """``solve(A, b)``: ``formulations.elimination.solve_in_place`` on a ``size`` x ``size``
+    array, unrolled: the same pivots, eliminations and skipped zero factors. False if singular.
+
+    Written here as a generator, not translated from that function: the elimination branches
+    on the values (which row pivots, a singular column's early exit, a zero factor's skipped
+    row) and indexes rows by the chosen pivot, which neither a trace on symbolic values
+    (Python asks each branch for a bool) nor the straight-line translation of the model
+    functions (``_Translation``) can follow. Unrolled, each branch becomes a ``select``
+    (a row swap with itself when there is no pivoting), which leaves the arithmetic as it is;
+    tests/test_elimination.py proves the two alike bit for bit."""
     solve = ir.Function(module, ir.FunctionType(FLAG, [POINTER, POINTER]), "solve")
     solve.linkage = "internal"
     A, b = solve.args

@@ -2,8 +2,9 @@
 
 Each kernel is a template copied once per model with the model's compiled functions and
 sizes as its globals, by ``simulate.kernels.templates``'s template mechanism (``instantiate``): named
-after the model and a hash of its source, and cached on disk. Which template a formulation
-uses is its kernels' ``step`` (``formulations.base.Kernels``).
+after the model and a hash of its source, and cached on disk. One block loop (``_blocks``:
+the steps, their checks, the sampling and what one block carries to the next) calls a
+formulation's step, the template its kernels' ``step`` names (``formulations.base.Kernels``).
 """
 
 from __future__ import annotations
@@ -23,8 +24,9 @@ def kernel(model, formulation: str):
     kernels = kernels_of(formulation)
     key = (model.name, kernels.name)
     if key not in _kernels:
-        _kernels[key] = instantiate(TEMPLATES[kernels.step], model_namespace(model, kernels, base=globals()), model,
-                                    kernels.name, njit)
+        namespace = model_namespace(model, kernels, base=globals())
+        namespace["STEP"] = instantiate(TEMPLATES[kernels.step], namespace, model, kernels.name, njit)
+        _kernels[key] = instantiate(_blocks, namespace, model, kernels.name, njit)
     return _kernels[key]
 
 
@@ -58,71 +60,24 @@ def store(out_t, out_y, row, t, q, v) -> None:
     out_y[row, n:] = v
 
 
-# N, K and the model functions are the globals ``kernel`` gives each copy. The step is
-# formulations.rattle.Rattle.step, line by line; see there for the method.
-def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations, out_t, out_y,
-                   counts, carry):  # pragma: no cover (runs compiled)
+# N, K, STEP and the model functions are the globals ``kernel`` gives each copy.
+def _blocks(state, p, h, duration, first, last, steps, every, iterations, out_t, out_y,
+            counts, carry):  # pragma: no cover (runs compiled)
+    """Steps ``first`` to ``last`` of a fixed-step run by STEP (a template below), every
+    ``every``-th state recorded: (samples recorded, failure code or 0, the t it stopped at).
+    ``carry``: [1, the last force] once a block has run, so that the next reuses it."""
     q, v = state[:N].copy(), state[N:].copy()  # noqa: F821
     carried = carry[1:].copy() if carry[0] else np.empty(0)  # the last force of a step, the first of the next
     recorded = 0
     t_next = first * h
     for index in range(first, last):
         t, t_next = index * h, (duration if index == steps - 1 else (index + 1) * h)
-        step = t_next - t
         if carried.size == 0:
             carried = forces(t, q, v, p)  # noqa: F821
             counts[0] += 1
-        M, G = mass_matrix(q, p), constraint_matrix(t, q, p)  # noqa: F821
-        rhs = np.empty((N, K + 1))  # noqa: F821
-        rhs[:, 0] = carried
-        rhs[:, 1:] = G.T
-        accelerations = solve(M, rhs)
-        if accelerations.size == 0:
-            return recorded, 3, t
-        free, per_lam = accelerations[:, 0].copy(), accelerations[:, 1:].copy()
-        lam = np.zeros(K)  # noqa: F821
-        done, previous = False, np.inf
-        for _ in range(iterations):
-            q_new = q + step * (v + 0.5 * step * (free + per_lam @ lam))
-            jacobian = constraint_matrix(t_next, q_new, p) @ (0.5 * step * step * per_lam)  # noqa: F821
-            change = solve(jacobian, -phi(q_new, p).reshape(K, 1))  # noqa: F821
-            if change.size == 0:
-                return recorded, 3, t
-            lam += change[:, 0]
-            done, previous = fixed_point_done(0.5 * step * step * per_lam @ change[:, 0].copy(), q_new, previous)
-            if done:
-                break
-        if not done:
-            return recorded, 1, t
-        v_half = v + 0.5 * step * (free + per_lam @ lam)
-        q = q + step * v_half
-        M, G = mass_matrix(q, p), constraint_matrix(t_next, q, p)  # noqa: F821
-        per_mu = solve(M, G.T.copy())
-        if per_mu.size == 0:
-            return recorded, 3, t
-        schur = G @ per_mu
-        guess = v_half
-        done, previous = False, np.inf
-        for _ in range(iterations):
-            f = forces(t_next, q, guess, p)  # noqa: F821
-            counts[0] += 1
-            kick = solve(M, f.reshape(N, 1))  # noqa: F821
-            if kick.size == 0:
-                return recorded, 3, t
-            kicked = v_half + 0.5 * step * kick[:, 0]
-            mu = solve(schur, -(G @ kicked).reshape(K, 1))  # noqa: F821
-            if mu.size == 0:
-                return recorded, 3, t
-            v_new = kicked + per_mu @ mu[:, 0].copy()
-            converged, previous = fixed_point_done(v_new - guess, v_new, previous)
-            guess = v_new
-            if converged:
-                carried = f
-                done = True
-                break
-        if not done:
-            return recorded, 2, t
-        v = guess
+        failure, q, v, carried = STEP(t, t_next, q, v, carried, p, iterations, counts)  # noqa: F821
+        if failure:
+            return recorded, failure, t
         counts[1] += 1
         if not finite(q, v):
             return recorded, 4, t_next
@@ -132,6 +87,58 @@ def _rattle_blocks(state, p, h, duration, first, last, steps, every, iterations,
     state[:N], state[N:] = q, v  # noqa: F821
     carry[0], carry[1:] = 1.0, carried
     return recorded, 0, t_next
+
+
+# The steps: (0 or a failure code, q and v at t_next, the force to carry into the next step).
+# formulations.rattle.Rattle.step, line by line; see there for the method.
+def _rattle_step(t, t_next, q, v, carried, p, iterations, counts):  # pragma: no cover (runs compiled)
+    step = t_next - t
+    M, G = mass_matrix(q, p), constraint_matrix(t, q, p)  # noqa: F821
+    rhs = np.empty((N, K + 1))  # noqa: F821
+    rhs[:, 0] = carried
+    rhs[:, 1:] = G.T
+    accelerations = solve(M, rhs)
+    if accelerations.size == 0:
+        return 3, q, v, carried
+    free, per_lam = accelerations[:, 0].copy(), accelerations[:, 1:].copy()
+    lam = np.zeros(K)  # noqa: F821
+    done, previous = False, np.inf
+    for _ in range(iterations):
+        q_new = q + step * (v + 0.5 * step * (free + per_lam @ lam))
+        jacobian = constraint_matrix(t_next, q_new, p) @ (0.5 * step * step * per_lam)  # noqa: F821
+        change = solve(jacobian, -phi(q_new, p).reshape(K, 1))  # noqa: F821
+        if change.size == 0:
+            return 3, q, v, carried
+        lam += change[:, 0]
+        done, previous = fixed_point_done(0.5 * step * step * per_lam @ change[:, 0].copy(), q_new, previous)
+        if done:
+            break
+    if not done:
+        return 1, q, v, carried
+    v_half = v + 0.5 * step * (free + per_lam @ lam)
+    q = q + step * v_half
+    M, G = mass_matrix(q, p), constraint_matrix(t_next, q, p)  # noqa: F821
+    per_mu = solve(M, G.T.copy())
+    if per_mu.size == 0:
+        return 3, q, v, carried
+    schur = G @ per_mu
+    guess = v_half
+    for _ in range(iterations):
+        f = forces(t_next, q, guess, p)  # noqa: F821
+        counts[0] += 1
+        kick = solve(M, f.reshape(N, 1))  # noqa: F821
+        if kick.size == 0:
+            return 3, q, v, carried
+        kicked = v_half + 0.5 * step * kick[:, 0]
+        mu = solve(schur, -(G @ kicked).reshape(K, 1))  # noqa: F821
+        if mu.size == 0:
+            return 3, q, v, carried
+        v_new = kicked + per_mu @ mu[:, 0].copy()
+        converged, previous = fixed_point_done(v_new - guess, v_new, previous)
+        guess = v_new
+        if converged:
+            return 0, q, guess, f
+    return 2, q, v, carried
 
 
 @njit(cache=True)
@@ -163,62 +170,40 @@ def fixed_point_done(change, size, previous) -> tuple[bool, float]:
     return largest <= floor or (largest >= previous and largest <= 1e3 * floor), largest
 
 
-# The step is formulations.lagrange_dalembert.LagrangeDAlembert.step, line by line.
-def _lagrange_dalembert_blocks(state, p, h, duration, first, last, steps, every, iterations, out_t, out_y,
-                               counts, carry):  # pragma: no cover (runs compiled)
-    q, v = state[:N].copy(), state[N:].copy()  # noqa: F821
-    carried = carry[1:].copy() if carry[0] else np.empty(0)
-    recorded = 0
-    t_next = first * h
-    for index in range(first, last):
-        t, t_next = index * h, (duration if index == steps - 1 else (index + 1) * h)
-        step = t_next - t
-        if carried.size == 0:
-            carried = forces(t, q, v, p)  # noqa: F821
-            counts[0] += 1
-        M, A = mass_matrix(q, p), constraint_matrix(t, q, p)  # noqa: F821
-        momentum = M @ v
-        v_half, previous, done = v.copy(), np.inf, False
-        for _ in range(iterations):
-            A_middle = constraint_matrix(t + 0.5 * step, q + 0.5 * step * v_half, p)  # noqa: F821
-            updated = kick(M, A, A_middle, momentum, carried, step)
-            if updated.size == 0:
-                return recorded, 3, t
-            done, previous = fixed_point_done(updated - v_half, updated, previous)
-            v_half = updated
-            if done:
-                break
-        if not done:
-            return recorded, 1, t
-        q = q + step * v_half
-        M, A = mass_matrix(q, p), constraint_matrix(t_next, q, p)  # noqa: F821
-        momentum = M @ v_half
-        guess, previous, done = v_half.copy(), np.inf, False
-        for _ in range(iterations):
-            f = forces(t_next, q, guess, p)  # noqa: F821
-            counts[0] += 1
-            updated = kick(M, A, A, momentum, f, step)
-            if updated.size == 0:
-                return recorded, 3, t
-            done, previous = fixed_point_done(updated - guess, updated, previous)
-            guess = updated
-            if done:
-                carried = f
-                break
-        if not done:
-            return recorded, 2, t
-        v = guess
-        counts[1] += 1
-        if not finite(q, v):
-            return recorded, 4, t_next
-        if (index + 1) % every == 0 or index == steps - 1:
-            store(out_t, out_y, recorded, t_next, q, v)
-            recorded += 1
-    state[:N], state[N:] = q, v  # noqa: F821
-    carry[0], carry[1:] = 1.0, carried
-    return recorded, 0, t_next
+# formulations.lagrange_dalembert.LagrangeDAlembert.step, line by line.
+def _lagrange_dalembert_step(t, t_next, q, v, carried, p, iterations, counts):  # pragma: no cover (runs compiled)
+    step = t_next - t
+    M, A = mass_matrix(q, p), constraint_matrix(t, q, p)  # noqa: F821
+    momentum = M @ v
+    v_half, previous, done = v.copy(), np.inf, False
+    for _ in range(iterations):
+        A_middle = constraint_matrix(t + 0.5 * step, q + 0.5 * step * v_half, p)  # noqa: F821
+        updated = kick(M, A, A_middle, momentum, carried, step)
+        if updated.size == 0:
+            return 3, q, v, carried
+        done, previous = fixed_point_done(updated - v_half, updated, previous)
+        v_half = updated
+        if done:
+            break
+    if not done:
+        return 1, q, v, carried
+    q = q + step * v_half
+    M, A = mass_matrix(q, p), constraint_matrix(t_next, q, p)  # noqa: F821
+    momentum = M @ v_half
+    guess, previous = v_half.copy(), np.inf
+    for _ in range(iterations):
+        f = forces(t_next, q, guess, p)  # noqa: F821
+        counts[0] += 1
+        updated = kick(M, A, A, momentum, f, step)
+        if updated.size == 0:
+            return 3, q, v, carried
+        done, previous = fixed_point_done(updated - guess, updated, previous)
+        guess = updated
+        if done:
+            return 0, q, guess, f
+    return 2, q, v, carried
 
 
-TEMPLATES = {"rattle": _rattle_blocks, "lagrange-dalembert": _lagrange_dalembert_blocks}
+TEMPLATES = {"rattle": _rattle_step, "lagrange-dalembert": _lagrange_dalembert_step}  # by Kernels.step
 
 __all__ = ["kernel"]

@@ -36,9 +36,10 @@ from pathlib import Path
 import numpy as np
 from llvmlite import ir
 from numba import carray, cfunc, njit
-from numba.extending import intrinsic
+from numba.extending import intrinsic, overload
 from numba.types import CPointer, float64, void
 
+from simulate.formulations import elimination
 from simulate.formulations.base import Kernels
 from simulate.kernels.abi import control_block, kernel_args, kernels_of
 from simulate.models.base import Model
@@ -72,38 +73,16 @@ def compiled(fn):
     return _compiled[fn]
 
 
-@njit(cache=True)
-def solve_in_place(A, b) -> bool:
-    """Solve ``A x = b`` by Gaussian elimination with partial pivoting (as LAPACK's dgesv;
-    the augmented systems are at most a few rows, where a call into LAPACK costs more
-    than the arithmetic). ``b`` becomes ``x``; False if ``A`` is singular. The Python
-    formulations do the same operations (``formulations.base.solve_in_place``): keep the
-    two alike, the backends' identical steps depend on it."""
-    size = b.shape[0]
-    for col in range(size):
-        pivot = col
-        for row in range(col + 1, size):
-            if abs(A[row, col]) > abs(A[pivot, col]):
-                pivot = row
-        if A[pivot, col] == 0.0:
-            return False
-        if pivot != col:
-            for j in range(size):
-                A[col, j], A[pivot, j] = A[pivot, j], A[col, j]
-            b[col], b[pivot] = b[pivot], b[col]
-        for row in range(col + 1, size):
-            factor = A[row, col] / A[col, col]
-            if factor == 0.0:  # nothing to eliminate (a diagonal mass matrix: most rows)
-                continue
-            for j in range(col, size):
-                A[row, j] -= factor * A[col, j]
-            b[row] -= factor * b[col]
-    for row in range(size - 1, -1, -1):
-        total = b[row]
-        for j in range(row + 1, size):
-            total -= A[row, j] * b[j]
-        b[row] = total / A[row, row]
-    return True
+@overload(elimination.swap_rows, jit_options={"cache": True})
+def _swap_rows(A, i, j):
+    """``elimination.swap_rows`` for numba's 2-D arrays: entry by entry."""
+    def swap(A, i, j):
+        for column in range(A.shape[1]):
+            A[i, column], A[j, column] = A[j, column], A[i, column]
+    return swap
+
+
+solve_in_place = njit(cache=True)(elimination.solve_in_place)  # the Python formulations' own, compiled
 
 
 def rhs_address(model: Model, formulation: str) -> int:
