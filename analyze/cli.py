@@ -27,7 +27,7 @@ from urllib.parse import quote
 
 from analyze.bounds import BoundsError, check, checks_table, junit_target, load_bounds, write_junit_xml
 from analyze.recordings import NoReadableRecording, RecordingError, load_each
-from analyze.output import OutputError, one_line, printable
+from analyze.output import CommandParser, OutputError, one_line, printable
 from analyze.summary import run_summaries, terminal_table
 
 EXIT_EXCEEDED = 1
@@ -36,14 +36,9 @@ WEB_PORT, GRPC_PORT = 9090, 9876  # --serve-web: Rerun's default ports, the web 
 EXIT_SOME_UNREADABLE = 4  # done with the readable recordings; some inputs were not (each named on stderr)
 
 
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {message}\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="analyze", description=__doc__.split("\n\n")[0])
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = CommandParser(prog="analyze", description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=CommandParser)
     summary = commands.add_parser("summary", help="per run: status, cost, residuals (max, final, RMS, growth law)")
     summary.add_argument("paths", nargs="+", help="recordings, or folders of them")
     summary.add_argument("--json", action="store_true", help="print JSON records instead of a table")

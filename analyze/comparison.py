@@ -23,7 +23,7 @@ from matplotlib.figure import Figure
 
 from matplotlib import colormaps
 
-from analyze.figures import FLOOR, RunView, _legend_below, _no_minor_ticks_over_decades
+from analyze.figures import FLOOR, RunView, finish, panel
 from analyze.sections import section_of, shared_measures
 
 KNOBS = ("option.step",)  # with rtol (the tables' columns): the settings a line runs over
@@ -71,14 +71,8 @@ def work_precision(entries: list[dict], section: str, line_of: Callable[[dict], 
                           for e in runs if labels[e["path"]] == label)
             marker = "s" if label.endswith(f"[{STEPS}]") else "o"
             ax.loglog(*zip(*line), marker=marker, ms=4, label=label, **style[label])
-        ax.set_xlabel(f"cost: {STEPS} (squares) or {EVALUATIONS} (circles)")
-        ax.set_ylabel(f"max |{name}|")
-        ax.set_title(name)
-        ax.grid(True, which="major", alpha=0.3)
-    _no_minor_ticks_over_decades(axes)
-    _legend_below(fig, axes)
-    fig.suptitle(f"{section}: work-precision of every kind of run, on what they share")
-    return fig
+        panel(ax, f"cost: {STEPS} (squares) or {EVALUATIONS} (circles)", f"max |{name}|", name)
+    return finish(fig, axes, f"{section}: work-precision of every kind of run, on what they share")
 
 
 def representatives(entries: list[dict], line_of: Callable[[dict], str]) -> list[dict]:
@@ -104,14 +98,8 @@ def in_time(views: list[RunView], section: str, names: list[str], simulated: set
             ax.semilogy(curve.t[keep], np.maximum(curve.peak[keep], FLOOR), lw=0.5, alpha=0.4, **style[v.label])
             ax.semilogy(curve.t[keep], np.maximum(np.maximum.accumulate(curve.peak[keep]), FLOOR), lw=1.4,
                         label=v.label, **style[v.label])
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(f"|{name}| (thin) and its envelope")
-        ax.set_title(name)
-        ax.grid(True, which="major", alpha=0.3)
-    _no_minor_ticks_over_decades(axes)
-    _legend_below(fig, axes)
-    fig.suptitle(f"{section}: every kind of run against one time axis")
-    return fig
+        panel(ax, "t [s]", f"|{name}| (thin) and its envelope", name)
+    return finish(fig, axes, f"{section}: every kind of run against one time axis")
 
 
 __all__ = ["applies", "cost", "in_time", "measures", "representatives", "work_precision"]

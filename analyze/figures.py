@@ -178,6 +178,22 @@ def _legend_below(fig: Figure, axes) -> None:
                    fontsize=7, frameon=False)
 
 
+def panel(ax, xlabel: str, ylabel: str, title: str) -> None:
+    """A panel's axis labels, its title and the major grid, as the report's panels have them."""
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="major", alpha=0.3)
+
+
+def finish(fig: Figure, axes, title: str) -> Figure:
+    """A figure's last touches: no minor ticks over decades, one legend below, its title."""
+    _no_minor_ticks_over_decades(axes)
+    _legend_below(fig, axes)
+    fig.suptitle(title)
+    return fig
+
+
 def _no_minor_ticks_over_decades(axes) -> None:
     """No minor ticks on a log axis that spans three decades or more: matplotlib lays each
     of them out (unlabelled there) on every draw, which took more than half of a figure's
@@ -307,16 +323,11 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
                           for e in runs if label(e) == line_label and name in e["residuals"])
             if line:
                 ax.loglog(*zip(*line), marker="o", ms=4, label=line_label, **style(line_label))
-        ax.set_xlabel("function evaluations (count; k: 1,000, M: 1,000,000)")
-        ax.set_ylabel(_label(name, units or {}, f"max |{name}|"))
-        ax.set_title(name)
-        ax.grid(True, which="major", alpha=0.3)
+        panel(ax, "function evaluations (count; k: 1,000, M: 1,000,000)", _label(name, units or {}, f"max |{name}|"),
+              name)
         if ax.has_data():
             _count_axis(ax)
-    _no_minor_ticks_over_decades(axes)
-    _legend_below(fig, axes)
-    fig.suptitle(f"{model}: work-precision{_of(names, every, 'drift measures, the largest')}")
-    return fig
+    return finish(fig, axes, f"{model}: work-precision{_of(names, every, 'drift measures, the largest')}")
 
 
 def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] | None = None) -> Figure:
@@ -336,15 +347,10 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
         left = max(v.t_end for v in views) * 1e-4  # past the first steps
         if math.isfinite(left) and left > 0 and ax.has_data():
             ax.set_xlim(left=left)
-        ax.set_xlabel("t [s]")
-        ax.set_ylabel(_label(name, views[0].units, f"|{name}| (thin), its running max"))
-        ax.set_title(name)
-        ax.grid(True, which="major", alpha=0.3)
-    _no_minor_ticks_over_decades(axes)
-    _legend_below(fig, axes)
+        panel(ax, "t [s]", _label(name, views[0].units, f"|{name}| (thin), its running max"), name)
     rtols = sorted({v.rtol for v in views})
-    fig.suptitle(f"{model}: drift in time, rtol {', '.join(rtols)}{_of(names, every, 'drift measures, the largest')}")
-    return fig
+    return finish(fig, axes, f"{model}: drift in time, rtol {', '.join(rtols)}"
+                             f"{_of(names, every, 'drift measures, the largest')}")
 
 
 def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None = None) -> Figure:
@@ -398,7 +404,4 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
         ax.grid(True, alpha=0.3)
         axes.append(ax)
     axes[-1].set_xlabel("t [s]")
-    _no_minor_ticks_over_decades(axes)
-    _legend_below(fig, axes)
-    fig.suptitle(f"{model}: trajectories{_of(coordinates, every, 'coordinates, the first')}")
-    return fig
+    return finish(fig, axes, f"{model}: trajectories{_of(coordinates, every, 'coordinates, the first')}")

@@ -3,6 +3,7 @@ into place, so that a reader never sees one half-written."""
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import tempfile
@@ -29,6 +30,14 @@ def one_line(message: object) -> str:
     whatever the user typed or a file holds."""
     line = printable(" ".join(str(message).splitlines()))
     return line if len(line) <= MAX_MESSAGE else f"{line[:MAX_MESSAGE - 30]}... ({len(line)} characters)"
+
+
+class CommandParser(argparse.ArgumentParser):
+    """argparse, with its errors on one line and without the usage block, exit 2 (bad
+    input): the parser of the analyze and simulate commands and of their subcommands."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {one_line(message)}\n")
 
 
 def shown(value: object) -> str:

@@ -22,7 +22,7 @@ import signal
 import sys
 from pathlib import Path
 
-from analyze.output import one_line
+from analyze.output import CommandParser, one_line
 from analyze.text import REASON_WIDTH, shorten
 from simulate.backends import BACKENDS, REFERENCE
 from simulate.errors import Interrupted, UsageError, positive_number
@@ -35,16 +35,9 @@ from simulate.study import LONG_STUDY_DIR, RECORDINGS_DIR, STUDY_DIR, replacing,
 EXIT_USAGE, EXIT_FAILED, EXIT_INTERRUPTED = 2, 3, 130
 
 
-class _Parser(argparse.ArgumentParser):
-    """argparse, with its errors on one line and without the usage block."""
-
-    def error(self, message):
-        self.exit(EXIT_USAGE, f"{self.prog}: error: {one_line(message)}\n")
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="simulate", description=__doc__.split("\n\n")[0])
-    commands = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    parser = CommandParser(prog="simulate", description=__doc__.split("\n\n")[0])
+    commands = parser.add_subparsers(dest="command", required=True, parser_class=CommandParser)
     for model in MODELS.values():
         sub = commands.add_parser(model.name, help=model.summary, description=_model_description(model),
                                   formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -353,7 +346,7 @@ def _run_one(args) -> int:
 def _run_user_model(args) -> int:
     """``simulate model PATH.py|NAME [options]``: the options are those of the model it names."""
     model = get_model(args.model)
-    parser = _Parser(prog=f"simulate model {args.model}", description=f"{model.summary}.")
+    parser = CommandParser(prog=f"simulate model {args.model}", description=f"{model.summary}.")
     try:
         _add_model_options(parser, model)
     except argparse.ArgumentError as error:  # a parameter named like a run option (--duration, --omega)

@@ -71,7 +71,7 @@ class Backend:
     summary: ClassVar[str]  # a phrase for --backend's help
     kind: ClassVar[str]  # the formulations' kind it integrates: "ode", "dae" or "step"
     methods: ClassVar[tuple[str, ...]]
-    default_method: ClassVar[str]
+    default_method: ClassVar[str]  # the first of methods unless declared
     # the formulations it runs (None: every one of its kind); a compiled backend reads them
     # from the formulations' declared kernels (formulations.base.Kernels), as a property
     formulations: ClassVar[tuple[str, ...] | None] = None
@@ -79,6 +79,11 @@ class Backend:
     reference: ClassVar[bool] = False  # the default for its kind (one per kind)
     packages: ClassVar[tuple[str, ...]] = ()  # the packages (import names) it needs, checked without importing them
     atol_range: ClassVar[tuple[float, float]] = ATOL_RANGE
+
+    def __init_subclass__(cls, **kwargs):
+        super().__init_subclass__(**kwargs)
+        if not hasattr(cls, "default_method") and hasattr(cls, "methods"):
+            cls.default_method = cls.methods[0]
 
     def refuse(self, formulation_class, method: str) -> None:
         """Raise ``UsageError`` (one line, naming the value) if this backend cannot integrate
@@ -155,3 +160,20 @@ class Backend:
     def statistics(self, run: Integration) -> dict:
         """The Outcome's ``stats`` from what ``solve`` kept in ``run``."""
         return dict(run.stats)
+
+
+class NumbaVariant:
+    """A reference backend's loop with its formulations' numerics compiled by numba (a mixin
+    before that backend: ``class IdaNumba(NumbaVariant, Ida)``). It runs the formulations of
+    its kind whose kernels declare ``kernel`` (a field of ``formulations.base.Kernels``)."""
+
+    kernel: ClassVar[str]
+    compiled = True
+    reference = False
+    packages = ("numba",)
+
+    @property
+    def formulations(self) -> tuple[str, ...]:
+        from simulate.formulations import compiled_formulations
+
+        return compiled_formulations(lambda cls: cls.kind == self.kind and getattr(cls.kernels, self.kernel) is not None)

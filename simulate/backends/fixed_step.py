@@ -26,7 +26,6 @@ class FixedStep(Backend):
     summary = "the fixed-step formulations' reference: their one-step map in Python"
     kind = "step"
     methods = ("fixed-step",)
-    default_method = "fixed-step"
     reference = True
 
     def check_plan(self, formulation: OneStepFormulation, duration: float, sample_dt: float | None) -> None:

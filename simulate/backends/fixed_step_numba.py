@@ -14,10 +14,9 @@ from __future__ import annotations
 import numpy as np
 
 from analyze.text import number
-from simulate.backends.base import Integration
+from simulate.backends.base import Integration, NumbaVariant
 from simulate.backends.fixed_step import FixedStep, step_plan
 from simulate.errors import NumericalFailure
-from simulate.formulations import compiled_formulations
 from simulate.formulations.one_step import NEWTON_ITERATIONS
 
 BLOCK_STEPS = 20_000  # steps per kernel call: a few ms, so that a stop is honoured at once
@@ -25,17 +24,10 @@ BLOCK_STEPS = 20_000  # steps per kernel call: a few ms, so that a stop is honou
 FAILED = {3: "a linear system of the step is singular", 4: "the state is not finite"}
 
 
-class NumbaFixedStep(FixedStep):
+class NumbaFixedStep(NumbaVariant, FixedStep):
     name = "numba"
     summary = "the fixed-step formulations compiled with numba, for long runs"
-    compiled = True
-    reference = False
-    packages = ("numba",)
-
-    @property
-    def formulations(self) -> tuple[str, ...]:
-        """The fixed-step formulations whose kernels declare a step template (``simulate.kernels.steps``)."""
-        return compiled_formulations(lambda cls: cls.kind == "step" and cls.kernels.step is not None)
+    kernel = "step"  # the fixed-step formulations whose kernels declare a step template (simulate.kernels.steps)
 
     def solve(self, run: Integration) -> None:
         from simulate.kernels.steps import kernel  # numba only when this backend runs

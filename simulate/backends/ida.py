@@ -36,12 +36,11 @@ class Ida(Backend):
     summary = "the DAEs' default: SUNDIALS IDA through scikit-sundae"
     kind = "dae"
     methods = ("IDA",)
-    default_method = "IDA"
-    reference = True
     # IDA's error norm squares error / atol: for errors up to 1e6 (the largest state allowed)
     # that stays finite only for atol > 1e6 / sqrt(max float) ~ 1e-148 (below, IDA fails at
     # t = 0 with a message about tstop); 1e-140 leaves a margin
     atol_range = (1e-140, 1e3)
+    reference = True
 
     def residual(self, formulation: DaeFormulation) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool]:
         """``residual(t, Y, Yp, res)``: fills ``res`` with the formulation's residual and

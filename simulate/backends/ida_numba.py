@@ -16,23 +16,16 @@ from collections.abc import Callable
 
 import numpy as np
 
+from simulate.backends.base import NumbaVariant
 from simulate.backends.ida import Ida
-from simulate.formulations import compiled_formulations
 from simulate.formulations.base import Formulation
 from simulate.formulations.dae import DaeFormulation
 
 
-class IdaNumba(Ida):
+class IdaNumba(NumbaVariant, Ida):
     name = "ida-numba"
     summary = "IDA with the DAEs' residual compiled with numba: several times faster"
-    compiled = True
-    reference = False
-    packages = ("numba",)
-
-    @property
-    def formulations(self) -> tuple[str, ...]:
-        """The DAEs whose kernels declare a compiled residual (``simulate.kernels.templates._dae_residual``)."""
-        return compiled_formulations(lambda cls: cls.kind == "dae" and cls.kernels.residual is not None)
+    kernel = "residual"  # the DAEs whose kernels declare a compiled residual (simulate.kernels.templates._dae_residual)
 
     def residual(self, formulation: DaeFormulation) -> Callable[[float, np.ndarray, np.ndarray, np.ndarray], bool]:
         from simulate.kernels.templates import dae_residual_function

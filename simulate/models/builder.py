@@ -194,6 +194,12 @@ class Mechanism:
             self.units[velocity] = velocity_unit or f"{unit}/s"
         return q, v
 
+    def coordinates_in(self, unit: str, *pairs: tuple[str, str],
+                       velocity_unit: str | None = None) -> list[tuple[sp.Symbol, sp.Symbol]]:
+        """Several coordinates of one unit: ``coordinate`` for each (name, velocity) pair in
+        order; returns their (coordinate, velocity) symbols."""
+        return [self.coordinate(name, velocity, unit=unit, velocity_unit=velocity_unit) for name, velocity in pairs]
+
     def mass_matrix(self, matrix) -> None:
         """``M(q)``, n x n and symmetric; may be singular (massless parts)."""
         self._one_form("mass_matrix")

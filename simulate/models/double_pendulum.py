@@ -18,10 +18,8 @@ l2 = m.parameter("length2", 1.0, "link 2, from mass 1 to mass 2", unit="m", posi
 m1 = m.parameter("mass1", 1.0, "mass 1", unit="kg", positive=True)
 m2 = m.parameter("mass2", 1.0, "mass 2", unit="kg", positive=True)
 g = m.parameter("g", 9.81, "gravitational acceleration, along +y (down)", unit="m/s^2")
-x1, vx1 = m.coordinate("x1", "vx1", unit="m")
-y1, vy1 = m.coordinate("y1", "vy1", unit="m")
-x2, vx2 = m.coordinate("x2", "vx2", unit="m")
-y2, vy2 = m.coordinate("y2", "vy2", unit="m")
+(x1, vx1), (y1, vy1), (x2, vx2), (y2, vy2) = m.coordinates_in("m", ("x1", "vx1"), ("y1", "vy1"), ("x2", "vx2"),
+                                                              ("y2", "vy2"))
 dx, dy, dvx, dvy = x2 - x1, y2 - y1, vx2 - vx1, vy2 - vy1
 
 m.mass_matrix(sp.diag(m1, m1, m2, m2))

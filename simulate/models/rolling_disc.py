@@ -22,11 +22,9 @@ m = Mechanism("rolling-disc", "a thin disc rolling without slipping on a horizon
 mass = m.parameter("mass", 1.0, "mass m", unit="kg", positive=True)
 r = m.parameter("radius", 0.5, "radius r", unit="m", positive=True)
 g = m.parameter("g", 9.81, "gravitational acceleration, along -z", unit="m/s^2")
-x, vx = m.coordinate("x", "vx", unit="m")
-y, vy = m.coordinate("y", "vy", unit="m")
-yaw, yaw_rate = m.coordinate("yaw", "yaw_rate", unit="rad")
-lean, lean_rate = m.coordinate("lean", "lean_rate", unit="rad")
-spin, spin_rate = m.coordinate("spin", "spin_rate", unit="rad")
+(x, vx), (y, vy) = m.coordinates_in("m", ("x", "vx"), ("y", "vy"))  # the contact point
+(yaw, yaw_rate), (lean, lean_rate), (spin, spin_rate) = m.coordinates_in(
+    "rad", ("yaw", "yaw_rate"), ("lean", "lean_rate"), ("spin", "spin_rate"))
 
 # the centre: r along the leaning disc's plane, up from the contact
 centre = (x + r * sp.sin(yaw) * sp.sin(lean), y - r * sp.cos(yaw) * sp.sin(lean), r * sp.cos(lean))

@@ -26,8 +26,7 @@ steer_mean = m.parameter("steer_mean", 0.1, "steering alpha(t) = steer_mean + st
 steer_amplitude = m.parameter("steer_amplitude", 0.2, "amplitude of the steering oscillation", unit="rad")
 steer_frequency = m.parameter("steer_frequency", 1.0, "angular frequency of the steering oscillation", unit="rad/s")
 drive_force = m.parameter("drive_force", 0.2, "constant drive force P on the rear wheel", unit="N")
-x, vx = m.coordinate("x", "vx", unit="m")
-y, vy = m.coordinate("y", "vy", unit="m")
+(x, vx), (y, vy) = m.coordinates_in("m", ("x", "vx"), ("y", "vy"))
 theta, omega = m.coordinate("theta", "omega", unit="rad")
 
 speed = m.extra("speed", sp.sqrt(vx**2 + vy**2), unit="m/s")
