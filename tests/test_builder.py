@@ -356,3 +356,20 @@ def test_the_formulations_use_only_the_holonomic_rows_for_phi(tmp_path, monkeypa
                 assert np.max(np.abs(run.column(name))) < bound, (formulation, name)
     finally:
         loader.cache_dir.cache_clear()
+
+
+def test_coordinates_in_declares_as_coordinate_does():
+    """``coordinates_in(unit, pairs...)`` is ``coordinate`` for each pair: the same symbols,
+    order and units (the velocities' per second unless velocity_unit says otherwise)."""
+    from simulate.models.builder import Mechanism
+
+    one, several = Mechanism("a", "one by one"), Mechanism("b", "at once")
+    one.coordinate("x", "vx", unit="m")
+    one.coordinate("y", "vy", unit="m")
+    one.coordinate("yaw", "yaw_rate", unit="rad", velocity_unit="rad/s")
+    pairs = several.coordinates_in("m", ("x", "vx"), ("y", "vy"))
+    several.coordinates_in("rad", ("yaw", "yaw_rate"), velocity_unit="rad/s")
+    assert [str(symbol) for pair in pairs for symbol in pair] == ["x", "vx", "y", "vy"]
+    assert (several.coordinates, several.velocities, several.units) == (one.coordinates, one.velocities, one.units)
+    with pytest.raises(UsageError):
+        several.coordinates_in("m", ("x", "vz"))  # a name declared twice is refused as by coordinate
