@@ -1,7 +1,8 @@
 """``projection`` on the compiled backend (``--backend cyrk``): driftlab's own compiled RK45
-loop with the projection after every step (``simulate.compiled_projection``), against the
-scipy backend's Python loop, which is derived separately (scipy's ``OdeSolver`` stepping,
-``formulations.projection`` in numpy).
+loop with the projection after every step (``simulate.kernels.projection``), against the
+scipy backend's Python loop, whose stepping is derived separately (scipy's ``OdeSolver``);
+the correction itself is one source in two forms (``formulations.projection.correction``),
+held to the same bits here.
 
 The kernels are compiled once per model and cached on disk: the first process pays about
 20 s a model, so these tests use few models.
@@ -142,3 +143,28 @@ def test_the_cli_records_projection_on_the_compiled_backend(cli, tmp_path):
     run = analyze.load(out)
     assert run.metadata["backend"] == "cyrk" and run.metadata["status"] == "ok"
     assert np.max(np.abs(run.data["position_residual"])) <= 1e-14
+
+
+@pytest.mark.parametrize("model", ["pendulum", "double-pendulum", "vehicle"])
+def test_the_compiled_correction_is_the_python_one_to_the_bit(model):
+    """One source (formulations.projection's correction), two forms: the Python formulation's
+    and the compiled loop's correct a state off the manifold to the same bits, and onto it
+    (holonomic, chaotic, non-holonomic)."""
+    from simulate.kernels.projection import compiled_correction
+
+    declared = MODELS[model]
+    formulation = FORMULATIONS["projection"](declared, declared.parameter_vector({}))
+    compiled, p = compiled_correction(declared), np.array(formulation.p)
+    rng = np.random.default_rng(11)
+    start = declared.consistent_initial_state(formulation.p, {})
+    for scale in (1e-9, 1e-6, 1e-3):
+        state = start + scale * rng.normal(size=start.size)
+        expected = formulation.project(0.5, state)
+        corrected = state.copy()
+        assert compiled(0.5, corrected[:formulation.n], corrected[formulation.n:], p) == 0
+        assert corrected.view(np.int64).tolist() == expected.view(np.int64).tolist()
+        q, v = expected[:formulation.n].tolist(), expected[formulation.n:].tolist()
+        G = declared.constraint_matrix(0.5, q, formulation.p)
+        assert np.max(np.abs(G @ expected[formulation.n:])) <= 1e-12 * max(1.0, np.max(np.abs(v)))
+        if declared.phi is not None:
+            assert np.max(np.abs(declared.phi(q, formulation.p))) <= 1e-12

@@ -13,10 +13,14 @@ from __future__ import annotations
 
 
 def swap_rows(A, i: int, j: int) -> None:
-    """Rows ``i`` and ``j`` of a list of rows exchanged, by reference (the cheapest in
-    Python: entry by entry cost the vehicle's right-hand side a fifth more);
-    ``simulate.kernels.templates`` gives numba the same for 2-D arrays, entry by entry."""
-    A[i], A[j] = A[j], A[i]
+    """Rows ``i`` and ``j`` of ``A`` exchanged: a list's by reference (the cheapest in
+    Python: entry by entry cost the vehicle's right-hand side a fifth more), an array's as
+    copies (its rows are views); ``simulate.kernels.templates`` gives numba the same for
+    2-D arrays, entry by entry."""
+    if isinstance(A, list):
+        A[i], A[j] = A[j], A[i]
+    else:
+        A[[i, j]] = A[[j, i]]
 
 
 def solve_in_place(A, b) -> bool:

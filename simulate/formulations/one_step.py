@@ -58,17 +58,30 @@ class OneStepFormulation(IndexOneMultipliers):
 EPS = np.finfo(float).eps
 
 
-class FixedPoint:
+def fixed_point_done(change, size, previous: float) -> tuple[bool, float]:
     """The end of a fixed-point iteration: a change at round-off, or one that stopped
     shrinking within a thousand round-offs of it (the iteration has reached the floor that
-    the round-off of its own linear solves sets, where it can only wander)."""
+    the round-off of its own linear solves sets, where it can only wander). Returns (done,
+    the largest change: ``previous`` next time). Plain loops, so that numba compiles this
+    very function for the kernels (``simulate.kernels.steps``); a NaN is the largest, as
+    for ``np.max``, so that a step gone non-finite never counts as converged."""
+    largest, scale = 0.0, 0.0
+    for i in range(len(change)):
+        value, magnitude = abs(change[i]), abs(size[i])
+        if value > largest or value != value:
+            largest = value
+        if magnitude > scale or magnitude != magnitude:
+            scale = magnitude
+    floor = 4 * EPS * (scale if scale > 1.0 else 1.0)
+    return largest <= floor or (largest >= previous and largest <= 1e3 * floor), largest
+
+
+class FixedPoint:
+    """``fixed_point_done`` that keeps its ``previous`` change itself."""
 
     def __init__(self):
         self.previous = np.inf
 
     def done(self, change: np.ndarray, size: np.ndarray) -> bool:
-        largest = float(np.max(np.abs(change), initial=0.0))
-        floor = 4 * EPS * max(1.0, float(np.max(np.abs(size))))
-        stalled = largest >= self.previous and largest <= 1e3 * floor
-        self.previous = largest
-        return largest <= floor or stalled
+        done, self.previous = fixed_point_done(change, size, self.previous)
+        return done

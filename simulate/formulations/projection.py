@@ -14,6 +14,7 @@ chassis too (there the heading rate is fixed by the constraints alone). The inte
 then goes on from the corrected state (see ``backends.scipy_ivp``).
 """
 
+import types
 from dataclasses import replace
 
 import numpy as np
@@ -21,9 +22,13 @@ import numpy as np
 from analyze.text import number
 from simulate.errors import NumericalFailure
 from simulate.formulations.acceleration import Acceleration
-from simulate.formulations.one_step import FixedPoint
+from simulate.formulations.elimination import solve_in_place
+from simulate.formulations.one_step import fixed_point_done
 
 MAX_ITERATIONS = 10
+NOT_CONVERGED, SINGULAR = 3, 4  # the correction's failure codes (and the compiled loop's: kernels.projection)
+FAILURES = {NOT_CONVERGED: "projection onto phi = 0 did not converge at t={t}",
+            SINGULAR: "the projection's linear system is singular at t={t}"}
 
 
 class Projection(Acceleration):
@@ -32,34 +37,90 @@ class Projection(Acceleration):
     corrects_state = True
     kernels = replace(Acceleration.kernels, loop="projection")  # acceleration's rows, a compiled loop of its own
 
-    def _least_change(self, t, q, rhs):
-        """The correction ``d`` of least ``d^T M d`` with ``G d = rhs``, on the first
-        ``len(rhs)`` rows of ``G`` (the holonomic ones, for a correction of ``phi``)."""
-        model, p, n, k = self.model, self.p, self.n, len(rhs)
-        G = model.constraint_matrix(t, q, p)[:k]
-        A = np.zeros((n + k, n + k))
-        A[:n, :n] = model.mass_matrix(q, p)
-        A[:n, n:] = G.T
-        A[n:, :n] = G
-        try:
-            return np.linalg.solve(A, np.concatenate((np.zeros(n), rhs)))[:n]
-        except np.linalg.LinAlgError:  # G loses rank (the pendulum's mass at the pivot)
-            raise NumericalFailure(f"the projection's linear system is singular at t={number(t)}") from None
+    def __init__(self, model, p, **options):
+        super().__init__(model, p, **options)
+        functions = {"phi": model.phi, "mass_matrix": model.mass_matrix, "constraint_matrix": model.constraint_matrix}
+        self._project = correction(IN_PYTHON | functions, self.n, self.k, model.phi is not None,
+                                   lambda template, namespace: types.FunctionType(template.__code__, namespace))
 
     def project(self, t, y):
-        model, p, n = self.model, self.p, self.n
-        q, v = y[:n].copy(), y[n:].copy()
-        if model.phi is not None:
-            # Newton stops at round-off, or where its step stalls at the floor phi's own round-off
-            # sets (links of a few metres: phi is known to ~1e-15 only, and the step never shrinks below)
-            end = FixedPoint()
-            for _ in range(MAX_ITERATIONS):
-                position = model.phi(q, p)  # the holonomic rows of G; the velocity constraints' rows stay put
-                step = self._least_change(t, q, np.concatenate((-position, np.zeros(self.k - len(position)))))
-                q += step
-                if end.done(step, q):
-                    break
-            else:
-                raise NumericalFailure(f"projection onto phi = 0 did not converge at t={number(t)}")
-        step = self._least_change(t, q, -(model.constraint_matrix(t, q, p) @ v))
-        return np.concatenate((q, v + step))
+        q, v = self.split(y)
+        failure = self._project(t, q, v, self.p)
+        if failure:
+            raise NumericalFailure(FAILURES[failure].format(t=number(t)))
+        return np.array(q + v)
+
+
+def correction(namespace: dict, n: int, k: int, holonomic: bool, copy):
+    """``project(t, q, v, p)``: the templates below with ``namespace`` (the model's
+    functions, the containers, the elimination and the end of the iteration, as
+    ``IN_PYTHON`` has them) as their globals, each made by ``copy(template, globals)``: a
+    plain copy for Python, numba's compilation for the compiled loop."""
+    namespace = namespace | {"np": np, "MAX_ITERATIONS": MAX_ITERATIONS, "NOT_CONVERGED": NOT_CONVERGED,
+                             "SINGULAR": SINGULAR, "N": n, "K": k, "HOLONOMIC": holonomic}
+    namespace["_least_change"] = copy(_least_change, namespace)
+    return copy(_project, namespace)
+
+
+# The correction, written once: the Python formulation runs these two functions on lists
+# (IN_PYTHON's containers), the compiled loop compiles them with numba on arrays
+# (simulate.kernels.projection), so both correct a state to the same bits. N, K, HOLONOMIC,
+# the model's functions and IN_PYTHON's names are their globals (``correction``); ``rows``
+# of a model function's result is what indexing [i][j] reads cheapest (floats, not numpy's).
+IN_PYTHON = {"vector": lambda size: [0.0] * size, "matrix": lambda size: [[0.0] * size for _ in range(size)],
+             "rows": lambda array: array.tolist(), "solve_in_place": solve_in_place,
+             "fixed_point_done": fixed_point_done}
+
+
+def _least_change(t, q, rhs, p, change):  # pragma: no cover (runs as a copy)
+    """``change``: the ``d`` of least ``d^T M d`` with ``G d = rhs``; False if singular (G
+    loses rank: the pendulum's mass at the pivot)."""
+    M, G = rows(mass_matrix(q, p)), rows(constraint_matrix(t, q, p))  # noqa: F821
+    system, b = matrix(N + K), vector(N + K)  # noqa: F821
+    for i in range(N):  # noqa: F821
+        for j in range(N):  # noqa: F821
+            system[i][j] = M[i][j]
+    for i in range(K):  # noqa: F821
+        for j in range(N):  # noqa: F821
+            system[j][N + i] = G[i][j]  # noqa: F821
+            system[N + i][j] = G[i][j]  # noqa: F821
+        b[N + i] = rhs[i]  # noqa: F821
+    if not solve_in_place(system, b):
+        return False
+    for i in range(N):  # noqa: F821
+        change[i] = b[i]
+    return True
+
+
+def _project(t, q, v, p) -> int:  # pragma: no cover (runs as a copy)
+    """``q`` and ``v`` put back on the manifold in place: Gauss-Newton on phi = 0 (each
+    step the correction of least kinetic energy), then ``G v = 0``. 0, or a failure code."""
+    change, rhs = vector(N), vector(K)  # noqa: F821
+    if HOLONOMIC:  # noqa: F821
+        # Newton stops at round-off, or where its step stalls at the floor phi's own round-off
+        # sets (links of a few metres: phi is known to ~1e-15 only, and the step never shrinks below)
+        converged, previous = False, np.inf
+        for _ in range(MAX_ITERATIONS):
+            position = rows(phi(q, p))  # noqa: F821 -- the holonomic rows of G; the others' rows stay put
+            for i in range(len(position)):
+                rhs[i] = -position[i]
+            if not _least_change(t, q, rhs, p, change):  # noqa: F821
+                return SINGULAR  # noqa: F821
+            for i in range(N):  # noqa: F821
+                q[i] += change[i]
+            converged, previous = fixed_point_done(change, q, previous)  # noqa: F821
+            if converged:
+                break
+        if not converged:
+            return NOT_CONVERGED  # noqa: F821
+    G = rows(constraint_matrix(t, q, p))  # noqa: F821
+    for i in range(K):  # noqa: F821
+        total = 0.0
+        for j in range(N):  # noqa: F821
+            total += G[i][j] * v[j]
+        rhs[i] = -total
+    if not _least_change(t, q, rhs, p, change):  # noqa: F821
+        return SINGULAR  # noqa: F821
+    for i in range(N):  # noqa: F821
+        v[i] += change[i]
+    return 0

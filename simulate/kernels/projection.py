@@ -4,12 +4,13 @@ numba, that puts the state back on the constraint manifold after every accepted 
 
 CyRK runs a whole integration in one C++ call with no hook between steps, so it cannot
 project. This loop is the scipy backend's (``backends.scipy_ivp`` stepping
-``explicit_rk.RK45``, ``formulations.projection``) written once more over the model's
-compiled functions: the same tableau, error norm and step-size controller, the same
-projection (Gauss-Newton on ``phi = 0``, then ``G v = 0``, each the correction of least
-kinetic energy), the same dense output on a sampling grid with every grid sample
-projected. It is not the same arithmetic (plain multiply-adds, not CyRK's fused ones), so
-its steps agree with the scipy backend's to within the tolerance, not bit for bit.
+``explicit_rk.RK45``, ``formulations.projection``) over the model's compiled functions:
+the same tableau, error norm and step-size controller (``dormand_prince``,
+``step_control``), the same dense output on a sampling grid with every grid sample
+projected, and the projection itself compiled from ``formulations.projection``'s source
+(``correction``: a state is corrected to the same bits). The steps are not the same
+arithmetic (plain multiply-adds, not CyRK's fused ones), so they agree with the scipy
+backend's to within the tolerance, not bit for bit.
 
 The kernel runs a block of steps at a time and writes the recorded samples into arrays;
 between blocks Python hands them on, reports progress and may stop the run (as
@@ -23,16 +24,17 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+from simulate.formulations.projection import NOT_CONVERGED, SINGULAR, correction
 from simulate.kernels import dormand_prince, step_control
-from simulate.kernels.templates import instantiate, model_namespace, solve_in_place
 from simulate.kernels.abi import kernels_of
 from simulate.kernels.steps import fixed_point_done
+from simulate.kernels.templates import instantiate, model_namespace, solve_in_place
 
-MAX_ITERATIONS = 10  # formulations.projection's
 ERROR_EXPONENT = 1.0 / (dormand_prince.ERROR_ESTIMATOR_ORDER + 1)
 C, A, B, E, P = dormand_prince.C, dormand_prince.A, dormand_prince.B, dormand_prince.E, dormand_prince.P
-# failure codes of the kernel (backends.cyrk_projection turns them into messages)
-TOO_SMALL_STEP, NOT_FINITE, NOT_CONVERGED, SINGULAR = 1, 2, 3, 4
+# failure codes of the kernel (backends.cyrk_projection turns them into messages), after the
+# correction's own (NOT_CONVERGED, SINGULAR: formulations.projection's)
+TOO_SMALL_STEP, NOT_FINITE = 1, 2
 
 _kernels: dict = {}
 step_factor = njit(cache=True)(step_control.step_factor)  # the controller explicit_rk calls in Python
@@ -46,15 +48,29 @@ def kernel(model, formulation: str = "projection"):
     if key not in _kernels:
         namespace = model_namespace(model, kernels) | {name: value for name, value in globals().items()
                                                        if name.isupper()} | {"step_factor": step_factor}
-        namespace["fixed_point_done"] = fixed_point_done
-        for name in ("_derivative", "_least_change", "_project", "_emit"):
+        namespace["_project"] = compiled_correction(model, formulation, namespace)
+        for name in ("_derivative", "_emit"):
             namespace[name] = instantiate(globals()[name], namespace, model, kernels.loop, njit)
         _kernels[key] = instantiate(_projection_blocks, namespace, model, kernels.loop, njit)
     return _kernels[key]
 
 
-# N, K, N_P, HOLONOMIC, SOLUTION (the acceleration level's augmented solution) and the
-# model functions are the globals ``kernel`` gives each copy (simulate.kernels.templates.model_namespace).
+def compiled_correction(model, formulation: str = "projection", namespace: dict | None = None):
+    """``formulations.projection``'s correction on ``model``, compiled: ``project(t, q, v,
+    p)`` in place, 0 or a failure code (``namespace``: the loop's, made here if not given)."""
+    kernels = kernels_of(formulation)
+    if namespace is None:
+        namespace = model_namespace(model, kernels)
+    compiled = {"vector": _vector, "matrix": _matrix, "rows": _rows, "solve_in_place": solve_in_place,
+                "fixed_point_done": fixed_point_done} | {
+        name: namespace[name] for name in ("phi", "mass_matrix", "constraint_matrix")}
+    return correction(compiled, namespace["N"], namespace["K"], model.phi is not None,
+                      lambda template, globals_: instantiate(template, globals_, model, kernels.loop, njit))
+
+
+# N, K, N_P, SOLUTION (the acceleration level's augmented solution) and the model functions
+# are the globals ``kernel`` gives each copy (simulate.kernels.templates.model_namespace);
+# _project is formulations.projection's correction, compiled.
 def _derivative(t, y, p, dy):  # pragma: no cover (runs compiled)
     """dy/dt of the acceleration level at ``(t, y)`` into ``dy`` (NaN where its system is singular)."""
     x = SOLUTION(t, y[:N], y[N:], p)  # noqa: F821
@@ -63,55 +79,19 @@ def _derivative(t, y, p, dy):  # pragma: no cover (runs compiled)
         dy[N + i] = x[i]  # noqa: F821
 
 
-def _least_change(t, q, rhs, p, change):  # pragma: no cover (runs compiled)
-    """``change``: the ``d`` of least ``d^T M d`` with ``G d = rhs``; False if singular."""
-    M, G = mass_matrix(q, p), constraint_matrix(t, q, p)  # noqa: F821
-    system, b = np.zeros((N + K, N + K)), np.zeros(N + K)  # noqa: F821
-    for i in range(N):  # noqa: F821
-        for j in range(N):  # noqa: F821
-            system[i, j] = M[i, j]
-    for i in range(K):  # noqa: F821
-        for j in range(N):  # noqa: F821
-            system[j, N + i] = G[i, j]  # noqa: F821
-            system[N + i, j] = G[i, j]  # noqa: F821
-        b[N + i] = rhs[i]  # noqa: F821
-    if not solve_in_place(system, b):
-        return False
-    for i in range(N):  # noqa: F821
-        change[i] = b[i]
-    return True
+@njit(cache=True)
+def _vector(size):
+    return np.zeros(size)
 
 
-def _project(t, y, p) -> int:  # pragma: no cover (runs compiled)
-    """``formulations.projection.Projection.project`` in place on ``y``: 0, or a failure code."""
-    q, v = y[:N], y[N:]  # noqa: F821 (views: the corrections land in y)
-    change, rhs = np.empty(N), np.zeros(K)  # noqa: F821
-    if HOLONOMIC:  # noqa: F821
-        converged, previous = False, np.inf
-        for _ in range(MAX_ITERATIONS):
-            position = phi(q, p)  # noqa: F821 -- the holonomic rows of G; the others' rows stay put
-            for i in range(position.shape[0]):
-                rhs[i] = -position[i]
-            if not _least_change(t, q, rhs, p, change):
-                return SINGULAR
-            for i in range(N):  # noqa: F821
-                q[i] += change[i]
-            converged, previous = fixed_point_done(change, q, previous)
-            if converged:
-                break
-        if not converged:
-            return NOT_CONVERGED
-    G = constraint_matrix(t, q, p)  # noqa: F821
-    for i in range(K):  # noqa: F821
-        total = 0.0
-        for j in range(N):  # noqa: F821
-            total += G[i, j] * v[j]
-        rhs[i] = -total
-    if not _least_change(t, q, rhs, p, change):
-        return SINGULAR
-    for i in range(N):  # noqa: F821
-        v[i] += change[i]
-    return 0
+@njit(cache=True)
+def _matrix(size):
+    return np.zeros((size, size))
+
+
+@njit(cache=True)
+def _rows(array):
+    return array
 
 
 def _emit(clock, dt, stop, stages, y_old, t_old, h, p, out_t, out_y, recorded):  # pragma: no cover (runs compiled)
@@ -129,7 +109,7 @@ def _emit(clock, dt, stop, stages, y_old, t_old, h, p, out_t, out_y, recorded): 
                 power *= x
                 total += Q[i, k] * power
             y[i] = y_old[i] + h * total
-        failure = _project(t, y, p)
+        failure = _project(t, y[:N], y[N:], p)  # noqa: F821 (views: the corrections land in y)
         if failure:
             return recorded, failure
         out_t[recorded] = t
@@ -207,7 +187,7 @@ def _projection_blocks(y, f, clock, stages, y_old, span, p, rtol, atol, duration
         span[2] = t_new + (1e-9 * dt if t_new >= duration else 0.0)  # the last grid point may round past the end
         t = t_new
         y[:] = y_new
-        failure = _project(t, y, p)
+        failure = _project(t, y[:N], y[N:], p)  # noqa: F821 (views: the corrections land in y)
         if failure:
             return recorded, failure, t
         _derivative(t, y, p, f)  # the integrator goes on from the corrected state
@@ -230,4 +210,4 @@ def _projection_blocks(y, f, clock, stages, y_old, span, p, rtol, atol, duration
     return recorded, 0, t
 
 
-__all__ = ["kernel", "TOO_SMALL_STEP", "NOT_FINITE", "NOT_CONVERGED", "SINGULAR"]
+__all__ = ["kernel", "compiled_correction", "TOO_SMALL_STEP", "NOT_FINITE", "NOT_CONVERGED", "SINGULAR"]

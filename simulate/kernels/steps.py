@@ -12,8 +12,9 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from simulate.kernels.templates import instantiate, model_namespace, solve_in_place
+from simulate.formulations import one_step
 from simulate.kernels.abi import kernels_of
+from simulate.kernels.templates import instantiate, model_namespace, solve_in_place
 
 _kernels: dict = {}
 
@@ -159,15 +160,7 @@ def kick(M, A_force, A_held, momentum, f, h):
     return rhs[:n].copy()
 
 
-@njit(cache=True)
-def fixed_point_done(change, size, previous) -> tuple[bool, float]:
-    """As ``formulations.one_step.FixedPoint.done``: (done, the change to pass next time)."""
-    largest, scale = 0.0, 1.0
-    for i in range(change.shape[0]):
-        largest = max(largest, abs(change[i]))
-        scale = max(scale, abs(size[i]))
-    floor = 4 * np.finfo(np.float64).eps * scale
-    return largest <= floor or (largest >= previous and largest <= 1e3 * floor), largest
+fixed_point_done = njit(cache=True)(one_step.fixed_point_done)  # the Python formulations' own, compiled
 
 
 # formulations.lagrange_dalembert.LagrangeDAlembert.step, line by line.
