@@ -56,8 +56,8 @@ def correction(namespace: dict, n: int, k: int, holonomic: bool, copy):
     functions, the containers, the elimination and the end of the iteration, as
     ``IN_PYTHON`` has them) as their globals, each made by ``copy(template, globals)``: a
     plain copy for Python, numba's compilation for the compiled loop."""
-    namespace = namespace | {"np": np, "MAX_ITERATIONS": MAX_ITERATIONS, "NOT_CONVERGED": NOT_CONVERGED,
-                             "SINGULAR": SINGULAR, "N": n, "K": k, "HOLONOMIC": holonomic}
+    # this module's globals first: numba's cache finds a function's environment by its module
+    namespace = globals() | namespace | {"N": n, "K": k, "HOLONOMIC": holonomic}
     namespace["_least_change"] = copy(_least_change, namespace)
     return copy(_project, namespace)
 
