@@ -73,7 +73,7 @@ def compiled(fn):
     return _compiled[fn]
 
 
-@overload(elimination.swap_rows, jit_options={"cache": True})
+@overload(elimination.swap_rows, inline="always")
 def _swap_rows(A, i, j):
     """``elimination.swap_rows`` for numba's 2-D arrays: entry by entry."""
     def swap(A, i, j):
