@@ -15,7 +15,7 @@ ROOT = Path(__file__).resolve().parents[1]
 # other way round.
 LAYERS: tuple[tuple[str, ...], ...] = (
     ("analyze.text", "analyze.expressions", "analyze.locked_files", "analyze.mcap_wire", "analyze.output",
-     "analyze.exact"),
+     "analyze.exact", "analyze.references"),
     ("analyze.description",),
     ("analyze.geometry", "analyze.recordings", "analyze.sections"),
     ("analyze.recomputed",),
