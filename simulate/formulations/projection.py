@@ -72,7 +72,7 @@ IN_PYTHON = {"vector": lambda size: [0.0] * size, "matrix": lambda size: [[0.0] 
              "fixed_point_done": fixed_point_done}
 
 
-def _least_change(t, q, rhs, p, change):  # pragma: no cover (runs as a copy)
+def _least_change(t, q, rhs, p, change):
     """``change``: the ``d`` of least ``d^T M d`` with ``G d = rhs``; False if singular (G
     loses rank: the pendulum's mass at the pivot)."""
     M, G = rows(mass_matrix(q, p)), rows(constraint_matrix(t, q, p))  # noqa: F821
@@ -92,7 +92,7 @@ def _least_change(t, q, rhs, p, change):  # pragma: no cover (runs as a copy)
     return True
 
 
-def _project(t, q, v, p) -> int:  # pragma: no cover (runs as a copy)
+def _project(t, q, v, p) -> int:
     """``q`` and ``v`` put back on the manifold in place: Gauss-Newton on phi = 0 (each
     step the correction of least kinetic energy), then ``G v = 0``. 0, or a failure code."""
     change, rhs = vector(N), vector(K)  # noqa: F821
