@@ -34,9 +34,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("simulate.log",),
     ("simulate.study", "simulate.long_study", "simulate.sweep", "simulate.mujoco", "simulate.side_by_side",
      "simulate.live"),
-    # the package's lazy front door, the command and the former paths of the kernels' modules
-    ("simulate", "simulate.__main__", "simulate.cli", "simulate.compiled", "simulate.compiled_ir",
-     "simulate.kernel_abi"),
+    ("simulate", "simulate.__main__", "simulate.cli"),  # the package's lazy front door, and the command
 )
 
 
