@@ -450,6 +450,7 @@ class MujocoRecorder(ClosesOnExit):
                  mechanism: str | None = None, every_step: bool = True, settings: dict | None = None,
                  scene: bool = False, compression: str = "zstd"):
         from simulate.log import Simulator, open_recording
+        from simulate.recording import BLOCKS_IN_FLIGHT
 
         mujoco = self.mujoco = import_mujoco()
         self.model, self.data = model, data
@@ -473,6 +474,7 @@ class MujocoRecorder(ClosesOnExit):
         taken = [i for i, f in enumerate(kinds) if f not in ("eq_active", "energy")]
         order = taken + [i for i, f in enumerate(kinds) if f == "eq_active"] + [i for i, f in enumerate(kinds) if f == "energy"]
         self._measured_order = None if order == sorted(order) else np.argsort(order)
+        self._ones = np.ones(model.nq + model.nv)  # the block's finite screen (_write)
         self._bad_warnings = [int(getattr(mujoco.mjtWarning, name)) for name in BAD_STATE_WARNINGS]
         efc_address = self._efc_layout()
         self._memory = _Memory(mujoco, model, data, layout, self._rows, efc_address)
@@ -485,10 +487,14 @@ class MujocoRecorder(ClosesOnExit):
         self._closed = False
         self._warnings0 = np.array(data.warning.number)
         rows = BLOCK_ROWS + 1  # one more: the scratch forward of the last state
-        self._block = np.zeros((rows, self._memory.width))
-        self._row = list(self._block)  # the rows as views, made once: sample() only picks one
-        self._efc = np.zeros((rows, self._rows))
-        self._efc_rows, self._efc_next = list(self._efc), [None]
+        # blocks filled in turn: one handed on is read on the chunk thread (its rows assembled
+        # there) until BLOCKS_IN_FLIGHT more are, so it is filled again only after that
+        self._blocks = [np.zeros((rows, self._memory.width)) for _ in range(BLOCKS_IN_FLIGHT + 1)]
+        self._efcs = [np.zeros((rows, self._rows)) for _ in self._blocks]
+        self._row_lists = [list(block) for block in self._blocks]  # the rows as views, made once: sample() picks one
+        self._efc_lists = [list(efc) for efc in self._efcs]
+        self._efc_next = [None]
+        self._use_block(0)
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
         self._states = None if self._fast else np.empty((rows, mujoco.mj_stateSize(model, self._spec)))
         self._state_rows = None if self._fast else list(self._states)
@@ -603,9 +609,20 @@ class MujocoRecorder(ClosesOnExit):
             self._check_efc_address()
             count = self._write(slice(0, n - 1), slice(1, n), scratch_last=False)
             # the last state waits for its derived quantities, which the next step brings
-            self._block[0], self._efc[0] = self._block[n - 1], self._efc[n - 1]
+            last_state, last_efc = self._block[n - 1], self._efc[n - 1]
+            self._use_block(self._block_index + 1)
+            self._block[0], self._efc[0] = last_state, last_efc
             self._restart(1 if self.status == "ok" else 0)
         self.samples += count
+        if not self._fast:
+            self._use_block(self._block_index + 1)
+            self._restart(0)
+
+    def _use_block(self, k: int) -> None:
+        """Fill block ``k`` (of ``_blocks``, in turn) from now on: the last one handed on stays as it is."""
+        self._block_index = k = k % len(self._blocks)
+        self._block, self._efc = self._blocks[k], self._efcs[k]
+        self._row, self._efc_rows = self._row_lists[k], self._efc_lists[k]
 
     def _write(self, states: slice, derived: slice, scratch_last: bool) -> int:
         """Rows ``states`` with the derived quantities of rows ``derived``; stops at a failure."""
@@ -614,30 +631,42 @@ class MujocoRecorder(ClosesOnExit):
         T, Q, V = now[:, seg["time"]][:, 0], now[:, seg["qpos"]], now[:, seg["qvel"]]
         neq = self.model.neq
         active = np.ascontiguousarray(then[:, seg["eq_active"]]).view(np.uint8)[:, :neq]  # (bytes, 8 to a double)
-        measured = np.concatenate([then[:, seg["measured"]], active, then[:, seg["energy"]]], axis=1)
+        # the measured columns as pieces copied straight into the rows (reordered: one array)
+        measured = [then[:, seg["measured"]], active, then[:, seg["energy"]]]
         if self._measured_order is not None:
-            measured = measured[:, self._measured_order]
+            measured = [np.concatenate(measured, axis=1)[:, self._measured_order]]
         if self._memory.efc_in_row:
             read = then[:, seg["efc"]]
             if scratch_last:
                 read[-1] = self._efc[derived.stop - 1]
         else:
             read = self._efc[derived]
-        bad = ~(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(then[:, seg["qacc"]]).all(axis=1))
-        bad |= T < np.concatenate([[self._last_t], T[:-1]])  # MuJoCo reset the state (its autoreset after a bad one)
-        counts = np.ascontiguousarray(then[:, seg["warnings"]]).view(np.int32)[:, 1::2]  # (lastinfo, number) pairs
-        warnings = counts[:, self._bad_warnings]
-        warned = (warnings > self._warnings0[self._bad_warnings]).any(axis=1)
-        failing = bad | warned
+        qacc = then[:, seg["qacc"]]
+        counts = then[:, seg["warnings"]].view(np.int32)[:, 1::2]  # (lastinfo, number) pairs
+        warnings, warnings0 = counts[:, self._bad_warnings], self._warnings0[self._bad_warnings]
+        # the usual block first, each test one pass without a per-row result: every value finite
+        # (a row's sum is, by IEEE arithmetic, if its values are; an overflow only sends the block
+        # row by row), time never going back (MuJoCo's autoreset after a bad state), no bad
+        # warning counted; only a block that fails one is examined row by row
+        if np.isfinite(now[:, seg["qpos"].start:seg["qvel"].stop] @ self._ones[:self.model.nq + self.model.nv]).all() \
+                and np.isfinite(qacc @ self._ones[:self.model.nv]).all() and (T[:1] >= self._last_t).all() \
+                and (T[1:] >= T[:-1]).all() and not (warnings > warnings0).any():
+            failing = warned = None
+        else:
+            bad = ~(np.isfinite(Q).all(axis=1) & np.isfinite(V).all(axis=1) & np.isfinite(qacc).all(axis=1))
+            bad |= T < np.concatenate([[self._last_t], T[:-1]])
+            warned = (warnings > warnings0).any(axis=1)
+            failing = bad | warned
         if self._fast:
             self._check_pairing(T, then[:, seg["time"]][:, 0], then, failing, scratch_last)
-        failed = np.flatnonzero(failing)
+        failed = np.flatnonzero(failing) if failing is not None else ()
         n = int(failed[0]) if len(failed) else len(T)
         if len(failed):
             self._fail(float(T[n]), warnings[n] if warned[n] else None)
         forces = None
         if self._eq_start[-1] and n:  # every equality's columns, 0 while it is off
-            switched = np.flatnonzero((active[:n] != self._active0).any(axis=1))
+            same = (active[:n] == self._active0).all()  # the usual block: no row to examine
+            switched = () if same else np.flatnonzero((active[:n] != self._active0).any(axis=1))
             if len(self._columns_now) == self._eq_start[-1] and not len(switched):
                 forces = read[:n]  # every equality on, as at the start: the rows as read
             else:
@@ -645,9 +674,9 @@ class MujocoRecorder(ClosesOnExit):
                 forces[:, self._columns_now] = read[:n]
                 for i in switched:
                     forces[i] = self._forces_of(Q[i], V[i], then[i, seg["qacc"]], active[i])
-        if n:
-            self._recording.append_block(T[:n], Q[:n], V[:n], reactions=forces,
-                                         measured=measured[:n] if measured.shape[1] else None)
+        if n:  # checked here (finite, in time order) and shaped by the layout: append_block's checks are not repeated
+            self._recording._append_checked(T[:n], [Q[:n], V[:n], *([] if forces is None else [forces]),
+                                                    *(piece[:n] for piece in measured)])
             self._last_t = float(T[n - 1])
         return n
 
@@ -677,9 +706,15 @@ class MujocoRecorder(ClosesOnExit):
         (mj_step leaves it in qacc_warmstart; an mj_forward since would have replaced qacc)."""
         h = self.model.opt.timestep
         seg = self._memory.segments
-        paired = (next_t == T + h) & (then[:, seg["qacc"]] == then[:, seg["qacc_warmstart"]]).all(axis=1)
+        qacc, warmstart = then[:, seg["qacc"]], then[:, seg["qacc_warmstart"]]
+        if (next_t == T + h).all() and qacc.shape[1] and np.array_equal(  # (each row's qacc as one value of its bytes)
+                qacc.view(f"V{8 * qacc.shape[1]}")[:, 0], warmstart.view(f"V{8 * qacc.shape[1]}")[:, 0]):
+            return  # every row paired (the usual block): one pass each, no per-row result
+        paired = (next_t == T + h) & (qacc == warmstart).all(axis=1)
         if scratch_last:
             paired[-1] = True
+        if failing is None:
+            failing = np.zeros(len(T), dtype=bool)
         wrong = np.flatnonzero(~paired & ~failing)
         if len(wrong) and not failing[:wrong[0] + 1].any():
             i = int(wrong[0])
