@@ -217,7 +217,7 @@ class Recorder(ClosesOnExit):
     metadata as ``stats.<name>``, the cost the report shows; ``path`` is where the file is."""
 
     def __init__(self, path: Path, description: dict, parameters: dict[str, float], simulator: Simulator,
-                 scene: bool = False):
+                 scene: bool = False, compression: str = "zstd"):
         from simulate.recording import McapRecorder  # mcap and protobuf: only to write
 
         self.description, self.simulator, self.parameters = description, simulator, parameters
@@ -245,7 +245,7 @@ class Recorder(ClosesOnExit):
             from simulate.scene import SceneStream
 
             drawing = SceneStream(description["name"], description, self.fields, parameters, None)
-        self._recorder = McapRecorder(path, description["name"], self.fields, record, drawing)
+        self._recorder = McapRecorder(path, description["name"], self.fields, record, drawing, compression)
         self.path = path
 
     # -- samples -----------------------------------------------------------------------------
@@ -318,6 +318,18 @@ class Recorder(ClosesOnExit):
         self._write(T, [blocks[role] for role in self._widths])
         self._last_t = float(T[-1])
 
+    def _append_checked(self, T: np.ndarray, inputs: list[np.ndarray]) -> None:
+        """Samples whose times the caller has checked (finite, in order, not before the last):
+        ``inputs`` the blocks of the input columns in field order, copied straight into the rows
+        on the chunk thread (``MujocoRecorder``'s blocks, read from MuJoCo's memory in pieces,
+        left alone until ``recording.BLOCKS_IN_FLIGHT`` more blocks are handed on)."""
+        self._open()
+        self._flush()
+        if sum(values.shape[1] for values in inputs) != len(self._inputs) - 1 or any(len(v) != len(T) for v in inputs):
+            raise RuntimeError(f"{[v.shape for v in inputs]}: not the description's {len(self._inputs) - 1} input columns")
+        self._write(T, inputs, later=True)
+        self._last_t = float(T[-1])
+
     def fail(self, reason: str) -> None:
         """Mark the run failed (it diverged, the simulator gave up), with ``reason``: the file is
         still written, with status ``failed``, as ``simulate`` writes a failed run."""
@@ -359,22 +371,32 @@ class Recorder(ClosesOnExit):
         if n:
             self._write(self._t[:n], [self._buffers[role][:n] for role in self._widths])
 
-    def _write(self, t: np.ndarray, inputs: list[np.ndarray]) -> None:
+    def _write(self, t: np.ndarray, inputs: list[np.ndarray], later: bool = False) -> None:
+        """The rows of ``t`` and ``inputs`` with their formulas' columns, into the file; ``later``:
+        assembled on the chunk thread (``McapRecorder.write_made``: the caller leaves ``t`` and
+        ``inputs`` alone until ``BLOCKS_IN_FLIGHT`` more blocks are handed on)."""
         n = len(t)
-        rows = np.empty((n, len(self.fields)))
-        rows[:, 0] = t
-        column = 1
-        for values in inputs:
-            rows[:, column:column + values.shape[1]] = values
-            column += values.shape[1]
-        columns = {name: rows[:, i] for i, name in enumerate(self._inputs)} | self.parameters
-        for name, expression in self._formulas:  # in field order: a formula may use those before it
-            rows[:, column] = columns[name] = expression.evaluate(columns, size=n)
-            column += 1
-        if self._first_row is None:
-            self._first_row = rows[0].copy()
+        if self._first_row is None:  # (the initial state's inputs, for the run metadata)
+            self._first_row = np.concatenate([t[:1], *(values[0] for values in inputs)])
         self.samples += n
-        self._recorder.write(rows)
+
+        def rows() -> np.ndarray:
+            rows = np.empty((n, len(self.fields)))
+            rows[:, 0] = t
+            column = 1
+            for values in inputs:
+                rows[:, column:column + values.shape[1]] = values
+                column += values.shape[1]
+            columns = {name: rows[:, i] for i, name in enumerate(self._inputs)} | self.parameters
+            for name, expression in self._formulas:  # in field order: a formula may use those before it
+                rows[:, column] = columns[name] = expression.evaluate(columns, size=n)
+                column += 1
+            return rows
+
+        if later:
+            self._recorder.write_made(rows)
+        else:
+            self._recorder.write(rows(), owned=True)  # made here for this block alone
 
     def _metadata(self) -> dict[str, str]:
         from simulate.run import package_versions
@@ -406,7 +428,7 @@ def _formulas(description: Mapping, inputs: Sequence[str]) -> list:
     inputs, the parameters and the channels before it (they are computed in that order)."""
     from analyze.expressions import ExpressionError, parse
 
-    known = [*inputs, *(p["name"] for p in description.get("parameters", ()))]
+    known = {*inputs, *(p["name"] for p in description.get("parameters", ()))}  # a set: checked once per formula
     found = []
     for kind in ("residuals", "extras"):
         for item in description.get(kind, ()):
@@ -414,7 +436,7 @@ def _formulas(description: Mapping, inputs: Sequence[str]) -> list:
                 found.append((item["name"], parse(item["expression"], known)))
             except ExpressionError as error:
                 raise UsageError(f"the formula of {item['name']!r}: {error}") from None
-            known.append(item["name"])
+            known.add(item["name"])
     return found
 
 
@@ -423,14 +445,20 @@ def _parameter_entries(parameters: Mapping[str, float]) -> dict[str, str]:
 
 
 def open_recording(path, model, *, simulator: Simulator, overwrite: bool = False,
-                   parameters: Mapping[str, float] | None = None, scene: bool = False) -> Recorder:
+                   parameters: Mapping[str, float] | None = None, scene: bool = False,
+                   compression: str = "zstd") -> Recorder:
     """Open ``path`` (``.mcap``) to record a run of ``model``: a ``Description``, a declared
     ``Mechanism`` or a built-in model's name, with ``parameters`` overriding its values.
     An existing file is replaced only with ``overwrite=True``; ``scene``: also the Foxglove
-    scene channel ``/<model>/scene`` (as ``simulate --scene``). Use it as a context manager:
+    scene channel ``/<model>/scene`` (as ``simulate --scene``); ``compression``: the chunks'
+    (``"zstd"``, or ``"none"``: larger files, less CPU per sample). Use it as a context manager:
     leaving the block writes the file whole, an exception leaves nothing."""
     if not isinstance(simulator, Simulator):
         raise UsageError(f"simulator must be a simulate.Simulator, got {type(simulator).__name__}")
+    from simulate.recording import COMPRESSIONS
+
+    if compression not in COMPRESSIONS:
+        raise UsageError(f"compression {compression!r}: must be one of {', '.join(map(repr, COMPRESSIONS))}")
     description = _description_of(model)
     checked(description)
     values = {p["name"]: p["default"] for p in description["parameters"]}
@@ -449,7 +477,7 @@ def open_recording(path, model, *, simulator: Simulator, overwrite: bool = False
     check_writable(path)
     if path.exists() and not overwrite:
         raise UsageError(f"{str(path)!r} exists: pass overwrite=True to replace it")
-    return Recorder(path, description, values, simulator, scene)
+    return Recorder(path, description, values, simulator, scene, compression)
 
 
 def _description_of(model) -> dict:

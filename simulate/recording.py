@@ -22,7 +22,9 @@ import os
 import re
 import struct
 import zlib
+from collections import deque
 from concurrent.futures import ThreadPoolExecutor
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -30,7 +32,7 @@ import zstandard
 from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
 from mcap.data_stream import RecordBuilder
 from mcap.opcode import Opcode
-from mcap.records import (Channel, Chunk, ChunkIndex, DataEnd, Header, Message, Metadata, MetadataIndex, Schema,
+from mcap.records import (Channel, ChunkIndex, DataEnd, Header, Message, Metadata, MetadataIndex, Schema,
                           Statistics, SummaryOffset)
 from mcap.writer import MCAP0_MAGIC as MCAP_MAGIC
 from mcap_protobuf.schema import register_schema
@@ -41,8 +43,49 @@ from analyze.mcap_wire import HEADER_FIELDS, MESSAGE_HEADER, fixed_layout
 from simulate.errors import UsageError
 
 SCHEMA_PACKAGE = "driftlab"
+COMPRESSIONS = ("zstd", "none")  # of a recording's chunks
+BLOCKS_IN_FLIGHT = 2  # blocks of rows handed to the chunk thread and not yet encoded: bounds the memory held
 RUN_METADATA = "run"
 MODEL_METADATA = "model"  # the model's description (docs/model-description.md), written before the samples
+
+
+CRC_POLYNOMIAL = 0xEDB88320  # CRC-32 (zlib's), reflected
+
+
+def _multiply_mod_p(a: int, b: int) -> int:
+    """a b modulo the CRC-32 polynomial, both as reflected polynomials (zlib's multmodp)."""
+    m, product = 1 << 31, 0
+    while True:
+        if a & m:
+            product ^= b
+            if not a & (m - 1):
+                return product
+        m >>= 1
+        b = (b >> 1) ^ CRC_POLYNOMIAL if b & 1 else b >> 1
+
+
+_X_TO_2_TO_K = [1 << 30]  # x^(2^k) modulo the polynomial, k = 0..31
+for _ in range(31):
+    _X_TO_2_TO_K.append(_multiply_mod_p(_X_TO_2_TO_K[-1], _X_TO_2_TO_K[-1]))
+
+
+@lru_cache(maxsize=64)
+def _shift(length: int) -> int:
+    """x^(8 length) modulo the polynomial: multiply by x^(2^k) for each bit k of 8 length
+    (chunks written as they are all have one length: this is computed once)."""
+    power, n, k = 1 << 31, length, 3
+    while n:
+        if n & 1:
+            power = _multiply_mod_p(_X_TO_2_TO_K[k & 31], power)
+        n >>= 1
+        k += 1
+    return power
+
+
+def crc32_combine(crc1: int, crc2: int, length2: int) -> int:
+    """The CRC-32 of A + B from crc1 of A, crc2 of B and B's length (zlib's crc32_combine,
+    which Python's zlib does not expose): a chunk's bytes need not be read twice."""
+    return _multiply_mod_p(_shift(length2), crc1) ^ crc2
 
 
 def topic(model_name: str) -> str:
@@ -152,18 +195,23 @@ class ChunkWriter:
     ``mcap_protobuf.schema.register_schema`` and ``McapRecorder`` use either.
     """
 
-    def __init__(self, stream, field_count: int, chunk_size: int = 1024 * 1024):
+    def __init__(self, stream, field_count: int, chunk_size: int = 1024 * 1024, compression: str = "zstd"):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression {compression!r}: must be one of {', '.join(map(repr, COMPRESSIONS))}")
+        self._compression = "" if compression == "none" else compression  # MCAP's name for none is ""
         self._stream = stream
         self._field_count = field_count
         self._chunk_size = chunk_size
         # level -5 (zstd's fast mode): zstd is most of a chunk's cost, and doubles hardly
         # compress at any level (figures: docs/recordings.md)
         self._compressor = zstandard.ZstdCompressor(level=-5)
-        # a chunk is compressed on a thread of its own while the next one fills (zstd and
-        # crc32 let go of the GIL): at most one chunk waits, and it is written before
-        # anything that follows it in the file (_emit writes it first)
+        # the rows' blocks are encoded, compressed, checksummed and written on a thread of their
+        # own (numpy's copies, zstd and crc32 let go of the GIL), in the order handed on; the
+        # caller's thread waits for them (_drain) before it writes any record itself, and meets
+        # an error of theirs at its next add_rows or record
         self._compressing = ThreadPoolExecutor(1, thread_name_prefix="mcap-chunk")
-        self._pending = None  # (future of (compressed, crc), the chunk's records' size, indexes)
+        self._in_flight: deque = deque()  # futures of the blocks handed on, oldest first
+        self._broken = False  # a block failed on the thread: the later ones are not written
         self._offset = 0
         self._crc = 0  # of the data section, for the DataEnd record
         self._schemas: list[Schema] = []
@@ -181,10 +229,12 @@ class ChunkWriter:
         self._message_index: dict[int, list[tuple[int, int]]] = {}  # channel id -> (log time, offset) in it
 
     def start(self, profile: str = "", library: str = "driftlab") -> None:
+        self._drain()
         self._emit(MCAP_MAGIC)
         self._emit_record(Header(profile=profile, library=library))
 
     def register_schema(self, name: str, encoding: str, data: bytes) -> int:
+        self._drain()
         schema = Schema(id=len(self._schemas) + 1, name=name, encoding=encoding, data=data)
         self._schemas.append(schema)
         self._statistics.schema_count += 1
@@ -193,6 +243,7 @@ class ChunkWriter:
 
     def register_channel(self, topic: str, message_encoding: str, schema_id: int, metadata=None) -> int:
         """The first channel registered takes ``add_rows``; any later one, ``add_message``."""
+        self._drain()
         channel = Channel(id=len(self._channels) + 1, topic=topic, message_encoding=message_encoding,
                           schema_id=schema_id, metadata=dict(metadata or {}))
         self._channels.append(channel)
@@ -203,12 +254,48 @@ class ChunkWriter:
         self._channel = channel
         self._encoder = PayloadEncoder(self._field_count, self._channel.id)
         self._chunk_rows = max(1, self._chunk_size // self._encoder.record_size)
+        # one chunk buffer, only ever touched by the chunk thread: filled, compressed and written there
         self._buffer = self._encoder.empty(self._chunk_rows)
         self._log_times = np.empty(self._chunk_rows, dtype=np.uint64)
         return self._channel.id
 
-    def add_rows(self, rows: np.ndarray) -> None:
-        """One message per row (column 0 is t in s, the log and publish time)."""
+    def add_rows(self, rows: np.ndarray, owned: bool = False) -> None:
+        """One message per row (column 0 is t in s, the log and publish time), encoded on the
+        chunk thread; ``owned``: the caller never changes ``rows`` again (else they are copied)."""
+        rows = np.asarray(rows, dtype=float) if owned else np.array(rows, dtype=float)
+        self._collect(BLOCKS_IN_FLIGHT - 1)
+        self._in_flight.append(self._compressing.submit(self._add_rows, rows))
+
+    def add_rows_made(self, make) -> None:
+        """The rows ``make()`` returns, made on the chunk thread: what it reads must stay as it is
+        until ``BLOCKS_IN_FLIGHT`` more blocks have been handed on (at most that many are in flight)."""
+        self._collect(BLOCKS_IN_FLIGHT - 1)
+        self._in_flight.append(self._compressing.submit(self._add_rows, make))
+
+    def _collect(self, keep: int) -> None:
+        """Wait until at most ``keep`` blocks are in flight; a finished block's error is raised here."""
+        in_flight = self._in_flight
+        while in_flight and (len(in_flight) > keep or in_flight[0].done()):
+            in_flight.popleft().result()
+
+    def _drain(self) -> None:
+        """Every block handed on, written (or its error raised): the file's state is this thread's again."""
+        self._collect(0)
+
+    def _add_rows(self, rows: np.ndarray) -> None:
+        """On the chunk thread: ``rows`` into the chunk being filled, each full chunk into the file."""
+        if self._broken:
+            return
+        try:
+            rows = rows() if callable(rows) else rows
+            if rows.ndim != 2 or rows.shape[1] != self._field_count:
+                raise ValueError(f"rows of shape {rows.shape}: must be (n, {self._field_count})")
+            self._fill_rows(rows)
+        except BaseException:
+            self._broken = True
+            raise
+
+    def _fill_rows(self, rows: np.ndarray) -> None:
         done = 0
         while done < len(rows):
             take = min(len(rows) - done, self._chunk_rows - self._filled)
@@ -225,6 +312,7 @@ class ChunkWriter:
         """One serialized message on a channel other than the rows' (the ``mcap`` Writer's signature)."""
         if not 1 < channel_id <= len(self._channels):
             raise ValueError(f"channel {channel_id} is not a registered channel of messages")
+        self._drain()
         self._message_index.setdefault(channel_id, []).append((log_time, len(self._messages)))
         builder = RecordBuilder()
         Message(channel_id=channel_id, log_time=log_time, data=data, publish_time=publish_time,
@@ -241,7 +329,7 @@ class ChunkWriter:
         self._statistics.metadata_count += 1
 
     def finish(self) -> None:
-        self._finish_chunk()
+        self._finish_chunk()  # (its _drain raises a block's error before anything more is written)
         self._emit_record(DataEnd(data_section_crc=self._crc))
         summary_start = self._offset
         builder, offsets = RecordBuilder(), []
@@ -266,15 +354,17 @@ class ChunkWriter:
         self._compressing.shutdown()
 
     def abandon(self) -> None:
-        """Stop without completing the file (its temporary is discarded): the chunk thread ends."""
-        self._pending = None
-        self._compressing.shutdown(wait=False, cancel_futures=True)
+        """Stop without completing the file (its temporary is discarded): the blocks not started are
+        dropped, the one in progress finishes (it may be writing), and the chunk thread ends."""
+        self._broken = True
+        self._in_flight.clear()
+        self._compressing.shutdown(wait=True, cancel_futures=True)
 
     def _finish_chunk(self) -> None:
         """Every chunk in progress into the file, before a record whose offset or CRC counts it."""
+        self._drain()
         self._finish_rows_chunk()
         self._finish_messages_chunk()
-        self._write_pending()
 
     def _finish_rows_chunk(self) -> None:
         count, self._filled = self._filled, 0
@@ -284,7 +374,8 @@ class ChunkWriter:
         entries = np.empty((count, 2), dtype="<u8")
         entries[:, 0] = self._log_times[:count]
         entries[:, 1] = np.arange(count, dtype=np.uint64) * self._encoder.record_size
-        self._emit_chunk(self._buffer[:count].tobytes(), {self._channel.id: entries})
+        records = self._buffer.view(np.uint8)[:count * self._encoder.record_size]
+        self._emit_chunk(memoryview(records), {self._channel.id: entries})
 
     def _finish_messages_chunk(self) -> None:
         if not self._messages:
@@ -294,26 +385,30 @@ class ChunkWriter:
         self._emit_chunk(records, {channel_id: np.array(entries, dtype="<u8").reshape(-1, 2)
                                    for channel_id, entries in sorted(indexes.items())})
 
-    def _emit_chunk(self, records: bytes, indexes: dict[int, np.ndarray]) -> None:
+    def _emit_chunk(self, records, indexes: dict[int, np.ndarray]) -> None:
         """A zstd chunk of ``records``, then a message index per channel in it (entries: log
-        time, offset): compressed on the chunk thread, written by the next ``_emit``."""
-        self._write_pending()
-        self._pending = (self._compressing.submit(self._compress, records), len(records), indexes)
-
-    def _compress(self, records: bytes) -> tuple[bytes, int]:
-        return self._compressor.compress(records), zlib.crc32(records)
-
-    def _write_pending(self) -> None:
-        if self._pending is None:
-            return
-        (future, size, indexes), self._pending = self._pending, None
-        compressed, crc = future.result()
+        time, offset). Both CRCs are taken of the bytes at hand, so that the data section's
+        CRC only combines them (crc32_combine) rather than reading the chunk again."""
+        size = len(records)
+        crc = zlib.crc32(records)
+        if self._compression:
+            compressed = self._compressor.compress(records)
+            data_crc = zlib.crc32(compressed)
+        else:
+            compressed, data_crc = records, crc
         start = min(int(entries[:, 0].min()) for entries in indexes.values())
         end = max(int(entries[:, 0].max()) for entries in indexes.values())
-        chunk = Chunk(compression="zstd", data=compressed, message_start_time=start, message_end_time=end,
-                      uncompressed_crc=crc, uncompressed_size=size)
+        # the Chunk record (mcap.records.Chunk's layout) written as its header and the data itself:
+        # the data is not copied into a record builder first
+        kind = self._compression.encode()
+        header = struct.pack(f"<BQQQQII{len(kind)}sQ", Opcode.CHUNK, 8 * 3 + 4 + 4 + len(kind) + 8 + len(compressed),
+                             start, end, size, crc, len(kind), kind, len(compressed))
         chunk_offset = self._offset
-        chunk_length = self._emit_record(chunk)
+        self._emit(header)
+        self._stream.write(compressed)  # (_emit, with the CRC the chunk thread computed)
+        self._crc = crc32_combine(self._crc, data_crc, len(compressed))
+        self._offset += len(compressed)
+        chunk_length = len(header) + len(compressed)
         index_offsets, index_start = {}, self._offset
         for channel_id, entries in indexes.items():
             index_offsets[channel_id] = self._offset
@@ -322,7 +417,7 @@ class ChunkWriter:
         self._chunk_indexes.append(ChunkIndex(
             message_start_time=start, message_end_time=end, chunk_start_offset=chunk_offset,
             chunk_length=chunk_length, message_index_offsets=index_offsets,
-            message_index_length=self._offset - index_start, compression="zstd", compressed_size=len(compressed),
+            message_index_length=self._offset - index_start, compression=self._compression, compressed_size=len(compressed),
             uncompressed_size=size))
         stats = self._statistics
         stats.message_start_time = start if stats.chunk_count == 0 else min(start, stats.message_start_time)
@@ -340,7 +435,6 @@ class ChunkWriter:
         return len(data)
 
     def _emit(self, data: bytes) -> None:
-        self._write_pending()  # a chunk still compressing comes first
         self._stream.write(data)
         self._crc = zlib.crc32(data, self._crc)
         self._offset += len(data)
@@ -352,14 +446,14 @@ class McapRecorder:
     written on their own channel when the file is finished."""
 
     def __init__(self, path: Path, model_name: str, fields: tuple[str, ...], model: dict[str, str] | None = None,
-                 scene=None):
+                 scene=None, compression: str = "zstd"):
         self.path = Path(path)
         remove_stale_temporaries(self.path)
         try:
             self._temporary = LockedTemporary(self.path)
         except OSError as error:
             raise UsageError(f"cannot write {str(self.path)!r}: {error.strerror}") from None
-        self._writer = ChunkWriter(self._temporary.file, len(fields))
+        self._writer = ChunkWriter(self._temporary.file, len(fields), compression=compression)
         self._writer.start(profile="", library="driftlab")
         schema_id = register_schema(self._writer, message_class(model_name, fields))
         self._writer.register_channel(topic(model_name), "protobuf", schema_id)
@@ -374,10 +468,19 @@ class McapRecorder:
         # like a run that never started
         self._temporary.file.flush()
 
-    def write(self, rows: np.ndarray) -> None:
-        self._writer.add_rows(rows)  # encoded into the chunk in progress: nothing accumulates
+    def write(self, rows: np.ndarray, owned: bool = False) -> None:
+        """``rows`` into the file (on the chunk thread: ``owned``, the caller never changes them again)."""
+        self._writer.add_rows(rows, owned)  # encoded into the chunk in progress: at most two blocks wait
         if self._scene is not None:
             self._scene.take(rows)  # keeps a decimated few
+
+    def write_made(self, make) -> None:
+        """The rows ``make()`` returns (``ChunkWriter.add_rows_made``): made on the chunk thread
+        unless a scene must see them here."""
+        if self._scene is not None:
+            self.write(make(), owned=True)
+            return
+        self._writer.add_rows_made(make)
 
     def finish(self, metadata: dict[str, str], path: Path | None = None) -> None:
         """Complete the file and move it to ``path`` (default: the path it was opened for)."""

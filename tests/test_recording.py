@@ -51,6 +51,19 @@ def test_file_layout_is_indexed_zstd_with_summary(tmp_path):
     assert summary.metadata_indexes[0].offset < summary.chunk_indexes[0].chunk_start_offset
 
 
+def test_the_data_sections_crc_combined_from_its_parts_is_zlibs():
+    """The writer combines each chunk's CRC into the data section's (recording.crc32_combine)
+    rather than reading its bytes twice: the same value as zlib's CRC of the bytes joined."""
+    import zlib
+
+    from simulate.recording import crc32_combine
+
+    generator = np.random.default_rng(3)
+    for first, second in [(0, 0), (1, 0), (0, 7), (13, 1), (1000, 123_457), (5, 1 << 20)]:
+        a, b = generator.bytes(first), generator.bytes(second)
+        assert crc32_combine(zlib.crc32(a), zlib.crc32(b), len(b)) == zlib.crc32(a + b)
+
+
 def test_same_run_twice_gives_identical_bytes(tmp_path):
     first, second = tmp_path / "a.mcap", tmp_path / "b.mcap"
     for path in (first, second):
@@ -135,3 +148,32 @@ def test_an_interrupted_run_leaves_no_file_and_keeps_the_old_one(tmp_path, monke
         record(RUNS["pendulum"], path, on_progress=interrupt, overwrite=True)
     assert path.read_bytes() == before
     assert [p.name for p in tmp_path.iterdir()] == ["run.mcap"]  # the temporary file is gone
+
+
+def test_a_write_failing_on_the_chunk_thread_is_raised_at_the_next_block_and_leaves_no_file(tmp_path):
+    """Blocks are encoded and written on the chunk thread: its error reaches the caller at its
+    next hand-over (or at finish), and the temporary file is discarded, the old file kept."""
+    from simulate.models import MODELS
+    from simulate.recording import McapRecorder
+
+    path = tmp_path / "run.mcap"
+    path.write_bytes(b"the old file")
+    fields = MODELS["pendulum"].fields
+    recorder = McapRecorder(path, "pendulum", fields)
+
+    class Full:  # a disk that fills once the header and schema are on it
+        def __init__(self, file):
+            self.file = file
+
+        def write(self, data):
+            raise OSError(28, "No space left on device")
+
+    recorder._writer._stream = Full(recorder._writer._stream)
+    rows = np.zeros((20_000, len(fields))) + np.arange(20_000)[:, None]  # more than a chunk
+    with pytest.raises(OSError, match="No space"):
+        for _ in range(4):  # the first failure surfaces at one of the next hand-overs at the latest
+            recorder.write(rows)
+        recorder.finish({"status": "ok"})
+    recorder.abort()
+    assert path.read_bytes() == b"the old file"
+    assert [p.name for p in tmp_path.iterdir()] == ["run.mcap"]
