@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from conftest import SCHEDULER_TIMEOUT
 
 import analyze
 from simulate import UsageError, sweep
@@ -39,11 +40,14 @@ def killing(point: str, once: Path | None = None) -> dict[str, str]:
             **({"DRIFTLAB_TEST_KILL_POINT_ONCE": str(once)} if once else {})}
 
 
-def run_sweep_cli(tmp_path, config: str, *args: str, env: dict | None = None, name="sweep.toml"):
+def run_sweep_cli(tmp_path, config: str, *args: str, env: dict | None = None, name="sweep.toml",
+                  timeout_s: float | None = None):
+    """``simulate sweep`` in a fresh process; ``timeout_s``: its scheduler timeout (default 10 s)."""
     path = tmp_path / name
     path.write_text(config)
-    return subprocess.run([sys.executable, "-m", "simulate.cli", "sweep", str(path), "--out", str(tmp_path / "out"),
-                           *args], capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
+    program = ["-m", "simulate.cli"] if timeout_s is None else ["-c", SCHEDULER_TIMEOUT, str(timeout_s)]
+    return subprocess.run([sys.executable, *program, "sweep", str(path), "--out", str(tmp_path / "out"), *args],
+                          capture_output=True, text=True, timeout=300, env={**os.environ, **(env or {})})
 
 
 def index(tmp_path) -> dict[str, dict]:
@@ -95,8 +99,8 @@ def test_bad_config_exits_2_with_one_line_and_nothing_written(tmp_path, config, 
 
 
 def test_an_unreachable_scheduler_is_bad_input_and_nothing_is_written(tmp_path):
-    port = _free_port()  # nobody listens there
-    result = run_sweep_cli(tmp_path, GRID, "--scheduler", f"tcp://127.0.0.1:{port}")
+    port = _free_port()  # nobody listens there: distributed retries until the timeout (1 s here)
+    result = run_sweep_cli(tmp_path, GRID, "--scheduler", f"tcp://127.0.0.1:{port}", timeout_s=1)
     assert result.returncode == 2 and len(result.stderr.strip().splitlines()) == 1, result.stderr
     assert "cannot reach the Dask scheduler" in result.stderr
     assert sorted(p.name for p in tmp_path.iterdir()) == ["sweep.toml"]
