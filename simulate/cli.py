@@ -215,10 +215,11 @@ class _StopRequest:
     GRACE_S = 1.0
 
     def __init__(self):
-        self.signal_name = ""
+        self.signal_name, self.stopped_at_once = "", False
 
     def __enter__(self):
         self.signal_name = ""
+        self.stopped_at_once = False  # a KeyboardInterrupt of ours was raised, wherever it landed
         self._previous = {signum: signal.signal(signum, handler) for signum, handler in
                           ((signal.SIGINT, self._handle), (signal.SIGTERM, self._handle), (signal.SIGALRM, self._overdue))}
         return self
@@ -230,11 +231,15 @@ class _StopRequest:
 
     def _handle(self, signum, frame):
         if self.signal_name and signum == signal.SIGINT:
-            raise KeyboardInterrupt
+            self._at_once()
         self.signal_name = signal.Signals(signum).name
         signal.setitimer(signal.ITIMER_REAL, self.GRACE_S)  # cancelled by the safe point, if one comes in time
 
     def _overdue(self, signum, frame):
+        self._at_once()
+
+    def _at_once(self):
+        self.stopped_at_once = True
         raise KeyboardInterrupt
 
     def check(self, t: float) -> None:
@@ -487,9 +492,16 @@ def main(argv: list[str] | None = None) -> int:
             from simulate.mujoco import command  # imports mujoco: only for this command
             return command(args)
         with STOP:
-            if args.command == "model":
-                return _run_user_model(args)
-            return _run_study(args) if args.command == "study" else _run_one(args)
+            try:
+                if args.command == "model":
+                    return _run_user_model(args)
+                return _run_study(args) if args.command == "study" else _run_one(args)
+            except Exception:
+                # our KeyboardInterrupt, turned into another error by the C code it landed in
+                # (an extension module's initialization answers ImportError)
+                if STOP.stopped_at_once:
+                    raise KeyboardInterrupt from None
+                raise
     except UsageError as error:
         print(f"simulate: error: {one_line(str(error))}", file=sys.stderr)
         return EXIT_USAGE

@@ -541,6 +541,29 @@ def test_ctrl_c_at_any_moment_of_the_start_exits_130_in_one_line(program, argv, 
         assert len(said) == 1 and "Traceback" not in rest and "interrupted" in said[0], (delay, said)
 
 
+def test_the_stop_raised_inside_an_extension_modules_import_still_exits_130(tmp_path, capsys, monkeypatch):
+    """The grace period's KeyboardInterrupt can land while a C extension initializes (under
+    load: Ctrl-C, then scipy still importing a second later), which turns it into
+    ``ImportError: initialization failed``: still exit 130 in one line, no traceback."""
+    import signal
+
+    from simulate import cli
+
+    def importing(args):
+        cli.STOP._handle(signal.SIGINT, None)  # the first Ctrl-C: stop at the next safe point
+        try:
+            cli.STOP._overdue(signal.SIGALRM, None)  # no safe point within the grace period
+        except KeyboardInterrupt:
+            raise ImportError("initialization failed") from None
+
+    monkeypatch.setattr(cli, "_run_one", importing)
+    monkeypatch.chdir(tmp_path)
+    assert cli.main(["pendulum"]) == 130
+    err = capsys.readouterr().err
+    assert err == "simulate: interrupted at once; nothing written\n", err
+    assert list(tmp_path.iterdir()) == []
+
+
 # -- 17: numpy warnings, and a display that does not answer ---------------------------------------
 
 
