@@ -622,5 +622,6 @@ def test_a_slow_derivation_says_what_it_does_and_how_long_it_took(tmp_path, monk
         second = capsys.readouterr().err
     finally:
         loader.cache_dir.cache_clear()
-    assert len(first) == 2 and first[0] == f"simulate: deriving the model of {path} (sympy; once per version of the file)..."
-    assert first[1].startswith("simulate: derived in ") and second == ""
+    said = [line.strip() for line in first if line.strip() and not line.lstrip().startswith("deriving my-pendulum:")]
+    assert said == [f"simulate: deriving the model of {path} (sympy; once per version of the file)...", said[-1]], first
+    assert said[-1].startswith("simulate: derived in ") and second == ""  # between them, only the builder's bar
