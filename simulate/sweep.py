@@ -49,7 +49,7 @@ from tqdm import tqdm
 
 from analyze.locked_files import write_atomically
 from analyze.output import quiet_numerics, shown
-from analyze.text import REASON_WIDTH, shorten
+from analyze.text import REASON_WIDTH, progress_bar, shorten
 from simulate.errors import UsageError
 from simulate.formulations import FORMULATIONS
 from simulate.models import MODELS, distinct_models, get_model, is_model_file
@@ -320,7 +320,7 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
     if len(todo) < len(points):
         tqdm.write(f"sweep: resuming in {out}/: {len(points) - len(todo)} of {len(points)} points already recorded "
                    "(skipped)")
-    with tqdm(total=len(todo), desc=label, unit="run", disable=None if progress is None else not progress) as bar:
+    with progress_bar(len(todo), label, "run", progress) as bar:
         def finish(i: int, result: tuple[dict, bytes], attempts: int = 1) -> None:
             outcome, data = result
             if data:
