@@ -18,7 +18,7 @@ from __future__ import annotations
 import json
 import re
 from collections.abc import Collection, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from functools import lru_cache
 
 from analyze.expressions import Expression, ExpressionError, parse
@@ -206,9 +206,7 @@ def _describe(source: Mapping, fields: Sequence[str]) -> Description:
             raise DescriptionError(item.key(key), f"the formula of {itself!r} names {itself!r} itself")
         return expression
 
-    residual_names = tuple(n for _, n in residuals)
-    measures = (*residual_names, *(f"{n}_drift" for item, n in extras if item.flag("conserved")))
-    return Description(
+    described = Description(
         name=reader.model_name("name"), summary=reader.text("summary", ""), parameters=parameters,
         coordinates=coordinates, velocities=velocities, reactions=reactions,
         residuals=tuple(Residual(name, formula(item, "expression", name), formula(item, "scale"),
@@ -217,8 +215,8 @@ def _describe(source: Mapping, fields: Sequence[str]) -> Description:
         units=reader.mapping("units"),
         geometry=_geometry(reader.child("geometry"), known),
         measured=measured, mechanism=reader.text("mechanism", ""),
-        references=_references(reader, fields, known, measures),
     )
+    return replace(described, references=_references(reader, fields, known, described.drift_measures))
 
 
 def _references(reader: _Reader, fields: Sequence[str], known: Collection[str],
