@@ -248,7 +248,11 @@ def test_a_slow_derivation_shows_its_steps_on_a_terminal(tmp_path, monkeypatch):
     monkeypatch.setenv("DRIFTLAB_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(loader, "SLOW_S", 0.0)
     monkeypatch.setattr(sys, "stderr", Terminal())
-    model = loader.load(tmp_path / "chain.py")
+    loader.cache_dir.cache_clear()  # this test's DRIFTLAB_CACHE, not the folder an earlier test's derivation filled
+    try:
+        model = loader.load(tmp_path / "chain.py")
+    finally:
+        loader.cache_dir.cache_clear()
     shown = sys.stderr.getvalue()
     assert model.name == "chain-of-three"
     assert shown.startswith(f"simulate: deriving the model of {tmp_path / 'chain.py'}"), shown
