@@ -97,6 +97,71 @@ def made_once(tmp_path_factory, name: str, make) -> Path:
     return folder
 
 
+# ``python -c COMPILE_ONCE FOLDER WHICH``: every kernel that ``simulate study`` (WHICH ``all``)
+# or ``simulate study --long`` (``long``) runs on, compiled (or loaded from the cache) by one
+# short run each, each kernel once per test session: a process takes a kernel only under its
+# lock in FOLDER (non-blocking: one that another process holds is skipped, then waited for)
+# and marks it done there. The two studies' users run on both xdist workers at once; with
+# empty caches (a fresh clone, CI) every process that needed a kernel compiled it, the
+# study's two pool workers and both studies side by side the same kernels at the same time.
+COMPILE_ONCE = """
+import fcntl, sys
+from pathlib import Path
+from simulate import long_study
+from simulate.formulations import FORMULATIONS
+from simulate.models import get_model
+from simulate.run import Run, simulate
+from simulate.study import study_runs
+
+folder, which = Path(sys.argv[1]), sys.argv[2]
+kernels = {}  # (model, formulation, options, backend) -> a short run on it; the long study's first
+for name in long_study.LONG_MODELS:
+    for formulation, cls in FORMULATIONS.items():
+        if formulation not in long_study.LEFT_OUT and not cls.refusal(get_model(name)):
+            kernels[name, formulation, (), long_study._backend(formulation)] = None
+needed = list(kernels)
+for run, _ in study_runs():
+    kernels.setdefault((run.model, run.formulation, tuple(sorted(run.formulation_options.items())), run.backend),
+                       run.rtol)
+if which == "all":  # from the other end: the long study's worker takes those first
+    needed = list(reversed(kernels))
+
+
+def compile_under_lock(index, key, blocking):
+    with open(folder / f"{index}.lock", "w") as lock:
+        try:
+            fcntl.flock(lock, fcntl.LOCK_EX | (0 if blocking else fcntl.LOCK_NB))
+        except BlockingIOError:
+            return False
+        if not (folder / f"{index}.done").exists():
+            model, formulation, options, backend = key
+            simulate(Run(model=model, formulation=formulation, formulation_options=dict(options), backend=backend,
+                         rtol=kernels[key], duration=0.5))
+            (folder / f"{index}.done").touch()
+        return True
+
+
+order = {key: index for index, key in enumerate(kernels)}
+held = [key for key in needed if not compile_under_lock(order[key], key, blocking=False)]
+for key in held:  # another process's: wait until it is done (or take it, if that process died)
+    compile_under_lock(order[key], key, blocking=True)
+"""
+
+
+def compiled_once(tmp_path_factory, which: str) -> None:
+    """The kernels of ``simulate study`` (``which="all"``) or of ``simulate study --long``
+    (``"long"``) compiled once per test session, shared by the xdist workers (``COMPILE_ONCE``),
+    in a process of its own (numba's threads stay out of the pytest worker)."""
+    shared = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = shared.parent  # the session's folder, above each worker's own
+    folder = shared / "compiled-kernels"
+    folder.mkdir(exist_ok=True)
+    done = subprocess.run([sys.executable, "-c", COMPILE_ONCE, str(folder), which], capture_output=True, text=True,
+                          timeout=1800)
+    assert done.returncode == 0, done.stderr[-3000:]
+
+
 @pytest.fixture(scope="session")
 def full_study(tmp_path_factory) -> Path:
     """The folder of ``simulate study`` as it is (every built-in model), run once per test
@@ -104,6 +169,7 @@ def full_study(tmp_path_factory) -> Path:
     from simulate import cli as simulate_cli
 
     def study(folder):
+        compiled_once(tmp_path_factory, "all")
         assert simulate_cli.main(["study", "--out", str(folder / "recordings")]) == 0
 
     return made_once(tmp_path_factory, "full-study", study) / "recordings"
@@ -121,6 +187,7 @@ def long_study(tmp_path_factory):
     from analyze import cli as analyze_cli
 
     def study_and_report(folder):
+        compiled_once(tmp_path_factory, "long")
         # in a process of its own, as a user runs it: the study's worker pool, numba's and
         # CyRK's threads stay out of the pytest worker that the other tests then run in
         done = subprocess.run([sys.executable, "-m", "simulate.cli", "study", "--long", "--out",
