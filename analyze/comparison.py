@@ -61,7 +61,7 @@ def work_precision(entries: list[dict], section: str, line_of: Callable[[dict], 
     ours = [e for e in entries if section_of(e) == section]
     runs = [e for e in ours if e["status"] == "ok" and cost(e)[0]]
     names = measures(ours)
-    fig = Figure(figsize=(5 * max(1, len(names)), 5), layout="constrained")
+    fig = Figure(figsize=(5 * max(1, len(names)), 5))
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     labels = {e["path"]: f"{line_of(e)} [{cost(e)[1]}]" for e in runs}
     style = _styles(labels.values(), {label for label in labels.values() if label.endswith(f"[{STEPS}]")})
@@ -88,7 +88,7 @@ def in_time(views: list[RunView], section: str, names: list[str], simulated: set
     """|measure|(t) and its envelope on one linear time axis shared by every panel, one panel
     per shared measure (log |r|), the runs of every model overlaid; ``simulated``: the labels
     of another simulator's runs (dashed)."""
-    fig = Figure(figsize=(5 * max(1, len(names)), 5), layout="constrained")
+    fig = Figure(figsize=(5 * max(1, len(names)), 5))
     axes = fig.subplots(1, max(1, len(names)), squeeze=False, sharex=True)[0]
     style = _styles([v.label for v in views], simulated)
     for ax, name in zip(axes, names):

@@ -26,8 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 import zlib
 
+from matplotlib.backends.backend_agg import RendererAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
+from matplotlib.ticker import FuncFormatter, Locator, LogFormatterSciNotation, LogLocator, NullFormatter, NullLocator
 
 from analyze.drift import PLOT_POINTS, Curve, Drift
 from analyze.recordings import Recording
@@ -168,15 +169,16 @@ class _Styles:
         return {"color": colour, "linestyle": style}
 
 
-def _legend_below(fig: Figure, axes) -> None:
+def _legend_below(fig: Figure, axes):
     """One legend for the figure, below its axes, so that it covers no curve."""
     handles: dict[str, object] = {}
     for ax in axes:
         for handle, label in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(label, handle)
     if handles:
-        fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)),
-                   fontsize=7, frameon=False)
+        return fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)),
+                          fontsize=7, frameon=False)
+    return None
 
 
 def panel(ax, xlabel: str, ylabel: str, title: str) -> None:
@@ -188,11 +190,124 @@ def panel(ax, xlabel: str, ylabel: str, title: str) -> None:
 
 
 def finish(fig: Figure, axes, title: str) -> Figure:
-    """A figure's last touches: no minor ticks over decades, one legend below, its title."""
+    """A figure's last touches: no minor ticks over decades, log labels as plain text, one
+    legend below, its title; then its layout (``lay_out``)."""
     _no_minor_ticks_over_decades(axes)
-    _legend_below(fig, axes)
-    fig.suptitle(title)
+    _plain_log_labels(axes)
+    _ticks_in_view(axes)
+    legend = _legend_below(fig, axes)
+    lay_out(fig, fig.suptitle(title, y=1 - PAD / 72 / fig.get_figheight()), legend)
     return fig
+
+
+PAD = 4  # points between the pieces of a figure: an axes' labels and its neighbour's, the titles, the legend
+
+
+def lay_out(fig: Figure, title=None, legend=None) -> None:
+    """Place the axes of ``fig`` (one row of a top-level grid; a cell holds one axes or a
+    column of them, as ``trajectories`` has) so that no label is clipped or overlaps another,
+    from each axes' decorations (tick labels, axis labels, title) measured once; ``title``
+    (at the top) and ``legend`` (at the bottom) take their height. What matplotlib's
+    constrained layout does, once per figure instead of on each draw of it (two passes and a
+    dry draw per save: most of the report's time, docs/benchmarks.md). Where the labels leave
+    no room (a label wider than the figure), constrained layout is left to decide."""
+    width, height = fig.bbox.width, fig.bbox.height
+    renderer = RendererAgg(int(width) + 1, int(height) + 1, fig.dpi)  # measures text: nothing is drawn
+    pad = PAD * fig.dpi / 72
+    columns: dict[int, list] = {}
+    for ax in fig.axes:
+        columns.setdefault(ax.get_subplotspec().get_topmost_subplotspec().colspan.start, []).append(ax)
+    ratios = fig.axes[0].get_subplotspec().get_topmost_subplotspec().get_gridspec().get_width_ratios()
+    stacks = [sorted(columns[c], key=lambda ax: ax.get_subplotspec().rowspan.start) for c in sorted(columns)]
+    margins = {}  # per axes, how far its decorations reach beyond its box: left, right, below, above (pixels)
+    for ax in fig.axes:
+        tight, box = ax.get_tightbbox(renderer, for_layout_only=True), ax.get_window_extent(renderer)
+        margins[ax] = (max(0.0, box.x0 - tight.x0), max(0.0, tight.x1 - box.x1), max(0.0, box.y0 - tight.y0),
+                       max(0.0, tight.y1 - box.y1))
+    top = height - pad - (height - title.get_window_extent(renderer).y0 + pad if title else 0.0) \
+        - max(margins[stack[0]][3] for stack in stacks)
+    bottom = pad + (legend.get_window_extent(renderer).y1 + pad if legend else 0.0) \
+        + max(margins[stack[-1]][2] for stack in stacks)
+    left = [max(margins[ax][0] for ax in stack) for stack in stacks]
+    right = [max(margins[ax][1] for ax in stack) for stack in stacks]
+    gaps = [right[i] + left[i + 1] + pad for i in range(len(stacks) - 1)]
+    room = width - (left[0] + pad) - (right[-1] + pad) - sum(gaps)
+    shares = [r / sum(ratios) for r in ratios] if ratios else [1 / len(stacks)] * len(stacks)
+    rows = [[margins[upper][2] + margins[lower][3] + pad for upper, lower in zip(stack, stack[1:])] for stack in stacks]
+    heights = [(top - bottom - sum(gap)) / len(stack) for stack, gap in zip(stacks, rows)]
+    if room < 0.2 * width or min(heights) < 0.1 * height:
+        fig.set_layout_engine("constrained")
+        return
+    x = left[0] + pad
+    for stack, share, gap, tall, i in zip(stacks, shares, rows, heights, range(len(stacks))):
+        y = top
+        for j, ax in enumerate(stack):
+            ax.set_position([x / width, (y - tall) / height, room * share / width, tall / height])
+            y -= tall + (gap[j] if j < len(gap) else 0.0)
+        x += room * share + (gaps[i] if i < len(gaps) else 0.0)
+
+
+class _PlainLogFormatter(LogFormatterSciNotation):
+    """matplotlib's log labels ('10⁻⁵', '2×10⁻³' where it labels a minor tick) as plain text,
+    not mathtext: parsing the mathtext of each label took a tenth of the report's time."""
+
+    def __call__(self, x, pos=None):
+        label = super().__call__(x, pos)
+        if not label.startswith("$"):
+            return label
+        text = label.strip("$").removeprefix(r"\mathdefault{").removesuffix("}").replace(r"\times", "×")
+        text = re.sub(r"\^\{(-?\d+)\}", lambda m: m.group(1).translate(_SUPERSCRIPTS), text)
+        return text.replace("-", "−")
+
+
+class _InView(Locator):
+    """Another locator's ticks that are in the axis' view: matplotlib makes a tick (two lines
+    and a label) for every location its locator gives, and a log locator gives a decade or two
+    beyond the view on each side (eight minor ticks a decade): a third of the ticks made."""
+
+    def __init__(self, locator: Locator):
+        self.locator = locator
+
+    def set_axis(self, axis) -> None:
+        super().set_axis(axis)
+        self.locator.set_axis(axis)
+
+    def __call__(self):
+        return self.tick_values(*self.axis.get_view_interval())
+
+    def tick_values(self, vmin, vmax):
+        locations = np.asarray(self.locator.tick_values(vmin, vmax))
+        low, high = sorted((vmin, vmax))
+        slack = 1e-9 * (high - low)  # a tick at the edge of the view is kept, as matplotlib keeps it
+        return locations[(locations >= low - slack) & (locations <= high + slack)]
+
+    def view_limits(self, vmin, vmax):
+        return self.locator.view_limits(vmin, vmax)
+
+    def nonsingular(self, v0, v1):
+        return self.locator.nonsingular(v0, v1)
+
+
+def _ticks_in_view(axes) -> None:
+    """Every axis' ticks through ``_InView`` (shared axes share their locators: wrapped once)."""
+    for ax in axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            for locator, setter in ((axis.get_major_locator(), axis.set_major_locator),
+                                    (axis.get_minor_locator(), axis.set_minor_locator)):
+                if not isinstance(locator, (_InView, NullLocator)):
+                    setter(_InView(locator))
+
+
+def _plain_log_labels(axes) -> None:
+    """matplotlib's own log tick labels, as ``_PlainLogFormatter`` writes them."""
+    for ax in axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            for formatter, setter in ((axis.get_major_formatter(), axis.set_major_formatter),
+                                      (axis.get_minor_formatter(), axis.set_minor_formatter)):
+                if type(formatter) is LogFormatterSciNotation:
+                    setter(_PlainLogFormatter(base=formatter._base, labelOnlyBase=formatter.labelOnlyBase,
+                                              minor_thresholds=formatter.minor_thresholds,
+                                              linthresh=formatter._linthresh))
 
 
 def _no_minor_ticks_over_decades(axes) -> None:
@@ -315,7 +430,7 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
     every = list(dict.fromkeys(name for e in entries if section_of(e) == model for name in e["residuals"]))
     names = _largest(every, lambda name: _largest_value(e["residuals"][name]["max"] for e in entries
                                                         if section_of(e) == model and name in e["residuals"]))
-    fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
+    fig = Figure(figsize=(5 * max(1, len(names)), 4.6))
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(label(e), variant(e)) for e in runs])
     for ax, name in zip(axes, names):
@@ -335,7 +450,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
     """|drift measure|(t) on log-log axes, the runs overlaid (one tolerance)."""
     every = list(dict.fromkeys(name for v in views for name in v.residuals))
     names = _largest(every, lambda name: _largest_value(_peak(v.residuals[name]) for v in views if name in v.residuals))
-    fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
+    fig = Figure(figsize=(5 * max(1, len(names)), 4.6))
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(v.label, v.variant) for v in views])
     for ax, name in zip(axes, names):
@@ -363,7 +478,7 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     compared = list(dict.fromkeys(name for v in views for name in v.references))
     paths = any(v.paths for v in views)
     rows = len(coordinates) + len(compared)
-    fig = Figure(figsize=(12 if paths else 9, max(4.5, 1.6 * rows + 1.2)), layout="constrained")
+    fig = Figure(figsize=(12 if paths else 9, max(4.5, 1.6 * rows + 1.2)))
     grid = fig.add_gridspec(1, 2 if paths else 1, width_ratios=[1, 1.3] if paths else None)
     style = _Styles(colors, [(v.label, v.variant) for v in views])
     sound = _sound(views)  # a run that failed or met a singularity is drawn, clipped, but sets no range
