@@ -29,7 +29,7 @@ from scipy.special import stdtrit
 
 from analyze import references
 from analyze.recordings import Recording
-from analyze.recomputed import evaluate, recomputed_residuals
+from analyze.recomputed import evaluate, recomputed_columns, recomputed_residuals
 
 COST_KEYS = ("steps", "nfev", "njev", "nlu", "wall_time_s")
 COUNTS = ("steps", "nfev", "njev", "nlu")  # integers, whatever the recording spelled them as
@@ -59,12 +59,12 @@ def drift_measures(recording: Recording) -> tuple[str, ...]:
     return recording.description.drift_measures
 
 
-def _with_drifts(recording: Recording, frame: pd.DataFrame, start: dict[str, float]) -> pd.DataFrame:
-    """``frame`` (recomputed channels) with each conserved extra's drift from its ``start``
-    value (taken from this frame's first row if absent)."""
+def _with_drifts(recording: Recording, frame, start: dict[str, float]):
+    """``frame`` (recomputed channels: a DataFrame, or name -> array) with each conserved
+    extra's drift from its ``start`` value (taken from this frame's first row if absent)."""
     for extra in recording.description.extras:
         if extra.conserved:
-            values = frame[extra.name].to_numpy()
+            values = np.asarray(frame[extra.name])
             start.setdefault(extra.name, values[0])
             frame[extra.drift_name] = values - start[extra.name]
     return frame
@@ -223,8 +223,9 @@ class _Peaks:
     ``starts`` (increasing, the first 0), the last one ends with the run."""
 
     def __init__(self, t: np.ndarray, edges: np.ndarray):
-        starts = np.searchsorted(t, edges)
-        self.starts = np.unique(np.concatenate([[0], starts[starts < t.size]]))  # no empty bucket
+        starts = np.sort(np.concatenate([[0], np.searchsorted(t, edges)]))  # sorted already, as t is
+        starts = starts[starts < t.size]  # no empty bucket once repeats are dropped (np.unique, without its hashing)
+        self.starts = starts[np.concatenate([[True], starts[1:] > starts[:-1]])]
         self.peak = np.full(self.starts.size, -np.inf)
         self.t = t[np.append(self.starts[1:], t.size) - 1]
 
@@ -315,8 +316,8 @@ def measure(recording: Recording) -> Drift:
     names = drift_measures(recording)
     if recording.data.empty:
         return Drift({name: dict(NO_SAMPLES) for name in names}, {}, {}, {}, {}, [])
-    data = recording.data
-    t = data["t"].to_numpy()
+    data = recording.column_arrays()
+    t = data["t"]
     grid = _fit_grid(t)
     log_buckets = np.geomspace(max(t[-1], 1e-300) * 1e-4, max(t[-1], 1e-300), PLOT_POINTS)
     reached, marks = _horizon_rows(t, _duration(recording, t))
@@ -329,19 +330,19 @@ def measure(recording: Recording) -> Drift:
     start: dict[str, float] = {}  # each conserved extra's first value
     for first in range(0, t.size, BLOCK):
         rows = slice(first, first + BLOCK)
-        frame = recomputed_residuals(recording, rows)
+        frame = recomputed_columns(recording, rows)
         for name in frame:  # the recorded channels against these
-            recorded = data[name].to_numpy()[rows]
-            difference = np.max(np.abs(recorded - frame[name].to_numpy()))
+            recorded = data[name][rows]
+            difference = np.max(np.abs(recorded - frame[name]))
             differences[name] = float(np.maximum(differences.get(name, 0.0), difference))  # NaN stays NaN
             scales[name] = float(np.maximum(scales.get(name, 1.0), np.max(np.abs(recorded))))
         frame = _with_drifts(recording, frame, start)
         for name, track in tracks.items():
-            track.add(first, frame[name].to_numpy())
+            track.add(first, frame[name])
         for formula, envelope in scale_envelopes.values() if marks.size else ():
             envelope.add(first, np.abs(evaluate(recording, formula, rows)))
         for error in compared.values():
-            error.add(first, data[error.comparison.field].to_numpy()[rows], t[rows])
+            error.add(first, data[error.comparison.field][rows], t[rows])
     return Drift(
         residuals={name: track.result() for name, track in tracks.items()},
         curves={name: track.peaks.curve() for name, track in tracks.items()},

@@ -76,13 +76,14 @@ def view(recording: Recording, drift: Drift, label: str | None = None) -> RunVie
     rows = slice(None, None, every)
     geometry = description.geometry
     columns = ("t", *description.coordinates)
+    columns_of = recording.column_arrays()
     return RunView(label=label or variant(recording), variant=variant(recording),
                    rtol=recording.metadata.get("rtol", ""),
-                   t_end=float(recording.data["t"].iloc[-1]) if len(recording.data) else 0.0,
+                   t_end=float(columns_of["t"][-1]) if len(recording.data) else 0.0,
                    residuals=drift.curves,
                    references={name: (drift.references[name]["field"], curve)
                                for name, curve in drift.reference_curves.items()},
-                   coordinates={c: _finite(recording.data[c].to_numpy()[rows]) for c in columns},
+                   coordinates={c: _finite(columns_of[c][rows]) for c in columns},
                    # a spatial model's path as seen from above (x, y; z is up)
                    paths={point: tuple(_finite(evaluate(recording, xy, rows)) for xy in geometry.points[point][:2])
                           for point in geometry.trails},

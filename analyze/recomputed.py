@@ -16,9 +16,9 @@ from analyze.recordings import Recording
 
 def evaluate(recording: Recording, expression: Expression, rows: slice = slice(None)) -> np.ndarray:
     """``expression`` over the recording's ``rows``: a float array, one value per sample."""
-    data = recording.data  # only the columns it names are sliced: a copy of every row would cost the whole frame
-    columns = {name: data[name].to_numpy()[rows] for name in expression.names if name in data}
-    return evaluate_columns(expression, columns, recording.parameters, len(range(*rows.indices(len(data)))))
+    data = recording.column_arrays()  # only the columns it names are sliced: a copy of every row would cost them all
+    columns = {name: data[name][rows] for name in expression.names if name in data}
+    return evaluate_columns(expression, columns, recording.parameters, len(range(*rows.indices(len(recording.data)))))
 
 
 def evaluate_columns(expression: Expression, columns: Mapping[str, np.ndarray], parameters: Mapping[str, float],
@@ -33,5 +33,9 @@ def recomputed_residuals(recording: Recording, rows: slice = slice(None)) -> pd.
     """Every residual and extra channel the description gives a formula for (``energy``,
     not its drift), recomputed over the recording's ``rows`` from its states and parameters."""
     formulas = recording.description.recomputed
-    return pd.DataFrame({name: evaluate(recording, expression, rows) for name, expression in formulas.items()},
-                        columns=list(formulas))
+    return pd.DataFrame(recomputed_columns(recording, rows), columns=list(formulas))
+
+
+def recomputed_columns(recording: Recording, rows: slice = slice(None)) -> dict[str, np.ndarray]:
+    """``recomputed_residuals`` as name -> array, without a frame (what ``measure`` uses, block by block)."""
+    return {name: evaluate(recording, expression, rows) for name, expression in recording.description.recomputed.items()}

@@ -90,6 +90,16 @@ class Recording:
                                  "key 'description'): the analysis needs it, see docs/model-description.md")
         return self.model_description
 
+    def column_arrays(self) -> dict[str, np.ndarray]:
+        """``data``'s columns as numpy arrays (name -> array, no copy), made once per ``data``:
+        a column asked of the frame is a new pandas Series each time (a tenth of a millisecond;
+        a report asked some 15,000 of them)."""
+        made = self.__dict__.get("_column_arrays")
+        if made is None or made[0] is not self.data:
+            made = (self.data, {name: self.data[name].to_numpy() for name in self.data.columns})
+            self.__dict__["_column_arrays"] = made
+        return made[1]
+
     @property
     def formulation(self) -> str:
         return self.metadata.get("formulation", "")
