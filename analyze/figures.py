@@ -186,7 +186,9 @@ def panel(ax, xlabel: str, ylabel: str, title: str) -> None:
     """A panel's axis labels, its title and the major grid, as the report's panels have them."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    # at the top of a log axis (which has no offset text to clear), as matplotlib would put it:
+    # told so, it does not measure the axis' ticks again on each draw to find that out
+    ax.set_title(title, y=1.0 if ax.get_yscale() == "log" else None)
     ax.grid(True, which="major", alpha=0.3)
 
 

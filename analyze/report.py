@@ -650,7 +650,9 @@ def build_figures(views: list[figures.RunView], entries: list[dict],
     with progress_bar(len(plan), "drawing", "figure", progress) as bar:
         for model, name, caption, draw in plan:
             buffer = io.BytesIO()
-            draw().savefig(buffer, format="png", dpi=90)  # a Figure without pyplot: rendered by Agg, no display needed
+            # a Figure without pyplot: rendered by Agg, no display needed; zlib's fastest level
+            # (a tenth larger files, half the encoding time: docs/benchmarks.md)
+            draw().savefig(buffer, format="png", dpi=90, pil_kwargs={"compress_level": 1})
             out.append((model, name, caption, buffer.getvalue()))
             bar.update()
     return out
