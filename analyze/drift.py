@@ -223,7 +223,9 @@ class _Peaks:
     ``starts`` (increasing, the first 0), the last one ends with the run."""
 
     def __init__(self, t: np.ndarray, edges: np.ndarray):
-        starts = np.sort(np.concatenate([[0], np.searchsorted(t, edges)]))  # sorted already, as t is
+        starts = np.concatenate([[0], np.searchsorted(t, edges)])
+        if np.any(starts[1:] < starts[:-1]):  # sorted already where t is: a sort of sorted integers is not free
+            starts = np.sort(starts)
         starts = starts[starts < t.size]  # no empty bucket once repeats are dropped (np.unique, without its hashing)
         self.starts = starts[np.concatenate([[True], starts[1:] > starts[:-1]])]
         self.peak = np.full(self.starts.size, -np.inf)

@@ -212,25 +212,42 @@ def lay_out(fig: Figure, title=None, legend=None) -> None:
     from each axes' decorations (tick labels, axis labels, title) measured once; ``title``
     (at the top) and ``legend`` (at the bottom) take their height. What matplotlib's
     constrained layout does, once per figure instead of on each draw of it (two passes and a
-    dry draw per save: most of the report's time, docs/benchmarks.md). Where the labels leave
-    no room (a label wider than the figure), constrained layout is left to decide."""
-    width, height = fig.bbox.width, fig.bbox.height
-    renderer = RendererAgg(int(width) + 1, int(height) + 1, fig.dpi)  # measures text: nothing is drawn
-    pad = PAD * fig.dpi / 72
+    dry draw per save: most of the report's time, docs/benchmarks.md). An equal-aspect axes
+    (a path to scale) is measured again once placed: its limits, and so its tick labels,
+    follow its box. Where the labels leave the axes no room (a legend taller than the
+    figure), the figure is left to constrained layout, as every figure was before."""
+    renderer = RendererAgg(int(fig.bbox.width) + 1, int(fig.bbox.height) + 1, fig.dpi)  # measures text, draws nothing
     columns: dict[int, list] = {}
     for ax in fig.axes:
         columns.setdefault(ax.get_subplotspec().get_topmost_subplotspec().colspan.start, []).append(ax)
-    ratios = fig.axes[0].get_subplotspec().get_topmost_subplotspec().get_gridspec().get_width_ratios()
     stacks = [sorted(columns[c], key=lambda ax: ax.get_subplotspec().rowspan.start) for c in sorted(columns)]
-    margins = {}  # per axes, how far its decorations reach beyond its box: left, right, below, above (pixels)
-    for ax in fig.axes:
-        tight, box = ax.get_tightbbox(renderer, for_layout_only=True), ax.get_window_extent(renderer)
-        margins[ax] = (max(0.0, box.x0 - tight.x0), max(0.0, tight.x1 - box.x1), max(0.0, box.y0 - tight.y0),
-                       max(0.0, tight.y1 - box.y1))
-    top = height - pad - (height - title.get_window_extent(renderer).y0 + pad if title else 0.0) \
-        - max(margins[stack[0]][3] for stack in stacks)
-    bottom = pad + (legend.get_window_extent(renderer).y1 + pad if legend else 0.0) \
-        + max(margins[stack[-1]][2] for stack in stacks)
+    ends = (fig.bbox.height - title.get_window_extent(renderer).y0 if title else 0.0,
+            legend.get_window_extent(renderer).y1 if legend else 0.0)  # what the title and the legend take
+    margins = {ax: _margins(ax, renderer) for ax in fig.axes}
+    if not _place(fig, stacks, margins, ends):
+        fig.set_layout_engine("constrained")
+        return
+    following = [ax for ax in fig.axes if ax.get_aspect() != "auto"]
+    if following:
+        margins |= {ax: _margins(ax, renderer) for ax in following}
+        _place(fig, stacks, margins, ends)
+
+
+def _margins(ax, renderer) -> tuple[float, float, float, float]:
+    """How far the axes' decorations reach beyond its box: left, right, below, above (pixels)."""
+    tight, box = ax.get_tightbbox(renderer, for_layout_only=True), ax.get_window_extent(renderer)
+    return (max(0.0, box.x0 - tight.x0), max(0.0, tight.x1 - box.x1), max(0.0, box.y0 - tight.y0),
+            max(0.0, tight.y1 - box.y1))
+
+
+def _place(fig: Figure, stacks: list[list], margins: dict, ends: tuple[float, float]) -> bool:
+    """Set each axes' position from the ``margins`` of its decorations (``lay_out``); False,
+    placing nothing, where they leave the axes too little room."""
+    width, height = fig.bbox.width, fig.bbox.height
+    pad = PAD * fig.dpi / 72
+    ratios = stacks[0][0].get_subplotspec().get_topmost_subplotspec().get_gridspec().get_width_ratios()
+    top = height - pad - (ends[0] + pad if ends[0] else 0.0) - max(margins[stack[0]][3] for stack in stacks)
+    bottom = pad + (ends[1] + pad if ends[1] else 0.0) + max(margins[stack[-1]][2] for stack in stacks)
     left = [max(margins[ax][0] for ax in stack) for stack in stacks]
     right = [max(margins[ax][1] for ax in stack) for stack in stacks]
     gaps = [right[i] + left[i + 1] + pad for i in range(len(stacks) - 1)]
@@ -239,15 +256,15 @@ def lay_out(fig: Figure, title=None, legend=None) -> None:
     rows = [[margins[upper][2] + margins[lower][3] + pad for upper, lower in zip(stack, stack[1:])] for stack in stacks]
     heights = [(top - bottom - sum(gap)) / len(stack) for stack, gap in zip(stacks, rows)]
     if room < 0.2 * width or min(heights) < 0.1 * height:
-        fig.set_layout_engine("constrained")
-        return
+        return False
     x = left[0] + pad
-    for stack, share, gap, tall, i in zip(stacks, shares, rows, heights, range(len(stacks))):
+    for i, (stack, share, gap, tall) in enumerate(zip(stacks, shares, rows, heights)):
         y = top
         for j, ax in enumerate(stack):
             ax.set_position([x / width, (y - tall) / height, room * share / width, tall / height])
             y -= tall + (gap[j] if j < len(gap) else 0.0)
         x += room * share + (gaps[i] if i < len(gaps) else 0.0)
+    return True
 
 
 class _PlainLogFormatter(LogFormatterSciNotation):
