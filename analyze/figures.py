@@ -234,10 +234,68 @@ def lay_out(fig: Figure, title=None, legend=None) -> None:
 
 
 def _margins(ax, renderer) -> tuple[float, float, float, float]:
-    """How far the axes' decorations reach beyond its box: left, right, below, above (pixels)."""
-    tight, box = ax.get_tightbbox(renderer, for_layout_only=True), ax.get_window_extent(renderer)
-    return (max(0.0, box.x0 - tight.x0), max(0.0, tight.x1 - box.x1), max(0.0, box.y0 - tight.y0),
-            max(0.0, tight.y1 - box.y1))
+    """How far the axes' decorations reach beyond its box: left, right, below, above (pixels),
+    as matplotlib's ``get_tightbbox(for_layout_only=True)`` finds them (tick labels, axis
+    labels, offset texts, titles), but worked out from the text the locators and formatters
+    give and its extents: matplotlib makes, places and measures every tick to find them,
+    which took as long as drawing the figure."""
+    dpi = ax.get_figure(root=True).dpi
+    ax.apply_aspect()  # an equal-aspect axes' limits, at its box
+    box = ax.get_window_extent(renderer)
+    xs, ys = _tick_label_boxes(ax.xaxis, box, renderer, dpi), _tick_label_boxes(ax.yaxis, box, renderer, dpi)
+
+    def extent(text) -> tuple[float, float]:
+        if not (text.get_visible() and text.get_text()):
+            return 0.0, 0.0
+        found = text.get_window_extent(renderer)
+        return found.width, found.height
+
+    left = max([box.x0 - b[0] for b in ys], default=0.0)
+    if extent(ax.yaxis.label)[0]:
+        left += ax.yaxis.labelpad * dpi / 72 + extent(ax.yaxis.label)[0]
+    left = max([left] + [box.x0 - b[0] for b in xs])  # the first x label's overhang
+    right = max([0.0] + [b[2] - box.x1 for b in xs])
+    below = max([box.y0 - b[1] for b in xs], default=0.0)
+    label, offset = extent(ax.xaxis.label)[1], extent(ax.xaxis.offsetText)[1]
+    below += max(ax.xaxis.labelpad * dpi / 72 + label if label else 0.0, OFFSET_PAD * dpi / 72 + offset if offset else 0.0)
+    below = max([below] + [box.y0 - b[1] for b in ys])
+    offset = extent(ax.yaxis.offsetText)[1]
+    above = max([0.0] + [b[3] - box.y1 for b in ys] + [OFFSET_PAD * dpi / 72 + offset if offset else 0.0])
+    for title in (ax.title, ax._left_title, ax._right_title):
+        if extent(title)[1]:  # above the offset text, if any, as matplotlib moves it
+            above = max(above, (OFFSET_PAD * dpi / 72 + offset if offset else 0.0)
+                        + ax.titleOffsetTrans.get_matrix()[1, 2] + extent(title)[1])
+    return max(0.0, left), right, max(0.0, below), above
+
+
+OFFSET_PAD = 3  # points: matplotlib's Axis.OFFSETTEXTPAD
+
+
+def _tick_label_boxes(axis, box, renderer, dpi: float) -> list[tuple[float, float, float, float]]:
+    """(x0, y0, x1, y1) in pixels of each tick label the axis draws, major and minor, where a
+    draw puts it: its locators' ticks in view (``_InView``), its formatters' text, each label
+    ``pad`` beyond the spine (below an x axis, centred on its tick; left of a y axis)."""
+    found = []
+    along_x = axis.axis_name == "x"
+    transform = axis.axes.get_xaxis_transform() if along_x else axis.axes.get_yaxis_transform()
+    for locations, formatter, ticks in ((axis.get_majorticklocs(), axis.major.formatter, axis.get_major_ticks(1)),
+                                        (axis.get_minorticklocs(), axis.minor.formatter, axis.get_minor_ticks(1))):
+        locations = np.asarray(locations, dtype=float)
+        if not locations.size or not ticks[0].label1.get_visible():
+            continue
+        labels = formatter.format_ticks(locations)
+        font = ticks[0].label1.get_fontproperties()
+        pad = (ticks[0].get_tick_padding() + ticks[0].get_pad()) * dpi / 72
+        _, line, low = renderer.get_text_width_height_descent("lp", font, ismath=False)  # a line's least height
+        zeros = np.zeros_like(locations)
+        at = transform.transform(np.column_stack([locations, zeros] if along_x else [zeros, locations]))
+        for (x, y), text in zip(at, labels):
+            if text:
+                width, height, descent = renderer.get_text_width_height_descent(text, font, ismath=False)
+                height, descent = max(height, line), max(descent, low)
+                found.append((x - width / 2, box.y0 - pad - height, x + width / 2, box.y0 - pad) if along_x else
+                             (box.x0 - pad - width, y - height / 2 - descent, box.x0 - pad, y + height / 2 + descent))
+    return found
 
 
 def _place(fig: Figure, stacks: list[list], margins: dict, ends: tuple[float, float]) -> bool:
@@ -296,10 +354,13 @@ class _InView(Locator):
         return self.tick_values(*self.axis.get_view_interval())
 
     def tick_values(self, vmin, vmax):
-        locations = np.asarray(self.locator.tick_values(vmin, vmax))
-        low, high = sorted((vmin, vmax))
+        locations = np.asarray(self.locator.tick_values(vmin, vmax), dtype=float)
+        scale = self.axis.get_transform() if self.axis is not None else None  # on a log axis: decades
+        place = (lambda v: np.asarray(v, dtype=float)) if scale is None else scale.transform
+        with np.errstate(all="ignore"):
+            at, (low, high) = place(locations), sorted(place(np.array([vmin, vmax], dtype=float)))
         slack = 1e-9 * (high - low)  # a tick at the edge of the view is kept, as matplotlib keeps it
-        return locations[(locations >= low - slack) & (locations <= high + slack)]
+        return locations[(at >= low - slack) & (at <= high + slack)]
 
     def view_limits(self, vmin, vmax):
         return self.locator.view_limits(vmin, vmax)
