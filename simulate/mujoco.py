@@ -29,6 +29,7 @@ integration state per sample and recompute each row with ``mj_forward`` when wri
 from __future__ import annotations
 
 import functools
+import inspect
 import itertools
 import keyword
 import math
@@ -491,8 +492,10 @@ class MujocoRecorder(ClosesOnExit):
         # there) until BLOCKS_IN_FLIGHT more are, so it is filled again only after that
         self._blocks = [np.zeros((rows, self._memory.width)) for _ in range(BLOCKS_IN_FLIGHT + 1)]
         self._efcs = [np.zeros((rows, self._rows)) for _ in self._blocks]
-        self._row_lists = [list(block) for block in self._blocks]  # the rows as views, made once: sample() picks one
-        self._efc_lists = [list(efc) for efc in self._efcs]
+        # the rows as views, made once a block is first filled by sample() (step() needs none)
+        self._row_lists: list = [None] * len(self._blocks)
+        self._efc_lists: list = [None] * len(self._blocks)
+        self._stepping = False  # step() fills the blocks: the cursor counts rows, it holds no views
         self._efc_next = [None]
         self._use_block(0)
         self._spec = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -520,8 +523,9 @@ class MujocoRecorder(ClosesOnExit):
         frame and the look-ups being most of a closure's cost at a few microseconds a step
         (docs/mujoco.md). Otherwise a closure, positional arguments only."""
         take, index, following, full = self._memory.memory.take, self._memory.index, self._next, self._full
+        self._cursor_source = self._cursors()  # started by the first sample()
         if self._fast and not (self._rows and not self._memory.efc_in_row):
-            rows = itertools.chain.from_iterable(self._cursors())
+            rows = itertools.chain.from_iterable(self._cursor_source)
             return functools.partial(next, map(take, itertools.repeat(index), itertools.repeat(None), rows,
                                                itertools.repeat("clip")))
         if not self._fast:
@@ -546,6 +550,37 @@ class MujocoRecorder(ClosesOnExit):
                 efc[0]()[:len(forces)] = forces  # fewer while fewer equalities are on: recomputed when written
         return sample
 
+    def step(self, count: int) -> bool:
+        """``count`` ``mj_step`` calls, each sampled, in compiled code (``kernels.mujoco_steps``:
+        no Python per step): what ``count`` rounds of ``mj_step`` and ``sample()`` record. False
+        (nothing done) where it cannot: no numba or MuJoCo library found, a recorder that is
+        not sampling every step, constraint rows that move, a recorder already sampled by
+        ``sample()`` (whose rows run on a cursor of their own)."""
+        address = compiled_step_address()
+        if address is None or not self._fast or (self._rows and not self._memory.efc_in_row) \
+                or inspect.getgeneratorstate(self._cursor_source) != inspect.GEN_CREATED:
+            return False
+        from simulate.kernels.mujoco_steps import steps
+
+        if not self._stepping:  # from now on the rows are counted, not taken one by one
+            self._stepping = True
+            self._restart(self._n)
+            self.sample = self._refuse_sample
+        memory, model, data = self._memory, self.model._address, self.data._address
+        while count > 0:
+            start = self._n
+            k = min(count, BLOCK_ROWS - start)
+            steps(address, model, data, k, memory.memory, memory.index, self._block, start)
+            self._restart(start + k)
+            count -= k
+            if start + k == BLOCK_ROWS:
+                self._full()
+        return True
+
+    @staticmethod
+    def _refuse_sample() -> None:
+        raise UsageError("MujocoRecorder: sample() after step(): a recorder takes its samples from one or the other")
+
     def _cursors(self):
         """The block's free rows, then (once they are taken) the next block's, for ever: each
         time a block is full it is written (``_full``), which restarts ``_cursor``."""
@@ -555,9 +590,15 @@ class MujocoRecorder(ClosesOnExit):
 
     def _restart(self, start: int) -> None:
         """The cursor from row ``start`` to the block's last row."""
-        self._cursor = iter((self._row if self._fast else self._state_rows)[start:BLOCK_ROWS])
+        if self._stepping:
+            self._cursor = iter(range(start, BLOCK_ROWS))
+            return
+        k = self._block_index
+        if self._row_lists[k] is None:
+            self._row_lists[k], self._efc_lists[k] = list(self._blocks[k]), list(self._efcs[k])
+        self._cursor = iter((self._row_lists[k] if self._fast else self._state_rows)[start:BLOCK_ROWS])
         self._next[0] = self._cursor.__next__
-        self._efc_next[0] = iter(self._efc_rows[start:BLOCK_ROWS]).__next__
+        self._efc_next[0] = iter(self._efc_lists[k][start:BLOCK_ROWS]).__next__
 
     @property
     def _n(self) -> int:
@@ -573,7 +614,7 @@ class MujocoRecorder(ClosesOnExit):
     # -- writing -----------------------------------------------------------------------------
 
     def _take_from(self, memory: _Memory, i: int) -> None:
-        memory.memory.take(memory.index, out=self._row[i], mode="clip")  # its derived quantities come later
+        memory.memory.take(memory.index, out=self._block[i], mode="clip")  # its derived quantities come later
         if self._states is not None:
             self.mujoco.mj_getState(self.model, memory.data, self._states[i], self._spec)
 
@@ -586,7 +627,7 @@ class MujocoRecorder(ClosesOnExit):
 
     def _take_scratch(self, i: int) -> None:
         memory = self._scratch_memory
-        memory.memory.take(memory.index, out=self._row[i][:memory.width], mode="clip")
+        memory.memory.take(memory.index, out=self._block[i, :memory.width], mode="clip")
         if self._rows:
             forces = self._scratch.efc_force[:self._rows]
             self._efc[i, :len(forces)] = forces  # fewer while fewer equalities are on: recomputed when written
@@ -622,7 +663,6 @@ class MujocoRecorder(ClosesOnExit):
         """Fill block ``k`` (of ``_blocks``, in turn) from now on: the last one handed on stays as it is."""
         self._block_index = k = k % len(self._blocks)
         self._block, self._efc = self._blocks[k], self._efcs[k]
-        self._row, self._efc_rows = self._row_lists[k], self._efc_lists[k]
 
     def _write(self, states: slice, derived: slice, scratch_last: bool) -> int:
         """Rows ``states`` with the derived quantities of rows ``derived``; stops at a failure."""
@@ -801,10 +841,12 @@ class MujocoRecorder(ClosesOnExit):
             raise RuntimeError("MuJoCo moved its constraint rows during the run; record with every_step=False")
 
 
-def record_steps(model, path, duration: float, *, overwrite: bool = False, scene: bool = False) -> MujocoRecorder:
+def record_steps(model, path, duration: float, *, overwrite: bool = False, scene: bool = False,
+                 compiled: bool = True) -> MujocoRecorder:
     """Record ``duration`` seconds of ``model`` from its default state (``mj_resetData``), every
     ``mj_step`` a sample (``scene``: the Foxglove scene channel too); the closed recorder (its
-    ``status``, ``reason``, ``path``, ``samples``)."""
+    ``status``, ``reason``, ``path``, ``samples``). The steps are taken in compiled code where
+    the recorder can (``MujocoRecorder.step``; ``compiled=False``: always a Python loop)."""
     mujoco = import_mujoco()
     steps = round(duration / model.opt.timestep)
     data = mujoco.MjData(model)
@@ -812,12 +854,61 @@ def record_steps(model, path, duration: float, *, overwrite: bool = False, scene
     mujoco.set_mju_user_warning(lambda text: None)  # a warning is the reason of a failed run, said by the caller
     with MujocoRecorder(model, data, path, overwrite=overwrite, scene=scene) as recorder:
         done = 0
-        while done < steps and recorder.status == "ok":
-            for _ in range(min(BLOCK_ROWS, steps - done)):  # a diverged run is seen at the block's end
-                step(model, data)
-                recorder.sample()
-            done += BLOCK_ROWS
+        while done < steps and recorder.status == "ok":  # a diverged run is seen at a block's end
+            count = min(BLOCK_ROWS, steps - done)
+            if not (compiled and recorder.step(count)):
+                for _ in range(count):
+                    step(model, data)
+                    recorder.sample()
+            done += count
     return recorder
+
+
+def compiled_step_address() -> int | None:
+    """The address of ``mj_step`` in the library the ``mujoco`` package loaded, for
+    ``kernels.mujoco_steps``; None where numba or that library is not found, or where one
+    step through it is not ``mujoco.mj_step``'s to the bit (checked once per process)."""
+    if "address" not in _COMPILED:
+        _COMPILED["address"] = _find_step_address()
+    return _COMPILED["address"]
+
+
+_COMPILED: dict = {}
+
+
+def _find_step_address() -> int | None:
+    import ctypes
+    import glob
+    import os
+
+    from simulate.backends import installed
+
+    mujoco = import_mujoco()
+    if not installed("numba"):
+        return None
+    folder = os.path.dirname(mujoco.__file__)
+    found = [p for pattern in ("libmujoco.so*", "libmujoco*.dylib", "mujoco.dll")
+             for p in sorted(glob.glob(os.path.join(folder, pattern)))]
+    if not found:
+        return None
+    try:  # (loaded already by the package's extension: this is the same library, not a second copy)
+        address = ctypes.cast(ctypes.CDLL(found[0]).mj_step, ctypes.c_void_p).value
+        from simulate.kernels.mujoco_steps import steps
+    except (OSError, AttributeError, ImportError):
+        return None
+    model = mujoco.MjModel.from_xml_string(_PROBE)
+    ours, theirs = mujoco.MjData(model), mujoco.MjData(model)
+    theirs.qvel[:] = ours.qvel[:] = (0.3, -0.2, 0.7, 0.1, 0.5, -0.4)
+    memory = np.zeros(1)
+    memory.flags.writeable = False  # as the recorder's view of mjData is (one compiled signature)
+    steps(address, model._address, ours._address, 3, memory, np.zeros(1, dtype=np.intp), np.zeros((3, 1)), 0)
+    mujoco.mj_step(model, theirs, nstep=3)
+    same = all(np.array_equal(getattr(ours, name), getattr(theirs, name)) for name in ("qpos", "qvel", "qacc", "time"))
+    return address if same else None
+
+
+# one step of this (a free body, spinning and falling) through the compiled call must be mujoco.mj_step's
+_PROBE = "<mujoco><worldbody><body><freejoint/><geom size='0.1 0.2 0.3' type='box'/></body></worldbody></mujoco>"
 
 
 def command(args) -> int:

@@ -402,3 +402,39 @@ def test_a_flex_equality_records_each_edges_violation_as_mujoco_does(tmp_path):
     recomputed = analyze.recomputed_residuals(run)
     for name in names:
         np.testing.assert_array_equal(recomputed[name].to_numpy(), run.data[name].to_numpy(), err_msg=name)
+
+
+def test_the_compiled_loop_records_what_mj_step_and_sample_in_a_python_loop_record(tmp_path):
+    """``simulate mujoco``'s loop (``MujocoRecorder.step``: ``mj_step`` called from compiled code,
+    the samples copied there) against the loop a user writes, bit for bit, over more than one
+    block, on the four-bar (its equality rows read in place) and a spinning free body."""
+    from simulate.mujoco import BLOCK_ROWS, compiled_step_address, record_steps
+
+    assert compiled_step_address() is not None  # numba is installed by the test command
+    for model in (load_model(FOUR_BAR), load_model(write(tmp_path, BOX, "box.xml"))):
+        steps = BLOCK_ROWS + 123
+        ours = record_steps(model, tmp_path / "compiled.mcap", steps * model.opt.timestep, overwrite=True)
+        theirs = record_steps(model, tmp_path / "python.mcap", steps * model.opt.timestep, overwrite=True,
+                              compiled=False)
+        assert ours.status == theirs.status == "ok" and ours.samples == theirs.samples == steps + 1
+        compiled, python = analyze.load(ours.path), analyze.load(theirs.path)
+        assert list(compiled.data.columns) == list(python.data.columns)
+        np.testing.assert_array_equal(compiled.data.to_numpy(), python.data.to_numpy())
+        assert compiled.data["t"].iloc[-1] == pytest.approx(steps * model.opt.timestep)
+
+
+def test_step_and_sample_take_a_recorders_samples_one_way_or_the_other(tmp_path):
+    model = load_model(FOUR_BAR)
+    data = mujoco.MjData(model)
+    with MujocoRecorder(model, data, tmp_path / "a.mcap") as rec:
+        mujoco.mj_step(model, data)
+        rec.sample()
+        assert rec.step(3) is False  # nothing done: the loop goes on with sample()
+        mujoco.mj_step(model, data)
+        rec.sample()
+    assert rec.samples == 3 and data.time == pytest.approx(2 * model.opt.timestep)
+    with MujocoRecorder(model, data, tmp_path / "b.mcap") as rec:
+        assert rec.step(3)
+        with pytest.raises(UsageError, match=r"sample\(\) after step\(\)"):
+            rec.sample()
+    assert rec.samples == 4 and data.time == pytest.approx(5 * model.opt.timestep)

@@ -10,6 +10,7 @@ import sys
 import venv
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -101,3 +102,21 @@ def test_the_readme_first_command_after_a_plain_install(tmp_path):
         assert "CyRK" in have.stdout
         recording = work / "recordings/study/pendulum_acceleration_RK45_rtol1e-06.mcap"
         assert backend_of(recording) == "cyrk"
+
+
+def test_without_numba_simulate_mujoco_records_in_a_python_loop(tmp_path):
+    """``simulate mujoco`` takes its steps in compiled code where numba is installed; without it,
+    the same recording from a Python loop, no traceback."""
+    pytest.importorskip("mujoco")
+    sys.path.insert(0, str(ROOT / "tests"))
+    from plain_mcap import read_with_plain_mcap
+
+    model = str(ROOT / "examples" / "four-bar.xml")
+    done = hidden("simulate", "mujoco", model, "--duration", "0.05", "--out", "python.mcap", cwd=tmp_path)
+    assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
+    done = subprocess.run([sys.executable, "-m", "simulate.cli", "mujoco", model, "--duration", "0.05", "--out",
+                           "compiled.mcap"], cwd=tmp_path, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    python, compiled = (read_with_plain_mcap(tmp_path / name) for name in ("python.mcap", "compiled.mcap"))
+    assert python[2] == compiled[2] and python[3].shape == compiled[3].shape == (51, len(python[2]))
+    np.testing.assert_array_equal(python[3], compiled[3])
