@@ -556,6 +556,8 @@ class MujocoRecorder(ClosesOnExit):
         (nothing done) where it cannot: no numba or MuJoCo library found, a recorder that is
         not sampling every step, constraint rows that move, a recorder already sampled by
         ``sample()`` (whose rows run on a cursor of their own)."""
+        if isinstance(count, bool) or not isinstance(count, int) or count < 0:
+            raise UsageError(f"MujocoRecorder.step({count!r}): the number of steps must be a whole number >= 0")
         address = compiled_step_address()
         if address is None or not self._fast or (self._rows and not self._memory.efc_in_row) \
                 or inspect.getgeneratorstate(self._cursor_source) != inspect.GEN_CREATED:
@@ -866,8 +868,9 @@ def record_steps(model, path, duration: float, *, overwrite: bool = False, scene
 
 def compiled_step_address() -> int | None:
     """The address of ``mj_step`` in the library the ``mujoco`` package loaded, for
-    ``kernels.mujoco_steps``; None where numba or that library is not found, or where one
-    step through it is not ``mujoco.mj_step``'s to the bit (checked once per process)."""
+    ``kernels.mujoco_steps`` (which takes the structs' ``_address``, the bindings' own, tested in
+    their ``bindings_test``); None where numba or that library is not found, or where three
+    steps through it are not ``mujoco.mj_step``'s to the bit (checked once per process)."""
     if "address" not in _COMPILED:
         _COMPILED["address"] = _find_step_address()
     return _COMPILED["address"]

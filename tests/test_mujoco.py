@@ -438,3 +438,7 @@ def test_step_and_sample_take_a_recorders_samples_one_way_or_the_other(tmp_path)
         with pytest.raises(UsageError, match=r"sample\(\) after step\(\)"):
             rec.sample()
     assert rec.samples == 4 and data.time == pytest.approx(5 * model.opt.timestep)
+    with MujocoRecorder(model, data, tmp_path / "c.mcap") as rec:
+        for bad in (2.5, -1, True):
+            with pytest.raises(UsageError, match=r"step\(.*\): the number of steps must be a whole number"):
+                rec.step(bad)
