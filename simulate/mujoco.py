@@ -749,8 +749,8 @@ class MujocoRecorder(ClosesOnExit):
         h = self.model.opt.timestep
         seg = self._memory.segments
         qacc, warmstart = then[:, seg["qacc"]], then[:, seg["qacc_warmstart"]]
-        if (next_t == T + h).all() and qacc.shape[1] and np.array_equal(  # (each row's qacc as one value of its bytes)
-                qacc.view(f"V{8 * qacc.shape[1]}")[:, 0], warmstart.view(f"V{8 * qacc.shape[1]}")[:, 0]):
+        if (next_t == T + h).all() and qacc.shape[1] and np.array_equal(  # (bit for bit, as integers: NaN too)
+                qacc.view(np.int64), warmstart.view(np.int64)):
             return  # every row paired (the usual block): one pass each, no per-row result
         paired = (next_t == T + h) & (qacc == warmstart).all(axis=1)
         if scratch_last:
