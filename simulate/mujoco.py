@@ -20,7 +20,9 @@ Cost: after an Euler, implicit or implicitfast ``mj_step``, MuJoCo's derived qua
 (positions, constraint forces, energy, ``qacc``) are those of the state *before* the step,
 so ``sample()`` is one ``numpy.take`` of every recorded quantity's place in ``MjData``'s memory
 (the state, the kinematics, the time/energy/warning counters, the equality rows' forces) and
-each row's derived quantities are taken from the next sample: no MuJoCo call per step. RK4 leaves its last stage's quantities, and a loop
+each row's derived quantities are taken from the next sample: no MuJoCo call per step
+(``MujocoRecorder.step``, which ``simulate mujoco`` uses, also leaves out the Python call:
+``mj_step`` and the copy run in compiled code). RK4 leaves its last stage's quantities, and a loop
 that does not sample after every single step cannot be paired that way: those record the
 integration state per sample and recompute each row with ``mj_forward`` when written
 (exact, several times dearer).
