@@ -26,8 +26,9 @@ from dataclasses import dataclass
 import numpy as np
 import zlib
 
+from matplotlib.backends.backend_agg import RendererAgg
 from matplotlib.figure import Figure
-from matplotlib.ticker import FuncFormatter, LogLocator, NullFormatter, NullLocator
+from matplotlib.ticker import FuncFormatter, Locator, LogFormatterSciNotation, LogLocator, NullFormatter, NullLocator
 
 from analyze.drift import PLOT_POINTS, Curve, Drift
 from analyze.recordings import Recording
@@ -75,13 +76,14 @@ def view(recording: Recording, drift: Drift, label: str | None = None) -> RunVie
     rows = slice(None, None, every)
     geometry = description.geometry
     columns = ("t", *description.coordinates)
+    columns_of = recording.column_arrays()
     return RunView(label=label or variant(recording), variant=variant(recording),
                    rtol=recording.metadata.get("rtol", ""),
-                   t_end=float(recording.data["t"].iloc[-1]) if len(recording.data) else 0.0,
+                   t_end=float(columns_of["t"][-1]) if len(recording.data) else 0.0,
                    residuals=drift.curves,
                    references={name: (drift.references[name]["field"], curve)
                                for name, curve in drift.reference_curves.items()},
-                   coordinates={c: _finite(recording.data[c].to_numpy()[rows]) for c in columns},
+                   coordinates={c: _finite(columns_of[c][rows]) for c in columns},
                    # a spatial model's path as seen from above (x, y; z is up)
                    paths={point: tuple(_finite(evaluate(recording, xy, rows)) for xy in geometry.points[point][:2])
                           for point in geometry.trails},
@@ -168,31 +170,225 @@ class _Styles:
         return {"color": colour, "linestyle": style}
 
 
-def _legend_below(fig: Figure, axes) -> None:
+def _legend_below(fig: Figure, axes):
     """One legend for the figure, below its axes, so that it covers no curve."""
     handles: dict[str, object] = {}
     for ax in axes:
         for handle, label in zip(*ax.get_legend_handles_labels()):
             handles.setdefault(label, handle)
     if handles:
-        fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)),
-                   fontsize=7, frameon=False)
+        return fig.legend(list(handles.values()), list(handles), loc="outside lower center", ncol=min(4, len(handles)),
+                          fontsize=7, frameon=False)
+    return None
 
 
 def panel(ax, xlabel: str, ylabel: str, title: str) -> None:
     """A panel's axis labels, its title and the major grid, as the report's panels have them."""
     ax.set_xlabel(xlabel)
     ax.set_ylabel(ylabel)
-    ax.set_title(title)
+    # at the top of a log axis (which has no offset text to clear), as matplotlib would put it:
+    # told so, it does not measure the axis' ticks again on each draw to find that out
+    ax.set_title(title, y=1.0 if ax.get_yscale() == "log" else None)
     ax.grid(True, which="major", alpha=0.3)
 
 
 def finish(fig: Figure, axes, title: str) -> Figure:
-    """A figure's last touches: no minor ticks over decades, one legend below, its title."""
+    """A figure's last touches: no minor ticks over decades, log labels as plain text, one
+    legend below, its title; then its layout (``lay_out``)."""
     _no_minor_ticks_over_decades(axes)
-    _legend_below(fig, axes)
-    fig.suptitle(title)
+    _plain_log_labels(axes)
+    _ticks_in_view(axes)
+    legend = _legend_below(fig, axes)
+    lay_out(fig, fig.suptitle(title, y=1 - PAD / 72 / fig.get_figheight()), legend)
     return fig
+
+
+PAD = 4  # points between the pieces of a figure: an axes' labels and its neighbour's, the titles, the legend
+
+
+def lay_out(fig: Figure, title=None, legend=None) -> None:
+    """Place the axes of ``fig`` (one row of a top-level grid; a cell holds one axes or a
+    column of them, as ``trajectories`` has) so that no label is clipped or overlaps another,
+    from each axes' decorations (tick labels, axis labels, title) measured once; ``title``
+    (at the top) and ``legend`` (at the bottom) take their height. What matplotlib's
+    constrained layout does, once per figure instead of on each draw of it (two passes and a
+    dry draw per save: most of the report's time, docs/benchmarks.md). An equal-aspect axes
+    (a path to scale) is measured again once placed: its limits, and so its tick labels,
+    follow its box. Where the labels leave the axes no room (a legend taller than the
+    figure), the figure is left to constrained layout, as every figure was before."""
+    renderer = RendererAgg(int(fig.bbox.width) + 1, int(fig.bbox.height) + 1, fig.dpi)  # measures text, draws nothing
+    columns: dict[int, list] = {}
+    for ax in fig.axes:
+        columns.setdefault(ax.get_subplotspec().get_topmost_subplotspec().colspan.start, []).append(ax)
+    stacks = [sorted(columns[c], key=lambda ax: ax.get_subplotspec().rowspan.start) for c in sorted(columns)]
+    ends = (fig.bbox.height - title.get_window_extent(renderer).y0 if title else 0.0,
+            legend.get_window_extent(renderer).y1 if legend else 0.0)  # what the title and the legend take
+    margins = {ax: _margins(ax, renderer) for ax in fig.axes}
+    if not _place(fig, stacks, margins, ends):
+        fig.set_layout_engine("constrained")
+        return
+    following = [ax for ax in fig.axes if ax.get_aspect() != "auto"]
+    if following:
+        margins |= {ax: _margins(ax, renderer) for ax in following}
+        _place(fig, stacks, margins, ends)
+
+
+def _margins(ax, renderer) -> tuple[float, float, float, float]:
+    """How far the axes' decorations reach beyond its box: left, right, below, above (pixels),
+    as matplotlib's ``get_tightbbox(for_layout_only=True)`` finds them (tick labels, axis
+    labels, offset texts, titles), but worked out from the text the locators and formatters
+    give and its extents: matplotlib makes, places and measures every tick to find them,
+    which took as long as drawing the figure."""
+    dpi = ax.get_figure(root=True).dpi
+    ax.apply_aspect()  # an equal-aspect axes' limits, at its box
+    box = ax.get_window_extent(renderer)
+    xs, ys = _tick_label_boxes(ax.xaxis, box, renderer, dpi), _tick_label_boxes(ax.yaxis, box, renderer, dpi)
+
+    def extent(text) -> tuple[float, float]:
+        if not (text.get_visible() and text.get_text()):
+            return 0.0, 0.0
+        found = text.get_window_extent(renderer)
+        return found.width, found.height
+
+    left = max([box.x0 - b[0] for b in ys], default=0.0)
+    if extent(ax.yaxis.label)[0]:
+        left += ax.yaxis.labelpad * dpi / 72 + extent(ax.yaxis.label)[0]
+    left = max([left] + [box.x0 - b[0] for b in xs])  # the first x label's overhang
+    right = max([0.0] + [b[2] - box.x1 for b in xs])
+    below = max([box.y0 - b[1] for b in xs], default=0.0)
+    label, offset = extent(ax.xaxis.label)[1], extent(ax.xaxis.offsetText)[1]
+    below += max(ax.xaxis.labelpad * dpi / 72 + label if label else 0.0, OFFSET_PAD * dpi / 72 + offset if offset else 0.0)
+    below = max([below] + [box.y0 - b[1] for b in ys])
+    offset = extent(ax.yaxis.offsetText)[1]
+    above = max([0.0] + [b[3] - box.y1 for b in ys] + [OFFSET_PAD * dpi / 72 + offset if offset else 0.0])
+    for title in (ax.title, ax._left_title, ax._right_title):
+        if extent(title)[1]:  # above the offset text, if any, as matplotlib moves it
+            above = max(above, (OFFSET_PAD * dpi / 72 + offset if offset else 0.0)
+                        + ax.titleOffsetTrans.get_matrix()[1, 2] + extent(title)[1])
+    return max(0.0, left), right, max(0.0, below), above
+
+
+OFFSET_PAD = 3  # points: matplotlib's Axis.OFFSETTEXTPAD
+
+
+def _tick_label_boxes(axis, box, renderer, dpi: float) -> list[tuple[float, float, float, float]]:
+    """(x0, y0, x1, y1) in pixels of each tick label the axis draws, major and minor, where a
+    draw puts it: its locators' ticks in view (``_InView``), its formatters' text, each label
+    ``pad`` beyond the spine (below an x axis, centred on its tick; left of a y axis)."""
+    found = []
+    along_x = axis.axis_name == "x"
+    transform = axis.axes.get_xaxis_transform() if along_x else axis.axes.get_yaxis_transform()
+    for locations, formatter, ticks in ((axis.get_majorticklocs(), axis.major.formatter, axis.get_major_ticks(1)),
+                                        (axis.get_minorticklocs(), axis.minor.formatter, axis.get_minor_ticks(1))):
+        locations = np.asarray(locations, dtype=float)
+        if not locations.size or not ticks[0].label1.get_visible():
+            continue
+        labels = formatter.format_ticks(locations)
+        font = ticks[0].label1.get_fontproperties()
+        pad = (ticks[0].get_tick_padding() + ticks[0].get_pad()) * dpi / 72
+        _, line, low = renderer.get_text_width_height_descent("lp", font, ismath=False)  # a line's least height
+        zeros = np.zeros_like(locations)
+        at = transform.transform(np.column_stack([locations, zeros] if along_x else [zeros, locations]))
+        for (x, y), text in zip(at, labels):
+            if text:
+                width, height, descent = renderer.get_text_width_height_descent(text, font, ismath=False)
+                height, descent = max(height, line), max(descent, low)
+                found.append((x - width / 2, box.y0 - pad - height, x + width / 2, box.y0 - pad) if along_x else
+                             (box.x0 - pad - width, y - height / 2 - descent, box.x0 - pad, y + height / 2 + descent))
+    return found
+
+
+def _place(fig: Figure, stacks: list[list], margins: dict, ends: tuple[float, float]) -> bool:
+    """Set each axes' position from the ``margins`` of its decorations (``lay_out``); False,
+    placing nothing, where they leave the axes too little room."""
+    width, height = fig.bbox.width, fig.bbox.height
+    pad = PAD * fig.dpi / 72
+    ratios = stacks[0][0].get_subplotspec().get_topmost_subplotspec().get_gridspec().get_width_ratios()
+    top = height - pad - (ends[0] + pad if ends[0] else 0.0) - max(margins[stack[0]][3] for stack in stacks)
+    bottom = pad + (ends[1] + pad if ends[1] else 0.0) + max(margins[stack[-1]][2] for stack in stacks)
+    left = [max(margins[ax][0] for ax in stack) for stack in stacks]
+    right = [max(margins[ax][1] for ax in stack) for stack in stacks]
+    gaps = [right[i] + left[i + 1] + pad for i in range(len(stacks) - 1)]
+    room = width - (left[0] + pad) - (right[-1] + pad) - sum(gaps)
+    shares = [r / sum(ratios) for r in ratios] if ratios else [1 / len(stacks)] * len(stacks)
+    rows = [[margins[upper][2] + margins[lower][3] + pad for upper, lower in zip(stack, stack[1:])] for stack in stacks]
+    heights = [(top - bottom - sum(gap)) / len(stack) for stack, gap in zip(stacks, rows)]
+    if room < 0.2 * width or min(heights) < 0.1 * height:
+        return False
+    x = left[0] + pad
+    for i, (stack, share, gap, tall) in enumerate(zip(stacks, shares, rows, heights)):
+        y = top
+        for j, ax in enumerate(stack):
+            ax.set_position([x / width, (y - tall) / height, room * share / width, tall / height])
+            y -= tall + (gap[j] if j < len(gap) else 0.0)
+        x += room * share + (gaps[i] if i < len(gaps) else 0.0)
+    return True
+
+
+class _PlainLogFormatter(LogFormatterSciNotation):
+    """matplotlib's log labels ('10⁻⁵', '2×10⁻³' where it labels a minor tick) as plain text,
+    not mathtext: parsing the mathtext of each label took a tenth of the report's time."""
+
+    def __call__(self, x, pos=None):
+        label = super().__call__(x, pos)
+        if not label.startswith("$"):
+            return label
+        text = label.strip("$").removeprefix(r"\mathdefault{").removesuffix("}").replace(r"\times", "×")
+        text = re.sub(r"\^\{(-?\d+)\}", lambda m: m.group(1).translate(_SUPERSCRIPTS), text)
+        return text.replace("-", "−")
+
+
+class _InView(Locator):
+    """Another locator's ticks that are in the axis' view: matplotlib makes a tick (two lines
+    and a label) for every location its locator gives, and a log locator gives a decade or two
+    beyond the view on each side (eight minor ticks a decade): a third of the ticks made."""
+
+    def __init__(self, locator: Locator):
+        self.locator = locator
+
+    def set_axis(self, axis) -> None:
+        super().set_axis(axis)
+        self.locator.set_axis(axis)
+
+    def __call__(self):
+        return self.tick_values(*self.axis.get_view_interval())
+
+    def tick_values(self, vmin, vmax):
+        locations = np.asarray(self.locator.tick_values(vmin, vmax), dtype=float)
+        scale = self.axis.get_transform() if self.axis is not None else None  # on a log axis: decades
+        place = (lambda v: np.asarray(v, dtype=float)) if scale is None else scale.transform
+        with np.errstate(all="ignore"):
+            at, (low, high) = place(locations), sorted(place(np.array([vmin, vmax], dtype=float)))
+        slack = 1e-9 * (high - low)  # a tick at the edge of the view is kept, as matplotlib keeps it
+        return locations[(at >= low - slack) & (at <= high + slack)]
+
+    def view_limits(self, vmin, vmax):
+        return self.locator.view_limits(vmin, vmax)
+
+    def nonsingular(self, v0, v1):
+        return self.locator.nonsingular(v0, v1)
+
+
+def _ticks_in_view(axes) -> None:
+    """Every axis' ticks through ``_InView`` (shared axes share their locators: wrapped once)."""
+    for ax in axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            for locator, setter in ((axis.get_major_locator(), axis.set_major_locator),
+                                    (axis.get_minor_locator(), axis.set_minor_locator)):
+                if not isinstance(locator, (_InView, NullLocator)):
+                    setter(_InView(locator))
+
+
+def _plain_log_labels(axes) -> None:
+    """matplotlib's own log tick labels, as ``_PlainLogFormatter`` writes them."""
+    for ax in axes:
+        for axis in (ax.xaxis, ax.yaxis):
+            for formatter, setter in ((axis.get_major_formatter(), axis.set_major_formatter),
+                                      (axis.get_minor_formatter(), axis.set_minor_formatter)):
+                if type(formatter) is LogFormatterSciNotation:
+                    setter(_PlainLogFormatter(base=formatter._base, labelOnlyBase=formatter.labelOnlyBase,
+                                              minor_thresholds=formatter.minor_thresholds,
+                                              linthresh=formatter._linthresh))
 
 
 def _no_minor_ticks_over_decades(axes) -> None:
@@ -315,7 +511,7 @@ def work_precision(entries: list[dict], model: str, label: Callable[[dict], str]
     every = list(dict.fromkeys(name for e in entries if section_of(e) == model for name in e["residuals"]))
     names = _largest(every, lambda name: _largest_value(e["residuals"][name]["max"] for e in entries
                                                         if section_of(e) == model and name in e["residuals"]))
-    fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
+    fig = Figure(figsize=(5 * max(1, len(names)), 4.6))
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(label(e), variant(e)) for e in runs])
     for ax, name in zip(axes, names):
@@ -335,7 +531,7 @@ def residuals_in_time(views: list[RunView], model: str, colors: dict[str, str] |
     """|drift measure|(t) on log-log axes, the runs overlaid (one tolerance)."""
     every = list(dict.fromkeys(name for v in views for name in v.residuals))
     names = _largest(every, lambda name: _largest_value(_peak(v.residuals[name]) for v in views if name in v.residuals))
-    fig = Figure(figsize=(5 * max(1, len(names)), 4.6), layout="constrained")
+    fig = Figure(figsize=(5 * max(1, len(names)), 4.6))
     axes = fig.subplots(1, max(1, len(names)), squeeze=False)[0]
     style = _Styles(colors, [(v.label, v.variant) for v in views])
     for ax, name in zip(axes, names):
@@ -363,7 +559,7 @@ def trajectories(views: list[RunView], model: str, colors: dict[str, str] | None
     compared = list(dict.fromkeys(name for v in views for name in v.references))
     paths = any(v.paths for v in views)
     rows = len(coordinates) + len(compared)
-    fig = Figure(figsize=(12 if paths else 9, max(4.5, 1.6 * rows + 1.2)), layout="constrained")
+    fig = Figure(figsize=(12 if paths else 9, max(4.5, 1.6 * rows + 1.2)))
     grid = fig.add_gridspec(1, 2 if paths else 1, width_ratios=[1, 1.3] if paths else None)
     style = _Styles(colors, [(v.label, v.variant) for v in views])
     sound = _sound(views)  # a run that failed or met a singularity is drawn, clipped, but sets no range
