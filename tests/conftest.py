@@ -81,13 +81,19 @@ def study_recording(tmp_path_factory):
     return path_of
 
 
+def session_folder(tmp_path_factory) -> Path:
+    """The test session's temporary folder, the same for every xdist worker."""
+    shared = tmp_path_factory.getbasetemp()
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        shared = shared.parent  # the session's folder, above each worker's own
+    return shared
+
+
 def made_once(tmp_path_factory, name: str, make) -> Path:
     """``make(folder)`` run once per test session for all the xdist workers (the README's
     command runs the suite on every core): the first worker to need it makes it under a
     lock, the others wait for it and read it. Returns the folder."""
-    shared = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        shared = shared.parent  # the session's folder, above each worker's own
+    shared = session_folder(tmp_path_factory)
     folder, done = shared / name, shared / f"{name}.done"
     with open(shared / f"{name}.lock", "w") as lock:
         fcntl.flock(lock, fcntl.LOCK_EX)
@@ -152,10 +158,7 @@ def compiled_once(tmp_path_factory, which: str) -> None:
     """The kernels of ``simulate study`` (``which="all"``) or of ``simulate study --long``
     (``"long"``) compiled once per test session, shared by the xdist workers (``COMPILE_ONCE``),
     in a process of its own (numba's threads stay out of the pytest worker)."""
-    shared = tmp_path_factory.getbasetemp()
-    if os.environ.get("PYTEST_XDIST_WORKER"):
-        shared = shared.parent  # the session's folder, above each worker's own
-    folder = shared / "compiled-kernels"
+    folder = session_folder(tmp_path_factory) / "compiled-kernels"
     folder.mkdir(exist_ok=True)
     done = subprocess.run([sys.executable, "-c", COMPILE_ONCE, str(folder), which], capture_output=True, text=True,
                           timeout=1800)
