@@ -178,6 +178,54 @@ def test_a_residual_that_is_not_finite_fails_the_run_in_one_line():
     assert outcome.stats["nfev"] > 0
 
 
+def _through_scikit_sundae(monkeypatch):
+    """ida-numba's runs as before backends.sundials_api: its compiled residual called from
+    Python by scikit-sundae's IDA (the fallback where its libraries are not as expected)."""
+    from simulate.backends import sundials_api
+
+    def unavailable():
+        raise sundials_api.Unavailable("hidden by the test")
+    monkeypatch.setattr(sundials_api, "api", unavailable)
+
+
+@pytest.mark.parametrize("model, formulation, rtol, duration", [
+    ("pendulum", "ggl", 1e-9, 5.0), ("vehicle", "velocity", 1e-7, 5.0), ("heavy-top", "ggl", 1e-6, 0.5),
+    ("rolling-disc", "velocity", 1e-8, 0.5)])
+def test_ida_calling_the_compiled_residual_from_c_takes_scikit_sundaes_steps(model, formulation, rtol, duration,
+                                                                              monkeypatch):
+    # the same steps, counts and samples bit for bit, at once (a study's run) and one step a call (progress)
+    run = Run(model=model, formulation=formulation, rtol=rtol, duration=duration, backend="ida-numba")
+    from_c, progress = simulate(run), []
+    stepped = ida_numba.integrate(_Prepared(run).formulation, _Prepared(run).y0, duration, method="IDA", rtol=rtol,
+                                  atol=rtol * 1e-3, on_samples=lambda t, y: None, on_progress=progress.append)
+    with monkeypatch.context() as patch:
+        _through_scikit_sundae(patch)
+        python = simulate(run)
+    assert from_c.status == python.status == stepped.status == "ok"
+    assert from_c.stats == python.stats == stepped.stats and from_c.stats["steps"] > 100
+    assert np.array_equal(from_c.rows, python.rows)
+    assert len(progress) == from_c.stats["steps"] and progress[-1] == duration
+
+
+@pytest.mark.parametrize("at_once", [True, False])
+def test_a_residual_that_is_not_finite_fails_as_through_scikit_sundae(at_once, monkeypatch):
+    model = dataclasses.replace(PENDULUM, name="pendulum-nan-after-0.3", forces=_forces_that_turn_nan, batch=None)
+    p = model.parameter_vector({})
+
+    def run():
+        samples = []
+        outcome = ida_numba.integrate(FORMULATIONS["ggl"](model, p), model.consistent_initial_state(p, {}), 1.0,
+                                      method="IDA", rtol=1e-6, atol=1e-9, on_samples=lambda t, y: samples.append(y),
+                                      on_progress=None if at_once else lambda t: None)
+        return outcome, np.concatenate(samples)
+
+    (from_c, c_samples) = run()
+    _through_scikit_sundae(monkeypatch)
+    (python, python_samples) = run()
+    assert (from_c.status, from_c.reason, from_c.stats) == (python.status, python.reason, python.stats)
+    assert from_c.status == "failed" and np.array_equal(c_samples, python_samples) and len(c_samples) > 10
+
+
 def test_progress_is_reported_and_a_stop_is_honoured_as_on_ida():
     formulation = FORMULATIONS["velocity"](PENDULUM, PENDULUM.parameter_vector({}))
     y0 = PENDULUM.consistent_initial_state(formulation.p, {})

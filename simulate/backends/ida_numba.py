@@ -8,6 +8,11 @@ agree to within the tolerance, not bit for bit (numpy's matrix products there, l
 here). The recorded rows are compiled too: the index-1 reactions that the DAE
 formulations record, computed by the kernel of ``acceleration``'s rows.
 numba is imported on the first run, so choosing another backend costs nothing.
+
+A run that records every step (no ``sample_dt``) goes without scikit-sundae's Python
+interface: IDA calls the compiled residual as a C function (``backends.sundials_api``, set up
+as scikit-sundae sets it up: the same steps, bit for bit), a tenth of the cost per
+step, and the steps stream in blocks.
 """
 
 from __future__ import annotations
@@ -16,8 +21,10 @@ from collections.abc import Callable
 
 import numpy as np
 
-from simulate.backends.base import NumbaVariant
-from simulate.backends.ida import Ida
+from analyze.text import number
+from simulate.backends.base import Integration, NumbaVariant
+from simulate.backends.ida import BLOCK, MAX_STEPS, Ida
+from simulate.errors import NumericalFailure
 from simulate.formulations.base import Formulation
 from simulate.formulations.dae import DaeFormulation
 
@@ -32,11 +39,84 @@ class IdaNumba(NumbaVariant, Ida):
 
         return dae_residual_function(formulation)
 
+    def solve(self, run: Integration) -> None:
+        if run.sample_dt is None:
+            from simulate.backends import sundials_api
+
+            try:
+                sundials_api.api()
+            except sundials_api.Unavailable:
+                pass  # scikit-sundae's libraries are not as expected: its Python interface
+            else:
+                return _every_step(run)
+        return super().solve(run)
+
     def block_rows(self, formulation: Formulation) -> Callable[[np.ndarray, np.ndarray], np.ndarray]:
         """The recorded columns of a block of samples, compiled (``simulate.kernels.templates``)."""
         from simulate.kernels.templates import sample_rows_function
 
         return sample_rows_function(formulation.model, formulation)
+
+
+def _every_step(run: Integration) -> None:
+    """Every internal step of IDA to ``run.duration`` with the compiled residual called from
+    C, handed on in blocks of ``BLOCK``; the samples, counts and failures are those of
+    ``Ida.solve`` (a run at once where it reports no progress, one step a call where it does:
+    a step at which IDA fails is recorded only at once, as scikit-sundae's at-once call keeps it)."""
+    from simulate.backends.sundials_api import IDA_TSTOP_RETURN, Solver, message
+    from simulate.kernels.templates import dae_residual_callback
+
+    formulation, duration = run.formulation, run.duration
+    stats = run.stats = {"nfev": 0}
+    state_size = 2 * formulation.n
+    at_once = run.on_progress is None
+    size = BLOCK if at_once else 1  # samples handed on at a time
+    try:
+        formulation.check_start(0.0, run.y0)
+        Y0, Yp0 = formulation.consistent_start(0.0, run.y0)
+        address, block = dae_residual_callback(formulation)
+        solver = Solver(address, block, Y0, Yp0, run.rtol, formulation.absolute_tolerances(run.atol),
+                        formulation.algebraic_indices, 100_000, duration)
+    except RuntimeError as error:  # from IDA's set-up, as scikit-sundae raises them
+        raise NumericalFailure(f"IDA: {error}") from None
+    Y, steps, flag = solver.y, 0, 0  # Y: IDA's own vector, where each step leaves the state
+    stats["steps"] = 0
+    y = Y[:state_size]
+    times, states, filled = np.empty(size), np.empty((size, state_size)), 0
+    try:
+        run.on_samples(np.array([0.0]), run.y0[None, :])
+        while True:
+            flag = solver.step()
+            stats["nfev"] = int(block[0])
+            t = solver.t.value
+            run.t = t
+            failed = flag < 0
+            if block[1]:  # the residual was not finite: the steps before it stand
+                raise NumericalFailure(f"the residual is not finite at t={number(block[2])}")
+            if not np.isfinite(Y).all():
+                raise NumericalFailure(f"the state is not finite at t={number(t)}")
+            if failed and not at_once:
+                raise NumericalFailure(f"IDA failed at t={number(t)}: {message(flag)}")
+            steps += 1
+            stats["steps"] = steps
+            if steps > MAX_STEPS:
+                raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={number(t)}")
+            times[filled], states[filled] = t, y
+            filled += 1
+            if filled == size:
+                run.on_samples(times, states)
+                times, states, filled = np.empty(size), np.empty((size, state_size)), 0
+            if failed:
+                raise NumericalFailure(f"IDA failed at t={number(t)}: {message(flag)}")
+            if not at_once:  # each step handed on (above: a block of one), then a safe point, as Ida.solve's loop
+                run.progress(t)
+            if flag == IDA_TSTOP_RETURN or t >= duration:
+                break
+        stats["njev"] = solver.jacobian_evaluations()
+    finally:
+        if filled:
+            run.on_samples(times[:filled], states[:filled])
+        solver.free()
 
 
 BACKEND = IdaNumba()

@@ -37,7 +37,7 @@ import numpy as np
 from llvmlite import ir
 from numba import carray, cfunc, njit
 from numba.extending import intrinsic, overload
-from numba.types import CPointer, float64, void
+from numba.types import CPointer, float64, int32, void, voidptr
 
 from simulate.formulations import elimination
 from simulate.formulations.base import Kernels
@@ -54,6 +54,13 @@ _compiled: dict = {}  # one dispatcher per Python function: numba compiles each 
 _kernels: dict = {}  # (model, kernels' name) -> the cfunc, kept alive: CyRK only holds its address
 _row_kernels: dict = {}  # (model, kernels' name) -> the compiled _sample_rows
 _residual_kernels: dict = {}  # (model, formulation) -> the compiled _dae_residual
+_residual_callbacks: dict = {}  # (model, formulation) -> the cfunc of _dae_residual_callback
+# IDA's residual as SUNDIALS calls it: int(sunrealtype t, N_Vector yy, N_Vector yp, N_Vector rr, void* user_data)
+RESIDUAL_SIGNATURE = int32(float64, voidptr, voidptr, voidptr, voidptr)
+# where a serial N_Vector's data pointer is, in bytes into its content (SUNDIALS 7: after
+# sunindextype length and sunbooleantype own_data, both int); backends.sundials_api checks it
+SERIAL_DATA_AT = 8
+RESIDUAL_BLOCK = 3  # the callback's user data: [calls, 1.0 once the residual was not finite, its t], then p
 
 
 def compiled(fn):
@@ -146,6 +153,44 @@ def dae_residual_function(formulation) -> Callable[[float, np.ndarray, np.ndarra
     def residual(t: float, Y: np.ndarray, Yp: np.ndarray, res: np.ndarray) -> bool:
         return kernel(t, Y, Yp, res, p)
     return residual
+
+
+def dae_residual_callback(formulation) -> tuple[int, np.ndarray]:
+    """The address of ``_dae_residual_callback`` compiled for ``formulation`` (a ``ggl`` or
+    ``velocity`` object), a C function SUNDIALS' IDA calls itself, and its user data: a
+    block of ``RESIDUAL_BLOCK`` doubles (residual calls, whether one was not finite and
+    where) followed by the parameters. The residual is ``dae_residual_function``'s kernel."""
+    model = formulation.model
+    key = (model.name, formulation.name)
+    if key not in _residual_callbacks:
+        namespace = model_namespace(model, formulation.kernels) | {
+            "STABILIZED": formulation.kernels.residual == "stabilized"}
+        residual = instantiate(_dae_residual, namespace, model, formulation.name, njit)
+        namespace |= {"RESIDUAL": residual, "SIZE": formulation.size}
+        _residual_callbacks[key] = instantiate(_dae_residual_callback, namespace, model, formulation.name,
+                                               lambda **options: cfunc(RESIDUAL_SIGNATURE, **options))
+    block = np.concatenate((np.zeros(RESIDUAL_BLOCK), np.asarray(formulation.p, dtype=np.float64)))
+    return _residual_callbacks[key].address, block
+
+
+@intrinsic
+def _serial_data(typingctx, vector):
+    """The ``double*`` data of the serial N_Vector ``vector`` (its content's ``data``)."""
+    def codegen(context, builder, signature, args):
+        pointer = ir.IntType(8).as_pointer()
+        content = builder.load(builder.bitcast(args[0], pointer.as_pointer()))  # N_Vector -> content
+        data_at = builder.gep(content, [ir.Constant(ir.IntType(64), SERIAL_DATA_AT)])
+        data_type = context.get_value_type(CPointer(float64))
+        return builder.load(builder.bitcast(data_at, data_type.as_pointer()))
+    return CPointer(float64)(voidptr), codegen
+
+
+@intrinsic
+def _doubles_at(typingctx, address):
+    """The ``void*`` ``address`` as a ``double*``."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(CPointer(float64)))
+    return CPointer(float64)(voidptr), codegen
 
 
 def model_namespace(model: Model, kernels: Kernels, base: dict | None = None) -> dict:
@@ -294,6 +339,20 @@ def _dae_residual(t, Y, Yp, res, p):  # pragma: no cover (runs compiled)
     return finite
 
 
+def _dae_residual_callback(t, yy, yp, rr, data):  # pragma: no cover (runs compiled)
+    """RESIDUAL (``_dae_residual``) as IDA calls it, counting its calls in the user data
+    block; a residual that is not finite is noted there with its t and ends the run (-1:
+    unrecoverable, as scikit-sundae returns when its Python residual raises)."""
+    block = carray(_doubles_at(data), (RESIDUAL_BLOCK + N_P,))  # noqa: F821
+    block[0] += 1.0
+    Y, Yp = carray(_serial_data(yy), (SIZE,)), carray(_serial_data(yp), (SIZE,))  # noqa: F821
+    res = carray(_serial_data(rr), (SIZE,))  # noqa: F821
+    if RESIDUAL(t, Y, Yp, res, block[RESIDUAL_BLOCK:]):  # noqa: F821
+        return 0
+    block[1], block[2] = 1.0, t
+    return -1
+
+
 def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
     """The recorded columns of every sample (``t``, ``Y`` their times and states) into
     ``rows``: t, the state, the reactions from SOLUTION's multipliers, residuals, extras."""
@@ -312,4 +371,5 @@ def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
 
 
 __all__ = ["SIGNATURE", "compiled", "instantiate", "model_namespace", "rhs_address", "kernel_args", "control_block",
-           "solve_in_place", "sample_rows_function", "dae_residual_function"]
+           "solve_in_place", "sample_rows_function", "dae_residual_function",
+           "dae_residual_callback", "RESIDUAL_BLOCK", "SERIAL_DATA_AT"]
