@@ -60,62 +60,56 @@ class IdaNumba(NumbaVariant, Ida):
 
 def _every_step(run: Integration) -> None:
     """Every internal step of IDA to ``run.duration`` with the compiled residual called from
-    C, handed on in blocks of ``BLOCK``; the samples, counts and failures are those of
-    ``Ida.solve`` (a run at once where it reports no progress, one step a call where it does:
-    a step at which IDA fails is recorded only at once, as scikit-sundae's at-once call keeps it)."""
-    from simulate.backends.sundials_api import IDA_TSTOP_RETURN, Solver, message
-    from simulate.kernels.templates import dae_residual_callback
+    C, in a compiled loop, handed on in blocks of ``BLOCK``; the samples, counts and failures
+    are those of ``Ida.solve`` (a run at once where it reports no progress, one step a call
+    where it does: a step at which IDA fails is recorded only at once, as scikit-sundae's
+    at-once call keeps it)."""
+    from simulate.backends.sundials_api import Solver, message
+    from simulate.kernels import templates
 
     formulation, duration = run.formulation, run.duration
     stats = run.stats = {"nfev": 0}
     state_size = 2 * formulation.n
     at_once = run.on_progress is None
-    size = BLOCK if at_once else 1  # samples handed on at a time
     try:
         formulation.check_start(0.0, run.y0)
         Y0, Yp0 = formulation.consistent_start(0.0, run.y0)
-        address, block = dae_residual_callback(formulation)
+        address, block = templates.dae_residual_callback(formulation)
         solver = Solver(address, block, Y0, Yp0, run.rtol, formulation.absolute_tolerances(run.atol),
                         formulation.algebraic_indices, 100_000, duration)
     except RuntimeError as error:  # from IDA's set-up, as scikit-sundae raises them
         raise NumericalFailure(f"IDA: {error}") from None
-    Y, steps, flag = solver.y, 0, 0  # Y: IDA's own vector, where each step leaves the state
     stats["steps"] = 0
-    y = Y[:state_size]
-    times, states, filled = np.empty(size), np.empty((size, state_size)), 0
     try:
         run.on_samples(np.array([0.0]), run.y0[None, :])
         while True:
-            flag = solver.step()
+            # at most one step past MAX_STEPS (the one that fails the run); one a call with progress
+            size = min(BLOCK if at_once else 1, MAX_STEPS + 1 - stats["steps"])
+            times, states = np.empty(size), np.empty((size, state_size))
+            count, flag, why = solver.steps(times, states)
             stats["nfev"] = int(block[0])
-            t = solver.t.value
-            run.t = t
-            failed = flag < 0
-            if block[1]:  # the residual was not finite: the steps before it stand
-                raise NumericalFailure(f"the residual is not finite at t={number(block[2])}")
-            if not np.isfinite(Y).all():
-                raise NumericalFailure(f"the state is not finite at t={number(t)}")
-            if failed and not at_once:
-                raise NumericalFailure(f"IDA failed at t={number(t)}: {message(flag)}")
-            steps += 1
-            stats["steps"] = steps
-            if steps > MAX_STEPS:
+            t = run.t = float(solver.t[0])
+            if why == templates.STEPS_IDA_FAILED and at_once and count < size:  # kept, as at once
+                times[count], states[count] = t, solver.y[:state_size]
+                count += 1
+            stats["steps"] += count
+            if stats["steps"] > MAX_STEPS:
+                run.on_samples(times[:count - 1], states[:count - 1])
                 raise NumericalFailure(f"IDA took more than {MAX_STEPS} steps by t={number(t)}")
-            times[filled], states[filled] = t, y
-            filled += 1
-            if filled == size:
-                run.on_samples(times, states)
-                times, states, filled = np.empty(size), np.empty((size, state_size)), 0
-            if failed:
+            if count:
+                run.on_samples(times[:count], states[:count])
+            if why == templates.STEPS_RESIDUAL_NOT_FINITE:  # the steps before it stand
+                raise NumericalFailure(f"the residual is not finite at t={number(block[2])}")
+            if why == templates.STEPS_STATE_NOT_FINITE:
+                raise NumericalFailure(f"the state is not finite at t={number(t)}")
+            if why == templates.STEPS_IDA_FAILED:
                 raise NumericalFailure(f"IDA failed at t={number(t)}: {message(flag)}")
-            if not at_once:  # each step handed on (above: a block of one), then a safe point, as Ida.solve's loop
+            if not at_once:  # each step handed on, then a safe point, as Ida.solve's loop
                 run.progress(t)
-            if flag == IDA_TSTOP_RETURN or t >= duration:
+            if why == templates.STEPS_DONE:
                 break
         stats["njev"] = solver.jacobian_evaluations()
     finally:
-        if filled:
-            run.on_samples(times[:filled], states[:filled])
         solver.free()
 
 

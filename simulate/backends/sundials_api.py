@@ -20,7 +20,6 @@ from pathlib import Path
 import numpy as np
 
 _POINTER, _INT, _DOUBLE, _LONG = ctypes.c_void_p, ctypes.c_int, ctypes.c_double, ctypes.c_long
-IDA_ONE_STEP, IDA_TSTOP_RETURN = 2, 1
 # scikit-sundae's IDA defaults (sksundae/_cy_ida.pyx), which the ida backend leaves as they are
 _DEFAULTS = {"IDASetMaxNonlinIters": (_INT, 4), "IDASetMaxConvFails": (_INT, 10)}
 _STEP_DEFAULTS = {"IDASetInitStep": 0.0, "IDASetMinStep": 0.0, "IDASetMaxStep": 0.0}
@@ -150,9 +149,9 @@ class Solver:
             self.free()
             raise
         self.tstop = tstop
-        self.t = ctypes.c_double()
-        self._t = ctypes.byref(self.t)
+        self.t = np.zeros(1)  # where IDASolve puts the t it reached
         self.y = np.ctypeslib.as_array(c.N_VGetArrayPointer(self.yy), (size,))  # IDA's own, updated in place
+        self._solve = ctypes.cast(c.IDASolve, ctypes.c_void_p).value
 
     def _vector(self, values: np.ndarray) -> int:
         vector = self.c.N_VNew_Serial(len(values), self.context)
@@ -167,9 +166,14 @@ class Solver:
         if flag < 0:
             raise RuntimeError(f"{name} failed ({flag})")  # as scikit-sundae's set-up raises
 
-    def step(self) -> int:
-        """One internal step towards ``tstop``: IDA's flag; ``self.t`` and ``self.y`` are where it got."""
-        return self.c.IDASolve(self.mem, self.tstop, self._t, self.yy, self.yp, IDA_ONE_STEP)
+    def steps(self, times: np.ndarray, states: np.ndarray) -> tuple[int, int, int]:
+        """Up to ``len(times)`` internal steps towards ``tstop`` in a compiled loop
+        (``simulate.kernels.templates.ida_steps``: its result); ``self.t`` and ``self.y``
+        are where the last one got."""
+        from simulate.kernels.templates import ida_steps
+
+        return ida_steps(self._solve, self.mem.value, self.tstop, self.t.ctypes.data, self.yy, self.yp, self.t,
+                         self.y, self.user_data, times, states)
 
     def jacobian_evaluations(self) -> int:
         count = ctypes.c_long()
@@ -198,4 +202,4 @@ def message(flag: int) -> str:
     return IDAMESSAGES.get(flag, IDAMESSAGES[-99])
 
 
-__all__ = ["IDA_TSTOP_RETURN", "Solver", "Unavailable", "api", "message"]
+__all__ = ["Solver", "Unavailable", "api", "message"]

@@ -37,7 +37,7 @@ import numpy as np
 from llvmlite import ir
 from numba import carray, cfunc, njit
 from numba.extending import intrinsic, overload
-from numba.types import CPointer, float64, int32, void, voidptr
+from numba.types import CPointer, float64, int32, int64, void, voidptr
 
 from simulate.formulations import elimination
 from simulate.formulations.base import Kernels
@@ -191,6 +191,51 @@ def _doubles_at(typingctx, address):
     def codegen(context, builder, signature, args):
         return builder.bitcast(args[0], context.get_value_type(CPointer(float64)))
     return CPointer(float64)(voidptr), codegen
+
+
+# why ida_steps returned
+STEPS_GO_ON, STEPS_DONE, STEPS_IDA_FAILED, STEPS_RESIDUAL_NOT_FINITE, STEPS_STATE_NOT_FINITE = range(5)
+_IDA_ONE_STEP, _IDA_TSTOP_RETURN = 2, 1
+
+
+@intrinsic
+def _ida_solve(typingctx, function, mem, tout, tret, yy, yp):
+    """``IDASolve(mem, tout, tret, yy, yp, IDA_ONE_STEP)`` through its address ``function``
+    (addresses as integers: a function pointer known only at run time keeps the loop cacheable)."""
+    def codegen(context, builder, signature, args):
+        byte, double = ir.IntType(8).as_pointer(), ir.DoubleType()
+        function_type = ir.FunctionType(ir.IntType(32), [byte, double, double.as_pointer(), byte, byte,
+                                                         ir.IntType(32)])
+        solve = builder.inttoptr(args[0], function_type.as_pointer())
+        pointers = [builder.inttoptr(args[i], kind) for i, kind in ((1, byte), (3, double.as_pointer()), (4, byte),
+                                                                    (5, byte))]
+        return builder.call(solve, [pointers[0], args[2], *pointers[1:], ir.Constant(ir.IntType(32), _IDA_ONE_STEP)])
+    return int32(int64, int64, float64, int64, int64, int64), codegen
+
+
+@njit(cache=True)
+def ida_steps(solve, mem, tstop, tret_address, yy, yp, tret, Y, block, times, states):  # pragma: no cover
+    """Up to ``len(times)`` internal steps of IDA (``solve``: IDASolve's address; ``mem``,
+    ``yy``, ``yp``: its memory and vectors; ``Y``: ``yy``'s data; ``tret``: the double at
+    ``tret_address``; ``block``: the residual callback's user data), each step's t and the
+    first ``states.shape[1]`` entries of Y into ``times`` and ``states``, as ``Ida.solve``
+    checks them one by one. Returns (steps recorded, IDA's last flag, why it returned:
+    STEPS_*); a step that failed, or whose Y is not finite, is not recorded."""
+    for i in range(times.shape[0]):
+        flag = _ida_solve(solve, mem, tstop, tret_address, yy, yp)
+        if block[1] != 0.0:
+            return i, flag, STEPS_RESIDUAL_NOT_FINITE
+        for j in range(Y.shape[0]):
+            if not np.isfinite(Y[j]):
+                return i, flag, STEPS_STATE_NOT_FINITE
+        if flag < 0:
+            return i, flag, STEPS_IDA_FAILED
+        times[i] = tret[0]
+        for j in range(states.shape[1]):
+            states[i, j] = Y[j]
+        if flag == _IDA_TSTOP_RETURN or tret[0] >= tstop:
+            return i + 1, flag, STEPS_DONE
+    return times.shape[0], 0, STEPS_GO_ON
 
 
 def model_namespace(model: Model, kernels: Kernels, base: dict | None = None) -> dict:
@@ -372,4 +417,4 @@ def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
 
 __all__ = ["SIGNATURE", "compiled", "instantiate", "model_namespace", "rhs_address", "kernel_args", "control_block",
            "solve_in_place", "sample_rows_function", "dae_residual_function",
-           "dae_residual_callback", "RESIDUAL_BLOCK", "SERIAL_DATA_AT"]
+           "dae_residual_callback", "ida_steps", "RESIDUAL_BLOCK", "SERIAL_DATA_AT"]
