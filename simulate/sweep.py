@@ -364,13 +364,47 @@ def _start_method() -> str:
     return "spawn"
 
 
-def _pool(workers: int) -> ProcessPoolExecutor:
+def _pool(workers: int, runs: list[Run] = ()) -> ProcessPoolExecutor:
+    """The pool of ``workers`` processes. Under forkserver, the server imports driftlab and
+    loads what ``runs`` need (``simulate.sweep_preload``) before it forks the first worker,
+    so that every worker starts with them; a server already running (an earlier sweep of
+    this process) is used as it is."""
     method = _start_method()
     context = multiprocessing.get_context(method)
     if method == "forkserver":
-        context.set_forkserver_preload(["simulate.sweep"])
+        context.set_forkserver_preload(["simulate.sweep", "simulate.sweep_preload"])
+        _start_forkserver(runs)
     return ProcessPoolExecutor(workers, mp_context=context, initializer=_exit_with_the_sweep,
                                initargs=(_sweep_alive(),))
+
+
+def _start_forkserver(runs: list[Run]) -> None:
+    """Start multiprocessing's forkserver (if it is not running) with ``preload_runs(runs)``
+    in its environment, which it reads once, as it starts."""
+    from multiprocessing import forkserver
+
+    from simulate.sweep_preload import ENVIRONMENT
+
+    previous = os.environ.get(ENVIRONMENT)
+    os.environ[ENVIRONMENT] = json.dumps(preload_runs(runs))
+    try:
+        forkserver.ensure_running()
+    finally:
+        if previous is None:
+            del os.environ[ENVIRONMENT]
+        else:
+            os.environ[ENVIRONMENT] = previous
+
+
+def preload_runs(runs: list[Run]) -> list[dict]:
+    """One run of each kind among ``runs``: model, formulation, its options, backend and
+    method, which decide what a run loads (its integrator, its compiled kernels)."""
+    kinds = {}
+    for run in runs:
+        settings = {"model": run.model, "formulation": run.formulation,
+                    "formulation_options": dict(run.formulation_options), "backend": run.backend, "method": run.method}
+        kinds.setdefault(json.dumps(settings, sort_keys=True), settings)
+    return list(kinds.values())
 
 
 _alive_pipe = None  # (read end, write end) of this process's pipe to its workers; see _sweep_alive
@@ -413,7 +447,7 @@ def _run_local(points: list[Point], todo: list[int], workers: int, finish: Calla
     fails with it, so those are charged one loss and rerun one at a time: a second loss
     is then surely the point's own, and it is marked failed."""
     fresh, suspects, lost = deque(todo), deque(), Counter()
-    pool, running = _pool(workers), {}
+    pool, running = _pool(workers, [points[i].run for i in todo]), {}
 
     def start(queue: deque) -> None:
         i = queue[0]  # taken off the queue only once submitted, in case the pool just broke

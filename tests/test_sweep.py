@@ -303,3 +303,30 @@ def test_the_sweep_benchmark_times_the_same_grid_both_ways():
         assert set(row) == {"benchmark", "driftlab", "baseline", "unit", "ratio", "against"}
         assert row["driftlab"] > 0 and row["baseline"] > 0 and row["ratio"] == row["baseline"] / row["driftlab"]
     assert sweep["benchmark"].startswith("sweep of") and f"{ceiling['ratio']:.2f}x" in sweep["against"]
+
+
+def test_one_preload_run_per_kind_of_point():
+    runs = [sweep.Run(model="pendulum", formulation=f, rtol=rtol, backend="scipy") for f in ("acceleration", "ggl")
+            for rtol in (1e-4, 1e-6)] + [sweep.Run(model="vehicle", formulation="velocity-naive",
+                                                   formulation_options={"on_singular": "lstsq"}, rtol=1e-3)]
+    kinds = sweep.preload_runs(runs)
+    assert [(kind["model"], kind["formulation"]) for kind in kinds] == [
+        ("pendulum", "acceleration"), ("pendulum", "ggl"), ("vehicle", "velocity-naive")]
+    assert kinds[2]["formulation_options"] == {"on_singular": "lstsq"} and kinds[0]["backend"] == "scipy"
+    json.dumps(kinds)  # the forkserver reads them from its environment
+
+
+def test_the_forkserver_preload_loads_each_kind_of_run_and_survives_a_bad_one():
+    # what a local sweep's forkserver runs before it forks its workers: the kernels of the
+    # points' runs loaded (a worker forked from it finds them), a run that cannot be done passed over
+    kinds = [{"model": "pendulum", "formulation": "ggl", "formulation_options": {}, "backend": "ida-numba",
+              "method": None},
+             {"model": "no-such-model", "formulation": "ggl", "formulation_options": {}, "backend": None,
+              "method": None}]
+    check = ("import simulate.sweep_preload\n"
+             "from simulate.kernels import templates\n"
+             "print(sorted(templates._residual_callbacks))")
+    done = subprocess.run([sys.executable, "-c", check], capture_output=True, text=True, timeout=120,
+                          env=os.environ | {"DRIFTLAB_SWEEP_PRELOAD": json.dumps(kinds)})
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[('pendulum', 'ggl')]" and done.stderr == ""
