@@ -7,6 +7,7 @@ what the translation does with the rest of what the builder prints (conditionals
 powers, atan2; a construct it does not know), its machine-code cache, and the C API."""
 
 import ctypes
+import json
 import os
 import subprocess
 import sys
@@ -111,6 +112,41 @@ def test_a_second_process_loads_the_machine_code_and_a_damaged_file_is_compiled_
     assert _load_in_a_fresh_process(cache) == "False"
     assert code.stat().st_size == size  # written again, whole
     assert _load_in_a_fresh_process(cache) == "True"
+
+
+def _sources_in_a_fresh_process(cache: str, model_file: str) -> list:
+    """What ``llvm._source`` gives in a fresh process with the cache folder ``cache`` for
+    the vehicle's baumgarte and acceleration on ``model_file``, and how often it translated."""
+    script = textwrap.dedent(f"""\
+        import json
+        from simulate.kernels import llvm
+        from simulate.formulations import FORMULATIONS
+        from simulate.models import MODELS, loader
+        translated = []
+        module = llvm._module
+        llvm._module = lambda *a: translated.append(1) or module(*a)
+        sources = [llvm._source(MODELS["vehicle"], FORMULATIONS["baumgarte"].kernels),
+                   llvm._source(loader.load({model_file!r}), FORMULATIONS["acceleration"].kernels)]
+        print(json.dumps([source if isinstance(source, str) else repr(source) for source in sources]
+                         + [len(translated)]))
+        """)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True,
+                          env=os.environ | {loader.CACHE_ENV: cache})
+    return json.loads(done.stdout)
+
+
+def test_a_second_process_reads_the_ir_and_the_verdicts_from_the_cache_and_a_damaged_file_is_translated_afresh(
+        tmp_path):
+    _declaration(tmp_path, "max-forces", "[-sp.Max(vx, 0), mass * g]")  # untranslatable
+    cache, model_file = str(tmp_path / "cache"), str(tmp_path / "max-forces.py")
+    first, second = (_sources_in_a_fresh_process(cache, model_file) for _ in range(2))
+    assert first[:2] == second[:2] and (first[2], second[2]) == (2, 0)
+    assert first[0].startswith("; ModuleID") and "Untranslatable" in first[1] and "max" in first[1]
+    stored = sorted((tmp_path / "cache" / "kernels").glob("ir-*.ll"))
+    assert len(stored) == 2
+    for path in stored:  # cut short: a text that is not the translation's is never used
+        path.write_bytes(path.read_bytes()[:-10])
+    assert _sources_in_a_fresh_process(cache, model_file) == first[:2] + [2]
 
 
 def test_the_c_api_methods_and_messages_are_cyrks_own():

@@ -19,7 +19,8 @@ model with numba instead.
 
 The IR's machine code is cached under the driftlab cache folder (``models.loader``),
 named by a hash of the IR and the CPU: a new model, a changed one or another machine
-compiles afresh.
+compiles afresh. The IR's text is cached there too, named by a hash of what the
+translation reads, since translating costs more than loading the code.
 """
 
 from __future__ import annotations
@@ -123,14 +124,71 @@ def _kernels_for(model: Model, kernels: Kernels) -> Compiled:
 
 
 def _source(model: Model, kernels: Kernels) -> str | Untranslatable:
-    """The IR of ``kernels`` on ``model`` as text, or the ``Untranslatable`` it met."""
+    """The IR of ``kernels`` on ``model`` as text, or the ``Untranslatable`` it met: from the
+    cache (``_stored_source``), else translated and stored there."""
     key = (model.name, kernels.name)
     if key not in _sources:
-        try:
-            _sources[key] = str(_module(model, kernels))
-        except Untranslatable as error:
-            _sources[key] = error
+        _sources[key] = _stored_source(model, kernels)
     return _sources[key]
+
+
+UNTRANSLATABLE = "; untranslatable: "  # the first line of a cached verdict that the IR cannot be written
+
+
+def _stored_source(model: Model, kernels: Kernels) -> str | Untranslatable:
+    """``_module``'s text through the cache folder: translating costs 20 to 40 ms a kernel, in
+    every process that asks whether a run compiles here (the study's choice of backends) or
+    loads one. A file is named by a hash of all the translation reads (this module, the
+    model's sizes, names and source files, the formulation's kernels, llvmlite's and Python's
+    versions) and holds the SHA-256 of its name's key and text; any other is translated afresh."""
+    from analyze.locked_files import write_atomically
+    from simulate.models.loader import cache_dir, trusted_file
+
+    key = _source_key(model, kernels)
+    if key is None:  # a function without a source file: nothing to key the cache on
+        try:
+            return str(_module(model, kernels))
+        except Untranslatable as error:
+            return error
+    path = cache_dir("kernels") / f"{key}.ll"
+    try:
+        stored = path.read_bytes() if trusted_file(path) else b""
+    except OSError:
+        stored = b""
+    digest, text = stored[:32], stored[32:]
+    if text and hashlib.sha256(key.encode() + text).digest() == digest:
+        source = text.decode()
+        return Untranslatable(source.removeprefix(UNTRANSLATABLE)) if source.startswith(UNTRANSLATABLE) else source
+    try:
+        source = result = str(_module(model, kernels))
+    except Untranslatable as error:
+        source, result = UNTRANSLATABLE + str(error), error
+    try:
+        text = source.encode()
+        write_atomically(path, hashlib.sha256(key.encode() + text).digest() + text)
+    except OSError:
+        pass  # an unwritable cache: translated again next time
+    return result
+
+
+def _source_key(model: Model, kernels: Kernels) -> str | None:
+    import sys
+
+    import llvmlite
+
+    functions = [getattr(model, name) for name in ("phi", "mass_matrix", "forces", "constraint_matrix", "gamma",
+                                                   "physical_reactions", "residual_values", "extra_values")]
+    described = repr((model.name, model.coordinates, model.reactions, [prm.name for prm in model.parameters],
+                      model.fields, model.phi is None, kernels, llvmlite.__version__, sys.version))
+    digest = hashlib.sha256(described.encode())
+    try:
+        files = sorted({inspect.getsourcefile(fn) for fn in functions if fn is not None} | {__file__})
+        for file in files:
+            with open(file, "rb") as source:
+                digest.update(b"\0" + source.read())
+    except (TypeError, OSError):
+        return None
+    return "ir-" + digest.hexdigest()[:32]
 
 
 # ---------------------------------------------------------------- translation of model functions
