@@ -293,10 +293,10 @@ def test_a_failed_run_on_a_grid_records_scipys_grid_up_to_the_failure():
 def test_private_interfaces_refuse_an_untested_version_in_one_line(monkeypatch, package, version, run):
     # the ctypes call into CyRK's C API, and projection's writes into scipy's solvers, rely on
     # internals: another version is refused before anything runs, naming the one installed
-    import importlib.metadata
+    from simulate import backends
 
-    installed = importlib.metadata.version
-    monkeypatch.setattr(importlib.metadata, "version", lambda name: version if name == package else installed(name))
+    installed = backends.installed_version
+    monkeypatch.setattr(backends, "installed_version", lambda name: version if name == package else installed(name))
     with pytest.raises(UsageError) as refused:
         simulate(Run(duration=0.1, **run))
     message = str(refused.value)

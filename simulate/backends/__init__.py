@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Iterator, Mapping
+from functools import cache
 
 import numpy as np
 
@@ -143,13 +144,20 @@ def installed(module: str) -> bool:
     return module_spec(module) is not None
 
 
+@cache
+def installed_version(package: str) -> str:
+    """``package``'s installed version, read once per process: reading a package's metadata
+    scans the installed packages (a millisecond), and a compiled run checks one every run."""
+    import importlib.metadata  # here, not on import: the command line's help does without it
+
+    return importlib.metadata.version(package)
+
+
 def require_tested_version(package: str, tested: tuple[tuple[int, int], tuple[int, int]], needed_for: str) -> None:
     """Raise ``UsageError`` unless ``package``'s installed version is within ``tested``
     (``[low, high)`` as (major, minor)): for the few places that rely on a package's
     internals, which may change in any release."""
-    import importlib.metadata  # here, not on import: the command line's help does without it
-
-    installed = importlib.metadata.version(package)
+    installed = installed_version(package)
     major_minor = tuple(int(part) for part in installed.split(".")[:2])
     (low, high) = tested
     if not low <= major_minor < high:
