@@ -270,8 +270,9 @@ class _Index:
             self.write()
 
     def write(self) -> None:
-        write_atomically(self.path, (json.dumps({"schema": "driftlab.sweep/1", "points": self.entries},
-                                                indent=1) + "\n").encode())
+        # one entry a line, by json's C encoder (an indented dump is Python's: 20 ms for the study's 326 points)
+        points = ",\n".join(json.dumps(entry) for entry in self.entries)
+        write_atomically(self.path, f'{{"schema": "driftlab.sweep/1", "points": [\n{points}\n]}}\n'.encode())
         self.written = time.monotonic()
 
 
