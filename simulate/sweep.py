@@ -47,7 +47,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from analyze.locked_files import write_atomically
+from analyze.locked_files import LockedTemporary, remove_stale_temporaries, write_atomically
 from analyze.output import quiet_numerics, shown
 from analyze.text import REASON_WIDTH, progress_bar, shorten
 from simulate.errors import UsageError
@@ -318,6 +318,7 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
     except OSError as error:
         raise UsageError(f"cannot write in the output folder {str(out)!r}: {error.strerror}") from None
     todo = [i for i, entry in enumerate(index.entries) if not entry["recorded"]]
+    _remove_stale_recordings(out, {points[i].file for i in todo})
     if len(todo) < len(points):
         tqdm.write(f"sweep: resuming in {out}/: {len(points) - len(todo)} of {len(points)} points already recorded "
                    "(skipped)")
@@ -325,7 +326,7 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
         def finish(i: int, result: tuple[dict, bytes], attempts: int = 1) -> None:
             outcome, data = result
             if data:
-                write_atomically(out / points[i].file, data)
+                _write_recording(out / points[i].file, data)
             else:  # no recording (its worker was lost): no stale one from an earlier sweep either
                 (out / points[i].file).unlink(missing_ok=True)
             index.set(i, outcome["status"], outcome["reason"], outcome["stats"], attempts, recorded=bool(data))
@@ -344,6 +345,24 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
         finally:
             index.write()
     return index.entries
+
+
+def _remove_stale_recordings(out: Path, files: set[str]) -> None:
+    """What ``write_atomically`` does before each write, for every recording of the sweep
+    at once: the temporaries of ``files`` that a killed writer left in ``out`` removed
+    (found in one listing of the folder: globbing it once a point cost the study 0.25 s)."""
+    for leftover in os.listdir(out):
+        target = leftover[1:].rsplit(".", 2)[0] if leftover.startswith(".") and leftover.endswith(".tmp") else None
+        if target in files:
+            remove_stale_temporaries(out / target)
+
+
+def _write_recording(path: Path, data: bytes) -> None:
+    """``data`` at ``path``, whole or not at all (``analyze.locked_files``; its stale
+    temporaries were removed when the sweep started, ``_remove_stale_recordings``)."""
+    with LockedTemporary(path) as temporary:
+        temporary.file.write(data)
+        temporary.commit()
 
 
 def _failed(reason: str) -> tuple[dict, bytes]:

@@ -165,6 +165,24 @@ def test_a_sweep_removes_index_temporaries_nobody_holds(tmp_path):
     assert hidden_files(out) == []
 
 
+def test_a_sweep_removes_the_recordings_temporaries_nobody_holds_and_leaves_a_live_writers(tmp_path):
+    # a killed writer's temporaries of a point's recording are removed when the sweep starts;
+    # one whose writer still holds it locked (another process writing that file) is left alone
+    import fcntl
+
+    out = tmp_path / "out"
+    out.mkdir()
+    name = sweep.load(write_config(tmp_path, QUICK))[0].file
+    abandoned, held = out / f".{name}.1-00000000.tmp", out / f".{name}.2-00000000.tmp"
+    abandoned.write_bytes(b"half a recording")
+    held.write_bytes(b"being written")
+    with open(held, "rb") as writer:
+        fcntl.flock(writer, fcntl.LOCK_EX)
+        result = sweep_cli(write_config(tmp_path, QUICK), out, "--workers", "1")
+        assert result.returncode == 0, result.stderr
+        assert hidden_files(out) == [held.name]
+
+
 # -- item 13: an output folder the sweep cannot write ------------------------------------------------
 
 
