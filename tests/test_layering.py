@@ -33,8 +33,7 @@ LAYERS: tuple[tuple[str, ...], ...] = (
     ("simulate.run",),
     ("simulate.log",),
     ("simulate.study", "simulate.long_study", "simulate.sweep", "simulate.sweep_preload", "simulate.mujoco",
-     "simulate.side_by_side",
-     "simulate.live"),
+     "simulate.side_by_side", "simulate.live"),
     ("simulate", "simulate.__main__", "simulate.cli"),  # the package's lazy front door, and the command
 )
 
