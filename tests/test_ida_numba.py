@@ -208,14 +208,18 @@ def test_ida_calling_the_compiled_residual_from_c_takes_scikit_sundaes_steps(mod
 
 
 @pytest.mark.parametrize("at_once", [True, False])
-def test_a_residual_that_is_not_finite_fails_as_through_scikit_sundae(at_once, monkeypatch):
-    model = dataclasses.replace(PENDULUM, name="pendulum-nan-after-0.3", forces=_forces_that_turn_nan, batch=None)
+@pytest.mark.parametrize("failure", ["residual", "ida"])
+def test_a_failure_ends_the_run_as_through_scikit_sundae(failure, at_once, monkeypatch):
+    # a residual that turns NaN at t = 0.3, or IDA's own failure (a tolerance it cannot meet)
+    model = PENDULUM if failure == "ida" else dataclasses.replace(
+        PENDULUM, name="pendulum-nan-after-0.3", forces=_forces_that_turn_nan, batch=None)
     p = model.parameter_vector({})
+    rtol, atol = (1e-17, 1e-25) if failure == "ida" else (1e-6, 1e-9)
 
     def run():
         samples = []
         outcome = ida_numba.integrate(FORMULATIONS["ggl"](model, p), model.consistent_initial_state(p, {}), 1.0,
-                                      method="IDA", rtol=1e-6, atol=1e-9, on_samples=lambda t, y: samples.append(y),
+                                      method="IDA", rtol=rtol, atol=atol, on_samples=lambda t, y: samples.append(y),
                                       on_progress=None if at_once else lambda t: None)
         return outcome, np.concatenate(samples)
 
@@ -223,7 +227,9 @@ def test_a_residual_that_is_not_finite_fails_as_through_scikit_sundae(at_once, m
     _through_scikit_sundae(monkeypatch)
     (python, python_samples) = run()
     assert (from_c.status, from_c.reason, from_c.stats) == (python.status, python.reason, python.stats)
-    assert from_c.status == "failed" and np.array_equal(c_samples, python_samples) and len(c_samples) > 10
+    assert from_c.status == "failed" and np.array_equal(c_samples, python_samples)
+    assert from_c.reason.startswith("IDA failed at t=0: " if failure == "ida" else "the residual is not finite")
+    assert len(c_samples) > (0 if failure == "ida" else 10)
 
 
 def test_progress_is_reported_and_a_stop_is_honoured_as_on_ida():

@@ -163,8 +163,8 @@ class Solver:
 
     @staticmethod
     def _check(flag: int, name: str) -> None:
-        if flag < 0:
-            raise RuntimeError(f"{name} failed ({flag})")  # as scikit-sundae's set-up raises
+        if flag < 0:  # in scikit-sundae's words (its set-up raises these)
+            raise RuntimeError(f"{name} - {message(flag, linear_solver=name == 'IDASetLinearSolver')}")
 
     def steps(self, times: np.ndarray, states: np.ndarray) -> tuple[int, int, int]:
         """Up to ``len(times)`` internal steps towards ``tstop`` in a compiled loop
@@ -195,11 +195,13 @@ class Solver:
             c.SUNContext_Free(ctypes.byref(self.context))
 
 
-def message(flag: int) -> str:
-    """IDA's words for ``flag``, scikit-sundae's (the ida backend's failures quote them)."""
-    from sksundae._cy_ida import IDAMESSAGES
+def message(flag: int, linear_solver: bool = False) -> str:
+    """IDA's words for ``flag`` (``linear_solver``: its linear solver's), scikit-sundae's (the
+    ida backend's failures quote them)."""
+    from sksundae._cy_ida import IDAMESSAGES, LSMESSAGES
 
-    return IDAMESSAGES.get(flag, IDAMESSAGES[-99])
+    messages = LSMESSAGES if linear_solver else IDAMESSAGES
+    return messages.get(flag, f"an unrecognized error ({flag})")
 
 
 __all__ = ["Solver", "Unavailable", "api", "message"]

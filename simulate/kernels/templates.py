@@ -213,7 +213,7 @@ def _ida_solve(typingctx, function, mem, tout, tret, yy, yp):
     return int32(int64, int64, float64, int64, int64, int64), codegen
 
 
-@njit(cache=True)
+@njit(cache=True, nogil=True)  # nogil: the run computes the last block's rows on a thread meanwhile
 def ida_steps(solve, mem, tstop, tret_address, yy, yp, tret, Y, block, times, states):  # pragma: no cover
     """Up to ``len(times)`` internal steps of IDA (``solve``: IDASolve's address; ``mem``,
     ``yy``, ``yp``: its memory and vectors; ``Y``: ``yy``'s data; ``tret``: the double at
