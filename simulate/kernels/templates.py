@@ -16,7 +16,9 @@ functions and sizes as its globals and a name of its own, which names its cache 
 recorded columns (reactions, residuals, extras) in one call; ``dae_residual_function``
 compiles ``_dae_residual``, the residual that IDA solves for ``ggl`` and ``velocity``
 (``backends.ida_numba``; an ``njit`` function called from Python, as scikit-sundae calls
-its residual with numpy arrays, not a C callback). Globals, not a
+its residual with numpy arrays, not a C callback); ``dae_residual_callback`` compiles the same
+residual as the C callback SUNDIALS' IDA calls itself, and ``ida_steps`` is the loop of IDA's
+steps that calls it (``backends.ida_numba``'s runs that record every step). Globals, not a
 closure: numba keys a closure's cache on its cells, and a dispatcher's pickle holds an id
 that is new in every process, so such a cache would never be hit. The name carries a hash
 of the model's source, since numba checks only the template's own file for staleness.
