@@ -47,7 +47,7 @@ from pathlib import Path
 
 from tqdm import tqdm
 
-from analyze.locked_files import write_atomically
+from analyze.locked_files import LockedTemporary, remove_stale_temporaries, write_atomically
 from analyze.output import quiet_numerics, shown
 from analyze.text import REASON_WIDTH, progress_bar, shorten
 from simulate.errors import UsageError
@@ -270,8 +270,9 @@ class _Index:
             self.write()
 
     def write(self) -> None:
-        write_atomically(self.path, (json.dumps({"schema": "driftlab.sweep/1", "points": self.entries},
-                                                indent=1) + "\n").encode())
+        # one entry a line, by json's C encoder (an indented dump is Python's: 20 ms for the study's 326 points)
+        points = ",\n".join(json.dumps(entry) for entry in self.entries)
+        write_atomically(self.path, f'{{"schema": "driftlab.sweep/1", "points": [\n{points}\n]}}\n'.encode())
         self.written = time.monotonic()
 
 
@@ -317,6 +318,7 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
     except OSError as error:
         raise UsageError(f"cannot write in the output folder {str(out)!r}: {error.strerror}") from None
     todo = [i for i, entry in enumerate(index.entries) if not entry["recorded"]]
+    _remove_stale_recordings(out, {points[i].file for i in todo})
     if len(todo) < len(points):
         tqdm.write(f"sweep: resuming in {out}/: {len(points) - len(todo)} of {len(points)} points already recorded "
                    "(skipped)")
@@ -324,7 +326,7 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
         def finish(i: int, result: tuple[dict, bytes], attempts: int = 1) -> None:
             outcome, data = result
             if data:
-                write_atomically(out / points[i].file, data)
+                _write_recording(out / points[i].file, data)
             else:  # no recording (its worker was lost): no stale one from an earlier sweep either
                 (out / points[i].file).unlink(missing_ok=True)
             index.set(i, outcome["status"], outcome["reason"], outcome["stats"], attempts, recorded=bool(data))
@@ -343,6 +345,24 @@ def run_sweep(points: list[Point], out: str | Path, *, workers: int | None = Non
         finally:
             index.write()
     return index.entries
+
+
+def _remove_stale_recordings(out: Path, files: set[str]) -> None:
+    """What ``write_atomically`` does before each write, for every recording of the sweep
+    at once: the temporaries of ``files`` that a killed writer left in ``out`` removed
+    (found in one listing of the folder: globbing it once a point cost the study 0.25 s)."""
+    for leftover in os.listdir(out):
+        target = leftover[1:].rsplit(".", 2)[0] if leftover.startswith(".") and leftover.endswith(".tmp") else None
+        if target in files:
+            remove_stale_temporaries(out / target)
+
+
+def _write_recording(path: Path, data: bytes) -> None:
+    """``data`` at ``path``, whole or not at all (``analyze.locked_files``; its stale
+    temporaries were removed when the sweep started, ``_remove_stale_recordings``)."""
+    with LockedTemporary(path) as temporary:
+        temporary.file.write(data)
+        temporary.commit()
 
 
 def _failed(reason: str) -> tuple[dict, bytes]:
@@ -364,13 +384,47 @@ def _start_method() -> str:
     return "spawn"
 
 
-def _pool(workers: int) -> ProcessPoolExecutor:
+def _pool(workers: int, runs: list[Run] = ()) -> ProcessPoolExecutor:
+    """The pool of ``workers`` processes. Under forkserver, the server imports driftlab and
+    loads what ``runs`` need (``simulate.sweep_preload``) before it forks the first worker,
+    so that every worker starts with them; a server already running (an earlier sweep of
+    this process) is used as it is."""
     method = _start_method()
     context = multiprocessing.get_context(method)
     if method == "forkserver":
-        context.set_forkserver_preload(["simulate.sweep"])
+        context.set_forkserver_preload(["simulate.sweep", "simulate.sweep_preload"])
+        _start_forkserver(runs)
     return ProcessPoolExecutor(workers, mp_context=context, initializer=_exit_with_the_sweep,
                                initargs=(_sweep_alive(),))
+
+
+def _start_forkserver(runs: list[Run]) -> None:
+    """Start multiprocessing's forkserver (if it is not running) with ``preload_runs(runs)``
+    in its environment, which it reads once, as it starts."""
+    from multiprocessing import forkserver
+
+    from simulate.sweep_preload import ENVIRONMENT
+
+    previous = os.environ.get(ENVIRONMENT)
+    os.environ[ENVIRONMENT] = json.dumps(preload_runs(runs))
+    try:
+        forkserver.ensure_running()
+    finally:
+        if previous is None:
+            del os.environ[ENVIRONMENT]
+        else:
+            os.environ[ENVIRONMENT] = previous
+
+
+def preload_runs(runs: list[Run]) -> list[dict]:
+    """One run of each kind among ``runs``: model, formulation, its options, backend and
+    method, which decide what a run loads (its integrator, its compiled kernels)."""
+    kinds = {}
+    for run in runs:
+        settings = {"model": run.model, "formulation": run.formulation,
+                    "formulation_options": dict(run.formulation_options), "backend": run.backend, "method": run.method}
+        kinds.setdefault(json.dumps(settings, sort_keys=True), settings)
+    return list(kinds.values())
 
 
 _alive_pipe = None  # (read end, write end) of this process's pipe to its workers; see _sweep_alive
@@ -413,7 +467,7 @@ def _run_local(points: list[Point], todo: list[int], workers: int, finish: Calla
     fails with it, so those are charged one loss and rerun one at a time: a second loss
     is then surely the point's own, and it is marked failed."""
     fresh, suspects, lost = deque(todo), deque(), Counter()
-    pool, running = _pool(workers), {}
+    pool, running = _pool(workers, [points[i].run for i in todo]), {}
 
     def start(queue: deque) -> None:
         i = queue[0]  # taken off the queue only once submitted, in case the pool just broke

@@ -16,7 +16,9 @@ functions and sizes as its globals and a name of its own, which names its cache 
 recorded columns (reactions, residuals, extras) in one call; ``dae_residual_function``
 compiles ``_dae_residual``, the residual that IDA solves for ``ggl`` and ``velocity``
 (``backends.ida_numba``; an ``njit`` function called from Python, as scikit-sundae calls
-its residual with numpy arrays, not a C callback). Globals, not a
+its residual with numpy arrays, not a C callback); ``dae_residual_callback`` compiles the same
+residual as the C callback SUNDIALS' IDA calls itself, and ``ida_steps`` is the loop of IDA's
+steps that calls it (``backends.ida_numba``'s runs that record every step). Globals, not a
 closure: numba keys a closure's cache on its cells, and a dispatcher's pickle holds an id
 that is new in every process, so such a cache would never be hit. The name carries a hash
 of the model's source, since numba checks only the template's own file for staleness.
@@ -37,7 +39,7 @@ import numpy as np
 from llvmlite import ir
 from numba import carray, cfunc, njit
 from numba.extending import intrinsic, overload
-from numba.types import CPointer, float64, void
+from numba.types import CPointer, float64, int32, int64, void, voidptr
 
 from simulate.formulations import elimination
 from simulate.formulations.base import Kernels
@@ -54,6 +56,13 @@ _compiled: dict = {}  # one dispatcher per Python function: numba compiles each 
 _kernels: dict = {}  # (model, kernels' name) -> the cfunc, kept alive: CyRK only holds its address
 _row_kernels: dict = {}  # (model, kernels' name) -> the compiled _sample_rows
 _residual_kernels: dict = {}  # (model, formulation) -> the compiled _dae_residual
+_residual_callbacks: dict = {}  # (model, formulation) -> the cfunc of _dae_residual_callback
+# IDA's residual as SUNDIALS calls it: int(sunrealtype t, N_Vector yy, N_Vector yp, N_Vector rr, void* user_data)
+RESIDUAL_SIGNATURE = int32(float64, voidptr, voidptr, voidptr, voidptr)
+# where a serial N_Vector's data pointer is, in bytes into its content (SUNDIALS 7: after
+# sunindextype length and sunbooleantype own_data, both int); backends.sundials_api checks it
+SERIAL_DATA_AT = 8
+RESIDUAL_BLOCK = 3  # the callback's user data: [calls, 1.0 once the residual was not finite, its t], then p
 
 
 def compiled(fn):
@@ -146,6 +155,89 @@ def dae_residual_function(formulation) -> Callable[[float, np.ndarray, np.ndarra
     def residual(t: float, Y: np.ndarray, Yp: np.ndarray, res: np.ndarray) -> bool:
         return kernel(t, Y, Yp, res, p)
     return residual
+
+
+def dae_residual_callback(formulation) -> tuple[int, np.ndarray]:
+    """The address of ``_dae_residual_callback`` compiled for ``formulation`` (a ``ggl`` or
+    ``velocity`` object), a C function SUNDIALS' IDA calls itself, and its user data: a
+    block of ``RESIDUAL_BLOCK`` doubles (residual calls, whether one was not finite and
+    where) followed by the parameters. The residual is ``dae_residual_function``'s kernel."""
+    model = formulation.model
+    key = (model.name, formulation.name)
+    if key not in _residual_callbacks:
+        namespace = model_namespace(model, formulation.kernels) | {
+            "STABILIZED": formulation.kernels.residual == "stabilized"}
+        residual = instantiate(_dae_residual, namespace, model, formulation.name, njit)
+        namespace |= {"RESIDUAL": residual, "SIZE": formulation.size}
+        _residual_callbacks[key] = instantiate(_dae_residual_callback, namespace, model, formulation.name,
+                                               lambda **options: cfunc(RESIDUAL_SIGNATURE, **options))
+    block = np.concatenate((np.zeros(RESIDUAL_BLOCK), np.asarray(formulation.p, dtype=np.float64)))
+    return _residual_callbacks[key].address, block
+
+
+@intrinsic
+def _serial_data(typingctx, vector):
+    """The ``double*`` data of the serial N_Vector ``vector`` (its content's ``data``)."""
+    def codegen(context, builder, signature, args):
+        pointer = ir.IntType(8).as_pointer()
+        content = builder.load(builder.bitcast(args[0], pointer.as_pointer()))  # N_Vector -> content
+        data_at = builder.gep(content, [ir.Constant(ir.IntType(64), SERIAL_DATA_AT)])
+        data_type = context.get_value_type(CPointer(float64))
+        return builder.load(builder.bitcast(data_at, data_type.as_pointer()))
+    return CPointer(float64)(voidptr), codegen
+
+
+@intrinsic
+def _doubles_at(typingctx, address):
+    """The ``void*`` ``address`` as a ``double*``."""
+    def codegen(context, builder, signature, args):
+        return builder.bitcast(args[0], context.get_value_type(CPointer(float64)))
+    return CPointer(float64)(voidptr), codegen
+
+
+# why ida_steps returned
+STEPS_GO_ON, STEPS_DONE, STEPS_IDA_FAILED, STEPS_RESIDUAL_NOT_FINITE, STEPS_STATE_NOT_FINITE = range(5)
+_IDA_ONE_STEP, _IDA_TSTOP_RETURN = 2, 1
+
+
+@intrinsic
+def _ida_solve(typingctx, function, mem, tout, tret, yy, yp):
+    """``IDASolve(mem, tout, tret, yy, yp, IDA_ONE_STEP)`` through its address ``function``
+    (addresses as integers: a function pointer known only at run time keeps the loop cacheable)."""
+    def codegen(context, builder, signature, args):
+        byte, double = ir.IntType(8).as_pointer(), ir.DoubleType()
+        function_type = ir.FunctionType(ir.IntType(32), [byte, double, double.as_pointer(), byte, byte,
+                                                         ir.IntType(32)])
+        solve = builder.inttoptr(args[0], function_type.as_pointer())
+        pointers = [builder.inttoptr(args[i], kind) for i, kind in ((1, byte), (3, double.as_pointer()), (4, byte),
+                                                                    (5, byte))]
+        return builder.call(solve, [pointers[0], args[2], *pointers[1:], ir.Constant(ir.IntType(32), _IDA_ONE_STEP)])
+    return int32(int64, int64, float64, int64, int64, int64), codegen
+
+
+@njit(cache=True, nogil=True)  # nogil: the run computes the last block's rows on a thread meanwhile
+def ida_steps(solve, mem, tstop, tret_address, yy, yp, tret, Y, block, times, states):  # pragma: no cover
+    """Up to ``len(times)`` internal steps of IDA (``solve``: IDASolve's address; ``mem``,
+    ``yy``, ``yp``: its memory and vectors; ``Y``: ``yy``'s data; ``tret``: the double at
+    ``tret_address``; ``block``: the residual callback's user data), each step's t and the
+    first ``states.shape[1]`` entries of Y into ``times`` and ``states``, as ``Ida.solve``
+    checks them one by one. Returns (steps recorded, IDA's last flag, why it returned:
+    STEPS_*); a step that failed, or whose Y is not finite, is not recorded."""
+    for i in range(times.shape[0]):
+        flag = _ida_solve(solve, mem, tstop, tret_address, yy, yp)
+        if block[1] != 0.0:
+            return i, flag, STEPS_RESIDUAL_NOT_FINITE
+        for j in range(Y.shape[0]):
+            if not np.isfinite(Y[j]):
+                return i, flag, STEPS_STATE_NOT_FINITE
+        if flag < 0:
+            return i, flag, STEPS_IDA_FAILED
+        times[i] = tret[0]
+        for j in range(states.shape[1]):
+            states[i, j] = Y[j]
+        if flag == _IDA_TSTOP_RETURN or tret[0] >= tstop:
+            return i + 1, flag, STEPS_DONE
+    return times.shape[0], 0, STEPS_GO_ON
 
 
 def model_namespace(model: Model, kernels: Kernels, base: dict | None = None) -> dict:
@@ -294,6 +386,20 @@ def _dae_residual(t, Y, Yp, res, p):  # pragma: no cover (runs compiled)
     return finite
 
 
+def _dae_residual_callback(t, yy, yp, rr, data):  # pragma: no cover (runs compiled)
+    """RESIDUAL (``_dae_residual``) as IDA calls it, counting its calls in the user data
+    block; a residual that is not finite is noted there with its t and ends the run (-1:
+    unrecoverable, as scikit-sundae returns when its Python residual raises)."""
+    block = carray(_doubles_at(data), (RESIDUAL_BLOCK + N_P,))  # noqa: F821
+    block[0] += 1.0
+    Y, Yp = carray(_serial_data(yy), (SIZE,)), carray(_serial_data(yp), (SIZE,))  # noqa: F821
+    res = carray(_serial_data(rr), (SIZE,))  # noqa: F821
+    if RESIDUAL(t, Y, Yp, res, block[RESIDUAL_BLOCK:]):  # noqa: F821
+        return 0
+    block[1], block[2] = 1.0, t
+    return -1
+
+
 def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
     """The recorded columns of every sample (``t``, ``Y`` their times and states) into
     ``rows``: t, the state, the reactions from SOLUTION's multipliers, residuals, extras."""
@@ -312,4 +418,5 @@ def _sample_rows(t, Y, args, rows):  # pragma: no cover (runs compiled)
 
 
 __all__ = ["SIGNATURE", "compiled", "instantiate", "model_namespace", "rhs_address", "kernel_args", "control_block",
-           "solve_in_place", "sample_rows_function", "dae_residual_function"]
+           "solve_in_place", "sample_rows_function", "dae_residual_function",
+           "dae_residual_callback", "ida_steps", "RESIDUAL_BLOCK", "SERIAL_DATA_AT"]
