@@ -513,9 +513,15 @@ def _kill_workers(pool: ProcessPoolExecutor) -> None:
     (an interpreter exiting waits for them), which may take hours."""
     if hasattr(pool, "kill_workers"):  # Python >= 3.14
         pool.kill_workers()
-        return
-    for process in list(pool._processes.values()):  # what kill_workers does, before 3.14
-        process.kill()
+    else:
+        for process in list(pool._processes.values()):  # what kill_workers does, before 3.14
+            process.kill()
+    # a worker killed while it wrote its result leaves part of a message in the result pipe,
+    # and the pool's manager thread would wait for the rest for ever (the interpreter's exit
+    # joins it): with this process's end of the pipe closed too, it reads end-of-file and ends
+    writer = getattr(getattr(pool, "_result_queue", None), "_writer", None)
+    if writer is not None:
+        writer.close()
 
 
 def _dask_client(scheduler: str):

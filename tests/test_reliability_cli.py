@@ -302,10 +302,21 @@ def test_an_interrupted_study_leaves_the_previous_one_as_it_was(small_study, tmp
     assert listing(tmp_path) == ["study"]
 
 
+# ``simulate study ARGS...`` with the pendulum's horizon 100 times its own (in the main process,
+# which makes the runs): the pendulum's study then takes minutes, not the second or two it now does
+LONG_PENDULUM_STUDY = """
+import runpy, sys
+import simulate.study
+simulate.study.HORIZONS = {**simulate.study.HORIZONS, "pendulum": 100 * simulate.study.HORIZONS["pendulum"]}
+sys.argv = ["simulate", *sys.argv[1:]]
+runpy.run_module("simulate.cli", run_name="__main__")
+"""
+
+
 def start_study(out):
-    """The pendulum's full study (minutes): mid-run for as long as a test needs."""
-    return subprocess.Popen([sys.executable, "-m", "simulate.cli", "study", "--models", "pendulum", "--out", str(out)],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    """The pendulum's study over 100 times its horizon (minutes): mid-run for as long as a test needs."""
+    return subprocess.Popen([sys.executable, "-c", LONG_PENDULUM_STUDY, "study", "--models", "pendulum", "--out",
+                             str(out)], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
 def wait_for_study_folder(beside, taken=(), timeout=120.0):
