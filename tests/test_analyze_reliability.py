@@ -66,6 +66,7 @@ def test_a_report_on_nan_samples_is_written(tmp_path, cli, column, rows):
         assert entry["recorded_residuals_agree"] is False  # the recorded channel is finite there
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_summary_of_all_nan_samples_is_shown(tmp_path, cli):
     columns = {name: np.full_like(T, np.nan) if name != "t" else T for name in FIELDS}
     write(tmp_path / "nan.mcap", columns, run=RUN)
@@ -91,6 +92,7 @@ def test_a_parameter_outside_what_its_description_allows_is_named(tmp_path, cli,
     assert not (tmp_path / "report").exists()
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_negative_times_are_analysed_where_they_can_be(tmp_path, cli):
     columns = dumbbell(T, 1e-6)
     columns["t"] = T - 2.0  # a run from t = -2 to 2: odd, not wrong
@@ -103,6 +105,7 @@ def test_negative_times_are_analysed_where_they_can_be(tmp_path, cli):
     assert entry["residuals"]["rod_residual"]["max"] == pytest.approx(np.max((2 * half) ** 2 - 4.0), rel=1e-6)
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_times_that_go_backwards_are_analysed_or_named(tmp_path, cli):
     columns = dumbbell(T, 1e-6)
     columns["t"] = T[::-1].copy()
@@ -167,6 +170,7 @@ def test_summary_shows_the_good_runs_and_names_each_bad_file(mixed, cli):
     assert [e["file"] for e in json.loads(result.stdout)] == ["a_good.mcap", "c_good.mcap"]
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_report_covers_the_good_runs_and_names_each_bad_file(mixed, tmp_path, cli):
     result = cli("analyze", "report", str(mixed), "--out", str(tmp_path / "report"))
     assert_bad_files_named(result, mixed)
@@ -183,6 +187,7 @@ def test_replay_writes_the_good_runs_and_names_each_bad_file(mixed, tmp_path, cl
     assert (tmp_path / "out.rrd").stat().st_size > 0
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_only_bad_files_is_still_exit_2(tmp_path, cli):
     (tmp_path / "garbage.mcap").write_bytes(b"not a recording at all")
     for command in (["summary"], ["report", "--out", str(tmp_path / "report")],

@@ -73,6 +73,7 @@ def test_compiled_benchmark_compares_the_same_steps_as_nbsolve2_ivp():
     assert row["unit"] == "us" and row["driftlab"] > 0 and row["baseline"] > 0
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_compiled_benchmark_runs_end_to_end_on_both_sides(tmp_path):
     pytest.importorskip("CyRK")
     from benchmarks import compiled

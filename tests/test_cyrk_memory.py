@@ -91,6 +91,7 @@ def test_a_run_under_a_memory_limit_completes(tmp_path):
     assert [p.name for p in tmp_path.iterdir()] == ["limited.mcap"]
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_sigterm_stops_a_long_run_within_a_second(tmp_path):
     # the run for 10^7 s, every step recorded, signalled after some 6 s of solving
     # (~4 million steps): it stops within a call and hands on that call's steps only (it

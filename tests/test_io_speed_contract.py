@@ -11,6 +11,7 @@ from simulate.recording import McapRecorder
 from simulate.run import FLUSH_ROWS
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_writing_and_reading_are_at_least_twice_as_fast_as_the_plain_mcap_package():
     rows = {row["benchmark"]: row for row in recording.run(quick=True)}  # checks the readers agree first
     write, read = rows["MCAP write, pendulum samples"], rows["MCAP read to a DataFrame"]

@@ -65,6 +65,7 @@ def test_knife_edge_blade_at_round_off_and_energy_bounded_over_ten_thousand_seco
     assert np.max(np.abs(data["y"] - exact["y"])) < 1e-4 * exact["y"][-1]
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_vehicle_second_order_against_the_minimal_model_with_the_axles_at_round_off():
     errors = {}
     for step in (0.02, 0.01):

@@ -135,6 +135,7 @@ def test_uncompressed_chunks_hold_the_same_rows(recorded, tmp_path):
     assert not (tmp_path / "bad.mcap").exists()
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_summary_report_replay_check_and_the_plugin_take_it(recorded, tmp_path, capsys):
     path, _ = recorded
     assert analyze_main(["summary", str(path)]) == 0
@@ -303,6 +304,7 @@ def test_a_declared_mechanism_or_a_model_name_is_its_own_description(tmp_path):
         open_recording(tmp_path / "x.mcap", "pendulum", simulator=Simulator("x"), parameters={"mass_of_it": 1.0})
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_the_docs_example_runs_as_written(tmp_path):
     """docs/logging.md's example, in an empty folder, then its console session."""
     page = (ROOT / "docs/logging.md").read_text()

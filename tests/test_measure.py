@@ -88,6 +88,7 @@ def test_maxima_by_horizon_are_those_of_the_samples_up_to_it(monkeypatch):
     assert [h["t"] for h in analyze.measure(run).by_horizon] == [10.0, 100.0]
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_what_measure_allocates_does_not_grow_with_the_run(monkeypatch):
     """With 10^4-sample blocks, measuring 2 * 10^6 samples allocates under a tenth of the
     run's own columns (whole-column residuals alone would be a third of them)."""

@@ -220,6 +220,7 @@ def test_bad_input_is_one_line_and_a_diverging_run_exit_3(tmp_path, capsys, monk
     assert err.count("\n") == 1 and "driftlab[mujoco]" in err
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_the_command_records_and_the_pytest_plugin_bounds_it(tmp_path, capsys):
     out = tmp_path / "recordings" / "fb.mcap"
     out.parent.mkdir()

@@ -23,6 +23,7 @@ def test_notebook_is_stored_without_outputs(path):
             assert cell.outputs == [] and cell.execution_count is None, f"{path.name}: clear the outputs"
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_executes(path, tmp_path):
     notebook = nbformat.read(path, as_version=4)
@@ -44,6 +45,7 @@ def test_notebook_executes(path, tmp_path):
     assert elapsed < 60, f"{path.name} took {elapsed:.0f} s; keep a notebook under ~30 s"
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
 def test_notebook_reads_runs_written_by_the_logging_api(path, tmp_path):
     """The notebooks' reading code, unchanged, on recordings written by ``open_recording``: the

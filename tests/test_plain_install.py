@@ -55,6 +55,7 @@ def backend_of(path: Path) -> str:
     return read_with_plain_mcap(path)[-1]["run"]["backend"]
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_without_the_compiled_packages_every_default_run_takes_the_references(tmp_path):
     done = hidden("simulate", "pendulum", "--duration", "5", "--out", "p.mcap", cwd=tmp_path)
     assert done.returncode == 0 and "Traceback" not in done.stderr, done.stderr
@@ -104,6 +105,7 @@ def test_the_readme_first_command_after_a_plain_install(tmp_path):
         assert backend_of(recording) == "cyrk"
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_without_numba_simulate_mujoco_records_in_a_python_loop(tmp_path):
     """``simulate mujoco`` takes its steps in compiled code where numba is installed; without it,
     the same recording from a Python loop, no traceback."""

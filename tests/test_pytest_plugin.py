@@ -109,6 +109,7 @@ def test_k_selects_by_model_formulation_and_residual(project):
     assert ran == [ITEMS[0]]  # not the vehicle's, nor the projection's, nor velocity-naive's (no residual)
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_without_its_options_the_plugin_is_inert(project):
     result = pytest_in(project, "--collect-only", "-q")
     assert result.returncode == 0, result.stdout + result.stderr

@@ -33,6 +33,7 @@ def normal(text: str) -> str:
     return " ".join(text.split())
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 @pytest.mark.parametrize("title", ["An example session", "Your own mechanism"])
 def test_a_readme_session_runs_as_written(title, tmp_path):
     assert title in SESSIONS, sorted(SESSIONS)

@@ -170,6 +170,7 @@ def wait_for_temporary(folder, timeout=60.0):
     raise AssertionError("the run never started writing")
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 @pytest.mark.parametrize("backend", ["scipy", "cyrk"])  # cyrk: one compiled call, on a thread of its own
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_signal_completes_the_recording_as_interrupted(signum, backend, tmp_path):

@@ -81,6 +81,7 @@ def test_a_derivative_that_is_not_finite_at_the_start_fails_the_run_instead_of_h
     assert analyze.load(out).status == "failed"
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_signal_is_honoured_within_a_second_whatever_the_solver_does(tmp_path):
     """A right-hand side that never returns (a solver looping inside one step): SIGTERM
     still ends the command at once, exit 130, nothing left behind."""
@@ -330,6 +331,7 @@ def wait_for_study_folder(beside, taken=(), timeout=120.0):
     raise AssertionError("no study started recording")
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_study_removes_what_a_killed_study_left_and_not_a_live_ones(small_study, tmp_path, capsys):
     recordings = tmp_path / "recordings"
     out = recordings / "study"

@@ -299,6 +299,7 @@ def alive(pid: int) -> bool:
     return state != "Z"
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 @pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM])
 def test_a_stopped_sweep_keeps_the_finished_points_and_stops_its_workers(tmp_path, signum):
     out = tmp_path / "out"
@@ -386,6 +387,7 @@ def test_the_workers_of_a_killed_sweep_end_with_it(tmp_path, scratch):
     assert list(scratch.glob("driftlab-sweep-*")) == []
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_rerun_resumes_skipping_the_points_already_recorded(tmp_path):
     out = tmp_path / "out"
     first = sweep_cli(write_config(tmp_path, QUICK), out, "--workers", "2")
@@ -404,6 +406,7 @@ def test_a_rerun_resumes_skipping_the_points_already_recorded(tmp_path):
     assert "3 of 3 points recorded" in second.stdout
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_rerun_with_another_config_mixes_nothing_stale_into_its_index(tmp_path):
     out = tmp_path / "out"
     wider = QUICK.replace("rtol = [1e-4, 1e-6]", "rtol = [1e-4, 1e-6, 1e-8]")

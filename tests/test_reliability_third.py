@@ -51,6 +51,7 @@ def test_a_cache_folder_others_may_write_is_not_used(tmp_path):
     assert not marker.exists(), "a module from a folder that others may write was imported"
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 @pytest.mark.skipif(os.getuid() != 0, reason="giving a folder to another user takes root")
 def test_a_cache_folder_of_another_user_is_not_used(tmp_path):
     model, marker, fake_tmp = tmp_path / "model.py", tmp_path / "planted-code-ran", tmp_path / "tmp"
@@ -254,6 +255,7 @@ def pytest_in(folder: Path, *args: str) -> subprocess.CompletedProcess:
                           timeout=300)
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_under_the_plugin_a_bound_that_selects_nothing_is_a_failing_item(recordings, tmp_path):
     bounds = tmp_path / "b.toml"
     bounds.write_text(BOUNDS + '\n[[bound]]\nmodel = "pendulm"\nresidual = "*"\nmax = "1"\n')
@@ -577,6 +579,7 @@ def command(program: str, *argv, **env) -> subprocess.CompletedProcess:
                           env=os.environ | {"PYTHONPATH": str(ROOT)} | env)
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_no_numpy_warning_reaches_stderr(tmp_path):
     model = tmp_path / "expo.py"
     model.write_text(MODEL_TEXT.replace('m.extra("energy", mass * (vx**2 + vy**2) / 2 - mass * g * y,',

@@ -61,6 +61,7 @@ def test_the_plugin_checks_a_recording_given_twice_once(recordings, tmp_path, ca
         ["p-projection.mcap", "p[1].mcap"]
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_recording_named_with_brackets_keeps_its_node_id_under_xdist(recordings, tmp_path):
     """pytest reads a ``[`` in a node id as the start of an item's parameters: under xdist
     (whose reports carry the id as text) ``p[1].mcap::bound1-...`` came back as ``...residuals]``."""
@@ -152,6 +153,7 @@ def record_chain(folder: Path, n: int, samples: int = 46) -> Path:
     return folder
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_reports_cost_grows_with_the_description_not_its_square(tmp_path):
     """At fixed samples (46), a chain 8 times as long costs a report at most about 8 times as
     much (the figures' panels are bounded: less). Each formula copied every column of its
@@ -175,6 +177,7 @@ def test_a_reports_cost_grows_with_the_description_not_its_square(tmp_path):
     assert cpu[400] < 10 * cpu[50], cpu  # linear: at most 8; a square: 64
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_the_report_shows_its_progress_on_a_terminals_stderr(tmp_path):
     """On a terminal, `analyze report` shows a bar for the runs it reads and one for the
     figures it draws (most of a large report's time), on stderr only: stdout keeps its one

@@ -288,6 +288,7 @@ def test_the_reports_figures_have_no_overlapping_tick_labels(runs):
         assert _overlaps(fig) == [], fig.get_suptitle()
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 @needs_chromium
 def test_the_page_as_a_reader_sees_it(written, tmp_path):
     """In headless Chromium: the verdict table is on the first screen, each contents link takes

@@ -63,6 +63,7 @@ def _clashes(fig, dpi: float) -> list[str]:
     return found
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 @pytest.mark.parametrize("dpi", [DPI, 200])  # the report's; a notebook's savefig at 200: positions are fractions
 def test_every_figure_of_the_report_has_its_texts_inside_and_apart(plan, dpi):
     assert len(plan) == 6

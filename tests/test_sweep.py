@@ -98,6 +98,7 @@ def test_bad_config_exits_2_with_one_line_and_nothing_written(tmp_path, config, 
 
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_an_unreachable_scheduler_is_bad_input_and_nothing_is_written(tmp_path):
     port = _free_port()  # nobody listens there: distributed retries until the timeout (1 s here)
     result = run_sweep_cli(tmp_path, GRID, "--scheduler", f"tcp://127.0.0.1:{port}", timeout_s=1)
@@ -151,6 +152,7 @@ def test_names_that_round_alike_are_made_unique(tmp_path):
     assert files == ["pendulum_acceleration_RK45_rtol1e-04_1.mcap", "pendulum_acceleration_RK45_rtol1e-04_2.mcap"]
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_local_sweep_records_every_point_with_an_index(tmp_path):
     result = run_sweep_cli(tmp_path, GRID, "--workers", "2")
     assert result.returncode == 0, result.stderr
@@ -174,6 +176,7 @@ def test_analyze_report_takes_the_sweep_folder(tmp_path, cli):
     assert result.returncode == 0, result.stderr
     assert (tmp_path / "report" / "report.md").exists()
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_failed_point_is_recorded_as_failed_and_the_rest_go_on(tmp_path):
     config = "[sweep]\nmodels = ['pendulum']\nformulations = ['velocity-naive', 'acceleration']\nduration = 2\n"
     result = run_sweep_cli(tmp_path, config, "--workers", "2")
@@ -185,6 +188,7 @@ def test_a_failed_point_is_recorded_as_failed_and_the_rest_go_on(tmp_path):
     assert (tmp_path / "out" / "pendulum_velocity-naive_RK45_rtol1e-03.mcap").exists()
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_killed_local_worker_costs_one_retry(tmp_path):
     marker = tmp_path / "killed-once"
     result = run_sweep_cli(tmp_path, GRID, "--workers", "2",
@@ -196,6 +200,7 @@ def test_a_killed_local_worker_costs_one_retry(tmp_path):
     assert entries[VICTIM]["attempts"] == 2
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_point_that_kills_its_worker_twice_is_marked_failed(tmp_path):
     result = run_sweep_cli(tmp_path, GRID, "--workers", "2", env=killing(VICTIM))
     assert result.returncode == 3, result.stderr
@@ -295,6 +300,7 @@ def test_dask_sweep_marks_a_point_lost_twice_failed(tmp_path, dask_cluster):
     assert len(list((tmp_path / "out").glob("*.mcap"))) == 7
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_the_sweep_benchmark_times_the_same_grid_both_ways():
     from benchmarks import sweep as benchmark
 

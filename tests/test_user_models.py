@@ -37,6 +37,7 @@ def test_the_docs_include_the_example_verbatim():
     assert len(EXAMPLE.read_text().splitlines()) < 30
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_a_spinning_top_by_its_energies_end_to_end(tmp_path, rerun_cli):
     """examples/spinning_top.py, a rigid body in Euler parameters in under 30 lines with no
     derivation of its own (no mass matrix, no forces): simulated, reported (its quaternion
@@ -92,6 +93,7 @@ def test_a_user_model_runs_and_keeps_its_invariants(tmp_path):
     np.testing.assert_allclose(col["tension"], expected_tension, rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.slow  # several seconds (fresh processes): the full suite's, not the quick subset's
 def test_the_docs_example_end_to_end(tmp_path, rerun_cli):
     """Exactly the commands docs/models.md shows: simulate the example, then summary, report, replay."""
     out = tmp_path / "sphere.mcap"
