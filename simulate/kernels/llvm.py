@@ -141,8 +141,7 @@ def _stored_source(model: Model, kernels: Kernels) -> str | Untranslatable:
     loads one. A file is named by a hash of all the translation reads (this module, the
     model's sizes, names and source files, the formulation's kernels, llvmlite's and Python's
     versions) and holds the SHA-256 of its name's key and text; any other is translated afresh."""
-    from analyze.locked_files import write_atomically
-    from simulate.models.loader import cache_dir, trusted_file
+    from simulate.models.loader import cache_dir
 
     key = _source_key(model, kernels)
     if key is None:  # a function without a source file: nothing to key the cache on
@@ -151,12 +150,8 @@ def _stored_source(model: Model, kernels: Kernels) -> str | Untranslatable:
         except Untranslatable as error:
             return error
     path = cache_dir("kernels") / f"{key}.ll"
-    try:
-        stored = path.read_bytes() if trusted_file(path) else b""
-    except OSError:
-        stored = b""
-    digest, text = stored[:32], stored[32:]
-    if text and hashlib.sha256(key.encode() + text).digest() == digest:
+    text = _cached(path, key)
+    if text:
         source = text.decode()
         return Untranslatable(source.removeprefix(UNTRANSLATABLE)) if source.startswith(UNTRANSLATABLE) else source
     try:
@@ -164,11 +159,31 @@ def _stored_source(model: Model, kernels: Kernels) -> str | Untranslatable:
     except Untranslatable as error:
         source, result = UNTRANSLATABLE + str(error), error
     try:
-        text = source.encode()
-        write_atomically(path, hashlib.sha256(key.encode() + text).digest() + text)
+        _store_cached(path, key, source.encode())
     except OSError:
         pass  # an unwritable cache: translated again next time
     return result
+
+
+def _cached(path, key: str) -> bytes:
+    """What ``_store_cached`` wrote at ``path`` under ``key``, or b"" for a file that is missing,
+    unreadable, not trusted (``loader.trusted_file``) or whose SHA-256 of key and payload
+    does not match (cut short, or another file put in its place)."""
+    from simulate.models.loader import trusted_file
+
+    try:
+        stored = path.read_bytes() if trusted_file(path) else b""
+    except OSError:
+        return b""
+    digest, payload = stored[:32], stored[32:]
+    return payload if payload and hashlib.sha256(key.encode() + payload).digest() == digest else b""
+
+
+def _store_cached(path, key: str, payload: bytes) -> None:
+    """``payload`` at ``path`` after the SHA-256 of ``key`` and itself, written whole."""
+    from analyze.locked_files import write_atomically
+
+    write_atomically(path, hashlib.sha256(key.encode() + payload).digest() + payload)
 
 
 def _source_key(model: Model, kernels: Kernels) -> str | None:
@@ -560,17 +575,12 @@ def _engine(source: str):
     place) is compiled afresh, since LLVM would abort the process on it; nor is a file used
     that someone else could have written (``loader.trusted_file``)."""
     llvm, machine, target = _llvm()
-    from analyze.locked_files import write_atomically
-    from simulate.models.loader import cache_dir, trusted_file
+    from simulate.models.loader import cache_dir
 
     key = hashlib.sha256(f"{target}\n{source}".encode()).hexdigest()[:32]
     path = cache_dir("kernels") / f"{key}.o"
-    try:
-        stored = path.read_bytes() if trusted_file(path) else b""
-    except OSError:
-        stored = b""
-    digest, code = stored[:32], stored[32:]
-    if code and hashlib.sha256(key.encode() + code).digest() == digest:
+    code = _cached(path, key)
+    if code:
         engine = llvm.create_mcjit_compiler(llvm.parse_assembly(""), machine)
         engine.add_object_file(llvm.ObjectFileRef.from_data(code))
         engine.finalize_object()
@@ -581,7 +591,7 @@ def _engine(source: str):
     passes.getModulePassManager().run(module, passes)
     engine = llvm.create_mcjit_compiler(module, machine)
     engine.set_object_cache(
-        lambda _module, code: write_atomically(path, hashlib.sha256(key.encode() + code).digest() + code),
+        lambda _module, code: _store_cached(path, key, code),
         lambda _module: None)
     engine.finalize_object()
     return engine, False
